@@ -1,0 +1,536 @@
+"""Discrete Preisach model of the polarization-field hysteresis (paper eq. 12, spec §8).
+
+The model is defined by an Everett table on an ``n``-node grid over
+``[e_min, e_max]`` and is evaluated through the memory of dominant input extrema
+(wiping-out property), never by updating hysterons one by one.
+
+Derivation of the evaluation (spec §8.3b).  Starting from negative saturation,
+after the input rose to ``M_1``, fell to ``m_1``, rose to ``M_2`` ... the set of
+hysterons in the +1 state is the staircase ``U_k {alpha <= M_k, beta < m_k}``
+(with ``m_k = +inf`` for a segment still rising).  With the Everett function
+``F(a, b)`` = weight of ``{b <= beta <= alpha <= a}`` its weight is
+``P_plus = F(M_1, E_min) - F(M_1, m_1) + F(M_2, m_1) - ...``, and
+``P = 2 P_plus - F(E_max, E_min)``.  Each new extremum that exceeds an older
+one of the same kind removes that pair from the memory (wiping-out), so the
+memory holds only alternating, contracting extrema.
+
+``interpolation="none"`` evaluates ``F`` on the relay grid: exactly the output of
+the 51x51 hysteron grid of spec §8.3, a staircase in ``E`` (oracle:
+:class:`~piezoavc.hysteresis.reference.RelayGridReference`).
+``interpolation="linear"`` interpolates ``F`` between the nodes (bilinear in square
+cells, linear in the cells cut by the diagonal so that ``F(a, a) = 0``): the
+output is continuous in the input, with a reversible slope after every reversal.
+
+The demagnetised state (spec §8.3: +1 where ``alpha + beta < 0``, -1 where
+``> 0``, 0 on the anti-diagonal) is held exactly as the mean of two memories,
+the decaying-AC staircases that put the anti-diagonal cells at +1 and at -1; the
+two merge as soon as the input has switched every neutral cell.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from piezoavc.errors import ParameterError, require
+from piezoavc.hysteresis import _kernels
+from piezoavc.hysteresis.weights import (
+    Normalisation,
+    everett_exact,
+    everett_from_weights,
+    grid_nodes,
+    parametric_weights,
+    weights_from_everett,
+)
+
+Interpolation = Literal["none", "linear"]
+NamedState = Literal["demagnetized", "negative", "positive"]
+_MODES = {"none": _kernels.RELAY, "linear": _kernels.LINEAR}
+_STATE_FORMAT = 1
+
+
+class PreisachRangeWarning(UserWarning):
+    """Input samples outside ``[e_min, e_max]`` were clipped."""
+
+
+@dataclass(frozen=True, eq=False)
+class PreisachState:
+    """Memory of a Preisach model: one or two alternating extrema sequences.
+
+    Attributes
+    ----------
+    extrema
+        One array per memory: ``x[0] = e_min`` (base), then alternating maxima
+        (odd indices) and minima, V/m.
+    prefix
+        Matching prefix sums of the signed Everett terms, C/m^2.
+    inputs
+        Current input of each memory, V/m.
+    grid
+        ``(e_min, e_max, n, interpolation)`` of the model the state belongs to.
+    """
+
+    extrema: tuple[np.ndarray, ...]
+    prefix: tuple[np.ndarray, ...]
+    inputs: tuple[float, ...]
+    grid: tuple[float, float, int, str]
+    _frozen: bool = field(default=True, repr=False)
+
+    def __post_init__(self) -> None:
+        for a in (*self.extrema, *self.prefix):
+            a.setflags(write=False)
+
+    @property
+    def n_memories(self) -> int:
+        """1, or 2 while demagnetised neutral cells remain unswitched."""
+        return len(self.extrema)
+
+    @property
+    def current_input(self) -> float:
+        """The last input sample, V/m."""
+        return self.inputs[0]
+
+    def save(self, path: str | Path) -> None:
+        """Write the state to an ``.npz`` file (atomically: a temp file, then rename)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        arrays: dict[str, np.ndarray] = {
+            "format": np.array(_STATE_FORMAT),
+            "grid": np.array(self.grid[:2], dtype=float),
+            "n": np.array(self.grid[2]),
+            "interpolation": np.array(self.grid[3]),
+            "inputs": np.array(self.inputs, dtype=float),
+        }
+        for m, (x, s) in enumerate(zip(self.extrema, self.prefix, strict=True)):
+            arrays[f"extrema{m}"] = x
+            arrays[f"prefix{m}"] = s
+        np.savez(tmp, **arrays)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> PreisachState:
+        """Read a state written by :meth:`save`."""
+        try:
+            with np.load(Path(path), allow_pickle=False) as f:
+                fmt = int(f["format"])
+                if fmt != _STATE_FORMAT:
+                    raise ParameterError(f"state file format={fmt} is invalid: allowed "
+                                         f"{_STATE_FORMAT}")
+                inputs = tuple(float(v) for v in f["inputs"])
+                extrema = tuple(np.array(f[f"extrema{m}"]) for m in range(len(inputs)))
+                prefix = tuple(np.array(f[f"prefix{m}"]) for m in range(len(inputs)))
+                e_min, e_max = (float(v) for v in f["grid"])
+                grid = (e_min, e_max, int(f["n"]), str(f["interpolation"]))
+        except (OSError, KeyError) as exc:
+            raise ParameterError(f"path={str(path)!r} is not a Preisach state file: {exc}") from None
+        return cls(extrema, prefix, inputs, grid)
+
+
+class PreisachModel:
+    """Scalar Preisach hysteresis operator ``E (V/m) -> P (C/m^2)``, paper eq. (12).
+
+    Build it with :meth:`from_parameters` (eqs. 15-16), :meth:`from_weights` or
+    :meth:`from_everett`.  The model carries its state; :meth:`run` and
+    :meth:`step` continue from it, and chunked runs equal one-shot runs bit for bit.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> m = PreisachModel.from_parameters(p_max=0.063, chi=1.558e-8, e0=2.877e4, c=0.645,
+    ...                                   e_min=-2.5e5, e_max=2.5e5, n=51)
+    >>> e = 2e5 * np.sin(np.linspace(0, 6 * np.pi, 600))
+    >>> p = m.run(e)
+    >>> m.reset(); p2 = np.concatenate([m.run(e[:250]), m.run(e[250:])])
+    >>> bool(np.array_equal(p, p2))
+    True
+    """
+
+    def __init__(
+        self,
+        everett_table: np.ndarray,
+        e_min: float,
+        e_max: float,
+        *,
+        interpolation: Interpolation = "linear",
+        initial_state: NamedState = "demagnetized",
+    ) -> None:
+        table = np.asarray(everett_table, dtype=float)
+        require(table.ndim == 2 and table.shape[0] == table.shape[1], "everett_table",
+                f"shape {table.shape}", "a square (n, n) array")
+        nodes = grid_nodes(e_min, e_max, table.shape[0])
+        require(bool(np.all(np.isfinite(table))), "everett_table", "non-finite entries",
+                "finite numbers")
+        require(interpolation in _MODES, "interpolation", interpolation, "'none' or 'linear'")
+        self._nodes = nodes
+        self._nodes.setflags(write=False)
+        self._relay_table = np.tril(table)
+        self._interpolation: Interpolation = interpolation
+        self._mode = _MODES[interpolation]
+        kernel_table = self._relay_table.copy()
+        if self._mode == _kernels.LINEAR:
+            kernel_table[np.diag_indices_from(kernel_table)] = 0.0
+        self._table = np.ascontiguousarray(kernel_table)
+        self._f_tot = float(self._relay_table[-1, 0])
+        self._e_min = float(nodes[0])
+        self._e_max = float(nodes[-1])
+        self._inv_delta = (self.n - 1) / (self._e_max - self._e_min)
+        self._initial_state: NamedState = initial_state
+        self._cap = max(64, 4 * self.n + 8)
+        self._x, self._s = _kernels.empty_memory(self._cap)
+        self._len = np.zeros(2, dtype=np.int64)
+        self._u = np.zeros(2)
+        self._n_mem = np.ones(1, dtype=np.int64)
+        self.reset(initial_state)
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_weights(
+        cls,
+        mu: np.ndarray,
+        e_min: float,
+        e_max: float,
+        *,
+        interpolation: Interpolation = "none",
+        initial_state: NamedState = "demagnetized",
+    ) -> PreisachModel:
+        """Model from hysteron weights ``mu[i, j]`` (C/m^2) at ``alpha_i, beta_j``; i < j ignored.
+
+        A relay switching from -1 to +1 adds ``2 * mu[i, j]`` to the output.
+        """
+        mu = np.asarray(mu, dtype=float)
+        require(mu.ndim == 2 and mu.shape[0] == mu.shape[1], "mu", f"shape {mu.shape}",
+                "a square (n, n) array")
+        require(mu.shape[0] >= 2, "n", mu.shape[0], "an integer >= 2")
+        require(bool(np.all(np.isfinite(np.tril(mu)))), "mu", "non-finite weights",
+                "finite numbers")
+        return cls(everett_from_weights(mu), e_min, e_max, interpolation=interpolation,
+                   initial_state=initial_state)
+
+    @classmethod
+    def from_everett(
+        cls,
+        table: np.ndarray,
+        e_min: float,
+        e_max: float,
+        *,
+        interpolation: Interpolation = "linear",
+        initial_state: NamedState = "demagnetized",
+    ) -> PreisachModel:
+        """Model from an Everett table ``F(alpha_i, beta_j)`` (C/m^2) on the grid nodes.
+
+        ``table[i, i]`` is the weight of the diagonal hysteron (used only with
+        ``interpolation="none"``; the linear mode takes ``F(a, a) = 0``).
+        """
+        return cls(table, e_min, e_max, interpolation=interpolation,
+                   initial_state=initial_state)
+
+    @classmethod
+    def from_parameters(
+        cls,
+        p_max: float,
+        chi: float,
+        e0: float,
+        c: float,
+        e_min: float = -2.5e5,
+        e_max: float = 2.5e5,
+        n: int = 51,
+        *,
+        normalisation: Normalisation = "infinite",
+        kappa: float = 1.0,
+        interpolation: Interpolation = "linear",
+        table: Literal["weights", "exact"] = "weights",
+        initial_state: NamedState = "demagnetized",
+    ) -> PreisachModel:
+        """Model with the parameterised weighting surface of eqs. (15)-(16).
+
+        Parameters
+        ----------
+        p_max, chi, e0, c
+            Surface parameters: C/m^2, F/m, V/m, dimensionless (spec §8.2).
+        e_min, e_max, n
+            Grid range (V/m) and number of nodes.
+        normalisation, kappa
+            Spec §8.3/§8.4; see :func:`~piezoavc.hysteresis.weights.parametric_weights`.
+        interpolation
+            ``"none"`` (relay grid) or ``"linear"`` (continuous output).
+        table
+            ``"weights"``: the Everett table is the cumulative sum of the discrete
+            cell weights (so both interpolation modes agree on first-order curves
+            at the nodes).  ``"exact"``: the exact Everett integral of the
+            continuous surface at the nodes (spec §8.3b; N-infinite only),
+            converging to the continuous model as ``n`` grows.
+        """
+        nodes = grid_nodes(e_min, e_max, n)
+        if table == "weights":
+            w = parametric_weights(nodes, p_max=p_max, chi=chi, e0=e0, c=c,
+                                   normalisation=normalisation, kappa=kappa)
+            f = everett_from_weights(w)
+        elif table == "exact":
+            require(interpolation == "linear", "interpolation", interpolation,
+                    "'linear' with table='exact'")
+            f = everett_exact(nodes[:, None], nodes[None, :], p_max=p_max, chi=chi, e0=e0, c=c,
+                              normalisation=normalisation, kappa=kappa)  # type: ignore[arg-type]
+        else:
+            raise ParameterError(f"table={table!r} is invalid: allowed 'weights' or 'exact'")
+        model = cls(f, e_min, e_max, interpolation=interpolation, initial_state=initial_state)
+        model.parameters = {"p_max": p_max, "chi": chi, "e0": e0, "c": c,
+                            "normalisation": normalisation, "kappa": kappa, "table": table}
+        return model
+
+    parameters: dict | None = None
+    """The surface parameters when built by :meth:`from_parameters`, else None."""
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def nodes(self) -> np.ndarray:
+        """Threshold nodes, V/m, shape (n,)."""
+        return self._nodes
+
+    @property
+    def n(self) -> int:
+        """Number of grid nodes per axis."""
+        return int(self._nodes.size)
+
+    @property
+    def e_min(self) -> float:
+        """Lower end of the input range, V/m."""
+        return self._e_min
+
+    @property
+    def e_max(self) -> float:
+        """Upper end of the input range, V/m."""
+        return self._e_max
+
+    @property
+    def interpolation(self) -> Interpolation:
+        """``"none"`` (relay grid) or ``"linear"``."""
+        return self._interpolation
+
+    @property
+    def everett_table(self) -> np.ndarray:
+        """Everett table on the nodes, C/m^2, (n, n), zero above the diagonal (a copy)."""
+        return self._relay_table.copy()
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Hysteron weights ``mu[i, j]``, C/m^2 (a copy)."""
+        return weights_from_everett(self._relay_table)
+
+    @property
+    def saturation_polarization(self) -> float:
+        """Output at positive saturation ``F(e_max, e_min)``, C/m^2."""
+        return self._f_tot
+
+    def everett(self, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """The model's Everett function ``F(alpha, beta)`` (C/m^2), vectorised."""
+        a, b = np.broadcast_arrays(np.asarray(alpha, float), np.asarray(beta, float))
+        out = np.empty(a.shape)
+        flat_a, flat_b, flat_o = a.ravel(), b.ravel(), out.reshape(-1)
+        for k in range(flat_a.size):
+            flat_o[k] = _kernels._everett.py_func(
+                self._mode, float(flat_a[k]), float(flat_b[k]), self._e_min,
+                self._inv_delta, self.n, self._nodes, self._table)
+        return out
+
+    # ------------------------------------------------------------------ state
+    def reset(self, state: NamedState | PreisachState | None = None) -> None:
+        """Set the state: ``"demagnetized"`` (default), ``"negative"``, ``"positive"``
+        or a :class:`PreisachState` (restore)."""
+        if state is None:
+            state = self._initial_state
+        if isinstance(state, PreisachState):
+            self.restore(state)
+            return
+        self._n_mem[0] = 1
+        self._len[:] = 1
+        self._x[:, 0] = self._e_min
+        self._x[:, 1] = self._e_min
+        self._s[:, 0] = 0.0
+        self._s[:, 1] = self._relay_f(self._e_min, self._e_min)
+        self._u[:] = self._e_min
+        if state == "negative":
+            return
+        if state == "positive":
+            self._run_unchecked(np.array([self._e_max]))
+            return
+        if state != "demagnetized":
+            raise ParameterError(f"state={state!r} is invalid: allowed 'demagnetized', "
+                                 "'negative', 'positive' or a PreisachState")
+        require(self._e_min < 0.0 < self._e_max, "state", state,
+                "a grid with e_min < 0 < e_max for the demagnetised state")
+        amps = np.unique(np.abs(self._nodes))
+        amps = amps[(amps > 0) & (amps <= min(-self._e_min, self._e_max))][::-1]
+        hist_b = np.empty(2 * amps.size + 1)
+        hist_b[0:-1:2] = amps
+        hist_b[1:-1:2] = -amps
+        hist_b[-1] = 0.0
+        hist_a = np.concatenate([[self._e_max], -hist_b[:-1], [0.0]])
+        # memory 0 <- history A (anti-diagonal cells +1), memory 1 <- history B (-1)
+        for m, hist in enumerate((hist_a, hist_b)):
+            sub = PreisachModel.__new__(PreisachModel)
+            sub.__dict__.update(self.__dict__)
+            sub._x, sub._s = _kernels.empty_memory(self._cap)
+            sub._len = np.ones(2, dtype=np.int64)
+            sub._u = np.full(2, self._e_min)
+            sub._n_mem = np.ones(1, dtype=np.int64)
+            sub._x[:, :2] = self._e_min
+            sub._s[:, 1] = self._s[0, 1]
+            sub._run_unchecked(hist)
+            length = int(sub._len[0]) + 1
+            self._ensure_capacity(length + 2)
+            self._x[m, :length] = sub._x[0, :length]
+            self._s[m, :length] = sub._s[0, :length]
+            self._len[m] = sub._len[0]
+            self._u[m] = sub._u[0]
+        self._n_mem[0] = 2
+
+    def _relay_f(self, a: float, b: float) -> float:
+        return float(_kernels._everett.py_func(self._mode, a, b, self._e_min, self._inv_delta,
+                                               self.n, self._nodes, self._table))
+
+    @property
+    def state(self) -> PreisachState:
+        """A frozen copy of the current state."""
+        k = int(self._n_mem[0])
+        return PreisachState(
+            extrema=tuple(self._x[m, : self._len[m] + 1].copy() for m in range(k)),
+            prefix=tuple(self._s[m, : self._len[m] + 1].copy() for m in range(k)),
+            inputs=tuple(float(self._u[m]) for m in range(k)),
+            grid=(self._e_min, self._e_max, self.n, self._interpolation),
+        )
+
+    def restore(self, state: PreisachState) -> None:
+        """Continue from ``state`` (taken from a model with the same grid and mode)."""
+        if not isinstance(state, PreisachState):
+            raise ParameterError(f"state={type(state).__name__} is invalid: allowed a "
+                                 "PreisachState")
+        grid = (self._e_min, self._e_max, self.n, self._interpolation)
+        if tuple(state.grid) != grid:
+            raise ParameterError(f"state grid={state.grid} is invalid: allowed {grid} "
+                                 "(the grid and interpolation of this model)")
+        require(1 <= state.n_memories <= 2, "state", f"{state.n_memories} memories", "1 or 2")
+        self._ensure_capacity(max(x.size for x in state.extrema) + 2)
+        for m in range(state.n_memories):
+            x = state.extrema[m]
+            self._x[m, : x.size] = x
+            self._s[m, : x.size] = state.prefix[m]
+            self._len[m] = x.size - 1
+            self._u[m] = state.inputs[m]
+        self._n_mem[0] = state.n_memories
+
+    def copy(self) -> PreisachModel:
+        """An independent copy (same table, same current state)."""
+        new = PreisachModel.__new__(PreisachModel)
+        new.__dict__.update(self.__dict__)
+        new._x, new._s = self._x.copy(), self._s.copy()
+        new._len, new._u, new._n_mem = self._len.copy(), self._u.copy(), self._n_mem.copy()
+        if self.parameters is not None:
+            new.parameters = dict(self.parameters)
+        return new
+
+    def _ensure_capacity(self, size: int) -> None:
+        if size <= self._cap:
+            return
+        cap = max(size, 2 * self._cap)
+        x, s = _kernels.empty_memory(cap)
+        x[:, : self._cap] = self._x
+        s[:, : self._cap] = self._s
+        self._x, self._s, self._cap = x, s, cap
+
+    # ------------------------------------------------------------------ evaluation
+    def _check_input(self, e: np.ndarray | float, name: str, clip: bool, ndim: int) -> np.ndarray:
+        try:
+            arr = np.asarray(e, dtype=float)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{name} is invalid: allowed a {ndim}-D array of numbers in "
+                                 "V/m") from None
+        require(arr.ndim == ndim, name, f"an array of shape {arr.shape}",
+                f"a {ndim}-D array of field samples in V/m")
+        require(arr.size > 0, name, "an empty array", "at least one sample")
+        if not np.all(np.isfinite(arr)):
+            bad = int(np.flatnonzero(~np.isfinite(arr.ravel()))[0])
+            raise ParameterError(f"{name}[{bad}]={arr.ravel()[bad]} is invalid: allowed finite "
+                                 "field samples in V/m")
+        lo, hi = float(arr.min()), float(arr.max())
+        if lo < self._e_min or hi > self._e_max:
+            if not clip:
+                raise ParameterError(
+                    f"{name} spans [{lo:.6g}, {hi:.6g}] V/m: allowed [{self._e_min:.6g}, "
+                    f"{self._e_max:.6g}] V/m (pass clip=True to clip with a warning)")
+            warnings.warn(f"{name}: {int(np.sum((arr < self._e_min) | (arr > self._e_max)))} "
+                          f"samples outside [{self._e_min:.6g}, {self._e_max:.6g}] V/m clipped",
+                          PreisachRangeWarning, stacklevel=3)
+            arr = np.clip(arr, self._e_min, self._e_max)
+        return np.ascontiguousarray(arr)
+
+    def _run_unchecked(self, e: np.ndarray) -> np.ndarray:
+        out = np.empty(e.size)
+        start = 0
+        while start < e.size:
+            done = _kernels.run_kernel(self._mode, self._e_min, self._inv_delta, self.n,
+                                       self._nodes, self._table, self._f_tot, e[start:],
+                                       out[start:], self._x, self._s, self._len, self._u,
+                                       self._n_mem)
+            start += done
+            if start < e.size:
+                self._ensure_capacity(2 * self._cap)
+        return out
+
+    def run(self, E: np.ndarray, *, clip: bool = False) -> np.ndarray:
+        """Polarization (C/m^2) for the field samples ``E`` (V/m, 1-D), continuing the state.
+
+        Parameters
+        ----------
+        E
+            Field samples in V/m, finite, within ``[e_min, e_max]``.
+        clip
+            Clip out-of-range samples (with a :class:`PreisachRangeWarning`) instead
+            of raising.
+        """
+        return self._run_unchecked(self._check_input(E, "E", clip, 1))
+
+    def step(self, e: float, *, clip: bool = False) -> float:
+        """Polarization (C/m^2) after one field sample ``e`` (V/m)."""
+        arr = self._check_input(np.array([e], dtype=float) if np.ndim(e) == 0 else e, "e",
+                                clip, 1)
+        require(arr.size == 1, "e", f"{arr.size} samples", "a single sample")
+        return float(self._run_unchecked(arr)[0])
+
+    def run_batch(self, E: np.ndarray, *, clip: bool = False) -> np.ndarray:
+        """Run independent sequences ``E[r, :]`` (V/m), each from the current state.
+
+        The model's own state is left unchanged.  Rows run in parallel (numba).
+        Returns the polarization, C/m^2, with the shape of ``E``.
+        """
+        arr = self._check_input(E, "E", clip, 2)
+        rows = arr.shape[0]
+        k = int(self._n_mem[0])
+        cap = self._cap
+        x = np.broadcast_to(self._x, (rows, 2, cap)).copy()
+        s = np.broadcast_to(self._s, (rows, 2, cap)).copy()
+        lens = np.broadcast_to(self._len, (rows, 2)).copy()
+        u = np.broadcast_to(self._u, (rows, 2)).copy()
+        n_mem = np.full((rows, 1), k, dtype=np.int64)
+        out = np.empty_like(arr)
+        done = np.zeros(rows, dtype=np.int64)
+        _kernels.run_batch_kernel(self._mode, self._e_min, self._inv_delta, self.n,
+                                  self._nodes, self._table, self._f_tot, arr, out, x, s, lens,
+                                  u, n_mem, done)
+        for r in np.flatnonzero(done < arr.shape[1]):  # a memory ran full: finish serially
+            sub = self.copy()
+            sub.restore(PreisachState(
+                extrema=tuple(x[r, m, : lens[r, m] + 1].copy() for m in range(n_mem[r, 0])),
+                prefix=tuple(s[r, m, : lens[r, m] + 1].copy() for m in range(n_mem[r, 0])),
+                inputs=tuple(float(u[r, m]) for m in range(n_mem[r, 0])),
+                grid=(self._e_min, self._e_max, self.n, self._interpolation)))
+            out[r, done[r]:] = sub._run_unchecked(arr[r, done[r]:])
+        return out
+
+    def __repr__(self) -> str:
+        return (f"PreisachModel(n={self.n}, e_min={self._e_min:.6g}, e_max={self._e_max:.6g}, "
+                f"interpolation={self._interpolation!r}, "
+                f"saturation_polarization={self._f_tot:.6g})")
