@@ -179,7 +179,7 @@ class PreisachModel:
         self._e_max = float(nodes[-1])
         self._inv_delta = (self.n - 1) / (self._e_max - self._e_min)
         self._initial_state: NamedState = initial_state
-        self._cap = max(64, 4 * self.n + 8)
+        self._cap = 4 * self.n + 8 + _kernels.BLOCK
         self._x, self._s = _kernels.empty_memory(self._cap)
         self._len = np.zeros(2, dtype=np.int64)
         self._u = np.zeros(2)
@@ -345,13 +345,7 @@ class PreisachModel:
         if isinstance(state, PreisachState):
             self.restore(state)
             return
-        self._n_mem[0] = 1
-        self._len[:] = 1
-        self._x[:, 0] = self._e_min
-        self._x[:, 1] = self._e_min
-        self._s[:, 0] = 0.0
-        self._s[:, 1] = self._relay_f(self._e_min, self._e_min)
-        self._u[:] = self._e_min
+        self._set_negative(self._x, self._s, self._len, self._u, self._n_mem)
         if state == "negative":
             return
         if state == "positive":
@@ -362,31 +356,32 @@ class PreisachModel:
                                  "'negative', 'positive' or a PreisachState")
         require(self._e_min < 0.0 < self._e_max, "state", state,
                 "a grid with e_min < 0 < e_max for the demagnetised state")
+        # Decaying-AC histories at every |node| amplitude: B = +a1, -a1, +a2, ..., 0 leaves
+        # the anti-diagonal cells at -1, its mirror A (from positive saturation) at +1.
         amps = np.unique(np.abs(self._nodes))
         amps = amps[(amps > 0) & (amps <= min(-self._e_min, self._e_max))][::-1]
-        hist_b = np.empty(2 * amps.size + 1)
-        hist_b[0:-1:2] = amps
-        hist_b[1:-1:2] = -amps
-        hist_b[-1] = 0.0
+        hist_b = np.append(np.column_stack([amps, -amps]).ravel(), 0.0)
         hist_a = np.concatenate([[self._e_max], -hist_b[:-1], [0.0]])
-        # memory 0 <- history A (anti-diagonal cells +1), memory 1 <- history B (-1)
+        self._ensure_capacity(2 * hist_a.size + 8 + _kernels.BLOCK)
         for m, hist in enumerate((hist_a, hist_b)):
-            sub = PreisachModel.__new__(PreisachModel)
-            sub.__dict__.update(self.__dict__)
-            sub._x, sub._s = _kernels.empty_memory(self._cap)
-            sub._len = np.ones(2, dtype=np.int64)
-            sub._u = np.full(2, self._e_min)
-            sub._n_mem = np.ones(1, dtype=np.int64)
-            sub._x[:, :2] = self._e_min
-            sub._s[:, 1] = self._s[0, 1]
-            sub._run_unchecked(hist)
-            length = int(sub._len[0]) + 1
-            self._ensure_capacity(length + 2)
-            self._x[m, :length] = sub._x[0, :length]
-            self._s[m, :length] = sub._s[0, :length]
-            self._len[m] = sub._len[0]
-            self._u[m] = sub._u[0]
+            x, s = _kernels.empty_memory(self._cap)
+            lens, u, n_mem = np.ones(2, dtype=np.int64), np.zeros(2), np.ones(1, dtype=np.int64)
+            self._set_negative(x, s, lens, u, n_mem)
+            _kernels.run_kernel(self._mode, self._e_min, self._inv_delta, self.n, self._nodes,
+                                self._table, self._f_tot, hist, np.empty(hist.size), x, s,
+                                lens, u, n_mem)
+            self._x[m], self._s[m], self._len[m], self._u[m] = x[0], s[0], lens[0], u[0]
         self._n_mem[0] = 2
+
+    def _set_negative(self, x: np.ndarray, s: np.ndarray, lens: np.ndarray, u: np.ndarray,
+                      n_mem: np.ndarray) -> None:
+        """Negative saturation: a zero-length fall to ``e_min`` after the base ``e_min``."""
+        n_mem[0] = 1
+        lens[:] = 1
+        x[:, :2] = self._e_min
+        s[:, 0] = 0.0
+        s[:, 1] = self._relay_f(self._e_min, self._e_min)
+        u[:] = self._e_min
 
     def _relay_f(self, a: float, b: float) -> float:
         return float(_kernels._everett.py_func(self._mode, a, b, self._e_min, self._inv_delta,
@@ -477,7 +472,7 @@ class PreisachModel:
                                        self._n_mem)
             start += done
             if start < e.size:
-                self._ensure_capacity(2 * self._cap)
+                self._ensure_capacity(int(self._len.max()) + 3 + _kernels.BLOCK)
         return out
 
     def run(self, E: np.ndarray, *, clip: bool = False) -> np.ndarray:
