@@ -1,0 +1,175 @@
+"""Command-line interface: ``piezoavc`` (console script) and ``python -m piezoavc``.
+
+Commands
+--------
+``piezoavc --version``
+    Print the package version.
+``piezoavc config show [--preset paper] [--file my.toml] [--sources/--no-sources]``
+    Print the effective configuration as TOML, optionally with the source and confidence
+    tag of every value.
+``piezoavc config validate my.toml [--preset paper]``
+    Check a user file; print ``ok: ...`` or fail.
+``piezoavc actuator [--preset paper] [--file F] [--amplitude 100] [--frequency 150] --out DIR``
+    The actuator study, delegated to :func:`piezoavc.studies.actuator.run_actuator_study`.
+
+Error boundary
+--------------
+Every command runs inside one boundary (:class:`_BoundaryGroup`): a ``ValueError`` (which
+includes :class:`~piezoavc.errors.ParameterError` and :class:`~piezoavc.errors.ConfigError`)
+becomes a single line ``error: <message>`` on stderr and exit code 2, without a traceback.
+Set ``PIEZOAVC_DEBUG=1`` to let the exception propagate with its traceback.  Usage errors
+(unknown option, bad option type) are click's and also exit with code 2.
+
+Extending
+---------
+Add a command with ``@app.command()`` (or a sub-app with ``app.add_typer``) and import the
+numerical layers *inside* the command function, so ``piezoavc --help`` stays fast and the CLI
+never pulls matplotlib in at import time.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import click
+import typer
+from typer.core import TyperGroup
+
+from piezoavc import __version__
+
+__all__ = ["app", "main"]
+
+EXIT_BAD_INPUT = 2
+"""Exit code for invalid input (bad values, bad files, usage errors)."""
+
+_NO_PRESET = "none"
+
+
+class _BoundaryGroup(TyperGroup):
+    """Root command group: the single place where ``ValueError`` becomes ``error: ...``."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except ValueError as exc:
+            if os.environ.get("PIEZOAVC_DEBUG"):
+                raise
+            message = " ".join(str(exc).split()) or type(exc).__name__
+            typer.echo(f"error: {message}", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+
+
+app = typer.Typer(
+    name="piezoavc",
+    cls=_BoundaryGroup,
+    help="Hysteretic piezo-stack actuators: Preisach model, stack model and studies.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+config_app = typer.Typer(
+    help="Show and validate configurations (TOML, SI units).",
+    no_args_is_help=True,
+)
+app.add_typer(config_app, name="config")
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        typer.echo(f"piezoavc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_version_callback,
+        is_eager=True,
+        help="Print the version and exit.",
+    ),
+) -> None:
+    """Hysteretic piezo-stack actuators: Preisach model, stack model and studies."""
+
+
+# Shared options -----------------------------------------------------------------------------
+_PRESET_OPTION = typer.Option(
+    "paper",
+    "--preset",
+    help=f"Built-in preset the file overrides ('{_NO_PRESET}': the file must be complete).",
+)
+_FILE_OPTION = typer.Option(
+    None,
+    "--file",
+    "-f",
+    help="User TOML file; its values override the preset.",
+    dir_okay=False,
+)
+
+
+def _load(preset: str, file: Path | None) -> Any:
+    from piezoavc.config import load_config
+
+    return load_config(file, preset=None if preset.lower() == _NO_PRESET else preset)
+
+
+# config -------------------------------------------------------------------------------------
+@config_app.command("show")
+def config_show(
+    preset: str = _PRESET_OPTION,
+    file: Path | None = _FILE_OPTION,
+    sources: bool = typer.Option(
+        True,
+        "--sources/--no-sources",
+        help="Annotate every value with its source and confidence tag (and add [sources]).",
+    ),
+) -> None:
+    """Print the effective configuration (preset overridden by --file) as TOML."""
+    cfg = _load(preset, file)
+    origin = f"preset {preset!r}" + (f" + file {str(file)!r}" if file is not None else "")
+    header = f"piezoavc {__version__}: effective configuration ({origin}); SI units"
+    typer.echo(cfg.to_toml(sources=sources, header=header), nl=False)
+
+
+@config_app.command("validate")
+def config_validate(
+    file: Path = typer.Argument(..., help="User TOML file to check.", dir_okay=False),
+    preset: str = _PRESET_OPTION,
+) -> None:
+    """Check a user TOML file against the schema (exit code 2 and one line if invalid)."""
+    _load(preset, file)
+    typer.echo(f"ok: {file} is a valid piezoavc configuration (preset {preset!r})")
+
+
+# actuator -----------------------------------------------------------------------------------
+@app.command("actuator")
+def actuator(
+    out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    preset: str = _PRESET_OPTION,
+    file: Path | None = _FILE_OPTION,
+    amplitude: float = typer.Option(100.0, "--amplitude", help="Voltage amplitude, V."),
+    frequency: float = typer.Option(150.0, "--frequency", help="Drive frequency, Hz."),
+) -> None:
+    """Simulate the stack actuator under a sinusoidal voltage and write results to --out."""
+    # Contract with piezoavc.studies.actuator (written separately):
+    #   run_actuator_study(config: PiezoavcConfig, *, amplitude: float [V],
+    #                      frequency: float [Hz], out: Path) -> Any
+    try:
+        from piezoavc.studies.actuator import run_actuator_study
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("piezoavc.studies", "piezoavc.studies.actuator"):
+            raise
+        typer.echo("error: the actuator study is not installed (piezoavc.studies.actuator)",
+                   err=True)
+        raise typer.Exit(1) from None
+    cfg = _load(preset, file)
+    run_actuator_study(cfg, amplitude=amplitude, frequency=frequency, out=out)
+
+
+def main() -> None:
+    """Entry point of the ``piezoavc`` console script and ``python -m piezoavc``."""
+    app(prog_name="piezoavc")

@@ -1,0 +1,55 @@
+"""Configuration edge: typed, frozen TOML configurations with the source of every constant.
+
+A configuration file has the sections ``[material]`` (PZT-5H-compatible constants),
+``[stack]`` (geometry, field sign), ``[preisach]`` (surface and grid), ``[coefficients]``
+(ferro-electro-elastic values) and an optional ``[sources]`` table of provenance.  All values
+are SI.  A user file only lists what it changes; the rest comes from a preset (``paper``).
+
+>>> from piezoavc.config import load_config
+>>> cfg = load_config()                       # the built-in "paper" preset
+>>> cfg.preisach.chi, cfg.sources["preisach.chi"].tag
+(1.558e-08, 'DECODED')
+>>> cfg.with_overrides({"preisach.n": 101}).preisach.n
+101
+>>> cfg == load_config(preset="paper")
+True
+
+Builders import the numerical layers lazily: ``cfg.material()`` (a
+:class:`~piezoavc.materials.PiezoMaterial`), ``cfg.stack()``, ``cfg.coefficients()``,
+``cfg.build_hysteresis()`` and ``cfg.build_actuator()``.
+
+Importing this package loads pydantic but neither numpy nor matplotlib.
+"""
+
+from piezoavc.config.loader import available_presets, load_config, preset_text, read_toml
+from piezoavc.config.schema import (
+    SECTIONS,
+    SOURCE_TAGS,
+    SPEC_TAGS,
+    CoefficientsSection,
+    FieldSource,
+    MaterialSection,
+    PiezoavcConfig,
+    PreisachSection,
+    StackSection,
+    field_paths,
+    validate_config,
+)
+
+__all__ = [
+    "SECTIONS",
+    "SOURCE_TAGS",
+    "SPEC_TAGS",
+    "CoefficientsSection",
+    "FieldSource",
+    "MaterialSection",
+    "PiezoavcConfig",
+    "PreisachSection",
+    "StackSection",
+    "available_presets",
+    "field_paths",
+    "load_config",
+    "preset_text",
+    "read_toml",
+    "validate_config",
+]

@@ -1,0 +1,155 @@
+"""Load configurations: built-in presets (package data) deep-merged with a user TOML file.
+
+Every failure is a :class:`~piezoavc.errors.ConfigError` (a ``ValueError``) with a one-line
+message: a missing file, a TOML syntax error (with its line), an unknown preset (listing the
+known ones) or an invalid value (naming the dotted field, its value and the allowed range).
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from collections.abc import Mapping
+from importlib import resources
+from typing import Any
+
+from piezoavc.config.schema import SECTIONS, PiezoavcConfig, validate_config
+from piezoavc.errors import ConfigError
+
+__all__ = ["available_presets", "load_config", "preset_text", "read_toml"]
+
+_PRESET_PACKAGE = "piezoavc.config"
+_PRESET_DIR = "presets"
+
+
+def available_presets() -> tuple[str, ...]:
+    """Names of the built-in presets (``presets/<name>.toml`` shipped with the package)."""
+    folder = resources.files(_PRESET_PACKAGE).joinpath(_PRESET_DIR)
+    return tuple(
+        sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+    )
+
+
+def preset_text(name: str) -> str:
+    """The TOML text of the built-in preset ``name``.
+
+    Raises
+    ------
+    ConfigError
+        If there is no such preset; the message lists the known ones.
+    """
+    known = available_presets()
+    if name not in known:
+        raise ConfigError(
+            f"preset={name!r} is invalid: allowed one of " + ", ".join(repr(k) for k in known)
+        )
+    return (
+        resources.files(_PRESET_PACKAGE).joinpath(_PRESET_DIR, f"{name}.toml").read_text("utf-8")
+    )
+
+
+def _parse(text: str, where: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        # tomllib's message ends with "(at line L, column C)".
+        raise ConfigError(f"{where}: invalid TOML: {exc}".replace("\n", " ")) from None
+
+
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Parse a TOML file into a dict, with :class:`ConfigError` for I/O and syntax errors."""
+    where = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except FileNotFoundError:
+        raise ConfigError(f"config file {where!r} not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {where!r} is a directory: allowed a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {where!r} cannot be read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{where}: not UTF-8 text (byte {exc.start}): allowed a TOML file"
+        ) from None
+    return _parse(text, where)
+
+
+def _deep_merge(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``top``, recursing into tables present in both."""
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _user_sources(user: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """``USER`` provenance for every known value the user file sets without its own source."""
+    given = user.get("sources")
+    given = given if isinstance(given, Mapping) else {}
+    out: dict[str, Any] = {}
+    for section, cls in SECTIONS.items():
+        table = user.get(section)
+        if not isinstance(table, Mapping):
+            continue
+        for name in table:
+            key = f"{section}.{name}"
+            if name in cls.model_fields and key not in given:
+                out[key] = {"source": source, "tag": "USER"}
+    return out
+
+
+def load_config(
+    path: str | os.PathLike[str] | None = None, *, preset: str | None = "paper"
+) -> PiezoavcConfig:
+    """Load a configuration: the ``preset``, overridden field by field by the file at ``path``.
+
+    Parameters
+    ----------
+    path
+        A user TOML file with any subset of ``[material]``, ``[stack]``, ``[preisach]``,
+        ``[coefficients]`` (SI units) and optionally ``[sources]``.  ``None``: the preset alone.
+    preset
+        Name of a built-in preset (see :func:`available_presets`), or ``None`` for no preset,
+        in which case the file must give every field without a schema default.
+
+    Returns
+    -------
+    PiezoavcConfig
+        The validated, frozen configuration.  Values taken from the file get the source
+        ``"user file <path>"`` with tag ``USER`` unless the file's ``[sources]`` table says
+        otherwise.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, TOML syntax error (with line), unknown preset, or an invalid field
+        (one line naming the dotted field, its value and the allowed range).
+
+    Examples
+    --------
+    >>> cfg = load_config()  # the paper's values (spec §§5-8)
+    >>> cfg.stack.n_layers, cfg.preisach.kappa
+    (50, 'match')
+    """
+    if path is None and preset is None:
+        raise ConfigError("path=None and preset=None is invalid: allowed a file, a preset or both")
+    data: dict[str, Any] = {}
+    where = None
+    if preset is not None:
+        data = _parse(preset_text(preset), f"preset {preset!r}")
+        where = f"preset {preset!r}"
+    if path is not None:
+        where = os.fspath(path)
+        user = read_toml(path)
+        provenance = _user_sources(user, f"user file {where}")
+        data = _deep_merge(data, user)
+        sources = data.get("sources", {})
+        if provenance and isinstance(sources, Mapping):
+            data["sources"] = {**sources, **provenance}
+    return validate_config(data, where=where)

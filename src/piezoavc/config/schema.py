@@ -1,0 +1,783 @@
+"""Typed configuration schema: frozen pydantic models of the TOML sections (SI units).
+
+A configuration has four value sections, ``[material]``, ``[stack]``, ``[preisach]`` and
+``[coefficients]``, and one metadata table ``[sources]`` recording, for every value, where it
+comes from and the spec's confidence tag (``PAPER``, ``RECON``, ``DECODED``, ``DERIVED``,
+``ASSUMED``; ``USER`` for a value set by the user).  Unknown fields are rejected.
+
+Validation errors raised by pydantic are turned into one-line
+:class:`~piezoavc.errors.ConfigError` messages by :func:`validate_config`, which names the
+dotted field, its value and the allowed range, e.g.
+``preisach.n=1 is invalid: allowed an integer >= 2``.
+
+The builders (:meth:`MaterialSection.build`, :meth:`PiezoavcConfig.build_actuator`, ...)
+import the numerical layers lazily, so ``import piezoavc.config`` stays light.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from piezoavc.errors import ConfigError, ParameterError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from piezoavc.actuator.stack import FerroCoefficients, StackActuator, StackGeometry
+    from piezoavc.hysteresis import PreisachModel
+    from piezoavc.materials import PiezoMaterial
+
+__all__ = [
+    "SECTIONS",
+    "SOURCE_TAGS",
+    "SPEC_TAGS",
+    "CoefficientsSection",
+    "FieldSource",
+    "MaterialSection",
+    "PiezoavcConfig",
+    "PreisachSection",
+    "StackSection",
+    "field_paths",
+    "validate_config",
+]
+
+SPEC_TAGS: tuple[str, ...] = ("PAPER", "RECON", "DECODED", "DERIVED", "ASSUMED")
+"""Confidence tags of the spec (``shared/spec/model.md``, header)."""
+
+SOURCE_TAGS: tuple[str, ...] = (*SPEC_TAGS, "USER")
+"""Allowed tags of a :class:`FieldSource`; ``USER`` marks a value set by the user."""
+
+Tag = Literal["PAPER", "RECON", "DECODED", "DERIVED", "ASSUMED", "USER"]
+
+
+class _FieldError(ValueError):
+    """Raised inside validators to blame one field (relative to the model being validated)."""
+
+    def __init__(self, field: str, value: Any, allowed: str) -> None:
+        super().__init__(f"{field}={_fmt(value)} is invalid: allowed {allowed}")
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+
+
+def _fmt(value: Any) -> str:
+    """A value as the user would write it in TOML (shortest round-tripping float)."""
+    if isinstance(value, float):
+        return format_float(value)
+    return repr(value)
+
+
+def format_float(v: float) -> str:
+    """Shortest round-tripping TOML float; scientific outside ``[1e-3, 1e5)`` (``1.65e-11``)."""
+    if not math.isfinite(v):
+        return repr(v)
+    if v == 0.0 or 1e-3 <= abs(v) < 1e5:
+        return repr(v)
+    for digits in range(17):
+        text = f"{v:.{digits}e}"
+        if float(text) == v:
+            break
+    mantissa, exponent = text.split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _field(
+    default: Any = ...,
+    *,
+    unit: str,
+    allowed: str,
+    description: str,
+    default_source: tuple[str, str] | None = None,
+    **constraints: Any,
+) -> Any:
+    """A pydantic ``Field`` carrying the unit, the allowed range and the default's source."""
+    extra: dict[str, Any] = {"unit": unit, "allowed": allowed}
+    if default_source is not None:
+        extra["default_source"] = {"source": default_source[0], "tag": default_source[1]}
+    return Field(
+        default, description=f"{description} Unit: {unit}.", json_schema_extra=extra, **constraints
+    )
+
+
+_FINITE = "a finite number"
+_POSITIVE = "a finite number > 0"
+
+
+class _Section(BaseModel):
+    """Common settings: frozen, unknown fields rejected, no implicit str/float -> int, finite."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    @classmethod
+    def allowed(cls, name: str) -> str:
+        """Human-readable allowed range of field ``name``."""
+        extra = cls.model_fields[name].json_schema_extra
+        assert isinstance(extra, dict)
+        return str(extra["allowed"])
+
+    @classmethod
+    def unit(cls, name: str) -> str:
+        """SI unit of field ``name`` (``"-"`` for dimensionless)."""
+        extra = cls.model_fields[name].json_schema_extra
+        assert isinstance(extra, dict)
+        return str(extra["unit"])
+
+
+# ---------------------------------------------------------------------------------------------
+# [material]
+# ---------------------------------------------------------------------------------------------
+class MaterialSection(_Section):
+    """Linear constants of a transversely isotropic (6mm) poled ceramic, axis 3 = poling.
+
+    Voigt notation, engineering shear strains; the symmetric partners are implied:
+    ``s22 = s11``, ``s23 = s13``, ``s55 = s44``, ``d32 = d31``, ``d24 = d15``,
+    ``eps22 = eps11`` (paper eqs. 17-19, spec §5.1).  ``cfg.material()`` (or :meth:`build`)
+    returns the :class:`~piezoavc.materials.PiezoMaterial`.
+    """
+
+    name: str = _field(
+        unit="-", allowed="a non-empty string", description="Material name.", min_length=1
+    )
+    s11_E: float = _field(
+        unit="1/Pa", allowed=_POSITIVE, gt=0,
+        description="Elastic compliance at constant field s^E_11 = s^E_22.",
+    )
+    s12_E: float = _field(
+        unit="1/Pa", allowed=_FINITE, description="Elastic compliance s^E_12."
+    )
+    s13_E: float = _field(
+        unit="1/Pa", allowed=_FINITE, description="Elastic compliance s^E_13 = s^E_23."
+    )
+    s33_E: float = _field(
+        unit="1/Pa", allowed=_POSITIVE, gt=0, description="Elastic compliance s^E_33."
+    )
+    s44_E: float = _field(
+        unit="1/Pa", allowed=_POSITIVE, gt=0, description="Shear compliance s^E_44 = s^E_55."
+    )
+    s66_E: float = _field(
+        unit="1/Pa", allowed=_POSITIVE, gt=0, description="Shear compliance s^E_66."
+    )
+    d31: float = _field(
+        unit="m/V", allowed=_FINITE, description="Piezoelectric strain constant d_31 = d_32."
+    )
+    d33: float = _field(
+        unit="m/V", allowed=_FINITE, description="Piezoelectric strain constant d_33."
+    )
+    d15: float = _field(
+        unit="m/V", allowed=_FINITE, description="Piezoelectric strain constant d_15 = d_24."
+    )
+    eps11_T: float = _field(
+        unit="F/m", allowed=_POSITIVE, gt=0,
+        description="Free (constant-stress) permittivity eps^T_11 = eps^T_22.",
+    )
+    eps33_T: float = _field(
+        unit="F/m", allowed=_POSITIVE, gt=0,
+        description="Free (constant-stress) permittivity eps^T_33.",
+    )
+
+    @model_validator(mode="after")
+    def _positive_definite(self) -> MaterialSection:
+        # s^E is block-diagonal; its 3x3 normal block has eigenvalues s11 - s12 and those of
+        # [[s11 + s12, sqrt(2) s13], [sqrt(2) s13, s33]].
+        s11, s12, s13, s33 = self.s11_E, self.s12_E, self.s13_E, self.s33_E
+        if not abs(s12) < s11:
+            raise _FieldError("s12_E", s12, f"|s12_E| < s11_E={s11:.6g} (s^E positive definite)")
+        bound = math.sqrt((s11 + s12) * s33 / 2.0)
+        if not abs(s13) < bound:
+            raise _FieldError(
+                "s13_E", s13,
+                f"|s13_E| < sqrt((s11_E+s12_E)*s33_E/2)={bound:.6g} (s^E positive definite)",
+            )
+        return self
+
+    def build(self) -> PiezoMaterial:
+        """The :class:`~piezoavc.materials.PiezoMaterial` of this section (6x6, 3x6, 3x3)."""
+        import numpy as np
+
+        from piezoavc.materials import PiezoMaterial
+
+        s = np.zeros((6, 6))
+        s[0, 0] = s[1, 1] = self.s11_E
+        s[0, 1] = s[1, 0] = self.s12_E
+        s[0, 2] = s[2, 0] = s[1, 2] = s[2, 1] = self.s13_E
+        s[2, 2] = self.s33_E
+        s[3, 3] = s[4, 4] = self.s44_E
+        s[5, 5] = self.s66_E
+        d = np.zeros((3, 6))
+        d[2, 0] = d[2, 1] = self.d31
+        d[2, 2] = self.d33
+        d[0, 4] = d[1, 3] = self.d15
+        eps = np.diag([self.eps11_T, self.eps11_T, self.eps33_T])
+        return PiezoMaterial(
+            name=self.name,
+            compliance_E=s,
+            strain_constants_d=d,
+            permittivity_T=eps,
+            source="piezoavc configuration [material]",
+        )
+
+    __call__ = build
+
+
+# ---------------------------------------------------------------------------------------------
+# [stack]
+# ---------------------------------------------------------------------------------------------
+class StackSection(_Section):
+    """Geometry and field convention of the multilayer stack (spec §0, §4.1, §6).
+
+    ``E3 = field_sign * U / h``; the paper's convention is ``field_sign = -1``.
+    """
+
+    n_layers: int = _field(
+        unit="-", allowed="an integer >= 1", ge=1, description="Number of layers n."
+    )
+    layer_thickness: float = _field(
+        0.4e-3,
+        unit="m", allowed=_POSITIVE, gt=0,
+        description=(
+            "Layer thickness h.  The paper prints 0.2 mm; 0.4 mm is the spec's choice "
+            "(±2.5e5 V/m at ±100 V, 50 x 0.4 mm = 2 cm, spec §6)."
+        ),
+        default_source=(
+            "spec §6/§12.3: paper prints 0.2 mm; 0.4 mm fits E=±2.5e5 V/m at ±100 V "
+            "and the 2 cm height", "ASSUMED",
+        ),
+    )
+    electrode_area: float = _field(
+        1e-4,
+        unit="m^2", allowed=_POSITIVE, gt=0,
+        description=(
+            "Electrode area S.  FLAG: 1 cm^2 is inconsistent with the stated 150 N useful force "
+            "(implies ~0.28 cm^2, spec §6); S does not enter the free-displacement model."
+        ),
+        default_source=(
+            "paper §5: 1 cm x 1 cm section; FLAG: inconsistent with 150 N (~0.28 cm^2), "
+            "spec §6/§12.13", "PAPER",
+        ),
+    )
+    field_sign: int = _field(
+        -1,
+        unit="-", allowed="-1 or +1",
+        description="Sign s of the field convention E3 = s * U / h (paper: U = -h E3).",
+        default_source=(
+            "paper §3.2: U = -h E3; spec §0/§12.7 (changes phases only)", "PAPER",
+        ),
+    )
+
+    @field_validator("field_sign")
+    @classmethod
+    def _sign(cls, v: int) -> int:
+        if v not in (-1, 1):
+            raise ValueError("field_sign must be -1 or +1")
+        return v
+
+    def build(self) -> StackGeometry:
+        """The :class:`~piezoavc.actuator.stack.StackGeometry` of this section."""
+        from piezoavc.actuator.stack import StackGeometry
+
+        return StackGeometry(
+            n_layers=self.n_layers,
+            layer_thickness=self.layer_thickness,
+            electrode_area=self.electrode_area,
+            field_sign=self.field_sign,
+        )
+
+    __call__ = build
+
+
+# ---------------------------------------------------------------------------------------------
+# [preisach]
+# ---------------------------------------------------------------------------------------------
+class PreisachSection(_Section):
+    """Parameterised Preisach surface of eqs. (15)-(16) on an ``n x n`` grid (spec §8)."""
+
+    p_max: float = _field(
+        unit="C/m^2", allowed=_POSITIVE, gt=0, description="Surface amplitude P_max."
+    )
+    chi: float = _field(
+        unit="F/m", allowed=_POSITIVE, gt=0, description="Initial polarisation rate chi."
+    )
+    e0: float = _field(
+        unit="V/m", allowed=_POSITIVE, gt=0,
+        description="Centre and width E_0 of the coercive-field Gaussian.",
+    )
+    c: float = _field(
+        unit="-", allowed="a number in [0, 1]", ge=0, le=1,
+        description="Reversible/irreversible split c_w (0: all reversible, 1: all irreversible).",
+    )
+    e_min: float = _field(
+        unit="V/m", allowed=_FINITE, description="Lower end of the grid (field range)."
+    )
+    e_max: float = _field(
+        unit="V/m", allowed=_FINITE, description="Upper end of the grid (field range)."
+    )
+    n: int = _field(
+        51,
+        unit="-", allowed="an integer >= 2", ge=2,
+        description="Number of grid nodes per axis (n x n relay grid).",
+        default_source=(
+            "paper: 51 x 51 grid (spacing 1e4 V/m, 1326 relays); node placement spec §8.3",
+            "PAPER",
+        ),
+    )
+    normalisation: Literal["finite", "infinite", "infinite2"] = _field(
+        "infinite",
+        unit="-", allowed="one of 'finite', 'infinite', 'infinite2'",
+        description="Normalisation of the surface (spec §8.3).",
+        default_source=(
+            "spec §8.4/§12.5: N-infinite (the printed N-finite over-predicts the loop ~8.5x)",
+            "ASSUMED",
+        ),
+    )
+    kappa: Annotated[float, Field(gt=0)] | Literal["match"] = _field(
+        "match",
+        unit="-", allowed="a finite number > 0 or the string 'match'",
+        description=(
+            "Amplitude factor of the surface; 'match' chooses it so that "
+            "P_pres(e_max) = beta * e_max (spec §8.4)."
+        ),
+        default_source=(
+            "spec §8.4/§12.5: P_pres(E_max) = beta*E_max (about 2.080 on the 51-grid, "
+            "N-infinite); kappa = 1 takes the paper literally", "ASSUMED",
+        ),
+    )
+    interpolation: Literal["none", "linear"] = _field(
+        "linear",
+        unit="-", allowed="one of 'none', 'linear'",
+        description=(
+            "'none': relay staircase (reproduces the paper's 50 Hz artefact lines); "
+            "'linear': continuous output from the interpolated Everett table (spec §8.3b)."
+        ),
+        default_source=(
+            "spec §8.3b: continuous Everett interpolation; 'none' is the paper's relay "
+            "staircase (spec §8.4 artefact)", "ASSUMED",
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _range(self) -> PreisachSection:
+        if not self.e_min < self.e_max:
+            raise _FieldError("e_min", self.e_min, f"a value < e_max={format_float(self.e_max)}")
+        return self
+
+    def build(self, *, beta: float | None = None) -> PreisachModel:
+        """The :class:`~piezoavc.hysteresis.PreisachModel` of this section.
+
+        Parameters
+        ----------
+        beta
+            Linear rate of eq. (13) in F/m; required when ``kappa == "match"``.
+        """
+        from piezoavc.hysteresis import PreisachModel
+
+        kappa = self.resolved_kappa(beta=beta)
+        return PreisachModel.from_parameters(**self._surface_kwargs(), kappa=kappa)
+
+    __call__ = build
+
+    def resolved_kappa(self, *, beta: float | None = None) -> float:
+        """``kappa`` as a number: as given, or ``beta * e_max / P_sat(kappa=1)`` for ``"match"``.
+
+        Parameters
+        ----------
+        beta
+            Linear rate of eq. (13) in F/m; required when ``kappa == "match"``.
+
+        Returns
+        -------
+        float
+            The amplitude factor (dimensionless).
+        """
+        if self.kappa != "match":
+            return float(self.kappa)
+        if beta is None:
+            raise ParameterError(
+                "beta=None is invalid: allowed a number > 0 (F/m) when preisach.kappa='match'"
+            )
+        from piezoavc.hysteresis import PreisachModel
+
+        unit = PreisachModel.from_parameters(**self._surface_kwargs(), kappa=1.0)
+        p_sat = float(unit.saturation_polarization)
+        if not (math.isfinite(p_sat) and p_sat > 0):
+            raise ParameterError(
+                f"saturation_polarization={p_sat:.6g} is invalid: allowed > 0 for "
+                "preisach.kappa='match'"
+            )
+        return float(beta) * self.e_max / p_sat
+
+    def _surface_kwargs(self) -> dict[str, Any]:
+        return {
+            "p_max": self.p_max,
+            "chi": self.chi,
+            "e0": self.e0,
+            "c": self.c,
+            "e_min": self.e_min,
+            "e_max": self.e_max,
+            "n": self.n,
+            "normalisation": self.normalisation,
+            "interpolation": self.interpolation,
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# [coefficients]
+# ---------------------------------------------------------------------------------------------
+class CoefficientsSection(_Section):
+    """Ferro-electro-elastic coefficients of the Pasco law (eq. 4; spec §3.5, §7, eqs. 13-14).
+
+    ``alpha31``/``alpha33`` left out (``None``) are derived from eq. (14),
+    ``alpha = e / beta``, when the actuator is built.
+    """
+
+    d311: float = _field(unit="N/C", allowed=_FINITE, description="Stiffness correction d_311.")
+    d312: float = _field(unit="N/C", allowed=_FINITE, description="Stiffness correction d_312.")
+    d313: float = _field(unit="N/C", allowed=_FINITE, description="Stiffness correction d_313.")
+    d333: float = _field(unit="N/C", allowed=_FINITE, description="Stiffness correction d_333.")
+    g331: float = _field(
+        unit="-", allowed=_FINITE, description="Piezo correction g_331 (dimensionless)."
+    )
+    g333: float = _field(
+        unit="-", allowed=_FINITE, description="Piezo correction g_333 (dimensionless)."
+    )
+    beta: float = _field(
+        unit="F/m", allowed=_POSITIVE, gt=0,
+        description="Linear polarisation rate removed from the Preisach output (eq. 13).",
+    )
+    a333: float = _field(
+        0.0,
+        unit="m/V", allowed=_FINITE,
+        description="Dielectric correction a_333 (not identified; unused by the free stack).",
+        default_source=(
+            "spec §7/§12.6: not identified, not used by the free-stack model; set to 0",
+            "ASSUMED",
+        ),
+    )
+    alpha31: float | None = _field(
+        None,
+        unit="N/C", allowed="a finite number, or omitted to derive e31/beta (eq. 14)",
+        description="Stress-polarisation coupling alpha_31; omitted: e31 / beta (eq. 14).",
+        default_source=(
+            "eq. (14) alpha31 = e31/beta (about -2.2527e8 N/C for PZT-5H); printed "
+            "-2.25e8 N/C [PAPER], spec §7", "RECON",
+        ),
+    )
+    alpha33: float | None = _field(
+        None,
+        unit="N/C", allowed="a finite number, or omitted to derive e33/beta (eq. 14)",
+        description="Stress-polarisation coupling alpha_33; omitted: e33 / beta (eq. 14).",
+        default_source=(
+            "eq. (14) alpha33 = e33/beta (about 7.905e8 N/C for PZT-5H); OCR '7.90 x 105' "
+            "decoded 7.90e8 N/C, spec §7", "RECON",
+        ),
+    )
+
+    def build(self) -> FerroCoefficients:
+        """The :class:`~piezoavc.actuator.stack.FerroCoefficients` of this section."""
+        from piezoavc.actuator.stack import FerroCoefficients
+
+        return FerroCoefficients(
+            d311=self.d311,
+            d312=self.d312,
+            d313=self.d313,
+            d333=self.d333,
+            g331=self.g331,
+            g333=self.g333,
+            beta=self.beta,
+            a333=self.a333,
+            alpha31=self.alpha31,
+            alpha33=self.alpha33,
+        )
+
+    __call__ = build
+
+
+# ---------------------------------------------------------------------------------------------
+# [sources] and the whole configuration
+# ---------------------------------------------------------------------------------------------
+class FieldSource(BaseModel):
+    """Provenance of one configuration value: a free-text source and a confidence tag."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    source: str = Field(min_length=1, description="Where the value comes from.")
+    tag: Tag = Field(description="Spec confidence tag, or USER for a user-set value.")
+
+
+SECTIONS: dict[str, type[_Section]] = {
+    "material": MaterialSection,
+    "stack": StackSection,
+    "preisach": PreisachSection,
+    "coefficients": CoefficientsSection,
+}
+"""Value sections of a configuration, in file order, mapped to their models."""
+
+
+def field_paths() -> tuple[str, ...]:
+    """Every dotted value field, e.g. ``"preisach.n"``, in file order."""
+    return tuple(f"{s}.{f}" for s, cls in SECTIONS.items() for f in cls.model_fields)
+
+
+_UNRECORDED = {"source": "set in Python, not recorded", "tag": "USER"}
+
+
+class PiezoavcConfig(BaseModel):
+    """A complete, validated piezoavc configuration (frozen).
+
+    Build one with :func:`piezoavc.config.load_config`.  Every value has an entry in
+    :attr:`sources`; missing entries are filled in at validation (the field's documented
+    default source when the value is the schema default, else ``USER``).
+
+    Examples
+    --------
+    >>> from piezoavc.config import load_config
+    >>> cfg = load_config()
+    >>> cfg.preisach.n, cfg.sources["preisach.chi"].tag
+    (51, 'DECODED')
+    >>> cfg.with_overrides({"preisach.n": 101}).preisach.n
+    101
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    material: MaterialSection
+    stack: StackSection
+    preisach: PreisachSection
+    coefficients: CoefficientsSection
+    sources: dict[str, FieldSource] = Field(
+        default_factory=dict,
+        description="Provenance of every value, keyed by dotted field name.",
+    )
+
+    @field_validator("sources")
+    @classmethod
+    def _known_source_keys(cls, v: dict[str, FieldSource]) -> dict[str, FieldSource]:
+        known = set(field_paths())
+        for key in v:
+            if key not in known:
+                raise _FieldError(
+                    json.dumps(key), key, "a dotted value field such as 'preisach.n'"
+                )
+        return v
+
+    @model_validator(mode="after")
+    def _complete_sources(self) -> PiezoavcConfig:
+        for section, cls in SECTIONS.items():
+            values = getattr(self, section)
+            for name, info in cls.model_fields.items():
+                key = f"{section}.{name}"
+                if key in self.sources:
+                    continue
+                extra = info.json_schema_extra
+                assert isinstance(extra, dict)
+                default_source = extra.get("default_source")
+                if default_source is not None and getattr(values, name) == info.default:
+                    entry = default_source
+                else:
+                    entry = _UNRECORDED
+                self.sources[key] = FieldSource.model_validate(entry)
+        return self
+
+    # -- derived variants ---------------------------------------------------------------------
+    def with_overrides(
+        self, overrides: Mapping[str, Any], *, source: str = "override"
+    ) -> PiezoavcConfig:
+        """A copy with dotted fields replaced, validated again; their sources become ``USER``.
+
+        Parameters
+        ----------
+        overrides
+            ``{"preisach.n": 101, "stack.field_sign": 1, ...}``, values in SI units.
+            ``None`` removes an optional value (``coefficients.alpha31``).
+        source
+            Source text recorded for the overridden values.
+
+        Raises
+        ------
+        ConfigError
+            An unknown field, or a value outside the allowed range.
+        """
+        data = self.model_dump(mode="python")
+        for key, value in overrides.items():
+            section, _, name = str(key).partition(".")
+            if section not in SECTIONS or name not in SECTIONS[section].model_fields:
+                raise ConfigError(_unknown_field_message(str(key)))
+            data[section][name] = value
+            data["sources"][key] = {"source": source, "tag": "USER"}
+        for section in SECTIONS:  # None means "omitted" in TOML; keep dicts TOML-shaped
+            data[section] = {k: v for k, v in data[section].items() if v is not None}
+        return validate_config(data)
+
+    def values(self) -> dict[str, Any]:
+        """The values only (no sources), as ``{"section.field": value}``."""
+        return {
+            f"{s}.{f}": getattr(getattr(self, s), f)
+            for s, cls in SECTIONS.items()
+            for f in cls.model_fields
+        }
+
+    # -- builders ---------------------------------------------------------------------------
+    def build_material(self) -> PiezoMaterial:
+        """The linear material (:class:`~piezoavc.materials.PiezoMaterial`)."""
+        return self.material.build()
+
+    def build_geometry(self) -> StackGeometry:
+        """The stack geometry (:class:`~piezoavc.actuator.stack.StackGeometry`)."""
+        return self.stack.build()
+
+    def build_coefficients(self) -> FerroCoefficients:
+        """The ferro-electro-elastic coefficients (``alpha`` left ``None`` if omitted)."""
+        return self.coefficients.build()
+
+    def resolved_kappa(self) -> float:
+        """The Preisach amplitude factor with ``"match"`` resolved using ``coefficients.beta``."""
+        return self.preisach.resolved_kappa(beta=self.coefficients.beta)
+
+    def build_hysteresis(self) -> PreisachModel:
+        """The Preisach model, ``kappa`` resolved against ``coefficients.beta`` (spec §8.4)."""
+        return self.preisach.build(beta=self.coefficients.beta)
+
+    def build_actuator(self) -> StackActuator:
+        """The nonlinear stack actuator (:class:`~piezoavc.actuator.stack.StackActuator`)."""
+        from piezoavc.actuator.stack import StackActuator
+
+        return StackActuator(
+            geometry=self.build_geometry(),
+            material=self.build_material(),
+            coefficients=self.build_coefficients(),
+            hysteresis=self.build_hysteresis(),
+        )
+
+    # -- serialisation ------------------------------------------------------------------------
+    def to_toml(self, *, sources: bool = True, header: str | None = None) -> str:
+        """Serialise to TOML that :func:`~piezoavc.config.load_config` reads back unchanged.
+
+        Parameters
+        ----------
+        sources
+            Add a ``# [TAG] unit | source`` comment to every value and the machine-readable
+            ``[sources]`` table (needed for the provenance to survive the round trip).
+        header
+            Optional comment lines put at the top.
+
+        Returns
+        -------
+        str
+            The TOML document.
+        """
+        from piezoavc.config._toml import dump_config
+
+        return dump_config(self, sources=sources, header=header)
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation with one-line errors
+# ---------------------------------------------------------------------------------------------
+def _unknown_field_message(dotted: str) -> str:
+    section, _, name = dotted.partition(".")
+    if section not in SECTIONS:
+        return (
+            f"{section!s} is not a known section: allowed "
+            + ", ".join(f"[{s}]" for s in (*SECTIONS, "sources"))
+        )
+    if not name:
+        return f"{dotted} is not a field: allowed a dotted name such as '{section}.<field>'"
+    return f"{dotted} is not a known field: allowed " + ", ".join(SECTIONS[section].model_fields)
+
+
+def _error_message(err: Mapping[str, Any]) -> str:
+    loc = tuple(str(x) for x in err["loc"])
+    typ = err["type"]
+    value = err.get("input")
+    ctx_error = (err.get("ctx") or {}).get("error")
+    if isinstance(ctx_error, _FieldError):
+        path = ".".join((*loc, ctx_error.field))
+        return f"{path}={_fmt(ctx_error.value)} is invalid: allowed {ctx_error.allowed}"
+    if not loc:
+        return str(err.get("msg", "invalid configuration"))
+    section = loc[0]
+    if section == "sources":
+        if len(loc) == 1:
+            return f"sources={_fmt(value)} is invalid: allowed a table of {{source, tag}} entries"
+        key = json.dumps(loc[1])
+        if len(loc) == 2:
+            if typ == "model_type":
+                return f"sources.{key}={_fmt(value)} is invalid: allowed {{source=..., tag=...}}"
+            return f"sources.{key} is invalid: {err.get('msg')}"
+        sub = loc[2]
+        allowed = {
+            "source": "a non-empty string",
+            "tag": "one of " + ", ".join(SOURCE_TAGS),
+        }.get(sub)
+        if allowed is None:
+            return f"sources.{key}.{sub} is not a known field: allowed source, tag"
+        if typ == "missing":
+            return f"sources.{key}.{sub} is missing: allowed {allowed}"
+        return f"sources.{key}.{sub}={_fmt(value)} is invalid: allowed {allowed}"
+    if section not in SECTIONS:
+        return _unknown_field_message(section)
+    cls = SECTIONS[section]
+    if len(loc) == 1:
+        table = f"a table [{section}] with fields " + ", ".join(cls.model_fields)
+        if typ == "missing":
+            return f"[{section}] is missing: allowed {table}"
+        return f"{section}={_fmt(value)} is invalid: allowed {table}"
+    name = loc[1]
+    if name not in cls.model_fields:
+        return _unknown_field_message(f"{section}.{name}")
+    allowed = cls.allowed(name)
+    unit = cls.unit(name)
+    unit_note = "" if unit == "-" else f" (unit {unit})"
+    if typ == "missing":
+        return f"{section}.{name} is missing: allowed {allowed}{unit_note}"
+    return f"{section}.{name}={_fmt(value)} is invalid: allowed {allowed}{unit_note}"
+
+
+def config_error(exc: ValidationError, *, where: str | None = None) -> ConfigError:
+    """Turn a pydantic ``ValidationError`` into a one-line :class:`ConfigError`.
+
+    Parameters
+    ----------
+    exc
+        The pydantic error (may hold several problems; they are joined with ``"; "``).
+    where
+        Optional context (a file name) put in front of the message.
+    """
+    messages: list[str] = []
+    for err in exc.errors(include_url=False):
+        msg = _error_message(err)
+        if msg not in messages:
+            messages.append(msg)
+    text = "; ".join(messages).replace("\n", " ")
+    return ConfigError(f"{where}: {text}" if where else text)
+
+
+def validate_config(data: Mapping[str, Any], *, where: str | None = None) -> PiezoavcConfig:
+    """Validate a TOML-shaped mapping into a :class:`PiezoavcConfig`.
+
+    Parameters
+    ----------
+    data
+        ``{"material": {...}, "stack": {...}, "preisach": {...}, "coefficients": {...},
+        "sources": {"preisach.n": {"source": ..., "tag": ...}, ...}}``.
+    where
+        Context put in front of error messages (e.g. the file name).
+
+    Raises
+    ------
+    ConfigError
+        With a one-line message naming the dotted field, its value and the allowed range.
+    """
+    try:
+        return PiezoavcConfig.model_validate(dict(data))
+    except ValidationError as exc:
+        raise config_error(exc, where=where) from None
