@@ -324,3 +324,94 @@ def test_kappa_scales_linearly():
     b = PreisachModel.from_parameters(**PAPER, kappa=2.5)
     e = np.array([1e5, -2e5, 0.5e5])
     np.testing.assert_allclose(b.run(e), 2.5 * a.run(e), rtol=1e-13)
+
+
+@settings(max_examples=60)
+@given(data=st.data(), n=st.integers(2, 12), interp=st.sampled_from(["none", "linear"]))
+def test_demagnetized_state_on_symmetric_grids_odd_and_even(data, n, interp):
+    """Neutral anti-diagonal cells (and the (0, 0) relay on odd grids) against the oracles."""
+    w = np.array(data.draw(st.lists(st.floats(0, 1), min_size=n * n, max_size=n * n)))
+    w = w.reshape(n, n)
+    model = PreisachModel.from_weights(w, -2.0, 2.0, interpolation=interp)
+    seq = np.array(data.draw(_inputs(model.nodes, 25)))
+    if interp == "none":
+        expected = RelayGridReference(model.nodes, w, "demagnetized").run(seq)
+    else:
+        f = linear_everett(model.everett_table, model.nodes)
+        starts = [history_points(-2.0, h) for h in demag_histories(model.nodes)]
+        expected = memory_curve(f, model.saturation_polarization, starts, seq)
+    np.testing.assert_allclose(model.run(seq), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_per_sample_kernel_in_a_numba_loop_equals_run(paper_model, rng):
+    """``preisach_step`` (for plants and controllers) == ``run``, bit for bit."""
+    from numba import njit
+
+    from piezoavc.hysteresis._kernels import preisach_step
+
+    @njit
+    def loop(args, x, s, meta, e):
+        buf = np.empty(2)
+        out = np.empty(e.size)
+        for k in range(e.size):
+            out[k] = preisach_step(*args, x, s, meta, buf, e[k])
+        return out
+
+    e = np.clip(np.cumsum(rng.normal(0, 3e4, 3000)), -E_MAX, E_MAX)
+    paper_model.reset()
+    paper_model.run(e[:10])
+    x, s, meta = paper_model.kernel_state()
+    got = loop(paper_model.kernel_args(), x, s, meta, e[10:])
+    assert np.array_equal(got, paper_model.run(e[10:]))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_input_is_rejected_naming_E(paper_model, bad):
+    with pytest.raises(ValueError, match=r"E\[1\]"):
+        paper_model.run(np.array([0.0, bad]))
+
+
+@pytest.mark.parametrize("arr", [np.array([]), np.zeros((2, 3)), np.float64(1.0)])
+def test_wrong_shape_is_rejected_naming_E(paper_model, arr):
+    with pytest.raises(ValueError, match="E"):
+        paper_model.run(arr)
+
+
+def test_out_of_range_raises_or_clips_with_warning(paper_model):
+    from piezoavc.hysteresis import PreisachRangeWarning
+
+    with pytest.raises(ValueError, match="allowed"):
+        paper_model.run(np.array([3e5]))
+    paper_model.reset()
+    with pytest.warns(PreisachRangeWarning):
+        p = paper_model.run(np.array([3e5]), clip=True)
+    paper_model.reset()
+    assert p[0] == paper_model.run(np.array([E_MAX]))[0]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        (dict(n=1), "n"),
+        (dict(e_min=1.0, e_max=1.0), "e_min"),
+        (dict(e_min=np.nan), "e_min"),
+        (dict(c=1.5), "c"),
+        (dict(p_max=-1.0), "p_max"),
+        (dict(chi=0.0), "chi"),
+        (dict(kappa=np.inf), "kappa"),
+        (dict(normalisation="bogus"), "normalisation"),
+        (dict(interpolation="cubic"), "interpolation"),
+    ],
+)
+def test_bad_model_parameters_name_the_parameter(kwargs, name):
+    args = dict(PAPER, e_min=-E_MAX, e_max=E_MAX, n=51)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=rf"\b{name}\b"):
+        PreisachModel.from_parameters(**args)
+
+
+def test_non_finite_weights_are_rejected():
+    w = np.ones((3, 3))
+    w[2, 1] = np.nan
+    with pytest.raises(ValueError, match="mu"):
+        PreisachModel.from_weights(w, -1.0, 1.0)

@@ -11,9 +11,10 @@ contributions ``+F(hi, lo)`` (rising) and ``-F(hi, lo)`` (falling) of
 
     P = 2 * P_plus - F_tot,    P_plus = S[L] +/- F(segment x[L] -> u),
 
-which is the Mayergoyz memory-curve sum (spec §8.3b).  A state may hold two
-memories whose outputs are averaged: that is how the demagnetised state with
-neutral cells on the anti-diagonal (spec §8.3) is represented exactly.
+which is the Mayergoyz memory-curve sum (spec §8.3b).  The demagnetised state
+with neutral cells on the anti-diagonal (spec §8.3) is the memory of a
+decaying-AC history plus a correction that depends only on the largest and
+smallest input since the reset (:func:`demag_correction`).
 
 All kernels take ``mode`` 0 (relay grid, interpolation="none") or 1
 (interpolation="linear").  Cost per sample is O(1) amortised: pops are paid for
@@ -94,143 +95,190 @@ def _everett(mode, a, b, e_min, inv_delta, n, nodes, table):
     return _everett_at(mode, ia, fa, ib, fb, table)
 
 
-@njit(cache=True)
-def _advance(mode, e_min, inv_delta, n, nodes, table, E, out_plus, accumulate, x, S, state):
-    """Advance one memory through ``E``; write (or add) ``P_plus`` per sample to ``out_plus``.
+# Layout of the per-model state vector ``meta`` (float64[META_SIZE]).
+M_L = 0  # index of the top extremum (exact as a float below 2**53)
+M_U = 1  # current input, V/m
+M_HI = 2  # largest input since the demagnetised reset, V/m
+M_LO = 3  # smallest input since the demagnetised reset, V/m
+M_CORR = 4  # neutral-cell correction of the output, C/m^2
+M_ACTIVE = 5  # 1.0 while some neutral cell is unswitched
+M_FI = 6  # cached grid position (index, fraction) of the fixed segment end x[L]
+M_FF = 7
+META_SIZE = 8
 
-    ``state`` is ``[L, u]`` (top index as a float, exact below 2**53, and the
-    current input); both live in locals inside the loop.  The grid position of
-    the fixed end ``x[L]`` of the current segment is cached, so a sample that
-    only moves the segment locates one argument.  The caller guarantees room
-    for ``len(E)`` pushes.
+
+@njit(cache=True)
+def demag_correction(mode, hi, lo, npos, nneg, nmass, center_mass, inv_delta):
+    """Output correction of the unswitched neutral cells, and whether any remain.
+
+    The memory holds history B (anti-diagonal cells at -1); the demagnetised
+    state is the mean of B and its mirror A (cells at +1).  A neutral cell
+    (alpha = npos[c], beta = nneg[c]) is switched once the input rose to
+    ``>= alpha`` or fell to ``<= beta``; until then the mean adds ``nmass[c]``
+    (relay), or ``nmass[c]`` times the unswitched fraction of its square cell
+    (linear mode, uniform density).  The relay at (0, 0) (B: +1, A: -1) counts
+    ``-center_mass`` until the input moves at all.
     """
-    Lm = int(state[0])
-    um = state[1]
-    rising = (Lm & 1) == 0
-    fi, ff = _locate(mode, x[Lm], not rising, e_min, inv_delta, n, nodes)
-    for k in range(E.shape[0]):
-        v = E[k]
-        moved = False
-        if rising:  # rising from the minimum x[Lm]
-            if v >= um:
-                um = v
-                while Lm >= 2 and v >= x[Lm - 1]:
-                    Lm -= 2
-                    moved = True
-            else:  # reversal: um becomes a maximum
-                Lm += 1
-                x[Lm] = um
-                S[Lm] = S[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n, nodes,
-                                             table)
-                um = v
-                while Lm >= 3 and v <= x[Lm - 1]:
-                    Lm -= 2
-                rising = False
-                moved = True
-        else:  # falling from the maximum x[Lm]
-            if v <= um:
-                um = v
-                while Lm >= 3 and v <= x[Lm - 1]:
-                    Lm -= 2
-                    moved = True
-            else:  # reversal: um becomes a minimum
-                Lm += 1
-                x[Lm] = um
-                S[Lm] = S[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n, nodes,
-                                             table)
-                um = v
-                while Lm >= 2 and v >= x[Lm - 1]:
-                    Lm -= 2
-                rising = True
-                moved = True
-        if moved:
-            fi, ff = _locate(mode, x[Lm], not rising, e_min, inv_delta, n, nodes)
-        vi, vf = _locate(mode, um, rising, e_min, inv_delta, n, nodes)
-        if rising:
-            p = S[Lm] + _everett_at(mode, vi, vf, fi, ff, table)
+    corr = 0.0
+    active = False
+    for c in range(npos.shape[0]):
+        if mode == RELAY:
+            if hi < npos[c] and lo > nneg[c]:
+                corr += nmass[c]
+                active = True
         else:
-            p = S[Lm] - _everett_at(mode, fi, ff, vi, vf, table)
-        if accumulate:
-            out_plus[k] += p
-        else:
-            out_plus[k] = p
-    state[0] = Lm
-    state[1] = um
+            fa = (npos[c] - hi) * inv_delta
+            fb = (lo - nneg[c]) * inv_delta
+            if fa > 0.0 and fb > 0.0:
+                corr += nmass[c] * min(fa, 1.0) * min(fb, 1.0)
+                active = True
+    if center_mass != 0.0 and hi == 0.0 and lo == 0.0:
+        corr -= center_mass
+        active = True
+    return corr, active
 
 
 @njit(cache=True)
-def run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, E, out, x, S, L, u, n_mem):
-    """Advance the state through ``E`` writing the polarization (C/m^2) into ``out``.
+def locate_fixed_end(mode, e_min, inv_delta, n, nodes, x, meta):
+    """Refresh the cached grid position of ``x[L]`` in ``meta`` (after a restore)."""
+    Lm = int(meta[M_L])
+    fi, ff = _locate(mode, x[Lm], (Lm & 1) == 1, e_min, inv_delta, n, nodes)
+    meta[M_FI] = fi
+    meta[M_FF] = ff
+
+
+@njit(cache=True)
+def run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center_mass,
+               E, out, x, S, meta):
+    """Advance the state ``(x, S, meta)`` through ``E``, writing the polarization into ``out``.
 
     Parameters
     ----------
-    x, S : float64[2, cap]
-        Extrema and prefix sums of up to two memories (modified in place).
-    L : int64[2]
-        Index of the top extremum of each memory.
-    u : float64[2]
-        Current input of each memory, V/m.
-    n_mem : int64[1]
-        Number of active memories (1 or 2; 2 while the demagnetised state's
-        neutral cells are not all switched).
-
-    Each memory is advanced over the whole block in turn.  Two memories that
-    have become identical give ``P_plus_A + P_plus_B = 2 P_plus_A`` exactly, so
-    merging them (checked at the end of a block) never changes an output bit:
-    chunked runs equal one-shot runs.
+    mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center_mass
+        The model's constants, from :meth:`PreisachModel.kernel_args`.
+    E : float64[n_samples]
+        Field samples, V/m, inside ``[e_min, e_max]``.
+    out : float64[n_samples]
+        Receives the polarization, C/m^2.
+    x, S : float64[cap]
+        Extrema (V/m) and prefix sums (C/m^2) of the memory, updated in place.
+    meta : float64[META_SIZE]
+        The rest of the state (see the ``M_*`` indices), updated in place.
 
     Returns
     -------
     int
-        Number of samples processed; less than ``len(E)`` when a memory has no room
-        for the next block (the caller grows ``x``/``S`` and calls again from there).
+        Samples processed: less than ``len(E)`` when the memory has no room for
+        the next block of :data:`BLOCK` pushes (the caller grows ``x``/``S`` and
+        calls again from there).
+
+    Notes
+    -----
+    The state lives in locals inside the loop; the grid position of the fixed
+    end ``x[L]`` of the current segment is cached, so a sample that only moves
+    the segment locates one Everett argument.
     """
-    state = np.empty(2)
-    cap = x.shape[1]
+    cap = x.shape[0]
     total = E.shape[0]
+    Lm = int(meta[M_L])
+    um = meta[M_U]
+    fi = int(meta[M_FI])
+    ff = meta[M_FF]
+    hi = meta[M_HI]
+    lo = meta[M_LO]
+    corr = meta[M_CORR]
+    active = meta[M_ACTIVE] != 0.0
+    rising = (Lm & 1) == 0
     start = 0
     while start < total:
         stop = min(start + BLOCK, total)
-        nm = n_mem[0]
-        for m in range(nm):
-            if L[m] + 2 + (stop - start) >= cap:
-                return start
-        blk = E[start:stop]
-        res = out[start:stop]
-        for m in range(nm):
-            state[0] = L[m]
-            state[1] = u[m]
-            _advance(mode, e_min, inv_delta, n, nodes, table, blk, res, m > 0, x[m], S[m], state)
-            L[m] = int(state[0])
-            u[m] = state[1]
-        scale = 2.0 if nm == 1 else 1.0
-        for k in range(stop - start):
-            res[k] = scale * res[k] - f_tot
-        if nm == 2 and L[0] == L[1] and u[0] == u[1]:
-            same = True
-            for i in range(L[0] + 1):
-                if x[0, i] != x[1, i]:
-                    same = False
-                    break
-            if same:
-                n_mem[0] = 1
+        if Lm + 2 + (stop - start) >= cap:
+            break
+        for k in range(start, stop):
+            v = E[k]
+            moved = False
+            if rising:  # rising from the minimum x[Lm]
+                if v >= um:
+                    um = v
+                    while Lm >= 2 and v >= x[Lm - 1]:
+                        Lm -= 2
+                        moved = True
+                else:  # reversal: um becomes a maximum
+                    Lm += 1
+                    x[Lm] = um
+                    S[Lm] = S[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n,
+                                                 nodes, table)
+                    um = v
+                    while Lm >= 3 and v <= x[Lm - 1]:
+                        Lm -= 2
+                    rising = False
+                    moved = True
+            else:  # falling from the maximum x[Lm]
+                if v <= um:
+                    um = v
+                    while Lm >= 3 and v <= x[Lm - 1]:
+                        Lm -= 2
+                        moved = True
+                else:  # reversal: um becomes a minimum
+                    Lm += 1
+                    x[Lm] = um
+                    S[Lm] = S[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n,
+                                                 nodes, table)
+                    um = v
+                    while Lm >= 2 and v >= x[Lm - 1]:
+                        Lm -= 2
+                    rising = True
+                    moved = True
+            if moved:
+                fi, ff = _locate(mode, x[Lm], not rising, e_min, inv_delta, n, nodes)
+            vi, vf = _locate(mode, um, rising, e_min, inv_delta, n, nodes)
+            if rising:
+                p = S[Lm] + _everett_at(mode, vi, vf, fi, ff, table)
+            else:
+                p = S[Lm] - _everett_at(mode, fi, ff, vi, vf, table)
+            if active and (v > hi or v < lo):
+                hi = max(v, hi)
+                lo = min(v, lo)
+                corr, active = demag_correction(mode, hi, lo, npos, nneg, nmass, center_mass,
+                                                inv_delta)
+            out[k] = 2.0 * p - f_tot + corr
         start = stop
-    return total
+    meta[M_L] = Lm
+    meta[M_U] = um
+    meta[M_FI] = fi
+    meta[M_FF] = ff
+    meta[M_HI] = hi
+    meta[M_LO] = lo
+    meta[M_CORR] = corr
+    meta[M_ACTIVE] = 1.0 if active else 0.0
+    return start
+
+
+@njit(cache=True)
+def preisach_step(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center_mass,
+                  x, S, meta, buf, v):
+    """One sample of the Preisach operator: field ``v`` (V/m) -> polarization (C/m^2).
+
+    The per-sample entry for other numba loops (plants, controllers): constants
+    from :meth:`PreisachModel.kernel_args`, state ``(x, S, meta)`` from
+    :meth:`PreisachModel.kernel_state` (updated in place), ``buf`` a scratch
+    float64[2].  The caller keeps ``v`` inside ``[e_min, e_max]``; returns NaN
+    when the memory is full (grow it, or treat it as an error).
+    """
+    buf[0] = v
+    done = run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
+                      center_mass, buf[0:1], buf[1:2], x, S, meta)
+    return buf[1] if done == 1 else np.nan
 
 
 @njit(cache=True, parallel=True)
-def run_batch_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, E, out, x, S, L, u, n_mem,
-                     done):
+def run_batch_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
+                     center_mass, E, out, x, S, meta, done):
     """Run independent rows of ``E`` (n_rows, n_samples), each with its own state.
 
-    ``x``/``S`` are (n_rows, 2, cap), ``L``/``u`` (n_rows, 2), ``n_mem`` (n_rows, 1);
-    ``done[r]`` receives the number of samples row ``r`` processed.
+    ``x``/``S`` are (n_rows, cap) and ``meta`` (n_rows, META_SIZE); ``done[r]``
+    receives the number of samples row ``r`` processed.
     """
     for r in prange(E.shape[0]):
-        done[r] = run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, E[r], out[r],
-                             x[r], S[r], L[r], u[r], n_mem[r])
-
-
-def empty_memory(cap: int) -> tuple[np.ndarray, np.ndarray]:
-    """Allocate the extrema and prefix-sum arrays of a two-memory state."""
-    return np.zeros((2, cap)), np.zeros((2, cap))
+        done[r] = run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
+                             center_mass, E[r], out[r], x[r], S[r], meta[r])

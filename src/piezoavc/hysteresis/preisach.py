@@ -22,15 +22,17 @@ cells, linear in the cells cut by the diagonal so that ``F(a, a) = 0``): the
 output is continuous in the input, with a reversible slope after every reversal.
 
 The demagnetised state (spec §8.3: +1 where ``alpha + beta < 0``, -1 where
-``> 0``, 0 on the anti-diagonal) is held exactly as the mean of two memories,
-the decaying-AC staircases that put the anti-diagonal cells at +1 and at -1; the
-two merge as soon as the input has switched every neutral cell.
+``> 0``, 0 on the anti-diagonal) is held exactly: it is the mean of two
+decaying-AC staircases that put the anti-diagonal cells at +1 and at -1.  Only
+those cells differ between the two, and a cell is switched once the input has
+risen to its ``alpha`` or fallen to its ``beta``, so the mean is one memory plus
+a correction that depends on the input range since the reset.
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -59,56 +61,56 @@ class PreisachRangeWarning(UserWarning):
 
 @dataclass(frozen=True, eq=False)
 class PreisachState:
-    """Memory of a Preisach model: one or two alternating extrema sequences.
+    """State of a Preisach model: the memory of dominant extrema and its bookkeeping.
 
     Attributes
     ----------
     extrema
-        One array per memory: ``x[0] = e_min`` (base), then alternating maxima
-        (odd indices) and minima, V/m.
+        ``x[0] = e_min`` (base), then alternating maxima (odd indices) and minima, V/m.
     prefix
         Matching prefix sums of the signed Everett terms, C/m^2.
-    inputs
-        Current input of each memory, V/m.
+    meta
+        The kernel's state vector (current input, V/m; input range since a
+        demagnetised reset, V/m; neutral-cell correction, C/m^2; flags).
     grid
         ``(e_min, e_max, n, interpolation)`` of the model the state belongs to.
     """
 
-    extrema: tuple[np.ndarray, ...]
-    prefix: tuple[np.ndarray, ...]
-    inputs: tuple[float, ...]
+    extrema: np.ndarray
+    prefix: np.ndarray
+    meta: np.ndarray
     grid: tuple[float, float, int, str]
-    _frozen: bool = field(default=True, repr=False)
 
     def __post_init__(self) -> None:
-        for a in (*self.extrema, *self.prefix):
+        for name in ("extrema", "prefix", "meta"):
+            a = np.array(getattr(self, name), dtype=float)
             a.setflags(write=False)
-
-    @property
-    def n_memories(self) -> int:
-        """1, or 2 while demagnetised neutral cells remain unswitched."""
-        return len(self.extrema)
+            object.__setattr__(self, name, a)
+        require(self.extrema.ndim == 1 and self.extrema.shape == self.prefix.shape
+                and self.extrema.size >= 1, "state", "inconsistent memory arrays",
+                "extrema and prefix of equal length >= 1")
+        require(self.meta.shape == (_kernels.META_SIZE,), "state", f"meta {self.meta.shape}",
+                f"({_kernels.META_SIZE},)")
+        require(int(self.meta[_kernels.M_L]) == self.extrema.size - 1, "state",
+                "memory length", "consistent with the top index")
 
     @property
     def current_input(self) -> float:
         """The last input sample, V/m."""
-        return self.inputs[0]
+        return float(self.meta[_kernels.M_U])
+
+    @property
+    def memory_length(self) -> int:
+        """Number of stored extrema (including the base)."""
+        return int(self.extrema.size)
 
     def save(self, path: str | Path) -> None:
         """Write the state to an ``.npz`` file (atomically: a temp file, then rename)."""
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp.npz")
-        arrays: dict[str, np.ndarray] = {
-            "format": np.array(_STATE_FORMAT),
-            "grid": np.array(self.grid[:2], dtype=float),
-            "n": np.array(self.grid[2]),
-            "interpolation": np.array(self.grid[3]),
-            "inputs": np.array(self.inputs, dtype=float),
-        }
-        for m, (x, s) in enumerate(zip(self.extrema, self.prefix, strict=True)):
-            arrays[f"extrema{m}"] = x
-            arrays[f"prefix{m}"] = s
-        np.savez(tmp, **arrays)
+        np.savez(tmp, format=np.array(_STATE_FORMAT), grid=np.array(self.grid[:2], dtype=float),
+                 n=np.array(self.grid[2]), interpolation=np.array(self.grid[3]),
+                 extrema=self.extrema, prefix=self.prefix, meta=self.meta)
         tmp.replace(path)
 
     @classmethod
@@ -120,14 +122,14 @@ class PreisachState:
                 if fmt != _STATE_FORMAT:
                     raise ParameterError(f"state file format={fmt} is invalid: allowed "
                                          f"{_STATE_FORMAT}")
-                inputs = tuple(float(v) for v in f["inputs"])
-                extrema = tuple(np.array(f[f"extrema{m}"]) for m in range(len(inputs)))
-                prefix = tuple(np.array(f[f"prefix{m}"]) for m in range(len(inputs)))
                 e_min, e_max = (float(v) for v in f["grid"])
                 grid = (e_min, e_max, int(f["n"]), str(f["interpolation"]))
-        except (OSError, KeyError) as exc:
+                return cls(np.array(f["extrema"]), np.array(f["prefix"]), np.array(f["meta"]),
+                           grid)
+        except (OSError, KeyError, ValueError) as exc:
+            if isinstance(exc, ParameterError):
+                raise
             raise ParameterError(f"path={str(path)!r} is not a Preisach state file: {exc}") from None
-        return cls(extrema, prefix, inputs, grid)
 
 
 class PreisachModel:
@@ -179,12 +181,63 @@ class PreisachModel:
         self._e_max = float(nodes[-1])
         self._inv_delta = (self.n - 1) / (self._e_max - self._e_min)
         self._initial_state: NamedState = initial_state
+        self._neutral = self._neutral_cells()
         self._cap = 4 * self.n + 8 + _kernels.BLOCK
-        self._x, self._s = _kernels.empty_memory(self._cap)
-        self._len = np.zeros(2, dtype=np.int64)
-        self._u = np.zeros(2)
-        self._n_mem = np.ones(1, dtype=np.int64)
+        self._x = np.zeros(self._cap)
+        self._s = np.zeros(self._cap)
+        self._meta = np.zeros(_kernels.META_SIZE)
         self.reset(initial_state)
+
+    def _neutral_cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Anti-diagonal cells whose demagnetised value is 0 (spec §8.3), for the kernel.
+
+        Returns ``(alpha, beta, mass, center_mass)``: thresholds (V/m) and weights
+        (C/m^2) of the cells with ``alpha + beta = 0``, ``alpha > 0``.  In the
+        linear mode the mass is that of the square cell the interpolated Everett
+        function spreads uniformly; the cells cut by the diagonal carry no
+        neutral mass there.  ``center_mass`` is the relay at (0, 0).
+        """
+        nodes, t = self._nodes, self._table
+        i_idx, j_idx = np.nonzero(np.add.outer(nodes, nodes) == 0.0)
+        keep = i_idx > j_idx if self._mode == _kernels.RELAY else i_idx >= j_idx + 2
+        i_idx, j_idx = i_idx[keep], j_idx[keep]
+        if self._mode == _kernels.RELAY:
+            mass = self.weights[i_idx, j_idx]
+            zero = np.flatnonzero(nodes == 0.0)
+            center = float(self.weights[zero[0], zero[0]]) if zero.size else 0.0
+        else:
+            mass = t[i_idx, j_idx] - t[i_idx - 1, j_idx] - t[i_idx, j_idx + 1] + t[i_idx - 1,
+                                                                                  j_idx + 1]
+            center = 0.0
+        order = np.argsort(nodes[i_idx])
+        return (np.ascontiguousarray(nodes[i_idx][order]),
+                np.ascontiguousarray(nodes[j_idx][order]),
+                np.ascontiguousarray(mass[order]), center)
+
+    def kernel_args(self) -> tuple:
+        """Constant arguments of :func:`piezoavc.hysteresis._kernels.preisach_step`.
+
+        For numba loops elsewhere (plants, controllers) that evaluate this model
+        sample by sample: call ``preisach_step(*model.kernel_args(), x, S, meta, v)``
+        with the state arrays of :meth:`kernel_state`.
+        """
+        npos, nneg, nmass, center = self._neutral
+        return (self._mode, self._e_min, self._inv_delta, self.n, self._nodes, self._table,
+                self._f_tot, npos, nneg, nmass, center)
+
+    def kernel_state(self, capacity: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Copies ``(x, S, meta)`` of the current state for :func:`preisach_step`.
+
+        ``capacity`` (>= the current memory + 2) sizes ``x`` and ``S``; a loop must
+        stop before ``meta[M_L] + 2 >= len(x)``.
+        """
+        cap = max(capacity, self._cap)
+        x = np.zeros(cap)
+        s = np.zeros(cap)
+        length = int(self._meta[_kernels.M_L]) + 1
+        x[:length] = self._x[:length]
+        s[:length] = self._s[:length]
+        return x, s, self._meta.copy()
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -345,7 +398,7 @@ class PreisachModel:
         if isinstance(state, PreisachState):
             self.restore(state)
             return
-        self._set_negative(self._x, self._s, self._len, self._u, self._n_mem)
+        self._set_negative()
         if state == "negative":
             return
         if state == "positive":
@@ -356,32 +409,30 @@ class PreisachModel:
                                  "'negative', 'positive' or a PreisachState")
         require(self._e_min < 0.0 < self._e_max, "state", state,
                 "a grid with e_min < 0 < e_max for the demagnetised state")
-        # Decaying-AC histories at every |node| amplitude: B = +a1, -a1, +a2, ..., 0 leaves
-        # the anti-diagonal cells at -1, its mirror A (from positive saturation) at +1.
+        # Decaying-AC history B = +a1, -a1, +a2, ..., 0 at every |node| amplitude leaves the
+        # anti-diagonal cells at -1; the neutral correction adds their mean with +1.
         amps = np.unique(np.abs(self._nodes))
         amps = amps[(amps > 0) & (amps <= min(-self._e_min, self._e_max))][::-1]
-        hist_b = np.append(np.column_stack([amps, -amps]).ravel(), 0.0)
-        hist_a = np.concatenate([[self._e_max], -hist_b[:-1], [0.0]])
-        self._ensure_capacity(2 * hist_a.size + 8 + _kernels.BLOCK)
-        for m, hist in enumerate((hist_a, hist_b)):
-            x, s = _kernels.empty_memory(self._cap)
-            lens, u, n_mem = np.ones(2, dtype=np.int64), np.zeros(2), np.ones(1, dtype=np.int64)
-            self._set_negative(x, s, lens, u, n_mem)
-            _kernels.run_kernel(self._mode, self._e_min, self._inv_delta, self.n, self._nodes,
-                                self._table, self._f_tot, hist, np.empty(hist.size), x, s,
-                                lens, u, n_mem)
-            self._x[m], self._s[m], self._len[m], self._u[m] = x[0], s[0], lens[0], u[0]
-        self._n_mem[0] = 2
+        self._ensure_capacity(2 * amps.size + 8 + _kernels.BLOCK)
+        self._run_unchecked(np.append(np.column_stack([amps, -amps]).ravel(), 0.0))
+        meta = self._meta
+        meta[_kernels.M_HI] = meta[_kernels.M_LO] = 0.0
+        npos, nneg, nmass, center = self._neutral
+        corr, active = _kernels.demag_correction(self._mode, 0.0, 0.0, npos, nneg, nmass, center,
+                                                 self._inv_delta)
+        meta[_kernels.M_CORR] = corr
+        meta[_kernels.M_ACTIVE] = 1.0 if active else 0.0
 
-    def _set_negative(self, x: np.ndarray, s: np.ndarray, lens: np.ndarray, u: np.ndarray,
-                      n_mem: np.ndarray) -> None:
+    def _set_negative(self) -> None:
         """Negative saturation: a zero-length fall to ``e_min`` after the base ``e_min``."""
-        n_mem[0] = 1
-        lens[:] = 1
-        x[:, :2] = self._e_min
-        s[:, 0] = 0.0
-        s[:, 1] = self._relay_f(self._e_min, self._e_min)
-        u[:] = self._e_min
+        self._x[:2] = self._e_min
+        self._s[0] = 0.0
+        self._s[1] = self._relay_f(self._e_min, self._e_min)
+        self._meta[:] = 0.0
+        self._meta[_kernels.M_L] = 1
+        self._meta[_kernels.M_U] = self._e_min
+        _kernels.locate_fixed_end(self._mode, self._e_min, self._inv_delta, self.n, self._nodes,
+                                  self._x, self._meta)
 
     def _relay_f(self, a: float, b: float) -> float:
         return float(_kernels._everett.py_func(self._mode, a, b, self._e_min, self._inv_delta,
@@ -390,39 +441,31 @@ class PreisachModel:
     @property
     def state(self) -> PreisachState:
         """A frozen copy of the current state."""
-        k = int(self._n_mem[0])
-        return PreisachState(
-            extrema=tuple(self._x[m, : self._len[m] + 1].copy() for m in range(k)),
-            prefix=tuple(self._s[m, : self._len[m] + 1].copy() for m in range(k)),
-            inputs=tuple(float(self._u[m]) for m in range(k)),
-            grid=(self._e_min, self._e_max, self.n, self._interpolation),
-        )
+        length = int(self._meta[_kernels.M_L]) + 1
+        return PreisachState(self._x[:length].copy(), self._s[:length].copy(),
+                             self._meta.copy(), self._grid())
+
+    def _grid(self) -> tuple[float, float, int, str]:
+        return (self._e_min, self._e_max, self.n, self._interpolation)
 
     def restore(self, state: PreisachState) -> None:
         """Continue from ``state`` (taken from a model with the same grid and mode)."""
         if not isinstance(state, PreisachState):
             raise ParameterError(f"state={type(state).__name__} is invalid: allowed a "
                                  "PreisachState")
-        grid = (self._e_min, self._e_max, self.n, self._interpolation)
-        if tuple(state.grid) != grid:
-            raise ParameterError(f"state grid={state.grid} is invalid: allowed {grid} "
+        if tuple(state.grid) != self._grid():
+            raise ParameterError(f"state grid={state.grid} is invalid: allowed {self._grid()} "
                                  "(the grid and interpolation of this model)")
-        require(1 <= state.n_memories <= 2, "state", f"{state.n_memories} memories", "1 or 2")
-        self._ensure_capacity(max(x.size for x in state.extrema) + 2)
-        for m in range(state.n_memories):
-            x = state.extrema[m]
-            self._x[m, : x.size] = x
-            self._s[m, : x.size] = state.prefix[m]
-            self._len[m] = x.size - 1
-            self._u[m] = state.inputs[m]
-        self._n_mem[0] = state.n_memories
+        self._ensure_capacity(state.memory_length + 2 + _kernels.BLOCK)
+        self._x[: state.memory_length] = state.extrema
+        self._s[: state.memory_length] = state.prefix
+        self._meta[:] = state.meta
 
     def copy(self) -> PreisachModel:
         """An independent copy (same table, same current state)."""
         new = PreisachModel.__new__(PreisachModel)
         new.__dict__.update(self.__dict__)
-        new._x, new._s = self._x.copy(), self._s.copy()
-        new._len, new._u, new._n_mem = self._len.copy(), self._u.copy(), self._n_mem.copy()
+        new._x, new._s, new._meta = self._x.copy(), self._s.copy(), self._meta.copy()
         if self.parameters is not None:
             new.parameters = dict(self.parameters)
         return new
@@ -431,10 +474,11 @@ class PreisachModel:
         if size <= self._cap:
             return
         cap = max(size, 2 * self._cap)
-        x, s = _kernels.empty_memory(cap)
-        x[:, : self._cap] = self._x
-        s[:, : self._cap] = self._s
-        self._x, self._s, self._cap = x, s, cap
+        for name in ("_x", "_s"):
+            grown = np.zeros(cap)
+            grown[: self._cap] = getattr(self, name)
+            setattr(self, name, grown)
+        self._cap = cap
 
     # ------------------------------------------------------------------ evaluation
     def _check_input(self, e: np.ndarray | float, name: str, clip: bool, ndim: int) -> np.ndarray:
@@ -466,13 +510,10 @@ class PreisachModel:
         out = np.empty(e.size)
         start = 0
         while start < e.size:
-            done = _kernels.run_kernel(self._mode, self._e_min, self._inv_delta, self.n,
-                                       self._nodes, self._table, self._f_tot, e[start:],
-                                       out[start:], self._x, self._s, self._len, self._u,
-                                       self._n_mem)
-            start += done
+            start += _kernels.run_kernel(*self.kernel_args(), e[start:], out[start:], self._x,
+                                         self._s, self._meta)
             if start < e.size:
-                self._ensure_capacity(int(self._len.max()) + 3 + _kernels.BLOCK)
+                self._ensure_capacity(int(self._meta[_kernels.M_L]) + 3 + _kernels.BLOCK)
         return out
 
     def run(self, E: np.ndarray, *, clip: bool = False) -> np.ndarray:
@@ -503,25 +544,16 @@ class PreisachModel:
         """
         arr = self._check_input(E, "E", clip, 2)
         rows = arr.shape[0]
-        k = int(self._n_mem[0])
-        cap = self._cap
-        x = np.broadcast_to(self._x, (rows, 2, cap)).copy()
-        s = np.broadcast_to(self._s, (rows, 2, cap)).copy()
-        lens = np.broadcast_to(self._len, (rows, 2)).copy()
-        u = np.broadcast_to(self._u, (rows, 2)).copy()
-        n_mem = np.full((rows, 1), k, dtype=np.int64)
+        x = np.broadcast_to(self._x, (rows, self._cap)).copy()
+        s = np.broadcast_to(self._s, (rows, self._cap)).copy()
+        meta = np.broadcast_to(self._meta, (rows, self._meta.size)).copy()
         out = np.empty_like(arr)
         done = np.zeros(rows, dtype=np.int64)
-        _kernels.run_batch_kernel(self._mode, self._e_min, self._inv_delta, self.n,
-                                  self._nodes, self._table, self._f_tot, arr, out, x, s, lens,
-                                  u, n_mem, done)
+        _kernels.run_batch_kernel(*self.kernel_args(), arr, out, x, s, meta, done)
         for r in np.flatnonzero(done < arr.shape[1]):  # a memory ran full: finish serially
             sub = self.copy()
-            sub.restore(PreisachState(
-                extrema=tuple(x[r, m, : lens[r, m] + 1].copy() for m in range(n_mem[r, 0])),
-                prefix=tuple(s[r, m, : lens[r, m] + 1].copy() for m in range(n_mem[r, 0])),
-                inputs=tuple(float(u[r, m]) for m in range(n_mem[r, 0])),
-                grid=(self._e_min, self._e_max, self.n, self._interpolation)))
+            length = int(meta[r, _kernels.M_L]) + 1
+            sub.restore(PreisachState(x[r, :length], s[r, :length], meta[r], self._grid()))
             out[r, done[r]:] = sub._run_unchecked(arr[r, done[r]:])
         return out
 

@@ -29,7 +29,15 @@ def grid_nodes(e_min: float, e_max: float, n: int) -> np.ndarray:
     require(isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 2, "n", n,
             "an integer >= 2")
     require(e_min < e_max, "e_min", e_min, f"< e_max={e_max:.6g}")
-    return np.linspace(e_min, e_max, int(n))
+    nodes = np.linspace(e_min, e_max, int(n))
+    if e_min == -e_max:
+        # exactly antisymmetric, so the anti-diagonal cells alpha + beta = 0 of the
+        # demagnetised state (spec §8.3) are found by exact comparison
+        half = int(n) // 2
+        nodes[int(n) - half:] = -nodes[:half][::-1]
+        if int(n) % 2:
+            nodes[half] = 0.0
+    return nodes
 
 
 def everett_from_weights(w: np.ndarray) -> np.ndarray:
