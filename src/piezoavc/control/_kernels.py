@@ -1,0 +1,569 @@
+"""Numba kernels of the control layer (private): per-sample plant, controllers, closed loops.
+
+Everything here works sample by sample on plain arrays so that
+
+* the streaming classes (one ``step`` per sample, from Python) and
+* the compiled whole-run loops (:func:`fx_loop`, :func:`h_loop`)
+
+call *the same* compiled functions in the same order and therefore give identical results.
+
+Per-sample plant (spec §9)
+--------------------------
+The Preisach memory-curve algorithm (spec §8.3b) is re-implemented here on the model's public
+Everett table and public state (:attr:`PreisachModel.state`), so that it can run inside a
+numba loop one sample at a time.  It is tested sample-for-sample against
+:meth:`PreisachModel.run`.  Memory: ``X[m, 0..L[m]]`` alternating extrema (``X[m, 0] =
+e_min``; even index = minimum), ``S[m, k]`` prefix sums of the signed Everett terms, ``U[m]``
+the current input; one or two memories (two for the demagnetised start), output
+``P = 2 P_plus - F_tot`` (one memory) or ``P_plus_A + P_plus_B - F_tot`` (two).
+
+Float parameter vector of a plant (``pf``), see ``PF_*``.  State: ``X, S`` (2, cap),
+``L`` int64 (3,) = ``[L0, L1, n_mem]``, ``U`` (2,), ``Z`` (2,) = ``[z(n-1), z(n-2)]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+RELAY = 0
+LINEAR = 1
+
+# plant float parameters -------------------------------------------------------------------
+PF_MODE = 0
+PF_EMIN = 1
+PF_INVD = 2
+PF_N = 3
+PF_FTOT = 4
+PF_FIELD = 5  # E3 = PF_FIELD * u  (field_sign / h), V/m per V
+PF_BETA = 6
+PF_HEIGHT = 7
+PF_ASE = 8
+PF_BSE = 9
+PF_CSE = 10
+PF_AS = 11
+PF_BS = 12
+PF_ASG = 13
+PF_BSG = 14
+PF_CSG = 15
+PF_INVT2 = 16
+PF_LINEAR = 17
+PF_EMAX = 18
+PF_SIZE = 19
+
+# status codes of the loops ----------------------------------------------------------------
+ST_DONE = 0
+ST_ROOM = 1  # a Preisach memory needs more room: grow and call again
+ST_VOLTAGE = 2  # |u| beyond the actuator's voltage range
+ST_ENERGY = 3  # error energy grew beyond the threshold
+ST_NONFINITE = 4  # non-finite command or error
+
+# divergence monitor state: [acc, count, ref, have_ref, last_energy]
+MON_SIZE = 5
+
+
+# ----------------------------------------------------------------------- Preisach memory
+@njit(cache=True, inline="always")
+def _locate(mode, v, upper, e_min, inv_delta, n, nodes):
+    t = (v - e_min) * inv_delta
+    i = int(t)
+    if mode == RELAY:
+        if i > n - 1:
+            i = n - 1
+        if i < 0:
+            i = 0
+        if upper:
+            while i + 1 < n and nodes[i + 1] <= v:
+                i += 1
+            while i > 0 and nodes[i] > v:
+                i -= 1
+        else:
+            while i < n - 1 and nodes[i] < v:
+                i += 1
+            while i > 0 and nodes[i - 1] >= v:
+                i -= 1
+        return i, 0.0
+    if i > n - 2:
+        i = n - 2
+    if i < 0:
+        i = 0
+    return i, t - i
+
+
+@njit(cache=True, inline="always")
+def _everett(mode, a, b, e_min, inv_delta, n, nodes, table):
+    """Everett function ``F(a, b)`` (C/m^2), relay lookup or bilinear interpolation."""
+    if a < b:
+        return 0.0
+    ia, fa = _locate(mode, a, True, e_min, inv_delta, n, nodes)
+    ib, fb = _locate(mode, b, False, e_min, inv_delta, n, nodes)
+    if mode == RELAY:
+        return table[ia, ib]
+    if ia > ib:
+        return ((1.0 - fa) * ((1.0 - fb) * table[ia, ib] + fb * table[ia, ib + 1])
+                + fa * ((1.0 - fb) * table[ia + 1, ib] + fb * table[ia + 1, ib + 1]))
+    if ia == ib and fa > fb:
+        return table[ia + 1, ia] * (fa - fb)
+    return 0.0
+
+
+@njit(cache=True)
+def _memory_step(mode, e_min, inv_delta, n, nodes, table, v, X, S, L, U, m):
+    """Advance memory ``m`` by one input sample ``v``; return its ``P_plus`` (C/m^2)."""
+    Lm = L[m]
+    um = U[m]
+    x = X[m]
+    s = S[m]
+    if (Lm & 1) == 0:  # rising from the minimum x[Lm]
+        if v >= um:
+            while Lm >= 2 and v >= x[Lm - 1]:
+                Lm -= 2
+            rising = True
+        else:
+            Lm += 1
+            x[Lm] = um
+            s[Lm] = s[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n, nodes, table)
+            while Lm >= 3 and v <= x[Lm - 1]:
+                Lm -= 2
+            rising = False
+    else:  # falling from the maximum x[Lm]
+        if v <= um:
+            while Lm >= 3 and v <= x[Lm - 1]:
+                Lm -= 2
+            rising = False
+        else:
+            Lm += 1
+            x[Lm] = um
+            s[Lm] = s[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n, nodes, table)
+            while Lm >= 2 and v >= x[Lm - 1]:
+                Lm -= 2
+            rising = True
+    L[m] = Lm
+    U[m] = v
+    if rising:
+        return s[Lm] + _everett(mode, v, x[Lm], e_min, inv_delta, n, nodes, table)
+    return s[Lm] - _everett(mode, x[Lm], v, e_min, inv_delta, n, nodes, table)
+
+
+@njit(cache=True)
+def preisach_step(pf, nodes, table, X, S, L, U, e):
+    """One Preisach sample: field ``e`` (V/m, already in range) -> ``P_pres`` (C/m^2)."""
+    mode = int(pf[PF_MODE])
+    e_min = pf[PF_EMIN]
+    inv_d = pf[PF_INVD]
+    n = int(pf[PF_N])
+    nm = L[2]
+    p = _memory_step(mode, e_min, inv_d, n, nodes, table, e, X, S, L, U, 0)
+    if nm == 2:
+        p += _memory_step(mode, e_min, inv_d, n, nodes, table, e, X, S, L, U, 1)
+        out = p - pf[PF_FTOT]
+        if L[0] == L[1] and U[0] == U[1]:
+            same = True
+            for i in range(L[0] + 1):
+                if X[0, i] != X[1, i]:
+                    same = False
+                    break
+            if same:
+                L[2] = 1
+        return out
+    return 2.0 * p - pf[PF_FTOT]
+
+
+@njit(cache=True, inline="always")
+def plant_room(X, L):
+    """True if every active memory has room for one more push."""
+    cap = X.shape[1]
+    if L[0] + 3 >= cap:
+        return False
+    if L[2] == 2 and L[1] + 3 >= cap:
+        return False
+    return True
+
+
+@njit(cache=True)
+def stack_displacement(pf, p_pres, E):
+    """Free-stack extension ``delta = n h gamma3`` (m), spec §4.5 (sigma3 = 0)."""
+    P = p_pres - pf[PF_BETA] * E  # eq. (13)
+    n_g = (pf[PF_ASG] * P + pf[PF_BSG]) * P + pf[PF_CSG]
+    n_E = (pf[PF_ASE] * P + pf[PF_BSE]) * P + pf[PF_CSE]
+    n_0 = (pf[PF_AS] * P + pf[PF_BS]) * P
+    return pf[PF_HEIGHT] * (-(n_E * E + n_0) / n_g)
+
+
+@njit(cache=True)
+def plant_step(pf, nodes, table, X, S, L, U, Z, u, xb):
+    """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
+
+    ``z = xb + delta(u)``; ``a = (z - 2 z(n-1) + z(n-2)) / T^2`` (spec §9.1-9.2), m/s^2.
+    The caller guarantees :func:`plant_room` and a voltage within the field range (the field
+    is clipped to ``[e_min, e_max]`` as a last guard).
+    """
+    E = pf[PF_FIELD] * u
+    if pf[PF_LINEAR] != 0.0:
+        p = pf[PF_BETA] * E
+    else:
+        if E < pf[PF_EMIN]:
+            E = pf[PF_EMIN]
+        elif E > pf[PF_EMAX]:
+            E = pf[PF_EMAX]
+        p = preisach_step(pf, nodes, table, X, S, L, U, E)
+    z = xb + stack_displacement(pf, p, E)
+    a = (z - 2.0 * Z[0] + Z[1]) * pf[PF_INVT2]
+    Z[1] = Z[0]
+    Z[0] = z
+    return a
+
+
+@njit(cache=True)
+def plant_run(pf, nodes, table, X, S, L, U, Z, u, xb, out, start):
+    """Open-loop run from sample ``start``; returns the number of samples done."""
+    for k in range(start, u.shape[0]):
+        if not plant_room(X, L):
+            return k
+        out[k] = plant_step(pf, nodes, table, X, S, L, U, Z, u[k], xb[k])
+    return u.shape[0]
+
+
+# ----------------------------------------------------------------------- helpers
+@njit(cache=True, inline="always")
+def _dot(a, ia, b, ib, n):
+    """``sum(a[ia:ia+n] * b[ib:ib+n])`` with four fixed partial sums (deterministic)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    k = 0
+    while k + 4 <= n:
+        s0 += a[ia + k] * b[ib + k]
+        s1 += a[ia + k + 1] * b[ib + k + 1]
+        s2 += a[ia + k + 2] * b[ib + k + 2]
+        s3 += a[ia + k + 3] * b[ib + k + 3]
+        k += 4
+    while k < n:
+        s0 += a[ia + k] * b[ib + k]
+        k += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True)
+def monitor(mon, mp, u, e):
+    """Divergence monitor; returns a status code (``ST_*``).
+
+    ``mp`` = ``[u_max, window, growth]``: ``|u| > u_max`` -> ``ST_VOLTAGE``; the error energy
+    of a window of ``window`` samples exceeding ``growth`` times that of the first window ->
+    ``ST_ENERGY``; non-finite values -> ``ST_NONFINITE``.  ``mon`` = ``[acc, count, ref,
+    have_ref, last_ratio]``.
+    """
+    if not (np.isfinite(u) and np.isfinite(e)):
+        return ST_NONFINITE
+    if abs(u) > mp[0]:
+        return ST_VOLTAGE
+    mon[0] += e * e
+    mon[1] += 1.0
+    if mon[1] >= mp[1]:
+        if mon[3] == 0.0:
+            mon[2] = max(mon[0], 1e-300)
+            mon[3] = 1.0
+        else:
+            mon[4] = mon[0] / mon[2]
+            if mon[4] > mp[2]:
+                return ST_ENERGY
+        mon[0] = 0.0
+        mon[1] = 0.0
+    return ST_DONE
+
+
+# ----------------------------------------------------------------------- FxLMS (A1, A2)
+# fp = [mu_bar, leak, normalised, eps, g_scale, g_u, adapt]
+# ip = [n_w, n_h, use_generator]
+# st = [pos, pr, have_prev]  (pos: write index of the double-length buffers)
+# buffers: xbuf (2*n_x), rbuf (2*n_w), with n_x = max(n_w, n_h)
+FP_MU = 0
+FP_LEAK = 1
+FP_NORM = 2
+FP_EPS = 3
+FP_GSCALE = 4
+FP_GU = 5
+FP_ADAPT = 6
+FP_SIZE = 7
+
+
+@njit(cache=True)
+def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, gZ, x, e_prev):
+    """One FxLMS sample (spec §10.2-10.4, eqs. 35-39); returns the command ``u`` (V).
+
+    First the update with the error ``e_prev`` of the previous command,
+    ``w <- (1 - mu leak) w - mu r e`` with the filtered-reference vector of the previous sample
+    (normalised: ``mu = mu_bar / (|r|^2 + eps)``); then the new reference sample (A1: ``x``;
+    A2: the harmonic generator's output for ``x``) enters, is filtered by ``h`` and
+    ``u = w . x_vec`` (eq. 35).
+    """
+    n_w = ip[0]
+    n_h = ip[1]
+    n_x = xbuf.shape[0] // 2
+    pos = int(st[0])
+    rpos = int(st[3])
+    if st[2] != 0.0 and fp[FP_ADAPT] != 0.0:
+        mu = fp[FP_MU]
+        if fp[FP_NORM] != 0.0:
+            mu = mu / (st[1] + fp[FP_EPS])
+        g = mu * e_prev
+        c = 1.0 - mu * fp[FP_LEAK]
+        if c != 1.0:
+            for i in range(n_w):
+                w[i] = c * w[i] - g * rbuf[rpos + i]
+        else:
+            for i in range(n_w):
+                w[i] -= g * rbuf[rpos + i]
+    # new reference sample
+    if ip[2] != 0:
+        xr = fp[FP_GSCALE] * plant_step(gpf, gnodes, gtable, gX, gS, gL, gU, gZ,
+                                        fp[FP_GU] * x, 0.0)
+    else:
+        xr = x
+    pos -= 1
+    if pos < 0:
+        pos = n_x - 1
+    xbuf[pos] = xr
+    xbuf[pos + n_x] = xr
+    r = _dot(h, 0, xbuf, pos, n_h)
+    rpos -= 1
+    if rpos < 0:
+        rpos = n_w - 1
+    old = rbuf[rpos + n_w]  # the sample leaving the window (r(n - n_w))
+    rbuf[rpos] = r
+    rbuf[rpos + n_w] = r
+    pr = st[1] + r * r - old * old
+    if pr < 0.0:
+        pr = 0.0
+    st[1] = pr
+    st[0] = pos
+    st[3] = rpos
+    st[2] = 1.0
+    return _dot(w, 0, xbuf, pos, n_w)
+
+
+@njit(cache=True)
+def fx_loop(pf, nodes, table, X, S, L, U, Z,
+            fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, gZ,
+            mon, mp, xb, xref, u_out, e_out, lstate, start):
+    """Closed loop of FxLMS and the plant from sample ``start``.
+
+    ``lstate`` = ``[e_prev]``.  Returns ``(status, k)``: ``k`` the first sample not done.
+    """
+    for k in range(start, xb.shape[0]):
+        if not plant_room(X, L) or (ip[2] != 0 and not plant_room(gX, gL)):
+            return ST_ROOM, k
+        u = fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, gZ,
+                    xref[k], lstate[0])
+        if not np.isfinite(u) or abs(u) > mp[0]:
+            return monitor(mon, mp, u, 0.0), k
+        e = plant_step(pf, nodes, table, X, S, L, U, Z, u, xb[k])
+        code = monitor(mon, mp, u, e)
+        u_out[k] = u
+        e_out[k] = e
+        lstate[0] = e
+        if code != ST_DONE:
+            return code, k + 1
+    return ST_DONE, xb.shape[0]
+
+
+# ----------------------------------------------------------------------- H controller
+# hp = [alpha, rel_step, min_step, reg, adapt]
+# ip = [K, N, B, M, counter, phase, sub, iter, n_params, n_err]
+#   phase 0: identification (sub = perturbation index * 2 + sign, 2 blocks each)
+#   phase 1: iterations (2 blocks each: settle, measure)
+# arrays: theta (2K), theta_app (2K), delta (2K), cosb/sinb (N+1, B) error basis,
+#   ucos/usin (K, B) command basis, acc (2N+1), eps_p (2K, 2N+1), eps_m (2K, 2N+1),
+#   jac (2N+1, 2K), werr (2N+1), last_eps (2N+1)
+HP_ALPHA = 0
+HP_REL = 1
+HP_MIN = 2
+HP_REG = 3
+HP_ADAPT = 4
+HP_SIZE = 5
+HI_K = 0
+HI_N = 1
+HI_B = 2
+HI_M = 3
+HI_COUNT = 4
+HI_PHASE = 5
+HI_SUB = 6
+HI_ITER = 7
+HI_NJAC = 8
+HI_NUPD = 9
+HI_SIZE = 10
+
+
+@njit(cache=True)
+def _solve(A, b):
+    """Solve ``A x = b`` (small, symmetric positive definite) by Gaussian elimination."""
+    n = b.shape[0]
+    M = A.copy()
+    y = b.copy()
+    for i in range(n):
+        piv = i
+        for r in range(i + 1, n):
+            if abs(M[r, i]) > abs(M[piv, i]):
+                piv = r
+        if piv != i:
+            for c in range(n):
+                t = M[i, c]
+                M[i, c] = M[piv, c]
+                M[piv, c] = t
+            t = y[i]
+            y[i] = y[piv]
+            y[piv] = t
+        d = M[i, i]
+        if d == 0.0:
+            d = 1e-300
+        for r in range(i + 1, n):
+            f = M[r, i] / d
+            if f != 0.0:
+                for c in range(i, n):
+                    M[r, c] -= f * M[i, c]
+                y[r] -= f * y[i]
+    x = np.zeros(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for c in range(i + 1, n):
+            s -= M[i, c] * x[c]
+        d = M[i, i]
+        if d == 0.0:
+            d = 1e-300
+        x[i] = s / d
+    return x
+
+
+@njit(cache=True)
+def _h_set_deltas(hp, ip, theta, delta):
+    K = ip[HI_K]
+    for k in range(K):
+        mag = np.sqrt(theta[2 * k] ** 2 + theta[2 * k + 1] ** 2)
+        d = hp[HP_REL] * mag
+        if d < hp[HP_MIN]:
+            d = hp[HP_MIN]
+        delta[2 * k] = d
+        delta[2 * k + 1] = d
+
+
+@njit(cache=True)
+def _h_apply(ip, theta, theta_app, delta):
+    """Set the applied parameters for the current phase/sub-step."""
+    for i in range(theta.shape[0]):
+        theta_app[i] = theta[i]
+    if ip[HI_PHASE] == 0:
+        j = ip[HI_SUB] // 2
+        sgn = 1.0 if (ip[HI_SUB] % 2) == 0 else -1.0
+        theta_app[j] += sgn * delta[j]
+
+
+@njit(cache=True)
+def _h_gn_update(hp, ip, theta, jac, werr, eps):
+    """Gauss-Newton step ``theta -= alpha (J^T W J + reg I)^-1 J^T W eps``."""
+    n_p = theta.shape[0]
+    n_e = eps.shape[0]
+    A = np.zeros((n_p, n_p))
+    g = np.zeros(n_p)
+    for i in range(n_p):
+        for j in range(n_p):
+            s = 0.0
+            for r in range(n_e):
+                s += jac[r, i] * werr[r] * jac[r, j]
+            A[i, j] = s
+        s = 0.0
+        for r in range(n_e):
+            s += jac[r, i] * werr[r] * eps[r]
+        g[i] = s
+    tr = 0.0
+    for i in range(n_p):
+        tr += A[i, i]
+    for i in range(n_p):
+        A[i, i] += hp[HP_REG] * tr / n_p + 1e-300
+    dx = _solve(A, g)
+    for i in range(n_p):
+        theta[i] -= hp[HP_ALPHA] * dx[i]
+
+
+@njit(cache=True)
+def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m, jac,
+           werr, last_eps, e_prev):
+    """One sample of the harmonic controller H; returns the command ``u`` (V).
+
+    Consumes the error ``e_prev`` of the previous command (demodulated during measurement
+    blocks), advances the schedule at block ends, then returns
+    ``u(n) = sum_k a_k cos(k w0 n T) + b_k sin(k w0 n T)`` with the applied parameters.
+    """
+    K = ip[HI_K]
+    N = ip[HI_N]
+    B = ip[HI_B]
+    c = ip[HI_COUNT]
+    if c > 0:
+        j = (c - 1) % B
+        blk = ((c - 1) // B) % 2  # 0 settle, 1 measure
+        if blk == 1:
+            acc[0] += e_prev * cosb[0, j]
+            for m in range(1, N + 1):
+                acc[2 * m - 1] += e_prev * cosb[m, j]
+                acc[2 * m] += e_prev * sinb[m, j]
+        if j == B - 1 and blk == 1:
+            # a measurement block is complete: eps = real harmonic error vector
+            for r in range(2 * N + 1):
+                last_eps[r] = acc[r]
+                acc[r] = 0.0
+            if hp[HP_ADAPT] != 0.0:
+                if ip[HI_PHASE] == 0:
+                    sub = ip[HI_SUB]
+                    col = sub // 2
+                    if sub % 2 == 0:
+                        for r in range(2 * N + 1):
+                            eps_p[col, r] = last_eps[r]
+                    else:
+                        for r in range(2 * N + 1):
+                            eps_m[col, r] = last_eps[r]
+                            jac[r, col] = (eps_p[col, r] - last_eps[r]) / (2.0 * delta[col])
+                    sub += 1
+                    if sub >= 4 * K:
+                        ip[HI_PHASE] = 1
+                        ip[HI_SUB] = 0
+                        ip[HI_ITER] = 0
+                        ip[HI_NJAC] += 1
+                    else:
+                        ip[HI_SUB] = sub
+                else:
+                    _h_gn_update(hp, ip, theta, jac, werr, last_eps)
+                    ip[HI_NUPD] += 1
+                    ip[HI_ITER] += 1
+                    if ip[HI_M] > 0 and ip[HI_ITER] >= ip[HI_M]:
+                        ip[HI_PHASE] = 0
+                        ip[HI_SUB] = 0
+                        _h_set_deltas(hp, ip, theta, delta)
+            _h_apply(ip, theta, theta_app, delta)
+    j = c % B
+    u = 0.0
+    for k in range(K):
+        u += theta_app[2 * k] * ucos[k, j] + theta_app[2 * k + 1] * usin[k, j]
+    ip[HI_COUNT] = c + 1
+    return u
+
+
+@njit(cache=True)
+def h_loop(pf, nodes, table, X, S, L, U, Z,
+           hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m, jac,
+           werr, last_eps, mon, mp, xb, u_out, e_out, lstate, start):
+    """Closed loop of H and the plant from sample ``start``; returns ``(status, k)``."""
+    for k in range(start, xb.shape[0]):
+        if not plant_room(X, L):
+            return ST_ROOM, k
+        u = h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m,
+                   jac, werr, last_eps, lstate[0])
+        if not np.isfinite(u) or abs(u) > mp[0]:
+            return monitor(mon, mp, u, 0.0), k
+        e = plant_step(pf, nodes, table, X, S, L, U, Z, u, xb[k])
+        code = monitor(mon, mp, u, e)
+        u_out[k] = u
+        e_out[k] = e
+        lstate[0] = e
+        if code != ST_DONE:
+            return code, k + 1
+    return ST_DONE, xb.shape[0]

@@ -1,0 +1,240 @@
+"""Frequency-domain multi-harmonic controller ``H`` (spec §10.1, paper eqs. 29-34).
+
+The command is a sum of harmonics of the disturbance frequency with gains ``Gamma_k``,
+``u(t) = sum_k Re(Gamma_k e^{j k w0 t})``, parameterised by real numbers
+``theta = [a_1, b_1, ..., a_K, b_K]`` with ``u = sum_k a_k cos(k w0 t) + b_k sin(k w0 t)``
+(``Gamma_k = a_k - j b_k``).  The error is described by its real harmonic vector
+``eps = [e_0, a_1, b_1, ..., a_N, b_N]`` demodulated over a block of ``B`` samples holding an
+integer number of periods (B = 50 = 3 periods at 150 Hz / 2.5 kHz), so the bins are exact.
+
+Schedule (all on the running plant, so it is real-time compatible):
+
+1. *Identification* of the real Jacobian ``J = d eps / d theta`` (the real form of the
+   sensitivity matrix ``Phi`` of eqs. 31-33): for each parameter, ``theta + delta e_i`` and
+   ``theta - delta e_i`` are applied for one settling block and one measurement block each
+   and ``J[:, i] = (eps_+ - eps_-) / (2 delta)`` (central differences on the steady periodic
+   response, spec §10.1/§10.6).  ``delta = max(rel_step |Gamma_k|, min_step)``.
+2. *Iterations*: apply ``theta`` for a settling and a measurement block, then the
+   Gauss-Newton step ``theta <- theta - alpha (J^T W J + reg tr/n I)^-1 J^T W eps`` with
+   ``W = diag(1, 1/2, 1/2, ...)`` (the weights reproducing eq. 22).
+3. After ``reidentify_every`` iterations, back to 1 around the new operating point.
+
+Why Gauss-Newton rather than the gradient step of eq. (34): the harmonic gains of the
+acceleration plant grow like ``k^2`` (|H_k|^2 spread about 1 : 67 : 178 for k = 1 : 3 : 4, spec
+§10.6), so ``J^T W J`` is badly conditioned and a single step size ``mu`` that is stable for
+the 3rd harmonic takes hundreds of iterations on the fundamental.  The Gauss-Newton step
+rescales every direction by its own curvature; for a locally linear plant with ``alpha = 1``
+it reaches the least-squares optimum in one iteration, and the re-identification keeps ``J``
+valid as the hysteretic operating point moves.  ``alpha`` (the CLI's ``--mu`` for ``H``)
+below 1 damps the step.  With ``N > K`` the harmonics above ``K`` are observed but cannot be
+cancelled; they enter the least-squares problem so that they are not made worse.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from piezoavc.control import _kernels as K
+from piezoavc.control.base import ArrayStateMixin, register
+from piezoavc.errors import require, require_finite, require_positive
+
+__all__ = ["HarmonicController", "HarmonicParams", "make_h"]
+
+
+@dataclass(frozen=True)
+class HarmonicParams:
+    """Options of controller ``H``.
+
+    Parameters
+    ----------
+    n_harmonics
+        ``K``: controlled harmonics 1..K.
+    n_error
+        ``N``: demodulated error harmonics 0..N (``N >= K``; ``N w0 < pi fs``).
+    alpha
+        Gauss-Newton step factor (0, 2).
+    rel_step, min_step
+        Finite-difference perturbation ``max(rel_step |Gamma_k|, min_step)``, (-) and V.
+    reg
+        Relative Tikhonov regulariser of ``J^T W J``.
+    reidentify_every
+        Iterations between Jacobian identifications (0: identify once).
+    f0, fs
+        Disturbance frequency and sampling rate, Hz; ``block`` samples must hold an integer
+        number of periods.
+    block
+        Samples per block ``B`` (default: the shortest integer-period block, 50).
+    """
+
+    n_harmonics: int = 3
+    n_error: int = 3
+    alpha: float = 1.0
+    rel_step: float = 0.01
+    min_step: float = 0.5
+    reg: float = 1e-9
+    reidentify_every: int = 10
+    f0: float = 150.0
+    fs: float = 2500.0
+    block: int | None = None
+
+    def __post_init__(self) -> None:
+        require(isinstance(self.n_harmonics, int) and self.n_harmonics >= 1, "n_harmonics",
+                self.n_harmonics, "an integer >= 1")
+        require(isinstance(self.n_error, int) and self.n_error >= self.n_harmonics, "n_error",
+                self.n_error, f"an integer >= n_harmonics = {self.n_harmonics}")
+        a = require_finite("alpha", self.alpha)
+        require(0 < a < 2, "alpha", a, "0 < alpha < 2 (Gauss-Newton step factor)")
+        require_positive("rel_step", self.rel_step)
+        require_positive("min_step", self.min_step)
+        require(require_finite("reg", self.reg) >= 0, "reg", self.reg, ">= 0")
+        require(isinstance(self.reidentify_every, int) and self.reidentify_every >= 0,
+                "reidentify_every", self.reidentify_every, "an integer >= 0")
+        f0 = require_positive("f0", self.f0)
+        fs = require_positive("fs", self.fs)
+        require(self.n_error * f0 < fs / 2, "n_error", self.n_error,
+                f"n_error * f0 < fs / 2 = {fs / 2:g} Hz")
+        b = self.block_samples
+        require(b is not None, "block", self.block,
+                "an integer number of samples holding an integer number of periods")
+
+    @property
+    def block_samples(self) -> int | None:
+        """``B``: the block length in samples."""
+        if self.block is not None:
+            b = int(self.block)
+            per = b * self.f0 / self.fs
+            return b if abs(per - round(per)) < 1e-9 and round(per) >= 1 else None
+        for b in range(2, 100_001):
+            per = b * self.f0 / self.fs
+            if abs(per - round(per)) < 1e-9:
+                return b
+        return None
+
+
+class HarmonicController(ArrayStateMixin):
+    """Controller ``H``: Gauss-Newton on an identified harmonic Jacobian (see module doc).
+
+    The reference ``x`` of :meth:`step` is ignored (the time base is the sample counter,
+    synchronous with the disturbance as a tachometer signal would be).
+    """
+
+    _state_names = ("theta", "theta_app", "delta", "acc", "eps_p", "eps_m", "jac",
+                    "last_eps", "ip")
+
+    def __init__(self, params: HarmonicParams = HarmonicParams(), *, name: str = "H") -> None:
+        self.params = params
+        self.name = name
+        p = params
+        self.B = int(p.block_samples)  # type: ignore[arg-type]
+        Kh, N, B = p.n_harmonics, p.n_error, self.B
+        j = np.arange(B)
+        w0T = 2 * math.pi * p.f0 / p.fs
+        m = np.arange(N + 1)[:, None]
+        self.cosb = np.cos(m * w0T * j) * (2.0 / B)
+        self.cosb[0] = 1.0 / B
+        self.sinb = np.sin(m * w0T * j) * (2.0 / B)
+        k = np.arange(1, Kh + 1)[:, None]
+        self.ucos = np.ascontiguousarray(np.cos(k * w0T * j))
+        self.usin = np.ascontiguousarray(np.sin(k * w0T * j))
+        self.werr = np.concatenate([[1.0], np.full(2 * N, 0.5)])
+        self.hp = np.array([p.alpha, p.rel_step, p.min_step, p.reg, 1.0])
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero gains, identification first."""
+        p = self.params
+        n_p, n_e = 2 * p.n_harmonics, 2 * p.n_error + 1
+        self.theta = np.zeros(n_p)
+        self.theta_app = np.zeros(n_p)
+        self.delta = np.zeros(n_p)
+        self.acc = np.zeros(n_e)
+        self.eps_p = np.zeros((n_p, n_e))
+        self.eps_m = np.zeros((n_p, n_e))
+        self.jac = np.zeros((n_e, n_p))
+        self.last_eps = np.zeros(n_e)
+        self.ip = np.zeros(K.HI_SIZE, dtype=np.int64)
+        self.ip[K.HI_K], self.ip[K.HI_N], self.ip[K.HI_B] = p.n_harmonics, p.n_error, self.B
+        self.ip[K.HI_M] = p.reidentify_every
+        self.hp[K.HP_ADAPT] = 1.0
+        K._h_set_deltas(self.hp, self.ip, self.theta, self.delta)
+        K._h_apply(self.ip, self.theta, self.theta_app, self.delta)
+
+    @property
+    def kernel_args(self) -> tuple:
+        """Arguments of :func:`~piezoavc.control._kernels.h_step` (without ``e_prev``)."""
+        return (self.hp, self.ip, self.theta, self.theta_app, self.delta, self.cosb, self.sinb,
+                self.ucos, self.usin, self.acc, self.eps_p, self.eps_m, self.jac, self.werr,
+                self.last_eps)
+
+    def step(self, x: float = 0.0, e_prev: float = 0.0) -> float:
+        """Consume the previous error ``e_prev`` (m/s^2) and return the command (V)."""
+        return float(K.h_step(*self.kernel_args, float(e_prev)))
+
+    def freeze(self) -> None:
+        """Stop adapting: no more perturbations or updates; the gains are kept."""
+        self.hp[K.HP_ADAPT] = 0.0
+        self.ip[K.HI_PHASE] = 1
+        self.theta_app[:] = self.theta
+
+    def unfreeze(self) -> None:
+        """Resume adapting (with a fresh identification)."""
+        self.hp[K.HP_ADAPT] = 1.0
+        self.ip[K.HI_PHASE] = 0
+        self.ip[K.HI_SUB] = 0
+        K._h_set_deltas(self.hp, self.ip, self.theta, self.delta)
+        K._h_apply(self.ip, self.theta, self.theta_app, self.delta)
+
+    @property
+    def gains(self) -> np.ndarray:
+        """Complex gains ``Gamma_k = a_k - j b_k`` (V), shape (K,)."""
+        return self.theta[0::2] - 1j * self.theta[1::2]
+
+    @property
+    def jacobian(self) -> np.ndarray:
+        """The last identified real Jacobian ``d eps / d theta``, (2N+1, 2K)."""
+        return self.jac.copy()
+
+    def phi_magnitude(self) -> np.ndarray:
+        """``|Phi|[k, n]``: magnitude of the sensitivity of error harmonic n to Gamma_k.
+
+        From the real Jacobian: the RMS of the 2x2 block (or 1x2 for n = 0), (K, N+1),
+        (m/s^2)/V.
+        """
+        p = self.params
+        out = np.zeros((p.n_harmonics, p.n_error + 1))
+        for k in range(p.n_harmonics):
+            cols = self.jac[:, 2 * k: 2 * k + 2]
+            out[k, 0] = float(np.sqrt(np.mean(cols[0] ** 2)))
+            for n in range(1, p.n_error + 1):
+                blk = cols[2 * n - 1: 2 * n + 1]
+                out[k, n] = float(np.sqrt(np.sum(blk**2) / 2.0))
+        return out
+
+    @property
+    def n_identifications(self) -> int:
+        """Number of completed Jacobian identifications."""
+        return int(self.ip[K.HI_NJAC])
+
+    @property
+    def n_updates(self) -> int:
+        """Number of Gauss-Newton updates."""
+        return int(self.ip[K.HI_NUPD])
+
+    def __repr__(self) -> str:
+        p = self.params
+        return (f"HarmonicController(K={p.n_harmonics}, N={p.n_error}, alpha={p.alpha:g}, "
+                f"block={self.B})")
+
+
+@register("H")
+def make_h(plant, *, mu: float | None = None, n_harmonics: int = 3, n_error: int | None = None,
+           rel_step: float = 0.01, min_step: float = 0.5, reidentify_every: int = 10,
+           f0: float = 150.0, **_: object) -> HarmonicController:
+    """Controller ``H``; ``mu`` is the Gauss-Newton step factor ``alpha`` (default 1)."""
+    return HarmonicController(HarmonicParams(
+        n_harmonics=n_harmonics, n_error=n_harmonics if n_error is None else n_error, alpha=1.0 if mu is None else mu,
+        rel_step=rel_step, min_step=min_step, reidentify_every=reidentify_every, f0=f0,
+        fs=plant.fs))

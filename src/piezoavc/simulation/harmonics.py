@@ -1,0 +1,72 @@
+"""Harmonic levels on exact bins and band power (spec §10.5; issue 4 "Analysis").
+
+Levels are peak amplitudes ``2 |X_k| / N`` of a rectangular DFT over an integer number of
+periods, so every harmonic of ``f0`` falls on a bin and no window is needed.  In dB they are
+``20 log10(amplitude / reference)``; the reference is stated by the caller (``1 m/s^2`` or the
+control-off fundamental).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from piezoavc.errors import require
+
+__all__ = ["band_amplitudes", "check_integer_periods", "db", "harmonic_amplitudes",
+           "spectrum_amplitude"]
+
+
+def check_integer_periods(n_samples: int, f0: float, fs: float) -> int:
+    """Number of periods in ``n_samples`` (ParameterError unless it is an integer)."""
+    per = n_samples * f0 / fs
+    require(abs(per - round(per)) < 1e-9 and round(per) >= 1, "n_samples", n_samples,
+            f"an integer number of periods of f0={f0:g} Hz at fs={fs:g} Hz")
+    return int(round(per))
+
+
+def spectrum_amplitude(e: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum ``(f, 2|X|/N)`` (DC and Nyquist as ``|X|/N``)."""
+    e = np.asarray(e, dtype=float)
+    n = e.size
+    X = np.abs(np.fft.rfft(e)) / n
+    X[1:] *= 2.0
+    if n % 2 == 0:
+        X[-1] /= 2.0
+    return np.fft.rfftfreq(n, 1.0 / fs), X
+
+
+def harmonic_amplitudes(e: np.ndarray, fs: float, f0: float, n_harmonics: int = 5) -> np.ndarray:
+    """Peak amplitudes of harmonics ``1..n_harmonics`` of ``f0`` on exact bins, shape (n,)."""
+    e = np.asarray(e, dtype=float)
+    per = check_integer_periods(e.size, f0, fs)
+    _, X = spectrum_amplitude(e, fs)
+    out = np.full(n_harmonics, np.nan)
+    for k in range(1, n_harmonics + 1):
+        b = k * per
+        if b < X.size:
+            out[k - 1] = X[b]
+    return out
+
+
+def band_amplitudes(e: np.ndarray, fs: float, f0: float, n_harmonics: int = 5,
+                    half_width: float = 25.0) -> np.ndarray:
+    """RMS-equivalent peak amplitude of the band ``k f0 +- half_width`` for k = 1..n.
+
+    ``sqrt(sum over the band of (2|X_m|/N)^2)``: equal to the line amplitude for a pure line,
+    larger when adaptation chatter spreads the residual into sidebands.
+    """
+    f, X = spectrum_amplitude(e, fs)
+    out = np.full(n_harmonics, np.nan)
+    for k in range(1, n_harmonics + 1):
+        sel = np.abs(f - k * f0) <= half_width + 1e-9
+        if np.any(sel) and k * f0 < fs / 2:
+            out[k - 1] = math.sqrt(float(np.sum(X[sel] ** 2)))
+    return out
+
+
+def db(amplitude: np.ndarray | float, reference: float) -> np.ndarray:
+    """``20 log10(amplitude / reference)`` with a floor at -400 dB (never -inf or NaN)."""
+    a = np.maximum(np.abs(np.asarray(amplitude, dtype=float)), reference * 1e-20)
+    return 20.0 * np.log10(a / reference)

@@ -1,0 +1,126 @@
+"""Result objects of closed-loop simulations."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SimulationResult"]
+
+
+@dataclass(eq=False)
+class SimulationResult:
+    """One closed-loop run: signals, phases, measured levels and the settings that made it.
+
+    Attributes
+    ----------
+    controller
+        Registry name (``"A1"``, ``"A2"``, ``"H"``).
+    fs, f0
+        Sampling rate and disturbance frequency, Hz.
+    e, u
+        Error (platform acceleration, m/s^2) and command (V), (n_samples,).
+    n_adapt, n_settle, n_measure
+        Samples of the adaptation run, of the frozen settling and of the frozen measurement.
+    off_amplitude
+        Control-off harmonic amplitudes (m/s^2), harmonics 1..n (``off_amplitude[0]`` is the
+        dB reference of the relative levels).
+    amplitude
+        **Primary** measurement: harmonic amplitudes (m/s^2) with frozen weights, on the
+        exactly periodic steady state (last ``n_measure`` samples, exact bins).
+    band_amplitude
+        **Secondary** measurement: band amplitude within +-25 Hz of each line over the last
+        second of the adaptation run (still adapting).
+    periodic_residual
+        ``max |e(n) - e(n - P)|`` over the frozen measurement, P the period in samples of
+        the block (0 for an exactly periodic steady state), m/s^2.
+    weights, gains, phi
+        Final FIR weights (FxLMS), complex gains and ``|Phi|`` (H), or None.
+    info
+        Settings (plant mode, mu, seed, package version, secondary-path report ...).
+    """
+
+    controller: str
+    fs: float
+    f0: float
+    e: np.ndarray
+    u: np.ndarray
+    n_adapt: int
+    n_settle: int
+    n_measure: int
+    off_amplitude: np.ndarray
+    amplitude: np.ndarray
+    band_amplitude: np.ndarray
+    periodic_residual: float
+    weights: np.ndarray | None = None
+    gains: np.ndarray | None = None
+    phi: np.ndarray | None = None
+    e_off: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def reference(self) -> float:
+        """dB reference: the control-off fundamental amplitude, m/s^2."""
+        return float(self.off_amplitude[0])
+
+    def _rel(self, a: np.ndarray) -> dict[str, float]:
+        from piezoavc.simulation.harmonics import db
+
+        return {str(k + 1): float(v) for k, v in enumerate(db(a, self.reference))}
+
+    @property
+    def level_db(self) -> dict[str, float]:
+        """Primary (frozen) levels, dB re the control-off fundamental, keys ``"1"``..."""
+        return self._rel(self.amplitude)
+
+    @property
+    def band_level_db(self) -> dict[str, float]:
+        """Secondary (band, adapting) levels, dB re the control-off fundamental."""
+        return self._rel(self.band_amplitude)
+
+    @property
+    def off_level_db(self) -> dict[str, float]:
+        """Control-off levels, dB re the control-off fundamental."""
+        return self._rel(self.off_amplitude)
+
+    @property
+    def attenuation_db(self) -> float:
+        """Attenuation of the fundamental (primary measurement), dB (positive = reduction)."""
+        return -self.level_db["1"]
+
+    def summary(self, n: int = 3) -> dict[str, Any]:
+        """JSON-ready dict of the Table-1 quantities for harmonics 1..n."""
+        keep = [str(k) for k in range(1, n + 1)]
+        return {
+            "attenuation_db": self.attenuation_db,
+            "level_db": {k: self.level_db[k] for k in keep},
+            "band_level_db": {k: self.band_level_db[k] for k in keep},
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data export (no large arrays except the weights/gains)."""
+        d = {"controller": self.controller, "fs": self.fs, "f0": self.f0,
+             "n_adapt": self.n_adapt, "n_settle": self.n_settle, "n_measure": self.n_measure,
+             "reference_m_s2": self.reference, "off_level_db": self.off_level_db,
+             "level_db": self.level_db, "band_level_db": self.band_level_db,
+             "attenuation_db": self.attenuation_db,
+             "periodic_residual_m_s2": self.periodic_residual,
+             "info": {k: v for k, v in self.info.items() if _plain(v)}}
+        if self.weights is not None:
+            d["weights"] = self.weights.tolist()
+        if self.gains is not None:
+            d["gains_V"] = [[float(g.real), float(g.imag)] for g in self.gains]
+        return d
+
+    def plot(self, ax=None):
+        """Error spectrum control off / on (forwards to :mod:`piezoavc.plotting.control`)."""
+        from piezoavc.plotting.control import plot_error_spectrum
+
+        return plot_error_spectrum(self, ax=ax)
+
+
+def _plain(v: Any) -> bool:
+    return isinstance(v, (str, int, float, bool, type(None))) or (
+        isinstance(v, (list, tuple)) and all(isinstance(x, (int, float, str)) for x in v))
