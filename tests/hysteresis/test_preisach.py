@@ -415,3 +415,15 @@ def test_non_finite_weights_are_rejected():
     w[2, 1] = np.nan
     with pytest.raises(ValueError, match="mu"):
         PreisachModel.from_weights(w, -1.0, 1.0)
+
+
+def test_reset_with_history_sets_an_arbitrary_memory(paper_model, rng):
+    hist = rng.uniform(-E_MAX, E_MAX, 30)
+    e = rng.uniform(-E_MAX, E_MAX, 50)
+    paper_model.reset("positive", history=hist)
+    a = paper_model.run(e)
+    paper_model.reset("positive")
+    paper_model.run(hist)
+    assert np.array_equal(paper_model.run(e), a)
+    with pytest.raises(ValueError, match="history"):
+        paper_model.reset(history=np.array([np.nan]))

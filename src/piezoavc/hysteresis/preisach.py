@@ -390,9 +390,24 @@ class PreisachModel:
         return out
 
     # ------------------------------------------------------------------ state
-    def reset(self, state: NamedState | PreisachState | None = None) -> None:
-        """Set the state: ``"demagnetized"`` (default), ``"negative"``, ``"positive"``
-        or a :class:`PreisachState` (restore)."""
+    def reset(self, state: NamedState | PreisachState | None = None, *,
+              history: np.ndarray | None = None) -> None:
+        """Set the state.
+
+        Parameters
+        ----------
+        state
+            ``"demagnetized"`` (default, spec §8.3), ``"negative"`` or ``"positive"``
+            saturation, or a :class:`PreisachState` to restore.
+        history
+            Optional field samples (V/m) applied after ``state``: an arbitrary memory
+            is the state a history leaves behind.
+        """
+        self._reset(state)
+        if history is not None:
+            self._run_unchecked(self._check_input(history, "history", False, 1))
+
+    def _reset(self, state: NamedState | PreisachState | None) -> None:
         if state is None:
             state = self._initial_state
         if isinstance(state, PreisachState):
