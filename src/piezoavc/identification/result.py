@@ -1,0 +1,247 @@
+"""Fit result objects shared by every identification (parametric, FORC, stack).
+
+A :class:`FitResult` holds the fitted parameters and their statistics, the data and the
+model's reproduction of it, the settings that made it and the package version.  A failed
+fit (not converged, or NRMSE above its threshold) keeps everything for the report but has
+no model: :attr:`FitResult.model` raises :class:`FitError`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from piezoavc.errors import ParameterError
+
+__all__ = ["FitError", "FitResult", "jacobian_statistics", "nrmse"]
+
+
+class FitError(ParameterError):
+    """An identification failed (did not converge or does not reproduce the data)."""
+
+
+def nrmse(model: np.ndarray, reference: np.ndarray) -> float:
+    """``rms(model - reference) / std(reference)`` (-): the normalised RMS error used throughout.
+
+    Normalising by the standard deviation (not the peak-to-peak range) is the stricter
+    choice: for a sine the range-normalised value is ``2 sqrt 2`` times smaller.
+    """
+    model, reference = np.asarray(model, float), np.asarray(reference, float)
+    scale = float(np.std(reference))
+    if scale == 0:
+        return math.inf
+    return float(np.sqrt(np.mean((model - reference) ** 2)) / scale)
+
+
+def jacobian_statistics(
+    jac: np.ndarray,
+    residuals: np.ndarray,
+    *,
+    rel_steps: np.ndarray,
+    signal_rms: float = 1.0,
+    rcond: float = 1e-12,
+) -> dict[str, np.ndarray]:
+    """Covariance, correlations and conditional sensitivities from the Jacobian.
+
+    Parameters
+    ----------
+    jac
+        ``d r / d x`` at the optimum, shape (m, p), in internal coordinates ``x``.
+    residuals
+        Residuals at the optimum, shape (m,).
+    rel_steps
+        Per parameter, the change of ``x`` that corresponds to a 10 % change of the
+        physical parameter, shape (p,).
+    signal_rms
+        Scale of the residuals (the sensitivity is reported as a fraction of it).
+    rcond
+        Relative cut-off of singular values (directions below it get infinite variance).
+
+    Returns
+    -------
+    dict
+        ``cov`` (p, p) in ``x``; ``corr`` (p, p); ``sensitivity`` (p,): the RMS change of the
+        model, relative to ``signal_rms``, for a 10 % change of the parameter when the other
+        parameters are re-fitted to compensate (``dx / sqrt(m (J^T J)^-1_kk)``).  It is
+        independent of the noise level: a value below the noise cannot be seen in the data.
+
+    Notes
+    -----
+    ``cov = s^2 (J^T J)^-1`` with ``s^2 = ||r||^2 / (m - p)``, the usual linearised estimate.
+    """
+    m, p = jac.shape
+    U, s, Vt = np.linalg.svd(jac, full_matrices=False)
+    keep = s > rcond * s[0] if s.size and s[0] > 0 else np.zeros_like(s, bool)
+    inv_s2 = np.where(keep, 1.0 / np.where(keep, s, 1.0) ** 2, np.inf)
+    with np.errstate(invalid="ignore"):
+        jtj_inv = (Vt.T * np.where(np.isinf(inv_s2), 1e300, inv_s2)) @ Vt
+    dof = max(m - p, 1)
+    s2 = float(residuals @ residuals) / dof
+    cov = s2 * jtj_inv
+    d = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(d, d)
+    corr = np.clip(np.nan_to_num(corr), -1, 1)
+    np.fill_diagonal(corr, 1.0)
+    diag_inv = np.clip(np.diag(jtj_inv), 1e-300, None)
+    sens = np.abs(rel_steps) / np.sqrt(m * diag_inv) / signal_rms
+    return {"cov": cov, "corr": corr, "sensitivity": sens, "se_x": d}
+
+
+@dataclass(frozen=True, eq=False)
+class FitResult:
+    """Outcome of one identification.
+
+    Attributes
+    ----------
+    kind
+        ``"preisach"``, ``"forc"`` or ``"stack"``.
+    success
+        Converged and NRMSE <= threshold.
+    message
+        Why it failed, or a one-line summary.
+    parameters
+        Fitted parameters, SI units (name -> value).
+    standard_errors
+        Linearised standard errors, same units (inf where the data cannot determine them).
+    correlations
+        Correlation matrix, order of ``parameters``, shape (p, p).
+    sensitivity
+        Per parameter: RMS model change (fraction of the signal RMS) for a 10 % change with
+        the others re-fitted (see :func:`jacobian_statistics`).
+    identifiable
+        Per parameter: False if the data cannot determine it (flagged in the report).
+    fixed
+        Settings not fitted (normalisation, kappa, grid, ...).
+    residual_rms
+        RMS of ``model - data``, unit of the fitted signal.
+    nrmse
+        :func:`nrmse` of the fitted signal (the main one for a multi-signal fit).
+    threshold
+        NRMSE above which the fit is failed.
+    converged
+        The optimiser's convergence flag.
+    n_evaluations
+        Model evaluations used.
+    signals
+        Arrays for plots and reports: inputs, data, model, residuals (name -> array).
+    metrics
+        Further figures (e.g. the linear model's NRMSE), name -> float.
+    notes
+        Human-readable remarks (flags, folding of degenerate parameters).
+    version
+        piezoavc version that made it.
+    """
+
+    kind: str
+    success: bool
+    message: str
+    parameters: dict[str, float]
+    standard_errors: dict[str, float]
+    correlations: np.ndarray
+    sensitivity: dict[str, float]
+    identifiable: dict[str, bool]
+    fixed: dict[str, Any]
+    residual_rms: float
+    nrmse: float
+    threshold: float
+    converged: bool
+    n_evaluations: int
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    metrics: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    elapsed: float = 0.0
+    version: str = ""
+    _model: Any = field(default=None, repr=False)
+
+    @property
+    def model(self) -> Any:
+        """The identified model; raises :class:`FitError` if the fit failed."""
+        if not self.success or self._model is None:
+            raise FitError(f"{self.kind} fit failed: {self.message}")
+        return self._model
+
+    def raise_if_failed(self) -> FitResult:
+        """Return ``self``, or raise :class:`FitError` with the failure message."""
+        if not self.success:
+            raise FitError(f"{self.kind} fit failed: {self.message}")
+        return self
+
+    @property
+    def weakly_identifiable(self) -> tuple[str, ...]:
+        """Names of the parameters the data cannot determine."""
+        return tuple(k for k, v in self.identifiable.items() if not v)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (no arrays except the correlation matrix as nested lists)."""
+        def f(x: float) -> float | str:
+            x = float(x)
+            return x if math.isfinite(x) else ("inf" if x > 0 else "-inf" if x < 0 else "nan")
+
+        return {
+            "kind": self.kind,
+            "success": self.success,
+            "message": self.message,
+            "parameters": {k: f(v) for k, v in self.parameters.items()},
+            "standard_errors": {k: f(v) for k, v in self.standard_errors.items()},
+            "relative_standard_errors": {
+                k: f(abs(self.standard_errors[k] / v)) if v else "inf"
+                for k, v in self.parameters.items()},
+            "correlations": {"names": list(self.parameters),
+                             "matrix": [[f(v) for v in row] for row in self.correlations]},
+            "sensitivity_10pct": {k: f(v) for k, v in self.sensitivity.items()},
+            "identifiable": dict(self.identifiable),
+            "fixed": {k: (f(v) if isinstance(v, float) else v) for k, v in self.fixed.items()},
+            "residual_rms": f(self.residual_rms),
+            "nrmse": f(self.nrmse),
+            "nrmse_threshold": f(self.threshold),
+            "converged": self.converged,
+            "n_evaluations": self.n_evaluations,
+            "metrics": {k: f(v) for k, v in self.metrics.items()},
+            "notes": list(self.notes),
+            "elapsed_s": f(self.elapsed),
+            "piezoavc_version": self.version,
+        }
+
+    def to_markdown(self) -> str:
+        """A short human-readable report."""
+        d = self.to_dict()
+        status = "SUCCESS" if self.success else "FAILED"
+        lines = [f"# piezoavc {self.kind} fit report: {status}", "", self.message, "",
+                 f"- NRMSE: {self.nrmse:.4%} (threshold {self.threshold:.2%}; RMS error / "
+                 "std of the data)", f"- residual RMS: {self.residual_rms:.6g}",
+                 f"- converged: {self.converged}, model evaluations: {self.n_evaluations}, "
+                 f"time: {self.elapsed:.3g} s", ""]
+        for k, v in self.metrics.items():
+            lines.append(f"- {k}: {v:.6g}")
+        lines += ["", "| parameter | value (SI) | std. error | rel. error | sensitivity (10 %) "
+                  "| identifiable |", "|---|---|---|---|---|---|"]
+        for k, v in self.parameters.items():
+            se = self.standard_errors[k]
+            rel = abs(se / v) if v else math.inf
+            lines.append(f"| {k} | {v:.6g} | {se:.3g} | {rel:.2%} | "
+                         f"{self.sensitivity.get(k, math.nan):.3g} | "
+                         f"{'yes' if self.identifiable.get(k, True) else '**no (flagged)**'} |")
+        names = list(self.parameters)
+        if len(names) > 1:
+            lines += ["", "Correlations:", "", "| | " + " | ".join(names) + " |",
+                      "|---" * (len(names) + 1) + "|"]
+            for i, k in enumerate(names):
+                lines.append(f"| {k} | " + " | ".join(f"{self.correlations[i, j]:+.3f}"
+                                                      for j in range(len(names))) + " |")
+        if self.fixed:
+            lines += ["", "Fixed settings: " + ", ".join(f"{k}={v}" for k, v in
+                                                         d["fixed"].items())]
+        if self.notes:
+            lines += ["", "Notes:", ""] + [f"- {n}" for n in self.notes]
+        lines += ["", f"piezoavc {self.version}"]
+        return "\n".join(lines) + "\n"
+
+    def plot(self, ax: Any = None) -> Any:
+        """Measured vs model loop (forwards to :mod:`piezoavc.plotting.identification`)."""
+        from piezoavc.plotting.identification import plot_fit
+
+        return plot_fit(self, ax=ax)
