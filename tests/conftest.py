@@ -3,7 +3,10 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
-    "piezoavc", deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture], derandomize=True
+    "piezoavc",
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    derandomize=True,
 )
 settings.load_profile("piezoavc")
 

@@ -21,7 +21,6 @@ from piezoavc.actuator import (
     StackGeometry,
     matched_kappa,
     paper_hysteresis,
-    polarization_linear,
     polarization_nonlinear,
     strain_linear,
     strain_nonlinear,

@@ -1,10 +1,8 @@
-import numpy as np
 import pytest
+from oracles import E_MAX, PAPER
 
 from piezoavc.hysteresis import PreisachModel
 from piezoavc.hysteresis.weights import grid_nodes, parametric_weights
-
-from oracles import E_MAX, PAPER
 
 
 @pytest.fixture(scope="session")

@@ -20,8 +20,8 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Mapping
-from types import MappingProxyType
 from dataclasses import dataclass, fields, replace
+from types import MappingProxyType
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np

@@ -49,7 +49,8 @@ class HarmonicLevels:
         return self.level_db(float(self.amplitude[0]))
 
 
-def harmonic_levels(signal: np.ndarray, fs: float, f0: float, n_harmonics: int = 5) -> HarmonicLevels:
+def harmonic_levels(signal: np.ndarray, fs: float, f0: float,
+                    n_harmonics: int = 5) -> HarmonicLevels:
     """Harmonic amplitudes of the last whole number of periods of ``signal``.
 
     Parameters

@@ -129,7 +129,8 @@ class PreisachState:
         except (OSError, KeyError, ValueError) as exc:
             if isinstance(exc, ParameterError):
                 raise
-            raise ParameterError(f"path={str(path)!r} is not a Preisach state file: {exc}") from None
+            raise ParameterError(
+                f"path={str(path)!r} is not a Preisach state file: {exc}") from None
 
 
 class PreisachModel:
@@ -316,6 +317,8 @@ class PreisachModel:
             at the nodes).  ``"exact"``: the exact Everett integral of the
             continuous surface at the nodes (spec §8.3b; N-infinite only),
             converging to the continuous model as ``n`` grows.
+        initial_state
+            State after construction and after ``reset()`` without arguments.
         """
         nodes = grid_nodes(e_min, e_max, n)
         if table == "weights":

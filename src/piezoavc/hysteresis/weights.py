@@ -181,7 +181,8 @@ def everett_exact(
     ec = half[..., None] * 0.5 * (xg + 1.0)
     jac = half[..., None] * 0.5
     gauss = np.exp(-(((ec - e0) / e0) ** 2))
-    inner = width * (np.arctan((a[..., None] - ec) / width) - np.arctan((b[..., None] + ec) / width))
+    inner = width * (np.arctan((a[..., None] - ec) / width)
+                     - np.arctan((b[..., None] + ec) / width))
     integral = np.sum(wg * jac * gauss * inner, axis=-1)
     factor = 1.0 if normalisation == "infinite" else 2.0
     f_irr = factor * p_max * c * integral / (math.pi * width * gaussian_integral(e0))

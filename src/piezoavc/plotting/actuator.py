@@ -21,7 +21,8 @@ def plot_pe_loop(field: np.ndarray, polarization: np.ndarray, p_tilde: np.ndarra
     """P-E loop (Fig. 6): Preisach polarization and its irreversible part vs field."""
     fig, ax = plt.subplots(figsize=(5.5, 4.2))
     ax.plot(field * 1e-5, polarization * 1e3, label=r"$P_\mathrm{pres}$ (eq. 12)")
-    ax.plot(field * 1e-5, p_tilde * 1e3, "--", label=r"$\tilde P = P_\mathrm{pres}-\beta E$ (eq. 13)")
+    ax.plot(field * 1e-5, p_tilde * 1e3, "--",
+            label=r"$\tilde P = P_\mathrm{pres}-\beta E$ (eq. 13)")
     ax.set_xlabel("field $E_3$ (10$^5$ V/m)")
     ax.set_ylabel("polarization (10$^{-3}$ C/m$^2$)")
     ax.grid(alpha=0.3)

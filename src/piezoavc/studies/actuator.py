@@ -1,5 +1,6 @@
-"""The actuator study: the paper's stack under a sinusoidal voltage (Figs 6-8 without the
-measurement), linear (eq. 11) next to nonlinear (eqs. 8-10, 13) model.
+"""The actuator study: the paper's stack under a sinusoidal voltage (Figs 6-8, no measurement).
+
+The linear model (eq. 11) is shown next to the nonlinear one (eqs. 8-10, 13).
 
 Writes into ``out``: ``pe_loop.png``, ``displacement_loop.png``, ``displacement_time.png``,
 ``signals.csv`` (every sample, SI units), ``summary.json`` and ``summary.md``.
@@ -133,7 +134,7 @@ def run_actuator_study(config: PiezoavcConfig, *, amplitude: float = 100.0,
 def _markdown(s: dict[str, Any]) -> str:
     h_nl = s["displacement_harmonics"]["nonlinear"]["relative_db"]
     rows = "\n".join(
-        f"| {k} | {('%.1f' % v) if v is not None else '-inf'} |" for k, v in h_nl.items())
+        f"| {k} | {f'{v:.1f}' if v is not None else '-inf'} |" for k, v in h_nl.items())
     return f"""# Actuator study
 
 Stack driven at {s['amplitude_V']:g} V, {s['frequency_Hz']:g} Hz
