@@ -427,3 +427,18 @@ def test_reset_with_history_sets_an_arbitrary_memory(paper_model, rng):
     assert np.array_equal(paper_model.run(e), a)
     with pytest.raises(ValueError, match="history"):
         paper_model.reset(history=np.array([np.nan]))
+
+
+def test_everett_method_matches_relay_sum_and_interpolation(paper_nodes, paper_weights, rng):
+    relay = PreisachModel.from_weights(paper_weights, -E_MAX, E_MAX, interpolation="none")
+    lin = PreisachModel.from_weights(paper_weights, -E_MAX, E_MAX, interpolation="linear")
+    a = rng.uniform(-E_MAX, E_MAX, 40)
+    b = rng.uniform(-E_MAX, E_MAX, 40)
+    f_relay = relay_everett(paper_weights, paper_nodes)
+    f_lin = linear_everett(lin.everett_table, paper_nodes)
+    pairs = list(zip(a, b, strict=True))
+    np.testing.assert_allclose(relay.everett(a, b), [f_relay(x, y) for x, y in pairs],
+                               rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(lin.everett(a, b), [f_lin(x, y) for x, y in pairs],
+                               rtol=1e-10, atol=1e-18)
+    assert relay.everett(a[:, None], b[None, :]).shape == (40, 40)

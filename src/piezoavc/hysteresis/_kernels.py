@@ -108,6 +108,13 @@ META_SIZE = 8
 
 
 @njit(cache=True)
+def everett_many(mode, e_min, inv_delta, n, nodes, table, a, b, out):
+    """``out[k] = F(a[k], b[k])`` for flat arrays (C/m^2)."""
+    for k in range(a.shape[0]):
+        out[k] = _everett(mode, a[k], b[k], e_min, inv_delta, n, nodes, table)
+
+
+@njit(cache=True)
 def demag_correction(mode, hi, lo, npos, nneg, nmass, center_mass, inv_delta):
     """Output correction of the unswitched neutral cells, and whether any remain.
 

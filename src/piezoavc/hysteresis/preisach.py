@@ -385,11 +385,9 @@ class PreisachModel:
         """The model's Everett function ``F(alpha, beta)`` (C/m^2), vectorised."""
         a, b = np.broadcast_arrays(np.asarray(alpha, float), np.asarray(beta, float))
         out = np.empty(a.shape)
-        flat_a, flat_b, flat_o = a.ravel(), b.ravel(), out.reshape(-1)
-        for k in range(flat_a.size):
-            flat_o[k] = _kernels._everett.py_func(
-                self._mode, float(flat_a[k]), float(flat_b[k]), self._e_min,
-                self._inv_delta, self.n, self._nodes, self._table)
+        _kernels.everett_many(self._mode, self._e_min, self._inv_delta, self.n, self._nodes,
+                              self._table, np.ascontiguousarray(a).ravel(),
+                              np.ascontiguousarray(b).ravel(), out.reshape(-1))
         return out
 
     # ------------------------------------------------------------------ state
