@@ -173,3 +173,59 @@ def actuator(
 def main() -> None:
     """Entry point of the ``piezoavc`` console script and ``python -m piezoavc``."""
     app(prog_name="piezoavc")
+
+
+# control (issue 4) ----------------------------------------------------------------------------
+EXIT_DIVERGED = 3
+"""Exit code when an adaptive run diverged (the message names the sample and the cause)."""
+
+reproduce_app = typer.Typer(help="Reproduce the paper's results.", no_args_is_help=True)
+app.add_typer(reproduce_app, name="reproduce")
+
+
+def _diverged(exc: Exception) -> None:
+    typer.echo(f"error: {exc} [sample {getattr(exc, 'sample', '?')}, cause: "
+               f"{getattr(exc, 'cause', '?')}]", err=True)
+    raise typer.Exit(EXIT_DIVERGED) from None
+
+
+@reproduce_app.command("table1")
+def reproduce_table1_cmd(
+    out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    json_file: Path | None = typer.Option(None, "--json", help="Also write the JSON here.",
+                                          dir_okay=False),
+    seconds: float = typer.Option(20.0, "--seconds", help="Adaptation time per run, s."),
+) -> None:
+    """Table 1 (A1, A2) plus H on the continuous and the staircase plant; prints Markdown."""
+    from piezoavc.errors import DivergenceError
+    from piezoavc.studies.reproduce import reproduce_table1
+
+    try:
+        data = reproduce_table1(out, json_path=json_file, seconds=seconds)
+    except DivergenceError as exc:
+        _diverged(exc)
+    typer.echo(data["_markdown"])
+
+
+@app.command("simulate")
+def simulate_cmd(
+    controller: str = typer.Option(..., "--controller", help="A1, A2 or H."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    mu: float | None = typer.Option(None, "--mu", help="Step size (README: normalised "
+                                    "mu_bar for A1/A2, Gauss-Newton factor for H)."),
+    seconds: float = typer.Option(6.0, "--seconds", help="Adaptation time, s."),
+    config: Path | None = typer.Option(None, "--config", help="User TOML (over the paper "
+                                       "preset).", dir_okay=False),
+) -> None:
+    """One closed-loop run with the nonlinear plant; writes JSON, CSV, figures, summary."""
+    from piezoavc.errors import DivergenceError
+    from piezoavc.studies.simulate import run_simulation
+
+    cfg = _load("paper", config) if config is not None else None
+    try:
+        data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg)
+    except DivergenceError as exc:
+        _diverged(exc)
+    lv = data["level_db"]
+    typer.echo(f"{controller}: attenuation {data['attenuation_db']:.1f} dB; levels (dB re off "
+               f"f0, frozen) " + ", ".join(f"{k}f0 {v:.1f}" for k, v in lv.items()))
