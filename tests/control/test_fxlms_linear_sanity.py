@@ -27,11 +27,11 @@ def linear_run():
 def test_a1_converges_to_closed_form_optimum(linear_run):
     h, res = linear_run
     w0T = 2 * math.pi * 150.0 / 2500.0
-    l = np.arange(128)
-    c, s = np.cos(w0T * l), np.sin(w0T * l)
+    taps = np.arange(128)
+    c, s = np.cos(w0T * taps), np.sin(w0T * taps)
     H = np.sum(h * np.exp(-1j * w0T * np.arange(h.size)))
     target = -1.0 / H
-    z = np.exp(-1j * w0T * l)
+    z = np.exp(-1j * w0T * taps)
     A = np.array([[np.sum(c * z).real, np.sum(s * z).real],
                   [np.sum(c * z).imag, np.sum(s * z).imag]])
     ab = np.linalg.solve(A, [target.real, target.imag])

@@ -235,6 +235,7 @@ def make_h(plant, *, mu: float | None = None, n_harmonics: int = 3, n_error: int
            f0: float = 150.0, **_: object) -> HarmonicController:
     """Controller ``H``; ``mu`` is the Gauss-Newton step factor ``alpha`` (default 1)."""
     return HarmonicController(HarmonicParams(
-        n_harmonics=n_harmonics, n_error=n_harmonics if n_error is None else n_error, alpha=1.0 if mu is None else mu,
+        n_harmonics=n_harmonics, n_error=n_harmonics if n_error is None else n_error,
+        alpha=1.0 if mu is None else mu,
         rel_step=rel_step, min_step=min_step, reidentify_every=reidentify_every, f0=f0,
         fs=plant.fs))

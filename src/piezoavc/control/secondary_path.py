@@ -90,6 +90,8 @@ def identify_secondary_path(
     method
         ``"ls"`` least squares, ``"lms"`` normalised LMS (one pass, step ``mu``),
         ``"linear"`` the linear model (no data).
+    mu
+        NLMS step of ``method="lms"`` (-).
     seed
         Seed of the excitation.
     """

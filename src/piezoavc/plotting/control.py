@@ -95,7 +95,8 @@ def plot_phi(res, ax=None):
     return ax
 
 
-def save_control_figures(results: Mapping[str, object], out: Path, *, prefix: str = "") -> list[str]:
+def save_control_figures(results: Mapping[str, object], out: Path, *,
+                         prefix: str = "") -> list[str]:
     """Write the control figures for ``results`` (name -> SimulationResult) into ``out``."""
     out = Path(out)
     names: list[str] = []

@@ -62,7 +62,7 @@ class SimulationResult:
 
     @property
     def reference(self) -> float:
-        """dB reference: the control-off fundamental amplitude, m/s^2."""
+        """DB reference: the control-off fundamental amplitude, m/s^2."""
         return float(self.off_amplitude[0])
 
     def _rel(self, a: np.ndarray) -> dict[str, float]:

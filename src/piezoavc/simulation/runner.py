@@ -21,8 +21,11 @@ from piezoavc.control import _kernels as K
 from piezoavc.control.fxlms import FxLMS
 from piezoavc.control.harmonic import HarmonicController
 from piezoavc.errors import DivergenceError, ParameterError, require
-from piezoavc.simulation.harmonics import band_amplitudes, check_integer_periods, \
-    harmonic_amplitudes
+from piezoavc.simulation.harmonics import (
+    band_amplitudes,
+    check_integer_periods,
+    harmonic_amplitudes,
+)
 from piezoavc.simulation.plant import Plant, base_motion, initial_history
 from piezoavc.simulation.result import SimulationResult
 
@@ -187,8 +190,16 @@ def simulate(
         last second of the adaptation must hold integer numbers of periods.
     n_report
         Number of harmonics measured.
+    f0, x0
+        Disturbance frequency (Hz) and base displacement amplitude (m).
     compiled
         Use the compiled loop (True) or the streaming Python loop (identical results).
+    divergence_db
+        Error-energy growth (dB over the first 0.1 s window) reported as divergence.
+    seed
+        Seed of the secondary-path identification (A1).
+    **options
+        Passed to the controller factory (``mu``, ``n_taps``, ``variant``, ...).
 
     Returns
     -------

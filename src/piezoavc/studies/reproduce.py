@@ -103,6 +103,8 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
         Adaptation time before freezing, s (same for every algorithm).
     seed
         Seed of the secondary-path identification noise.
+    figures
+        Write the PNG figures.
     mu
         Step sizes per algorithm (``None``: the defaults, normalised 0.05 for A1/A2 and the
         Gauss-Newton factor 1 for H).

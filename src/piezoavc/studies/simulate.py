@@ -31,6 +31,10 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     config
         A loaded :class:`~piezoavc.config.PiezoavcConfig` (its stack and Preisach model,
         including ``interpolation``), or None for the paper's continuous plant.
+    seed
+        Seed of the secondary-path identification noise (A1).
+    figures
+        Write the PNG figures.
 
     Raises
     ------
