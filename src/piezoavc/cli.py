@@ -170,6 +170,108 @@ def actuator(
     run_actuator_study(cfg, amplitude=amplitude, frequency=frequency, out=out)
 
 
+# measure / identify (issue 3; numerics in piezoavc.studies.identify, imported lazily) ---------
+measure_app = typer.Typer(help="Synthetic bench measurements (SI columns).",
+                          no_args_is_help=True)
+identify_app = typer.Typer(help="Identify models from measurements; writes model.json, a fit "
+                           "report and figures into --out.", no_args_is_help=True)
+app.add_typer(measure_app, name="measure")
+app.add_typer(identify_app, name="identify")
+
+
+@measure_app.command("synth")
+def measure_synth(
+    out: Path = typer.Option(..., "--out", "-o", help="Output .csv/.npz/.mat file.",
+                             dir_okay=False),
+    preset: str = _PRESET_OPTION,
+    file: Path | None = _FILE_OPTION,
+    noise: float = typer.Option(0.0, "--noise", help="Relative RMS sensor noise (0.01 = 1 %)."),
+    offset: float = typer.Option(0.0, "--offset", help="Relative DC offset of the sensors."),
+    adc_bits: int | None = typer.Option(None, "--adc-bits", help="ADC resolution, bits."),
+    amplitude: float | None = typer.Option(None, "--amplitude", help="Voltage amplitude, V."),
+    frequency: float = typer.Option(150.0, "--frequency", help="Excitation frequency, Hz."),
+    samples_per_cycle: int = typer.Option(60, "--samples-per-cycle"),
+    n_cycles: int = typer.Option(8, "--cycles", help="Cycles, including the soft start."),
+    forc: bool = typer.Option(False, "--forc", help="A FORC excitation instead of a sine."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+) -> None:
+    """Simulate the configured stack on a bench (Sawyer-Tower + vibrometer) and write the data."""
+    from piezoavc.studies.identify import run_measure_synth
+
+    path = run_measure_synth(_load(preset, file), out=out, noise=noise, offset=offset,
+                             adc_bits=adc_bits, amplitude=amplitude, frequency=frequency,
+                             samples_per_cycle=samples_per_cycle, n_cycles=n_cycles, forc=forc,
+                             seed=seed)
+    typer.echo(f"wrote {path}")
+
+
+_DATA_ARG = typer.Argument(..., help="Measurement (.csv/.npz/.mat, SI columns).", dir_okay=False)
+_OUT_DIR = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False)
+_C0_OPTION = typer.Option(None, "--series-capacitance",
+                          help="Sawyer-Tower capacitor, F (if not in the file).")
+_THRESHOLD = typer.Option(0.05, "--threshold", help="NRMSE above which the fit fails.")
+
+
+@identify_app.command("preisach")
+def identify_preisach(
+    data: Path = _DATA_ARG,
+    out: Path = _OUT_DIR,
+    preset: str = _PRESET_OPTION,
+    file: Path | None = _FILE_OPTION,
+    frequency: float | None = typer.Option(None, "--frequency", help="Hz (default: detected)."),
+    kappa: float = typer.Option(1.0, "--kappa", help="Amplitude factor held fixed."),
+    threshold: float = _THRESHOLD,
+    series_capacitance: float | None = _C0_OPTION,
+) -> None:
+    """Fit P_max, chi, E0, c (eqs. 15-16) to the P-E loop by Levenberg-Marquardt."""
+    from piezoavc.studies.identify import run_identify_preisach
+
+    fit = run_identify_preisach(_load(preset, file), data, out=out, frequency=frequency,
+                                kappa=kappa, threshold=threshold,
+                                series_capacitance=series_capacitance)
+    typer.echo(f"{fit.message}; wrote {out}/model.json")
+
+
+@identify_app.command("forc")
+def identify_forc(
+    data: Path = _DATA_ARG,
+    out: Path = _OUT_DIR,
+    preset: str = _PRESET_OPTION,
+    file: Path | None = _FILE_OPTION,
+    smoothing: float | None = typer.Option(None, "--smoothing",
+                                           help="Regularisation weight (default: automatic)."),
+    threshold: float = _THRESHOLD,
+    series_capacitance: float | None = _C0_OPTION,
+) -> None:
+    """Everett table from first-order reversal curves (Mayergoyz) -> Preisach model."""
+    from piezoavc.studies.identify import run_identify_forc
+
+    fit = run_identify_forc(_load(preset, file), data, out=out, smoothing=smoothing,
+                            threshold=threshold, series_capacitance=series_capacitance)
+    typer.echo(f"{fit.message}; wrote {out}/model.json")
+
+
+@identify_app.command("stack")
+def identify_stack(
+    data: Path = _DATA_ARG,
+    preisach: Path = typer.Option(..., "--preisach", help="Preisach model.json.",
+                                  dir_okay=False),
+    out: Path = _OUT_DIR,
+    preset: str = _PRESET_OPTION,
+    file: Path | None = _FILE_OPTION,
+    frequency: float | None = typer.Option(None, "--frequency", help="Hz (default: detected)."),
+    threshold: float = _THRESHOLD,
+    series_capacitance: float | None = _C0_OPTION,
+) -> None:
+    """Fit d311..d333, g331, g333, beta (eqs. 8, 13, 14) to displacement and polarization."""
+    from piezoavc.studies.identify import run_identify_stack
+
+    fit = run_identify_stack(_load(preset, file), data, preisach=preisach, out=out,
+                             frequency=frequency, threshold=threshold,
+                             series_capacitance=series_capacitance)
+    typer.echo(f"{fit.message}; wrote {out}/model.json")
+
+
 def main() -> None:
     """Entry point of the ``piezoavc`` console script and ``python -m piezoavc``."""
     app(prog_name="piezoavc")

@@ -70,24 +70,40 @@ def jacobian_statistics(
 
     Notes
     -----
-    ``cov = s^2 (J^T J)^-1`` with ``s^2 = ||r||^2 / (m - p)``, the usual linearised estimate.
+    ``cov = s^2 (J^T J)^-1`` with ``s^2 = ||r||^2 / (m - p)``, the usual linearised estimate;
+    the standard error of ``x_k`` is ``s / ||J_k^perp||`` with ``J_k^perp`` the part of column
+    ``k`` orthogonal to the others (infinite when it is a combination of them).  The
+    correlation matrix uses the pseudo-inverse (singular directions dropped).
     """
     m, p = jac.shape
-    U, s, Vt = np.linalg.svd(jac, full_matrices=False)
-    keep = s > rcond * s[0] if s.size and s[0] > 0 else np.zeros_like(s, bool)
-    inv_s2 = np.where(keep, 1.0 / np.where(keep, s, 1.0) ** 2, np.inf)
-    with np.errstate(invalid="ignore"):
-        jtj_inv = (Vt.T * np.where(np.isinf(inv_s2), 1e300, inv_s2)) @ Vt
+    norms = np.linalg.norm(jac, axis=0)
+    colscale = np.where(norms > 0, norms, 1.0)
+    Js = jac / colscale  # column-equilibrated
     dof = max(m - p, 1)
     s2 = float(residuals @ residuals) / dof
-    cov = s2 * jtj_inv
-    d = np.sqrt(np.clip(np.diag(cov), 0, None))
+    # ||J_k orthogonal to the other columns|| = 1 / sqrt((J^T J)^-1_kk), by least squares
+    # (robust when other columns are degenerate with each other)
+    perp = np.zeros(p)
+    for k in range(p):
+        others = np.delete(Js, k, axis=1)
+        if others.shape[1]:
+            coef, *_ = np.linalg.lstsq(others, Js[:, k], rcond=rcond)
+            r = Js[:, k] - others @ coef
+        else:
+            r = Js[:, k]
+        perp[k] = float(np.linalg.norm(r)) * norms[k]
+    with np.errstate(divide="ignore"):
+        d = np.where(perp > 0, math.sqrt(s2) / np.where(perp > 0, perp, 1.0), np.inf)
+    U, sv, Vt = np.linalg.svd(Js, full_matrices=False)
+    keep = sv > rcond * sv[0] if sv.size and sv[0] > 0 else np.zeros_like(sv, bool)
+    inv = (Vt[keep].T / sv[keep] ** 2) @ Vt[keep]
+    cov = s2 * inv / np.outer(colscale, colscale)
+    dd = np.sqrt(np.clip(np.diag(cov), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(d, d)
+        corr = cov / np.outer(dd, dd)
     corr = np.clip(np.nan_to_num(corr), -1, 1)
     np.fill_diagonal(corr, 1.0)
-    diag_inv = np.clip(np.diag(jtj_inv), 1e-300, None)
-    sens = np.abs(rel_steps) / np.sqrt(m * diag_inv) / signal_rms
+    sens = np.abs(rel_steps) * perp / math.sqrt(m) / signal_rms
     return {"cov": cov, "corr": corr, "sensitivity": sens, "se_x": d}
 
 
