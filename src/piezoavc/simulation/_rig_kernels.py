@@ -1,0 +1,209 @@
+"""Numba kernels of the virtual isolator rig (private; spec §13.2-13.4).
+
+One kernel, :func:`rig_run`, advances the rig over a block of control samples.  The streaming
+interface (:meth:`piezoavc.simulation.rig.Rig.step` / ``run`` on blocks) and the whole-run
+interface (``run`` on the full command array) both call it, so chunked == one-shot bit for bit.
+
+State vector ``y`` (float64[N_Y])::
+
+    x_b, v_b    plate (and outer casing), m, m/s
+    x_h, v_h    stack holder / cartridge, m, m/s
+    x_p, v_p    platform incl. accelerometer, m, m/s
+    V           amplifier output, V (the stack sees clip(V, +-V_max))
+    y1, y2      anti-alias filter output (V) and its derivative (V/s)
+
+Sample-level state ``s`` (float64[S_SIZE]): the DAC value currently held (V) and the global
+sample counter.
+
+Per substep (``dt = T / OS``): the Preisach operator and ``k_s(P_tilde)`` are evaluated once at
+the clipped amplifier output and held over the four RK4 stages (the hysteresis memory is never
+touched by trial stages, spec §13.4); the accelerometer noise sample is held over the substep;
+the shaker force is continuous (evaluated at every stage time); the DAC switches to the new
+command at substep ``tau_sub`` of each sample (``tau_c = tau_sub dt``).  At the end of every
+sample the ADC samples ``y1``, rounds to its LSB and clips.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from piezoavc.hysteresis._kernels import M_L, preisach_step
+
+# ---- parameter vector layout (float64[P_SIZE]) ------------------------------------------------
+P_MB, P_KB, P_CB = 0, 1, 2
+P_MH, P_MP = 3, 4
+P_KH, P_Q0, P_W, P_CJ, P_FJ0, P_KR = 5, 6, 7, 8, 9, 10
+P_KE, P_CE = 11, 12
+P_KS0, P_CS, P_KPC, P_FPRE = 13, 14, 15, 16
+P_FSH, P_W0 = 17, 18
+P_TAUA, P_GAMP, P_VMAX = 19, 20, 21
+P_WA, P_SA, P_GC = 22, 23, 24
+P_ADC_LSB, P_ADC_MAX, P_DAC_LSB, P_DAC_MAX = 25, 26, 27, 28
+P_T, P_DT = 29, 30
+P_FIELD, P_EMIN, P_EMAX, P_BETA, P_HEIGHT, P_AREA = 31, 32, 33, 34, 35, 36
+P_ASG, P_BSG, P_CSG, P_ASE, P_BSE, P_CSE, P_AS, P_BS, P_A, P_B = 37, 38, 39, 40, 41, 42, 43, 44, 45, 46
+P_PERIOD = 47  # samples per integer number of shaker periods (0: no wrap of the time base)
+P_LINEAR = 48  # 1: hysteresis off (P_tilde = 0)
+P_HALF = 49  # 1 - exp(-dt / (2 tau_a)): the amplifier's step response over half a substep
+P_SIZE = 50
+
+# ---- integer parameters (int64[I_SIZE]) -------------------------------------------------------
+I_OS, I_TAU = 0, 1
+I_SIZE = 2
+
+N_Y = 9
+S_UHELD, S_N = 0, 1
+S_SIZE = 2
+
+ST_DONE = 0
+ST_ROOM = 1  # the Preisach memory needs room: grow it and call again from the returned index
+
+
+@njit(cache=True, inline="always")
+def _quantise(v, lsb, vmax):
+    """Round to the converter's LSB and clip to ``[-vmax, vmax - lsb]`` (two's complement)."""
+    q = math.floor(v / lsb + 0.5) * lsb
+    if q > vmax - lsb:
+        q = vmax - lsb
+    if q < -vmax:
+        q = -vmax
+    return q
+
+
+@njit(cache=True, inline="always")
+def _deriv(p, t, y, dy, u, f_act, ks, na):
+    """Right-hand side at time ``t`` (s); ``f_act = k_s delta_free + F_pre (k_s/k_s0 - 1)``."""
+    xb, vb, xh, vh, xp, vp = y[0], y[1], y[2], y[3], y[4], y[5]
+    fsh = p[P_FSH] * math.sin(p[P_W0] * t)
+    # loose Hertzian seat (smooth positive part) + retainer
+    q = p[P_Q0] + xb - xh
+    qd = vb - vh
+    w = p[P_W]
+    z = q / w
+    if z > 35.0:
+        sp = q
+        sig = 1.0
+    elif z < -35.0:
+        sp = w * math.exp(z)
+        sig = math.exp(z)
+    else:
+        ez = math.exp(z)
+        sp = w * math.log1p(ez)
+        sig = ez / (1.0 + ez)
+    fj = p[P_KH] * sp * math.sqrt(sp) + p[P_CJ] * sig * qd
+    if fj < 0.0:
+        fj = 0.0
+    fj -= p[P_FJ0]
+    fr = -p[P_KR] * (xh - xb)
+    # stack (strain source in series with k_s) + internal preload spring, platform mounts
+    es = xp - xh
+    fs = f_act - ks * es - p[P_CS] * (vp - vh) - p[P_KPC] * es
+    fe = -p[P_KE] * (xp - xb) - p[P_CE] * (vp - vb)
+    ap = (fs + fe) / p[P_MP]
+    dy[0] = vb
+    dy[1] = (fsh - p[P_KB] * xb - p[P_CB] * vb - fj - fr - fe) / p[P_MB]
+    dy[2] = vh
+    dy[3] = (-fs + fj + fr) / p[P_MH]
+    dy[4] = vp
+    dy[5] = ap
+    dy[6] = (p[P_GAMP] * u - y[6]) / p[P_TAUA]
+    dy[7] = y[8]
+    wa = p[P_WA]
+    dy[8] = wa * wa * (p[P_GC] * p[P_SA] * (ap + na) - y[7]) - math.sqrt(2.0) * wa * y[8]
+
+
+@njit(cache=True, inline="always")
+def _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS, pmeta, pbuf, V):
+    """``(f_act, k_s)`` held over a substep, from the clipped amplifier output ``V`` (V)."""
+    vmax = p[P_VMAX]
+    vc = V
+    if vc > vmax:
+        vc = vmax
+    if vc < -vmax:
+        vc = -vmax
+    E = p[P_FIELD] * vc
+    if E < p[P_EMIN]:
+        E = p[P_EMIN]
+    if E > p[P_EMAX]:
+        E = p[P_EMAX]
+    if p[P_LINEAR] != 0.0:
+        P = 0.0
+    else:
+        P = preisach_step(pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm,
+                          px, pS, pmeta, pbuf, E) - p[P_BETA] * E
+    ng = (p[P_ASG] * P + p[P_BSG]) * P + p[P_CSG]
+    nE = (p[P_ASE] * P + p[P_BSE]) * P + p[P_CSE]
+    n0 = (p[P_AS] * P + p[P_BS]) * P
+    gamma3 = -(nE * E + n0) / ng  # spec §4.5, free stack
+    dfree = p[P_HEIGHT] * gamma3
+    ks = p[P_AREA] * ng / (p[P_A] * P + p[P_B]) / p[P_HEIGHT]  # S Y(P) / H
+    f_act = ks * dfree + p[P_FPRE] * (ks / p[P_KS0] - 1.0)
+    return f_act, ks
+
+
+@njit(cache=True)
+def rig_run(p, ip, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS, pmeta, pbuf,
+            y, s, u, e_out, v_out, noise, k0):
+    """Advance the rig over the commands ``u[k0:]`` (DAC volts, one per control sample).
+
+    For every sample ``k``: integrate ``[nT, (n+1)T]`` with the DAC holding the previous
+    command until ``tau_c`` and ``u[k]`` (quantised) after it, then write the ADC sample at
+    ``(n+1)T`` into ``e_out[k]`` (V) and the clipped stack voltage at that instant into
+    ``v_out[k]`` (V).  ``noise`` holds the accelerometer noise samples (m/s^2), ``OS`` per
+    control sample, aligned with ``u``.
+
+    Returns ``(status, k)``: ``ST_DONE`` with ``k = len(u)``, or ``ST_ROOM`` with the first
+    unprocessed sample when the Preisach memory needs more room.
+    """
+    os_ = ip[I_OS]
+    tau = ip[I_TAU]
+    dt = p[P_DT]
+    T = p[P_T]
+    per = int(p[P_PERIOD])
+    cap = px.shape[0]
+    k1 = np.empty(N_Y)
+    k2 = np.empty(N_Y)
+    k3 = np.empty(N_Y)
+    k4 = np.empty(N_Y)
+    yt = np.empty(N_Y)
+    vmax = p[P_VMAX]
+    for k in range(k0, u.shape[0]):
+        if int(pmeta[M_L]) + 2 * os_ + 8 >= cap:
+            return ST_ROOM, k
+        n = int(s[S_N])
+        nn = n % per if per > 0 else n
+        t0 = nn * T
+        unew = _quantise(u[k], p[P_DAC_LSB], p[P_DAC_MAX])
+        for j in range(os_):
+            if j == tau:
+                s[S_UHELD] = unew
+            ud = s[S_UHELD]
+            na = noise[k * os_ + j]
+            # stack input at the substep midpoint (exact for the first-order amplifier), so the
+            # value held over the RK stages is centred: second order in dt, not first
+            vmid = y[6] + (p[P_GAMP] * ud - y[6]) * p[P_HALF]
+            f_act, ks = _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
+                               pmeta, pbuf, vmid)
+            t = t0 + j * dt
+            _deriv(p, t, y, k1, ud, f_act, ks, na)
+            for i in range(N_Y):
+                yt[i] = y[i] + 0.5 * dt * k1[i]
+            _deriv(p, t + 0.5 * dt, yt, k2, ud, f_act, ks, na)
+            for i in range(N_Y):
+                yt[i] = y[i] + 0.5 * dt * k2[i]
+            _deriv(p, t + 0.5 * dt, yt, k3, ud, f_act, ks, na)
+            for i in range(N_Y):
+                yt[i] = y[i] + dt * k3[i]
+            _deriv(p, t + dt, yt, k4, ud, f_act, ks, na)
+            for i in range(N_Y):
+                y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        if tau >= os_:
+            s[S_UHELD] = unew
+        s[S_N] = n + 1
+        e_out[k] = _quantise(y[7], p[P_ADC_LSB], p[P_ADC_MAX])
+        vc = y[6]
+        v_out[k] = vmax if vc > vmax else (-vmax if vc < -vmax else vc)
+    return ST_DONE, u.shape[0]

@@ -1,0 +1,474 @@
+"""Virtual isolator rig: the paper's §5 experiment as a lumped continuous-time simulation.
+
+Spec §13.  One axis, positive up, coordinates about the static equilibrium::
+
+    shaker force F_sh --> plate + outer casing (m_b, k_b, c_b)               x_b
+                            | loose Hertzian seat J (lost preload) || retainer k_r
+                          stack holder / cartridge (m_h)                      x_h
+                            | stack: strain source delta_free(U) in series with k_s(P_tilde),
+                            |        damping c_s, || internal preload spring k_pc (preload F_pre)
+                          platform incl. accelerometer (m_p = 29 g)           x_p
+    plate -- elastomer mounts (k_e, c_e) -- platform                          (parallel path)
+
+followed by the sensor/DAQ chain (accelerometer + noise, conditioner, 2nd-order Butterworth
+anti-alias, 16-bit ADC) and the actuation chain (16-bit DAC with computation latency, a
+first-order stack amplifier with a +-100 V output clip).  The controller sees ADC volts ``e``
+and writes DAC volts ``u``; its reference is the shaker drive ``x(n) = sin(w0 n T)``.
+
+Integration: fixed-step classical RK4 with ``oversampling`` substeps per control sample, the
+continuous Preisach operator (spec §8.3b) evaluated once per substep at the clipped amplifier
+output and held over the RK stages.  Compiled in :mod:`piezoavc.simulation._rig_kernels`.
+
+Examples
+--------
+Streaming (block by block) equals one whole run, bit for bit:
+
+>>> import numpy as np
+>>> u = 0.1 * np.sin(2 * np.pi * 150 * np.arange(300) / 2500)
+>>> a = Rig(seed=1).run(u)
+>>> r = Rig(seed=1); b = np.concatenate([r.run(u[:77]), r.run(u[77:])])
+>>> bool(np.array_equal(a, b))
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from piezoavc.errors import ParameterError, require, require_positive
+from piezoavc.simulation import _rig_kernels as RK
+
+__all__ = ["Rig", "RigParams", "RigRecord", "shaker_reference"]
+
+_G = 9.80665  # standard gravity, m/s^2 (unit conversions of the accelerometer data)
+
+
+@dataclass(frozen=True)
+class RigParams:
+    """Parameters of the virtual rig (spec §13.5).  SI units throughout.
+
+    Every value states its source: [PAPER] the paper's §5, [SPEC] the model spec §§4-11,
+    [ASSUMED] an assumption of spec §13 (an independent prototype checked them together).
+
+    Parameters
+    ----------
+    fs
+        Control sampling rate, Hz [PAPER: 2.5 kHz, dSPACE].
+    f0
+        Shaker (disturbance) frequency, Hz [PAPER: 150 Hz].
+    x0
+        Base (plate) displacement amplitude, m [ASSUMED: 0.05 um = 0.044 m/s^2 = 4.5 mg, a
+        micro-vibration level: the stack must run at a few volts for A1e to leave 450 Hz
+        within +1.3 dB as measured; spec §13.5].  Sets the shaker force amplitude.
+    m_b, f_b, zeta_b
+        Plate modal mass (kg), natural frequency (Hz) and damping ratio [ASSUMED: 0.8 kg,
+        90 Hz, 0.02: mass-controlled above 150 Hz, so no primary resonance at f0 or its
+        harmonics; spec §13.2].
+    m_h
+        Holder / cartridge mass (Al cylinder, stack, end caps), kg [ASSUMED: 0.25 kg; a heavy
+        holder absorbs the stack reaction inertially so that A1 leaves the harmonics
+        unchanged; a 60 g holder makes A2-d diverge, spec §13.7.3].
+    k_hertz, q0, w_seat, c_seat
+        Loose seat: Hertz constant (N/m^1.5), residual compression (m), smoothing width (m),
+        contact damping (N s/m) [ASSUMED: 1.72e12, 0.281 nm, 0.014 nm, 1402; closed-seat
+        stiffness k_J(q0) = 4.34e7 N/m, bounce of m_h + m_p at 2 kHz with zeta = 0.2, static
+        seat force 8 mN ("lost preload"); q0 ~ q_a, the seat deflection at X0, puts 450 Hz
+        at about -15 dB; spec §13.2, §13.5].
+    k_retainer
+        Retainer (loose thread / ring) stiffness, N/m [ASSUMED: 6.88e5, 250 Hz open-seat
+        bounce].
+    m_p
+        Platform incl. accelerometer, kg [PAPER: 29 g].
+    k_e, eta_e
+        Elastomer mounts: stiffness (N/m) and loss factor (-) [ASSUMED: 2e4, 0.15;
+        ``c_e = eta_e k_e / w0`` = 3.18 N s/m].
+    q_m
+        Mechanical quality factor of the stack, [ASSUMED from PZT-5H: 65];
+        ``c_s = k_s0 / (Q_m w_s)``, ``w_s = sqrt(k_s0 / m_red)`` (38.5 N s/m).  The spec
+        table's 1483 N s/m equals ``k_s0 / (Q_m sqrt(k_s0 m_red))``, a slip in the
+        prototype (it would mean Q = 1.7); set ``c_s`` to override.
+    c_s
+        Stack damping override, N s/m (None: from ``q_m``).
+    f_pre, k_pc_ratio
+        Static preload (N) and the internal preload spring as a fraction of ``k_s0``
+        [ASSUMED: 20 N (about 3 % of the blocked force), 0.05].
+    u_max_stack
+        Amplifier output range, V [PAPER: +-100 V stack range].
+    g_amp, f_amp
+        Amplifier gain (V/V) and bandwidth (Hz) [ASSUMED: 10, 5 kHz into 0.38 uF].
+    s_a
+        Accelerometer sensitivity, V/(m/s^2) [PAPER: 1000 mV/g = 0.10197].
+    noise_psd
+        Accelerometer noise, one-sided, (m/s^2)^2/Hz [ASSUMED: (1 ug/sqrt(Hz))^2 =
+        (9.8e-6)^2, typical 1 V/g ICP, 100 Hz - 1 kHz]; per substep ``sigma^2 = PSD f_os/2``.
+    g_cond
+        Signal conditioner gain, V/V [ASSUMED: 100; control-off ADC signal 0.47 V peak].
+    f_aa
+        Anti-alias 2nd-order Butterworth corner, Hz [ASSUMED: 1 kHz, 53 deg lag at 600 Hz; a
+        4th order would add ~90 deg at 600 Hz and break A2-d's real gain].
+    adc_bits, adc_range, dac_bits, dac_range
+        Converters: bits and +- full scale, V [ASSUMED: 16 bit, +-10 V].
+    tau_c_fraction
+        Computation latency as a fraction of ``T`` (the DAC switches at ``n T + tau_c``)
+        [ASSUMED: 1/4].
+    oversampling
+        RK4 substeps per control sample.  Default 128 (320 kHz).  Spec §13.4 proposes 64,
+        verified with control off only; with the stack driven the loose seat opens and
+        64 vs 256 differs by up to 0.2 dB, 128 vs 512 by <= 0.1 dB (tests/rig, bench).
+    kappa
+        Preisach amplitude factor [SPEC §8.4/§13.5: ``"matched"`` (2.0625 for the continuous
+        51-node table) or a number].
+    stack_area
+        Electrode area used for the stack stiffness, m^2 [PAPER/SPEC §6: 1 cm^2; flag: the
+        "150 N" figure implies 0.28 cm^2, which changes nothing below 1 kHz].
+    linear_stack
+        Hysteresis off (``P_tilde = 0``: linear eq. 11 stack) [option].
+    """
+
+    fs: float = 2500.0
+    f0: float = 150.0
+    x0: float = 0.05e-6
+    m_b: float = 0.8
+    f_b: float = 90.0
+    zeta_b: float = 0.02
+    m_h: float = 0.25
+    k_hertz: float = 1.72e12
+    q0: float = 0.281e-9
+    w_seat: float = 0.014e-9
+    c_seat: float = 1402.0
+    k_retainer: float = 6.88e5
+    m_p: float = 0.029
+    k_e: float = 2.0e4
+    eta_e: float = 0.15
+    q_m: float = 65.0
+    c_s: float | None = None
+    f_pre: float = 20.0
+    k_pc_ratio: float = 0.05
+    u_max_stack: float = 100.0
+    g_amp: float = 10.0
+    f_amp: float = 5000.0
+    s_a: float = 1.0 / _G
+    noise_psd: float = (1e-6 * _G) ** 2
+    g_cond: float = 100.0
+    f_aa: float = 1000.0
+    adc_bits: int = 16
+    adc_range: float = 10.0
+    dac_bits: int = 16
+    dac_range: float = 10.0
+    tau_c_fraction: float = 0.25
+    oversampling: int = 128
+    kappa: Any = "matched"
+    stack_area: float = 1e-4
+    linear_stack: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("fs", "f0", "x0", "m_b", "f_b", "m_h", "k_hertz", "q0", "w_seat",
+                     "k_retainer", "m_p", "k_e", "q_m", "u_max_stack", "g_amp", "f_amp",
+                     "s_a", "g_cond", "f_aa", "adc_range", "dac_range", "stack_area"):
+            object.__setattr__(self, name, require_positive(name, getattr(self, name)))
+        if self.c_s is not None:
+            object.__setattr__(self, "c_s", require_positive("c_s", self.c_s))
+        for name in ("zeta_b", "c_seat", "eta_e", "f_pre", "k_pc_ratio", "noise_psd"):
+            v = float(getattr(self, name))
+            require(math.isfinite(v) and v >= 0, name, v, "a finite number >= 0")
+            object.__setattr__(self, name, v)
+        require(isinstance(self.oversampling, int) and self.oversampling >= 4, "oversampling",
+                self.oversampling, "an integer >= 4")
+        require(0.0 <= self.tau_c_fraction < 1.0, "tau_c_fraction", self.tau_c_fraction,
+                "0 <= tau_c_fraction < 1")
+        for name in ("adc_bits", "dac_bits"):
+            b = getattr(self, name)
+            require(isinstance(b, int) and 4 <= b <= 32, name, b, "an integer in [4, 32]")
+        require(self.f_aa < self.fs * self.oversampling / 4, "f_aa", self.f_aa,
+                "below a quarter of the integration rate")
+        if self.kappa != "matched":
+            object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
+
+    # ---- derived quantities (spec §13.2-13.5) -------------------------------------------
+    @property
+    def w0(self) -> float:
+        """Shaker angular frequency, rad/s."""
+        return 2 * math.pi * self.f0
+
+    @property
+    def k_b(self) -> float:
+        """Plate modal stiffness ``m_b (2 pi f_b)^2``, N/m (2.56e5)."""
+        return self.m_b * (2 * math.pi * self.f_b) ** 2
+
+    @property
+    def c_b(self) -> float:
+        """Plate modal damping ``2 zeta_b sqrt(k_b m_b)``, N s/m."""
+        return 2 * self.zeta_b * math.sqrt(self.k_b * self.m_b)
+
+    @property
+    def f_shaker(self) -> float:
+        """Shaker force amplitude, N: ``X0 |k_b - (m_b + m_h + m_p) w0^2 + j w0 c_b|`` (0.0351)."""
+        m = self.m_b + self.m_h + self.m_p
+        return self.x0 * abs(complex(self.k_b - m * self.w0**2, self.w0 * self.c_b))
+
+    @property
+    def seat_force0(self) -> float:
+        """Static seat force ``k_H <q0>_w^1.5``, N (8 mN)."""
+        sp = self.w_seat * math.log1p(math.exp(self.q0 / self.w_seat))
+        return self.k_hertz * sp**1.5
+
+    @property
+    def seat_stiffness0(self) -> float:
+        """Closed-seat stiffness ``1.5 k_H q0^0.5``, N/m (4.34e7)."""
+        return 1.5 * self.k_hertz * math.sqrt(self.q0)
+
+    @property
+    def c_e(self) -> float:
+        """Elastomer damping ``eta_e k_e / w0``, N s/m (3.18)."""
+        return self.eta_e * self.k_e / self.w0
+
+    @property
+    def m_red(self) -> float:
+        """Reduced mass of holder and platform, kg."""
+        return self.m_p * self.m_h / (self.m_p + self.m_h)
+
+    @property
+    def seat_deflection(self) -> float:
+        """``q_a = w0^2 X0 / w_cl^2``: the seat deflection at X0 (closed-seat bounce), m."""
+        w_cl2 = self.seat_stiffness0 / (self.m_h + self.m_p)
+        return self.w0**2 * self.x0 / w_cl2
+
+    @property
+    def rig_gain(self) -> float:
+        """A2-d's real gain in rig units ``w0^2 n d33 G_amp S_a G_c``, V/V (2.686; spec §13.3)."""
+        from piezoavc.actuator import PAPER_GEOMETRY
+        from piezoavc.materials import PZT5H
+
+        nd33 = PAPER_GEOMETRY.n_layers * PZT5H.d33
+        return self.w0**2 * nd33 * self.g_amp * self.s_a * self.g_cond
+
+    @property
+    def tau_substeps(self) -> int:
+        """The DAC switch as a substep index: ``round(tau_c_fraction * oversampling)``."""
+        return int(round(self.tau_c_fraction * self.oversampling))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data export (derived values under ``"derived"``)."""
+        d = asdict(self)
+        d["derived"] = {"k_b": self.k_b, "c_b": self.c_b, "f_shaker": self.f_shaker,
+                        "seat_force0": self.seat_force0, "seat_stiffness0": self.seat_stiffness0,
+                        "c_e": self.c_e, "seat_deflection": self.seat_deflection,
+                        "rig_gain": self.rig_gain}
+        return d
+
+
+def shaker_reference(n_samples: int, *, f0: float = 150.0, fs: float = 2500.0,
+                     start: int = 0) -> np.ndarray:
+    """The controller reference: the shaker drive ``sin(w0 n T)`` for ``n = start ...`` (-)."""
+    n = np.arange(start, start + int(n_samples), dtype=float)
+    return np.sin(2 * math.pi * f0 * n / fs)
+
+
+def _period_samples(f0: float, fs: float, limit: int = 100_000) -> int:
+    for b in range(1, limit + 1):
+        per = b * f0 / fs
+        if abs(per - round(per)) < 1e-12:
+            return b
+    return 0
+
+
+@dataclass(eq=False)
+class RigRecord:
+    """Signals of a rig run, one value per control sample.
+
+    Attributes
+    ----------
+    e
+        ADC samples at ``(n+1) T`` (V): the error signal the controller reads.
+    v_stack
+        Clipped stack voltage at the same instants, V.
+    u
+        DAC commands written (V, before quantisation).
+    """
+
+    e: np.ndarray
+    v_stack: np.ndarray
+    u: np.ndarray
+
+
+class Rig:
+    """The virtual isolator (spec §13) as a stream of DAC commands in, ADC samples out.
+
+    Parameters
+    ----------
+    params
+        :class:`RigParams`.
+    seed
+        Seed of the accelerometer noise (a :class:`numpy.random.Generator` draws it in fixed
+        chunks, so the noise does not depend on how the run is split into blocks).
+    noise
+        Accelerometer noise on/off.
+    shaker
+        Shaker on/off (off for the secondary-path identification).
+
+    Notes
+    -----
+    Sample timing: :meth:`run` takes the commands ``u(n), u(n+1), ...``; for each it
+    integrates ``[nT, (n+1)T]`` (the DAC switches to ``u(n)`` at ``nT + tau_c``) and returns
+    the ADC sample at ``(n+1)T``.  In a control loop the returned value is the ``e_prev`` of
+    the controller's next step: ``e = 0; for n: u = ctrl.step(x[n], e); e = rig.step(u)``.
+    """
+
+    NOISE_CHUNK = 1024  # control samples of noise drawn at a time
+
+    def __init__(self, params: RigParams | None = None, *, seed: int = 0, noise: bool = True,
+                 shaker: bool = True) -> None:
+        from piezoavc.actuator import PAPER_COEFFICIENTS, StackConstants, paper_hysteresis
+        from piezoavc.actuator import PAPER_GEOMETRY as geo
+        from piezoavc.materials import PZT5H
+
+        self.params = p = params if params is not None else RigParams()
+        self.seed = int(seed)
+        self.noise = bool(noise)
+        self.shaker = bool(shaker)
+        self.hysteresis = paper_hysteresis(PAPER_COEFFICIENTS.beta, kappa=p.kappa,
+                                           interpolation="linear")
+        k = StackConstants.from_model(PZT5H, PAPER_COEFFICIENTS)
+        self.constants = k
+        H = geo.height
+        ks0 = p.stack_area * k.axial_modulus(0.0) / H
+        self.k_s0 = float(ks0)
+        w_s = math.sqrt(ks0 / p.m_red)
+        T = 1.0 / p.fs
+        pf = np.zeros(RK.P_SIZE)
+        pf[RK.P_MB], pf[RK.P_KB], pf[RK.P_CB] = p.m_b, p.k_b, p.c_b
+        pf[RK.P_MH], pf[RK.P_MP] = p.m_h, p.m_p
+        pf[RK.P_KH], pf[RK.P_Q0], pf[RK.P_W] = p.k_hertz, p.q0, p.w_seat
+        pf[RK.P_CJ], pf[RK.P_FJ0], pf[RK.P_KR] = p.c_seat, p.seat_force0, p.k_retainer
+        pf[RK.P_KE], pf[RK.P_CE] = p.k_e, p.c_e
+        pf[RK.P_KS0] = ks0
+        pf[RK.P_CS] = ks0 / (p.q_m * w_s) if p.c_s is None else p.c_s
+        pf[RK.P_KPC], pf[RK.P_FPRE] = p.k_pc_ratio * ks0, p.f_pre
+        pf[RK.P_FSH] = p.f_shaker if self.shaker else 0.0
+        pf[RK.P_W0] = p.w0
+        pf[RK.P_TAUA], pf[RK.P_GAMP] = 1.0 / (2 * math.pi * p.f_amp), p.g_amp
+        pf[RK.P_VMAX] = p.u_max_stack
+        pf[RK.P_HALF] = -math.expm1(-T / p.oversampling / (2 * pf[RK.P_TAUA]))
+        pf[RK.P_WA], pf[RK.P_SA], pf[RK.P_GC] = 2 * math.pi * p.f_aa, p.s_a, p.g_cond
+        pf[RK.P_ADC_LSB] = 2 * p.adc_range / 2**p.adc_bits
+        pf[RK.P_ADC_MAX] = p.adc_range
+        pf[RK.P_DAC_LSB] = 2 * p.dac_range / 2**p.dac_bits
+        pf[RK.P_DAC_MAX] = p.dac_range
+        pf[RK.P_T], pf[RK.P_DT] = T, T / p.oversampling
+        pf[RK.P_FIELD] = geo.field_sign / geo.layer_thickness
+        pf[RK.P_EMIN], pf[RK.P_EMAX] = self.hysteresis.e_min, self.hysteresis.e_max
+        pf[RK.P_BETA] = PAPER_COEFFICIENTS.beta
+        pf[RK.P_HEIGHT], pf[RK.P_AREA] = H, p.stack_area
+        pf[RK.P_ASG], pf[RK.P_BSG], pf[RK.P_CSG] = k.A_sg, k.B_sg, k.C_sg
+        pf[RK.P_ASE], pf[RK.P_BSE], pf[RK.P_CSE] = k.A_sE, k.B_sE, k.C_sE
+        pf[RK.P_AS], pf[RK.P_BS], pf[RK.P_A], pf[RK.P_B] = k.A_s, k.B_s, k.A, k.B
+        pf[RK.P_PERIOD] = _period_samples(p.f0, p.fs)
+        pf[RK.P_LINEAR] = 1.0 if p.linear_stack else 0.0
+        self.pf = pf
+        self.ip = np.array([p.oversampling, p.tau_substeps], dtype=np.int64)
+        self._pargs = self.hysteresis.kernel_args()
+        self.noise_sigma = math.sqrt(p.noise_psd * p.fs * p.oversampling / 2) if noise else 0.0
+        self.reset()
+
+    # ---- state ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Rest state, demagnetised stack, DAC at 0 V, noise generator re-seeded."""
+        self.hysteresis.reset()
+        self.px, self.pS, self.pmeta = self.hysteresis.kernel_state(4096)
+        self.pbuf = np.empty(2)
+        self.y = np.zeros(RK.N_Y)
+        self.s = np.zeros(RK.S_SIZE)
+        self._rng = np.random.default_rng(self.seed)
+        self._noise = np.zeros(0)
+        self._npos = 0
+
+    @property
+    def n(self) -> int:
+        """Control samples simulated since the reset."""
+        return int(self.s[RK.S_N])
+
+    @property
+    def fs(self) -> float:
+        """Control sampling rate, Hz."""
+        return self.params.fs
+
+    def copy(self) -> Rig:
+        """Independent copy with the same state (the noise generator state included)."""
+        import copy as _copy
+
+        new = Rig.__new__(Rig)
+        new.__dict__.update(self.__dict__)
+        for name in ("px", "pS", "pmeta", "pbuf", "y", "s", "_noise"):
+            setattr(new, name, getattr(self, name).copy())
+        new._rng = _copy.deepcopy(self._rng)
+        new.hysteresis = self.hysteresis.copy()
+        return new
+
+    def _grow(self) -> None:
+        cap = 2 * self.px.size
+        for name in ("px", "pS"):
+            a = np.zeros(cap)
+            a[: getattr(self, name).size] = getattr(self, name)
+            setattr(self, name, a)
+
+    def _noise_block(self, n: int) -> np.ndarray:
+        """The next ``n * OS`` noise samples (m/s^2), drawn in fixed chunks."""
+        os_ = self.params.oversampling
+        need = n * os_
+        if not self.noise:
+            return np.zeros(need)
+        parts = []
+        while need > 0:
+            if self._npos >= self._noise.size:
+                self._noise = self.noise_sigma * self._rng.standard_normal(
+                    self.NOISE_CHUNK * os_)
+                self._npos = 0
+            take = min(need, self._noise.size - self._npos)
+            parts.append(self._noise[self._npos: self._npos + take])
+            self._npos += take
+            need -= take
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    # ---- evaluation -------------------------------------------------------------------------
+    def run(self, u: np.ndarray, *, record: bool = False) -> np.ndarray | RigRecord:
+        """Apply the DAC commands ``u`` (V), one per control sample; return the ADC samples (V).
+
+        With ``record=True`` a :class:`RigRecord` with the stack voltage is returned instead.
+        """
+        u = np.ascontiguousarray(np.asarray(u, dtype=float).ravel())
+        if not np.all(np.isfinite(u)):
+            i = int(np.argmax(~np.isfinite(u)))
+            raise ParameterError(f"u[{i}]={u[i]!r} is invalid: allowed finite DAC volts")
+        e = np.empty(u.size)
+        v = np.empty(u.size)
+        noise = self._noise_block(u.size)
+        k = 0
+        while k < u.size:
+            st, k = RK.rig_run(self.pf, self.ip, *self._pargs, self.px, self.pS, self.pmeta,
+                               self.pbuf, self.y, self.s, u, e, v, noise, k)
+            if st == RK.ST_ROOM:
+                self._grow()
+        return RigRecord(e=e, v_stack=v, u=u) if record else e
+
+    def step(self, u: float) -> float:
+        """One control sample: DAC command ``u`` (V) -> the next ADC sample (V)."""
+        return float(self.run(np.array([float(u)]))[0])
+
+    def reference(self, n_samples: int) -> np.ndarray:
+        """The shaker drive for the next ``n_samples`` samples (from the current sample on)."""
+        return shaker_reference(n_samples, f0=self.params.f0, fs=self.params.fs, start=self.n)
+
+    def with_params(self, **changes: Any) -> Rig:
+        """A fresh rig with ``dataclasses.replace(params, **changes)`` (same seed/switches)."""
+        return Rig(replace(self.params, **changes), seed=self.seed, noise=self.noise,
+                   shaker=self.shaker)
+
+    def __repr__(self) -> str:
+        p = self.params
+        return (f"Rig(fs={p.fs:g}, f0={p.f0:g}, x0={p.x0:g}, m_h={p.m_h:g}, "
+                f"oversampling={p.oversampling}, noise={self.noise}, shaker={self.shaker})")
+
