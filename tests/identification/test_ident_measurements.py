@@ -98,7 +98,8 @@ def test_too_few_samples_per_cycle():
     s = synthesize(paper_hysteresis(), samples_per_cycle=12, n_cycles=8,
                    polarization_sensor="direct")
     m = s.measurement()
-    with pytest.raises(ParameterError, match="column 'time' gives 12 samples per cycle.*at least 20"):
+    with pytest.raises(ParameterError,
+                       match="column 'time' gives 12 samples per cycle.*at least 20"):
         average_cycles(m)
 
 

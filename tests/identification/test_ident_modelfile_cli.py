@@ -1,4 +1,4 @@
-"""Model files (exact reproduction, schema errors) and the identify CLI (nothing written on failure)."""
+"""Model files (exact reproduction, schema errors) and the identify CLI (no output on failure)."""
 
 from __future__ import annotations
 

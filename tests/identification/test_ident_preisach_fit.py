@@ -79,11 +79,12 @@ def test_kappa_fold_reproduces_the_loop(truth):
 
 def test_a_wrong_loop_is_a_failed_fit(rng):
     E = 2.5e5 * np.sin(2 * np.pi * np.arange(60) / 60)
-    P = 7e-3 * np.sign(np.sin(2 * np.pi * np.arange(60) / 60 + 1.0)) + 1e-3 * rng.standard_normal(60)
+    square = np.sign(np.sin(2 * np.pi * np.arange(60) / 60 + 1.0))
+    P = 7e-3 * square + 1e-3 * rng.standard_normal(60)
     fr = fit_preisach((E, P), **GRID)
     assert not fr.success
     assert "NRMSE" in fr.message or "converge" in fr.message
     with pytest.raises(FitError, match="preisach fit failed"):
-        fr.model
+        _ = fr.model
     d = fr.to_dict()
     assert d["success"] is False and set(d["parameters"]) == {"p_max", "chi", "e0", "c"}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from piezoavc.actuator import FerroCoefficients, StackActuator, paper_hysteresis
@@ -36,5 +37,5 @@ def test_stack_fit_chain_from_the_fitted_p3_loop(cycle):
     assert fr.metrics["nrmse_displacement"] <= 0.02
     assert fr.metrics["linear_over_nonlinear"] >= 3
     act = fr.model
-    res = act.simulate(100 * __import__("numpy").sin(__import__("numpy").linspace(0, 6.28, 61)))
+    res = act.simulate(100 * np.sin(np.linspace(0, 2 * np.pi, 61)))
     assert res.displacement.shape == (61,)

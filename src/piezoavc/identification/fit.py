@@ -96,9 +96,11 @@ def _build(params: dict[str, float], fixed: dict[str, Any]) -> Any:
 
 def preisach_start_values(E: np.ndarray, P: np.ndarray, fixed: dict[str, Any],
                           *, periodic: bool = True) -> dict[str, float]:
-    """Automatic start values: a 3 x 3 grid over ``E_0`` and ``c_w`` around the loop's coercive
-    field, each with the amplitude solved by linear least squares at a flat Lorentzian
-    (``w = 10 E_max``); the best one is returned."""
+    """Automatic start values: the best of a 3 x 3 grid over ``E_0`` and ``c_w``.
+
+    The grid is centred on the loop's coercive field; each point gets the amplitude solved
+    by linear least squares at a flat Lorentzian (``w = 10 E_max``).
+    """
     Pc = P - P.mean()
     crossings = np.flatnonzero(np.signbit(Pc[:-1]) != np.signbit(Pc[1:]))
     e_abs = float(np.max(np.abs(E)))

@@ -67,9 +67,12 @@ def _coeffs(x: np.ndarray) -> FerroCoefficients:
 
 def _eliminate(J: np.ndarray, r: np.ndarray, steps: np.ndarray, free: np.ndarray
                ) -> dict[str, float]:
-    """Backward elimination: hold (in place, in ``free``) the least sensitive parameter while
-    any free one is below :data:`SENSITIVITY_FLOOR`; ``J`` has a column per entry of ``free``
-    (or one per free entry).  Returns ``{name: sensitivity}`` of those held."""
+    """Backward elimination of the parameters the data cannot see.
+
+    Holds (in place, in ``free``) the least sensitive parameter while any free one is below
+    :data:`SENSITIVITY_FLOOR`; ``J`` has a column per entry of ``free`` (or one per free
+    entry).  Returns ``{name: sensitivity}`` of those held.
+    """
     held: dict[str, float] = {}
     cols = J if J.shape[1] == free.size else None
     while free.any():
@@ -215,7 +218,9 @@ def fit_stack(
         for _ in range(4):
             base = np.where(free, x, x0)
 
-            def rf(xf: np.ndarray, _free: np.ndarray = free.copy(),
+            mask = free.copy()
+
+            def rf(xf: np.ndarray, _free: np.ndarray = mask,
                    _base: np.ndarray = base) -> np.ndarray:
                 full = _base.copy()
                 full[_free] = xf
@@ -268,6 +273,8 @@ def fit_stack(
         if not ident[n] and n not in held and n not in ("d311", "d312"):
             notes.append(f"{n} is weakly identifiable: relative standard error {rel:.1%}, "
                          f"sensitivity {sens[n]:.3%}.")
+    if outside:
+        notes.append(f"{outside} field samples outside the Preisach range clipped")
     if correct_preisach:
         notes.append("P_pres = preisach_scale * H[E] + preisach_linear * E: the given Preisach "
                      "model was fitted to the measured P3, not to P_pres (eq. 8 differs from "

@@ -153,11 +153,11 @@ def run_identify_stack(
     series_capacitance: float | None = None,
     correct_preisach: bool = True,
 ) -> Any:
-    """Ferro-electro-elastic coefficient fit (:func:`~piezoavc.identification.stack_fit.fit_stack`)."""
+    """Ferro-electro-elastic coefficient fit (:func:`.stack_fit.fit_stack`); writes into ``out``."""
+    from piezoavc.hysteresis import PreisachModel
     from piezoavc.identification.measurements import average_cycles, load_measurement
     from piezoavc.identification.modelfile import load_model
     from piezoavc.identification.stack_fit import fit_stack
-    from piezoavc.hysteresis import PreisachModel
 
     pre = load_model(preisach)
     if not isinstance(pre, PreisachModel):
