@@ -351,10 +351,11 @@ def test_per_sample_kernel_in_a_numba_loop_equals_run(paper_model, rng):
 
     @njit
     def loop(args, x, s, meta, e):
-        buf = np.empty(2)
+        mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center = args
         out = np.empty(e.size)
         for k in range(e.size):
-            out[k] = preisach_step(*args, x, s, meta, buf, e[k])
+            out[k] = preisach_step(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg,
+                                   nmass, center, x, s, meta, e[k])
         return out
 
     e = np.clip(np.cumsum(rng.normal(0, 3e4, 3000)), -E_MAX, E_MAX)

@@ -9,22 +9,22 @@ call *the same* compiled functions in the same order and therefore give identica
 
 Per-sample plant (spec §9)
 --------------------------
-The Preisach memory-curve algorithm (spec §8.3b) is re-implemented here on the model's public
-Everett table and public state (:attr:`PreisachModel.state`), so that it can run inside a
-numba loop one sample at a time.  It is tested sample-for-sample against
-:meth:`PreisachModel.run`.  Memory: ``X[m, 0..L[m]]`` alternating extrema (``X[m, 0] =
-e_min``; even index = minimum), ``S[m, k]`` prefix sums of the signed Everett terms, ``U[m]``
-the current input; one or two memories (two for the demagnetised start), output
-``P = 2 P_plus - F_tot`` (one memory) or ``P_plus_A + P_plus_B - F_tot`` (two).
+The Preisach operator is the hysteresis package's own per-sample kernel
+(:func:`piezoavc.hysteresis._kernels.preisach_step`, tested bit-identical to
+:meth:`PreisachModel.run`), called on the model's ``kernel_args`` / ``kernel_state``.
 
-Float parameter vector of a plant (``pf``), see ``PF_*``.  State: ``X, S`` (2, cap),
-``L`` int64 (3,) = ``[L0, L1, n_mem]``, ``U`` (2,), ``Z`` (2,) = ``[z(n-1), z(n-2)]``.
+Float parameter vector of a plant (``pf``), see ``PF_*``.  State: ``X, S`` (cap,) the
+Preisach memory (extrema, prefix sums), ``M`` its state vector (``hysteresis._kernels.M_*``),
+``N`` (3, k) the neutral cells of the demagnetised state (alpha, beta, mass; constant),
+``Z`` (2,) = ``[z(n-1), z(n-2)]``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from piezoavc.hysteresis import _kernels as HK
 
 RELAY = 0
 LINEAR = 1
@@ -49,7 +49,8 @@ PF_CSG = 15
 PF_INVT2 = 16
 PF_LINEAR = 17
 PF_EMAX = 18
-PF_SIZE = 19
+PF_CENTER = 19  # weight of the (0, 0) relay (neutral in the demagnetised state)
+PF_SIZE = 20
 
 # status codes of the loops ----------------------------------------------------------------
 ST_DONE = 0
@@ -62,122 +63,11 @@ ST_NONFINITE = 4  # non-finite command or error
 MON_SIZE = 5
 
 
-# ----------------------------------------------------------------------- Preisach memory
+# ----------------------------------------------------------------------- plant
 @njit(cache=True, inline="always")
-def _locate(mode, v, upper, e_min, inv_delta, n, nodes):
-    t = (v - e_min) * inv_delta
-    i = int(t)
-    if mode == RELAY:
-        if i > n - 1:
-            i = n - 1
-        if i < 0:
-            i = 0
-        if upper:
-            while i + 1 < n and nodes[i + 1] <= v:
-                i += 1
-            while i > 0 and nodes[i] > v:
-                i -= 1
-        else:
-            while i < n - 1 and nodes[i] < v:
-                i += 1
-            while i > 0 and nodes[i - 1] >= v:
-                i -= 1
-        return i, 0.0
-    if i > n - 2:
-        i = n - 2
-    if i < 0:
-        i = 0
-    return i, t - i
-
-
-@njit(cache=True, inline="always")
-def _everett(mode, a, b, e_min, inv_delta, n, nodes, table):
-    """Everett function ``F(a, b)`` (C/m^2), relay lookup or bilinear interpolation."""
-    if a < b:
-        return 0.0
-    ia, fa = _locate(mode, a, True, e_min, inv_delta, n, nodes)
-    ib, fb = _locate(mode, b, False, e_min, inv_delta, n, nodes)
-    if mode == RELAY:
-        return table[ia, ib]
-    if ia > ib:
-        return ((1.0 - fa) * ((1.0 - fb) * table[ia, ib] + fb * table[ia, ib + 1])
-                + fa * ((1.0 - fb) * table[ia + 1, ib] + fb * table[ia + 1, ib + 1]))
-    if ia == ib and fa > fb:
-        return table[ia + 1, ia] * (fa - fb)
-    return 0.0
-
-
-@njit(cache=True)
-def _memory_step(mode, e_min, inv_delta, n, nodes, table, v, X, S, L, U, m):
-    """Advance memory ``m`` by one input sample ``v``; return its ``P_plus`` (C/m^2)."""
-    Lm = L[m]
-    um = U[m]
-    x = X[m]
-    s = S[m]
-    if (Lm & 1) == 0:  # rising from the minimum x[Lm]
-        if v >= um:
-            while Lm >= 2 and v >= x[Lm - 1]:
-                Lm -= 2
-            rising = True
-        else:
-            Lm += 1
-            x[Lm] = um
-            s[Lm] = s[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n, nodes, table)
-            while Lm >= 3 and v <= x[Lm - 1]:
-                Lm -= 2
-            rising = False
-    else:  # falling from the maximum x[Lm]
-        if v <= um:
-            while Lm >= 3 and v <= x[Lm - 1]:
-                Lm -= 2
-            rising = False
-        else:
-            Lm += 1
-            x[Lm] = um
-            s[Lm] = s[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n, nodes, table)
-            while Lm >= 2 and v >= x[Lm - 1]:
-                Lm -= 2
-            rising = True
-    L[m] = Lm
-    U[m] = v
-    if rising:
-        return s[Lm] + _everett(mode, v, x[Lm], e_min, inv_delta, n, nodes, table)
-    return s[Lm] - _everett(mode, x[Lm], v, e_min, inv_delta, n, nodes, table)
-
-
-@njit(cache=True)
-def preisach_step(pf, nodes, table, X, S, L, U, e):
-    """One Preisach sample: field ``e`` (V/m, already in range) -> ``P_pres`` (C/m^2)."""
-    mode = int(pf[PF_MODE])
-    e_min = pf[PF_EMIN]
-    inv_d = pf[PF_INVD]
-    n = int(pf[PF_N])
-    nm = L[2]
-    p = _memory_step(mode, e_min, inv_d, n, nodes, table, e, X, S, L, U, 0)
-    if nm == 2:
-        p += _memory_step(mode, e_min, inv_d, n, nodes, table, e, X, S, L, U, 1)
-        out = p - pf[PF_FTOT]
-        if L[0] == L[1] and U[0] == U[1]:
-            same = True
-            for i in range(L[0] + 1):
-                if X[0, i] != X[1, i]:
-                    same = False
-                    break
-            if same:
-                L[2] = 1
-        return out
-    return 2.0 * p - pf[PF_FTOT]
-
-
-@njit(cache=True, inline="always")
-def plant_room(X, L):
-    """True if every active memory has room for one more push."""
-    cap = X.shape[1]
-    if L[0] + 3 >= cap:
-        return False
-    if L[2] == 2 and L[1] + 3 >= cap:
-        return False
-    return True
+def plant_room(X, M):
+    """True if the Preisach memory has room for one more push."""
+    return int(M[HK.M_L]) + 3 < X.shape[0]
 
 
 @njit(cache=True)
@@ -191,7 +81,7 @@ def stack_displacement(pf, p_pres, E):
 
 
 @njit(cache=True)
-def plant_step(pf, nodes, table, X, S, L, U, Z, u, xb):
+def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
     """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
 
     ``z = xb + delta(u)``; ``a = (z - 2 z(n-1) + z(n-2)) / T^2`` (spec §9.1-9.2), m/s^2.
@@ -206,7 +96,8 @@ def plant_step(pf, nodes, table, X, S, L, U, Z, u, xb):
             E = pf[PF_EMIN]
         elif E > pf[PF_EMAX]:
             E = pf[PF_EMAX]
-        p = preisach_step(pf, nodes, table, X, S, L, U, E)
+        p = HK.preisach_step(int(pf[PF_MODE]), pf[PF_EMIN], pf[PF_INVD], int(pf[PF_N]), nodes,
+                             table, pf[PF_FTOT], N[0], N[1], N[2], pf[PF_CENTER], X, S, M, E)
     z = xb + stack_displacement(pf, p, E)
     a = (z - 2.0 * Z[0] + Z[1]) * pf[PF_INVT2]
     Z[1] = Z[0]
@@ -215,12 +106,12 @@ def plant_step(pf, nodes, table, X, S, L, U, Z, u, xb):
 
 
 @njit(cache=True)
-def plant_run(pf, nodes, table, X, S, L, U, Z, u, xb, out, start):
+def plant_run(pf, nodes, table, X, S, M, N, Z, u, xb, out, start):
     """Open-loop run from sample ``start``; returns the number of samples done."""
     for k in range(start, u.shape[0]):
-        if not plant_room(X, L):
+        if not plant_room(X, M):
             return k
-        out[k] = plant_step(pf, nodes, table, X, S, L, U, Z, u[k], xb[k])
+        out[k] = plant_step(pf, nodes, table, X, S, M, N, Z, u[k], xb[k])
     return u.shape[0]
 
 
@@ -289,7 +180,7 @@ FP_SIZE = 7
 
 
 @njit(cache=True)
-def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, gZ, x, e_prev):
+def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x, e_prev):
     """One FxLMS sample (spec §10.2-10.4, eqs. 35-39); returns the command ``u`` (V).
 
     First the update with the error ``e_prev`` of the previous command,
@@ -317,7 +208,7 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, g
                 w[i] -= g * rbuf[rpos + i]
     # new reference sample
     if ip[2] != 0:
-        xr = fp[FP_GSCALE] * plant_step(gpf, gnodes, gtable, gX, gS, gL, gU, gZ,
+        xr = fp[FP_GSCALE] * plant_step(gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
                                         fp[FP_GU] * x, 0.0)
     else:
         xr = x
@@ -344,21 +235,21 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, g
 
 
 @njit(cache=True)
-def fx_loop(pf, nodes, table, X, S, L, U, Z,
-            fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, gZ,
+def fx_loop(pf, nodes, table, X, S, M, N, Z,
+            fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
             mon, mp, xb, xref, u_out, e_out, lstate, start):
     """Closed loop of FxLMS and the plant from sample ``start``.
 
     ``lstate`` = ``[e_prev]``.  Returns ``(status, k)``: ``k`` the first sample not done.
     """
     for k in range(start, xb.shape[0]):
-        if not plant_room(X, L) or (ip[2] != 0 and not plant_room(gX, gL)):
+        if not plant_room(X, M) or (ip[2] != 0 and not plant_room(gX, gM)):
             return ST_ROOM, k
-        u = fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gL, gU, gZ,
+        u = fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
                     xref[k], lstate[0])
         if not np.isfinite(u) or abs(u) > mp[0]:
             return monitor(mon, mp, u, 0.0), k
-        e = plant_step(pf, nodes, table, X, S, L, U, Z, u, xb[k])
+        e = plant_step(pf, nodes, table, X, S, M, N, Z, u, xb[k])
         code = monitor(mon, mp, u, e)
         u_out[k] = u
         e_out[k] = e
@@ -548,18 +439,18 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
 
 
 @njit(cache=True)
-def h_loop(pf, nodes, table, X, S, L, U, Z,
+def h_loop(pf, nodes, table, X, S, M, N, Z,
            hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m, jac,
            werr, last_eps, mon, mp, xb, u_out, e_out, lstate, start):
     """Closed loop of H and the plant from sample ``start``; returns ``(status, k)``."""
     for k in range(start, xb.shape[0]):
-        if not plant_room(X, L):
+        if not plant_room(X, M):
             return ST_ROOM, k
         u = h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m,
                    jac, werr, last_eps, lstate[0])
         if not np.isfinite(u) or abs(u) > mp[0]:
             return monitor(mon, mp, u, 0.0), k
-        e = plant_step(pf, nodes, table, X, S, L, U, Z, u, xb[k])
+        e = plant_step(pf, nodes, table, X, S, M, N, Z, u, xb[k])
         code = monitor(mon, mp, u, e)
         u_out[k] = u
         e_out[k] = e

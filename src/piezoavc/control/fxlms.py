@@ -38,6 +38,7 @@ import numpy as np
 from piezoavc.control import _kernels as K
 from piezoavc.control.base import ArrayStateMixin, register
 from piezoavc.errors import require, require_finite
+from piezoavc.hysteresis import _kernels as HK
 
 __all__ = ["FxLMS", "FxLMSParams", "make_a1", "make_a2"]
 
@@ -94,7 +95,7 @@ class FxLMS(ArrayStateMixin):
         Registry name (``"A1"``, ``"A2"``).
     """
 
-    _state_names = ("w", "xbuf", "rbuf", "st", "gX", "gS", "gL", "gU", "gZ")
+    _state_names = ("w", "xbuf", "rbuf", "st", "gX", "gS", "gM", "gZ")
 
     def __init__(self, h: np.ndarray, params: FxLMSParams = FxLMSParams(), *,
                  generator=None, generator_gain: float = 0.0, generator_scale: float = 1.0,
@@ -131,13 +132,13 @@ class FxLMS(ArrayStateMixin):
             self.generator.reset()
             g = self.generator
             self.gpf, self.gnodes, self.gtable = g.pf, g.nodes, g.table
-            self.gX, self.gS, self.gL, self.gU, self.gZ = g.X, g.S, g.L, g.U, g.Z
+            self.gX, self.gS, self.gM, self.gN, self.gZ = g.X, g.S, g.M, g.N, g.Z
         else:  # typed placeholders, never touched
             self.gpf = np.zeros(K.PF_SIZE)
             self.gnodes = np.zeros(2)
             self.gtable = np.zeros((2, 2))
-            self.gX, self.gS = np.zeros((2, 4)), np.zeros((2, 4))
-            self.gL, self.gU, self.gZ = np.zeros(3, dtype=np.int64), np.zeros(2), np.zeros(2)
+            self.gX, self.gS = np.zeros(4), np.zeros(4)
+            self.gM, self.gN, self.gZ = np.zeros(HK.META_SIZE), np.zeros((3, 0)), np.zeros(2)
 
     def _grow_generator(self) -> None:
         self.generator.X, self.generator.S = self.gX, self.gS
@@ -148,11 +149,11 @@ class FxLMS(ArrayStateMixin):
     def kernel_args(self) -> tuple:
         """Arguments of :func:`~piezoavc.control._kernels.fx_step` after the plant's."""
         return (self.fp, self.ip, self.w, self.h, self.xbuf, self.rbuf, self.st, self.gpf,
-                self.gnodes, self.gtable, self.gX, self.gS, self.gL, self.gU, self.gZ)
+                self.gnodes, self.gtable, self.gX, self.gS, self.gM, self.gN, self.gZ)
 
     def step(self, x: float, e_prev: float = 0.0) -> float:
         """Adapt with the previous error ``e_prev`` (m/s^2), take ``x`` (m/s^2), return u (V)."""
-        if self.generator is not None and not K.plant_room(self.gX, self.gL):
+        if self.generator is not None and not K.plant_room(self.gX, self.gM):
             self._grow_generator()
         return float(K.fx_step(*self.kernel_args, float(x), float(e_prev)))
 

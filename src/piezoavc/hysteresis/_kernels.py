@@ -23,7 +23,6 @@ by the pushes that created them.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit, prange
 
 RELAY = 0
@@ -154,6 +153,59 @@ def locate_fixed_end(mode, e_min, inv_delta, n, nodes, x, meta):
     meta[M_FF] = ff
 
 
+@njit(cache=True, inline="always")
+def _advance(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um, rising, fi, ff, v):
+    """Memory update for one input ``v`` -- the per-sample twin of :func:`run_kernel`'s loop.
+
+    Scalars in, scalars out: ``(Lm, um, rising, fi, ff, p_plus)``.  The same statements
+    appear inline in :func:`run_kernel`: numba's inlining of this tuple-returning helper
+    into the bulk loop halves its speed (18 vs 40 M samples/s), so the bulk loop keeps
+    its own copy; ``test_per_sample_kernel_in_a_numba_loop_equals_run`` holds the two
+    bit-identical.
+    """
+    moved = False
+    if rising:  # rising from the minimum x[Lm]
+        if v >= um:
+            um = v
+            while Lm >= 2 and v >= x[Lm - 1]:
+                Lm -= 2
+                moved = True
+        else:  # reversal: um becomes a maximum
+            Lm += 1
+            x[Lm] = um
+            S[Lm] = S[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n,
+                                         nodes, table)
+            um = v
+            while Lm >= 3 and v <= x[Lm - 1]:
+                Lm -= 2
+            rising = False
+            moved = True
+    else:  # falling from the maximum x[Lm]
+        if v <= um:
+            um = v
+            while Lm >= 3 and v <= x[Lm - 1]:
+                Lm -= 2
+                moved = True
+        else:  # reversal: um becomes a minimum
+            Lm += 1
+            x[Lm] = um
+            S[Lm] = S[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n,
+                                         nodes, table)
+            um = v
+            while Lm >= 2 and v >= x[Lm - 1]:
+                Lm -= 2
+            rising = True
+            moved = True
+    if moved:
+        fi, ff = _locate(mode, x[Lm], not rising, e_min, inv_delta, n, nodes)
+    vi, vf = _locate(mode, um, rising, e_min, inv_delta, n, nodes)
+    if rising:
+        p = S[Lm] + _everett_at(mode, vi, vf, fi, ff, table)
+    else:
+        p = S[Lm] - _everett_at(mode, fi, ff, vi, vf, table)
+    return Lm, um, rising, fi, ff, p
+
+
 @njit(cache=True)
 def run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center_mass,
                E, out, x, S, meta):
@@ -261,21 +313,39 @@ def run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass
     return start
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def preisach_step(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center_mass,
-                  x, S, meta, buf, v):
+                  x, S, meta, v):
     """One sample of the Preisach operator: field ``v`` (V/m) -> polarization (C/m^2).
 
-    The per-sample entry for other numba loops (plants, controllers): constants
-    from :meth:`PreisachModel.kernel_args`, state ``(x, S, meta)`` from
-    :meth:`PreisachModel.kernel_state` (updated in place), ``buf`` a scratch
-    float64[2].  The caller keeps ``v`` inside ``[e_min, e_max]``; returns NaN
-    when the memory is full (grow it, or treat it as an error).
+    The per-sample entry for other numba loops (plants, controllers): constants from
+    :meth:`PreisachModel.kernel_args` (pass them by name: numba cannot inline a call with
+    ``*args``), state ``(x, S, meta)`` from :meth:`PreisachModel.kernel_state`, updated in
+    place.  The caller keeps ``v`` inside ``[e_min, e_max]`` and guarantees room for one
+    push (``meta[M_L] + 2 < len(x)``).
     """
-    buf[0] = v
-    done = run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
-                      center_mass, buf[0:1], buf[1:2], x, S, meta)
-    return buf[1] if done == 1 else np.nan
+    L0 = int(meta[M_L])
+    Lm, um, rising, fi, ff, p = _advance(mode, e_min, inv_delta, n, nodes, table, x, S, L0,
+                                         meta[M_U], (L0 & 1) == 0, int(meta[M_FI]), meta[M_FF],
+                                         v)
+    meta[M_L] = Lm
+    meta[M_U] = um
+    meta[M_FI] = fi
+    meta[M_FF] = ff
+    if meta[M_ACTIVE] != 0.0 and (v > meta[M_HI] or v < meta[M_LO]):
+        _track_range(mode, npos, nneg, nmass, center_mass, inv_delta, meta, v)
+    return 2.0 * p - f_tot + meta[M_CORR]
+
+
+@njit(cache=True)
+def _track_range(mode, npos, nneg, nmass, center_mass, inv_delta, meta, v):
+    """Widen the input range since the demagnetised reset and refresh the correction."""
+    meta[M_HI] = max(v, meta[M_HI])
+    meta[M_LO] = min(v, meta[M_LO])
+    corr, active = demag_correction(mode, meta[M_HI], meta[M_LO], npos, nneg, nmass,
+                                    center_mass, inv_delta)
+    meta[M_CORR] = corr
+    meta[M_ACTIVE] = 1.0 if active else 0.0
 
 
 @njit(cache=True, parallel=True)

@@ -94,20 +94,21 @@ class Plant:
         g = actuator.geometry
         k = actuator.constants
         model = hyst.copy()
+        model.reset()  # demagnetised (spec §8.3)
         self.interpolation = model.interpolation
-        table = np.array(model.everett_table, dtype=float)
-        mode = K.LINEAR if model.interpolation == "linear" else K.RELAY
-        if mode == K.LINEAR:
-            table[np.diag_indices_from(table)] = 0.0
-        self.table = np.ascontiguousarray(table)
-        self.nodes = np.ascontiguousarray(np.array(model.nodes, dtype=float))
+        (mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
+         center) = model.kernel_args()
+        self.table = table
+        self.nodes = nodes
+        self.N = np.ascontiguousarray(np.vstack([npos, nneg, nmass]))
         pf = np.zeros(K.PF_SIZE)
         pf[K.PF_MODE] = mode
-        pf[K.PF_EMIN] = model.e_min
+        pf[K.PF_EMIN] = e_min
         pf[K.PF_EMAX] = model.e_max
-        pf[K.PF_INVD] = (model.n - 1) / (model.e_max - model.e_min)
-        pf[K.PF_N] = model.n
-        pf[K.PF_FTOT] = model.saturation_polarization
+        pf[K.PF_INVD] = inv_delta
+        pf[K.PF_N] = n
+        pf[K.PF_FTOT] = f_tot
+        pf[K.PF_CENTER] = center
         pf[K.PF_FIELD] = g.field_sign / g.layer_thickness
         pf[K.PF_BETA] = actuator.coefficients.beta
         pf[K.PF_HEIGHT] = g.height
@@ -119,9 +120,7 @@ class Plant:
         self.pf = pf
         u_lo, u_hi = actuator.voltage_range
         self.u_max = float(min(abs(u_lo), abs(u_hi)))
-        self._cap = 4 * model.n + 64
-        self._X0, self._S0, self._L0, self._U0 = _demagnetised_memory(self.pf, self.nodes,
-                                                                      self.table, self._cap)
+        self._X0, self._S0, self._M0 = model.kernel_state(4 * model.n + 64)
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -155,8 +154,7 @@ class Plant:
         """Demagnetised hysteresis, zero displacement history."""
         self.X = self._X0.copy()
         self.S = self._S0.copy()
-        self.L = self._L0.copy()
-        self.U = self._U0.copy()
+        self.M = self._M0.copy()
         self.Z = np.zeros(2)
 
     def set_history(self, z1: float, z2: float) -> None:
@@ -165,30 +163,30 @@ class Plant:
 
     def grow(self) -> None:
         """Double the memory capacity (called when a kernel reports ``ST_ROOM``)."""
-        cap = 2 * self.X.shape[1]
-        X = np.zeros((2, cap))
-        S = np.zeros((2, cap))
-        X[:, : self.X.shape[1]] = self.X
-        S[:, : self.S.shape[1]] = self.S
+        cap = 2 * self.X.shape[0]
+        X = np.zeros(cap)
+        S = np.zeros(cap)
+        X[: self.X.shape[0]] = self.X
+        S[: self.S.shape[0]] = self.S
         self.X, self.S = X, S
 
     def copy(self) -> Plant:
         """Independent copy with the same state."""
         new = Plant.__new__(Plant)
         new.__dict__.update(self.__dict__)
-        new.X, new.S, new.L, new.U, new.Z = (self.X.copy(), self.S.copy(), self.L.copy(),
-                                             self.U.copy(), self.Z.copy())
+        new.X, new.S, new.M, new.Z = (self.X.copy(), self.S.copy(), self.M.copy(),
+                                      self.Z.copy())
         return new
 
     @property
     def kernel_args(self) -> tuple:
-        """Arguments ``(pf, nodes, table, X, S, L, U, Z)`` of the plant kernels."""
-        return (self.pf, self.nodes, self.table, self.X, self.S, self.L, self.U, self.Z)
+        """Arguments ``(pf, nodes, table, X, S, M, N, Z)`` of the plant kernels."""
+        return (self.pf, self.nodes, self.table, self.X, self.S, self.M, self.N, self.Z)
 
     # ------------------------------------------------------------------ evaluation
     def step(self, u: float, xb: float = 0.0) -> float:
         """One sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration, m/s^2."""
-        if not K.plant_room(self.X, self.L):
+        if not K.plant_room(self.X, self.M):
             self.grow()
         return float(K.plant_step(*self.kernel_args, float(u), float(xb)))
 
@@ -225,46 +223,6 @@ class Plant:
     def __repr__(self) -> str:
         return (f"Plant(fs={self.fs:g}, interpolation={self.interpolation!r}, "
                 f"linear={self.linear}, u_max={self.u_max:g})")
-
-
-def _demagnetised_memory(pf: np.ndarray, nodes: np.ndarray, table: np.ndarray, cap: int):
-    """The demagnetised state of spec §8.3 as two memories (neutral anti-diagonal cells).
-
-    Memory B follows a decaying AC history ``+a1, -a1, +a2, ..., 0`` over every node amplitude
-    from negative saturation (anti-diagonal cells end at -1), memory A its mirror from
-    positive saturation (cells at +1); the output is their mean, so the anti-diagonal cells
-    count as 0.  This is the construction of :meth:`PreisachModel.reset`, rebuilt here from
-    the public Everett table (tested equal to ``PreisachModel.run``).
-    """
-    e_min, e_max = pf[K.PF_EMIN], pf[K.PF_EMAX]
-    require(e_min < 0.0 < e_max, "field range", (e_min, e_max),
-            "e_min < 0 < e_max for the demagnetised state")
-    amps = np.unique(np.abs(nodes))
-    amps = amps[(amps > 0) & (amps <= min(-e_min, e_max))][::-1]
-    hist_b = np.append(np.column_stack([amps, -amps]).ravel(), 0.0)
-    hist_a = np.concatenate([[e_max], -hist_b[:-1], [0.0]])
-    cap = max(cap, 2 * hist_a.size + 64)
-    X = np.zeros((2, cap))
-    S = np.zeros((2, cap))
-    L = np.ones(3, dtype=np.int64)
-    U = np.full(2, e_min)
-    X[:, :2] = e_min
-    f_mm = float(K._everett(int(pf[K.PF_MODE]), e_min, e_min, e_min, pf[K.PF_INVD],
-                            int(pf[K.PF_N]), nodes, table))
-    S[:, 1] = f_mm
-    L[2] = 1  # one memory at a time while building: run memory 0 and copy it
-    for m, hist in enumerate((hist_a, hist_b)):
-        Xm = np.zeros((2, cap))
-        Sm = np.zeros((2, cap))
-        Lm = np.array([1, 1, 1], dtype=np.int64)
-        Um = np.full(2, e_min)
-        Xm[:, :2] = e_min
-        Sm[:, 1] = f_mm
-        for v in hist:
-            K.preisach_step(pf, nodes, table, Xm, Sm, Lm, Um, float(v))
-        X[m], S[m], L[m], U[m] = Xm[0], Sm[0], Lm[0], Um[0]
-    L[2] = 2
-    return X, S, L, U
 
 
 def base_motion(n_samples: int, *, f0: float = 150.0, fs: float = 2500.0, x0: float = 1e-6,

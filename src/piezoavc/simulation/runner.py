@@ -115,10 +115,10 @@ class ClosedLoop:
 
     def _grow(self) -> None:
         p = self.plant
-        if not K.plant_room(p.X, p.L):
+        if not K.plant_room(p.X, p.M):
             p.grow()
         c = self.controller
-        if isinstance(c, FxLMS) and c.generator is not None and not K.plant_room(c.gX, c.gL):
+        if isinstance(c, FxLMS) and c.generator is not None and not K.plant_room(c.gX, c.gM):
             c._grow_generator()
 
     def _compiled(self, xb, ab, u, e, k):
@@ -135,7 +135,7 @@ class ClosedLoop:
         c, p = self.controller, self.plant
         gen = isinstance(c, FxLMS) and c.generator is not None
         while k < xb.size:
-            if not K.plant_room(p.X, p.L) or (gen and not K.plant_room(c.gX, c.gL)):
+            if not K.plant_room(p.X, p.M) or (gen and not K.plant_room(c.gX, c.gM)):
                 return K.ST_ROOM, k
             uk = c.step(ab[k], self.lstate[0])
             if not math.isfinite(uk) or abs(uk) > self.mp[0]:
