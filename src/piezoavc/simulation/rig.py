@@ -385,6 +385,10 @@ class Rig:
         self._rng = np.random.default_rng(self.seed)
         self._noise = np.zeros(0)
         self._npos = 0
+        self._one = np.zeros(1)
+        self._e1 = np.zeros(1)
+        self._v1 = np.zeros(1)
+        self._zeros = np.zeros(self.params.oversampling)
 
     @property
     def n(self) -> int:
@@ -402,7 +406,7 @@ class Rig:
 
         new = Rig.__new__(Rig)
         new.__dict__.update(self.__dict__)
-        for name in ("px", "pS", "pmeta", "pbuf", "y", "s", "_noise"):
+        for name in ("px", "pS", "pmeta", "pbuf", "y", "s", "_noise", "_one", "_e1", "_v1"):
             setattr(new, name, getattr(self, name).copy())
         new._rng = _copy.deepcopy(self._rng)
         new.hysteresis = self.hysteresis.copy()
@@ -455,8 +459,32 @@ class Rig:
         return RigRecord(e=e, v_stack=v, u=u) if record else e
 
     def step(self, u: float) -> float:
-        """One control sample: DAC command ``u`` (V) -> the next ADC sample (V)."""
-        return float(self.run(np.array([float(u)]))[0])
+        """One control sample: DAC command ``u`` (V) -> the next ADC sample (V).
+
+        Same kernel as :meth:`run` (so a loop of ``step`` equals one ``run``) with the
+        per-call overhead kept small for sample-by-sample control loops.
+        """
+        os_ = self.params.oversampling
+        if self.noise and self._npos + os_ <= self._noise.size:
+            noise = self._noise[self._npos: self._npos + os_]
+            self._npos += os_
+        else:
+            noise = self._noise_block(1) if self.noise else self._zeros
+        b = self._one
+        b[0] = u
+        if not math.isfinite(b[0]):
+            raise ParameterError(f"u={u!r} is invalid: allowed finite DAC volts")
+        while True:
+            st, _ = RK.rig_run(self.pf, self.ip, *self._pargs, self.px, self.pS, self.pmeta,
+                               self.pbuf, self.y, self.s, b, self._e1, self._v1, noise, 0)
+            if st == RK.ST_DONE:
+                return float(self._e1[0])
+            self._grow()
+
+    @property
+    def stack_voltage(self) -> float:
+        """Clipped stack voltage at the last sampling instant, V."""
+        return float(np.clip(self.y[6], -self.params.u_max_stack, self.params.u_max_stack))
 
     def reference(self, n_samples: int) -> np.ndarray:
         """The shaker drive for the next ``n_samples`` samples (from the current sample on)."""
