@@ -1,0 +1,111 @@
+"""Virtual rig (spec §13): parameters, equilibrium, streaming == whole run, spectrum, accuracy."""
+
+import math
+
+import numpy as np
+import pytest
+
+from piezoavc.simulation.harmonics import harmonic_amplitudes
+from piezoavc.simulation.rig import Rig, RigParams, shaker_reference
+from piezoavc.studies.experiment import CONTROL_OFF_READ_DB
+
+FS, F0 = 2500.0, 150.0
+
+
+def _levels(e, n=4):
+    return 20 * np.log10(harmonic_amplitudes(e[-2500:], FS, F0, n))
+
+
+def test_derived_parameters_match_spec_table():
+    p = RigParams()
+    assert p.k_b == pytest.approx(2.56e5, rel=2e-3)
+    assert p.f_shaker == pytest.approx(0.0351, rel=2e-3)
+    assert p.seat_force0 == pytest.approx(8e-3, rel=0.02)
+    assert p.seat_stiffness0 == pytest.approx(4.34e7, rel=0.01)
+    assert p.c_e == pytest.approx(3.18, rel=1e-3)
+    assert p.rig_gain == pytest.approx(2.686, rel=1e-3)
+    assert p.seat_deflection == pytest.approx(p.q0, rel=0.05)  # q0/q_a ~ 1 (spec §13.5)
+    assert Rig(p).k_s0 == pytest.approx(2.415e8, rel=1e-3)
+
+
+def test_rest_state_is_an_exact_equilibrium():
+    r = Rig(shaker=False, noise=False)
+    e = r.run(np.zeros(500))
+    assert np.all(e == 0.0)  # below one ADC LSB
+    assert np.max(np.abs(r.y[[0, 2, 4]])) < 1e-18  # m: rounding of the static forces only
+
+
+def test_bad_parameters_name_themselves():
+    with pytest.raises(ValueError, match="oversampling"):
+        RigParams(oversampling=2)
+    with pytest.raises(ValueError, match="m_h"):
+        RigParams(m_h=-1.0)
+    with pytest.raises(ValueError, match="u"):
+        Rig().run(np.array([np.nan]))
+
+
+def test_streaming_equals_whole_run_bit_for_bit(rng):
+    u = 0.1 * np.sin(2 * np.pi * F0 * np.arange(1500) / FS) + 0.02 * rng.standard_normal(1500)
+    whole = Rig(seed=7).run(u)
+    r = Rig(seed=7)
+    cuts = [0, 1, 17, 300, 301, 1024, 1100, 1500]
+    chunked = np.concatenate([r.run(u[a:b]) for a, b in zip(cuts[:-1], cuts[1:])])
+    assert np.array_equal(whole, chunked)
+    r = Rig(seed=7)
+    stepped = np.array([r.step(v) for v in u])
+    assert np.array_equal(whole, stepped)
+
+
+def test_copy_continues_identically():
+    r = Rig(seed=3)
+    r.run(np.full(300, 0.05))
+    c = r.copy()
+    u = np.full(400, -0.05)
+    assert np.array_equal(r.run(u), c.run(u))
+
+
+def test_noise_is_seeded_and_at_the_stated_level():
+    # shaker off, no command: the ADC sees only the accelerometer noise through the
+    # conditioner and the 2nd-order Butterworth (noise bandwidth pi/(2 sqrt 2) f_a).
+    p = RigParams()
+    a = Rig(p, seed=1, shaker=False).run(np.zeros(5000))
+    b = Rig(p, seed=1, shaker=False).run(np.zeros(5000))
+    c = Rig(p, seed=2, shaker=False).run(np.zeros(5000))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    expected = p.s_a * p.g_cond * math.sqrt(p.noise_psd * math.pi / (2 * math.sqrt(2)) * p.f_aa)
+    assert np.std(a[500:]) == pytest.approx(expected, rel=0.1)
+
+
+def test_quantisation_and_clipping():
+    r = Rig(shaker=False, noise=False)
+    e = r.run(np.full(2000, 50.0))  # DAC clips at +10 V - 1 LSB -> 100 V stack (clipped)
+    rec = Rig(shaker=False, noise=False).run(np.full(2000, 50.0), record=True)
+    assert np.max(np.abs(rec.v_stack)) <= 100.0
+    lsb = 20.0 / 2**16
+    assert np.allclose(e / lsb, np.round(e / lsb), atol=1e-9)
+
+
+def test_reference_is_the_shaker_drive():
+    r = Rig()
+    r.run(np.zeros(10))
+    assert np.allclose(r.reference(5), shaker_reference(5, start=10))
+
+
+def test_control_off_spectrum_matches_fig16_shape():
+    # Read values (dB re 150 Hz): 450 Hz about -15 (paper text); 300/600 Hz from spec §13.7.1.
+    e = Rig(seed=0).run(np.zeros(5000))
+    lv = _levels(e)
+    rel = lv - lv[0]
+    for k, ref in CONTROL_OFF_READ_DB.items():
+        assert abs(rel[int(k) - 1] - ref) <= 5.0, (k, rel)
+    assert -9.0 < lv[0] < -4.0  # 0.47 V peak at the ADC (spec §13.3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("drive", ["off", "stack"])
+def test_default_step_within_0p1_db_of_4x_finer(drive):
+    n = np.arange(4000)
+    u = np.zeros(4000) if drive == "off" else 0.15 * np.sin(2 * np.pi * F0 * n / FS + 1.0)
+    os0 = RigParams().oversampling
+    lv = [_levels(Rig(RigParams(oversampling=o), noise=False).run(u)) for o in (os0, 4 * os0)]
+    assert np.max(np.abs(lv[0] - lv[1])) <= 0.1, lv
