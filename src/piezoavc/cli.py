@@ -331,3 +331,40 @@ def simulate_cmd(
     lv = data["level_db"]
     typer.echo(f"{controller}: attenuation {data['attenuation_db']:.1f} dB; levels (dB re off "
                f"f0, frozen) " + ", ".join(f"{k}f0 {v:.1f}" for k, v in lv.items()))
+
+
+# sweeps and reports (issue 6) -----------------------------------------------------------------
+@app.command("sweep")
+def sweep_cmd(
+    spec_file: Path | None = typer.Argument(None, help="SWEEP.toml (or use --study).",
+                                            dir_okay=False),
+    out: Path = typer.Option(..., "--out", "-o", help="Run folder (resumed if it exists).",
+                             file_okay=False),
+    study: str | None = typer.Option(None, "--study", help="Built-in study: step-size, "
+                                     "frequency-mismatch, amplitude."),
+    workers: int | None = typer.Option(None, "--workers", help="LocalCluster worker processes."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running dask "
+                                         "scheduler, e.g. tcp://127.0.0.1:8786."),
+    serial: bool = typer.Option(False, "--serial", help="Run in this process (no dask)."),
+    seconds: float | None = typer.Option(None, "--seconds", help="Adaptation time of a "
+                                         "--study's runs, s (default 6)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar."),
+) -> None:
+    """Run or resume a parameter sweep; writes results.parquet/.csv, one row per run."""
+    from piezoavc.sweeps.cli_support import sweep_command
+
+    typer.echo(sweep_command(spec_file, out, study=study, workers=workers, scheduler=scheduler,
+                             serial=serial, seconds=seconds, progress=progress))
+
+
+@app.command("report")
+def report_cmd(
+    folder: Path = typer.Argument(..., help="A run folder (actuator, identify, reproduce, "
+                                  "simulate, sweep ...).", file_okay=False),
+    output: Path | None = typer.Option(None, "--output", help="HTML file (default "
+                                       "FOLDER/report.html).", dir_okay=False),
+) -> None:
+    """Write a self-contained HTML report (figures embedded) of a run folder."""
+    from piezoavc.report import write_report
+
+    typer.echo(f"report: {write_report(folder, output=output)}")

@@ -1,0 +1,263 @@
+"""``piezoavc report DIR``: one self-contained HTML file for any run folder, readable offline.
+
+The report is built from what the studies write, without re-running anything:
+
+- the folder's kind, recognised by its files (``sweep.json`` -> sweep, ``table1.json`` ->
+  reproduce, ``result.json`` + ``levels.csv`` -> simulate, ``model.json`` /
+  ``fit_report.json`` -> identify, ``summary.json`` + ``pe_loop.png`` -> actuator; anything
+  else is reported as a generic run folder);
+- its Markdown summaries (``summary.md``, ``fit_report.md``, ...) rendered to HTML;
+- every figure (PNG, JPEG, SVG in the folder and one level of subfolders) embedded as base64
+  ``data:`` URIs;
+- CSV tables (the sweep's ``results.csv`` in full up to 500 rows, others as a preview) and
+  JSON files (pretty-printed, folded).
+
+No external resources: inline CSS, no scripts, no links to the network.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+import re
+import time
+from pathlib import Path
+
+from piezoavc.errors import ParameterError
+
+__all__ = ["detect_kind", "render_report", "write_report"]
+
+_FIG_EXT = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg",
+            ".svg": "image/svg+xml"}
+_SKIP_DIRS = {"runs", "__pycache__"}
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;
+margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
+h1{border-bottom:2px solid #345;padding-bottom:.2em}h2{border-bottom:1px solid #ccc;margin-top:2em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.85em}
+th,td{border:1px solid #ccc;padding:.2em .5em;text-align:right}th{background:#eef2f6}
+td.t{text-align:left}figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
+figcaption{font-size:.85em;color:#555}pre{background:#f6f8fa;padding:.6em;overflow:auto;
+font-size:.8em;max-height:30em}code{background:#f3f3f3;padding:0 .2em}
+.meta{color:#666;font-size:.9em}.bad{color:#a00}.scroll{overflow:auto;max-height:40em}
+"""
+
+
+def detect_kind(folder: Path) -> str:
+    """``"sweep"``, ``"reproduce"``, ``"simulate"``, ``"identify"``, ``"actuator"`` or ``"run"``."""
+    f = {p.name for p in folder.iterdir()}
+    if "sweep.json" in f:
+        return "sweep"
+    if "table1.json" in f:
+        return "reproduce"
+    if "result.json" in f and "levels.csv" in f:
+        return "simulate"
+    if "model.json" in f or "fit_report.json" in f:
+        return "identify"
+    if "summary.json" in f and "pe_loop.png" in f:
+        return "actuator"
+    return "run"
+
+
+# -- tiny Markdown subset -----------------------------------------------------------------------
+def _inline(text: str) -> str:
+    out = html.escape(text)
+    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
+    out = re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
+    return out
+
+
+def markdown_to_html(md: str) -> str:
+    """Headings, paragraphs, ``-`` lists, pipe tables, inline code and bold (escaped)."""
+    lines = md.splitlines()
+    out: list[str] = []
+    i = 0
+    while i < len(lines):
+        line = lines[i].rstrip()
+        if not line.strip():
+            i += 1
+            continue
+        m = re.match(r"^(#{1,6})\s+(.*)$", line)
+        if m:
+            level = min(6, len(m.group(1)) + 1)  # the page has its own <h1>
+            out.append(f"<h{level}>{_inline(m.group(2))}</h{level}>")
+            i += 1
+            continue
+        if line.lstrip().startswith("|"):
+            rows = []
+            while i < len(lines) and lines[i].lstrip().startswith("|"):
+                cells = [c.strip() for c in lines[i].strip().strip("|").split("|")]
+                if not all(re.fullmatch(r":?-{2,}:?", c) for c in cells if c):
+                    rows.append(cells)
+                i += 1
+            if rows:
+                head, *body = rows
+                out.append("<table><tr>" + "".join(f"<th>{_inline(c)}</th>" for c in head)
+                           + "</tr>" + "".join("<tr>" + "".join(
+                               f"<td class='t'>{_inline(c)}</td>" for c in r) + "</tr>"
+                               for r in body) + "</table>")
+            continue
+        if re.match(r"^\s*[-*]\s+", line):
+            items = []
+            while i < len(lines) and re.match(r"^\s*[-*]\s+", lines[i]):
+                items.append(re.sub(r"^\s*[-*]\s+", "", lines[i]))
+                i += 1
+            out.append("<ul>" + "".join(f"<li>{_inline(t)}</li>" for t in items) + "</ul>")
+            continue
+        para = []
+        while i < len(lines) and lines[i].strip() and not re.match(r"^(#|\s*\||\s*[-*]\s)",
+                                                                  lines[i]):
+            para.append(lines[i].strip())
+            i += 1
+        if not para:  # a line the loops above did not take
+            para.append(line)
+            i += 1
+        out.append(f"<p>{_inline(' '.join(para))}</p>")
+    return "\n".join(out)
+
+
+# -- pieces -------------------------------------------------------------------------------------
+def _figures(folder: Path) -> list[Path]:
+    figs = [p for p in sorted(folder.iterdir()) if p.suffix.lower() in _FIG_EXT]
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and p.name not in _SKIP_DIRS
+                      and not p.name.startswith(".")):
+        figs += [p for p in sorted(sub.iterdir()) if p.suffix.lower() in _FIG_EXT]
+    return figs
+
+
+def _figure_html(path: Path, folder: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    mime = _FIG_EXT[path.suffix.lower()]
+    rel = html.escape(str(path.relative_to(folder)))
+    return (f"<figure><img alt='{rel}' src='data:{mime};base64,{data}'>"
+            f"<figcaption>{rel}</figcaption></figure>")
+
+
+def _fmt_cell(v: str) -> str:
+    try:
+        x = float(v)
+    except ValueError:
+        return f"<td class='t'>{html.escape(v)}</td>"
+    if v.strip().lower() in ("nan", ""):
+        return "<td>-</td>"
+    return f"<td>{x:.6g}</td>"
+
+
+def _csv_html(path: Path, *, max_rows: int, max_cols: int = 40) -> str:
+    rows: list[list[str]] = []
+    n_total = 0
+    with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+        for row in csv.reader(fh):
+            n_total += 1
+            if len(rows) <= max_rows:
+                rows.append(row[:max_cols])
+    if not rows:
+        return "<p class='meta'>(empty)</p>"
+    head, *body = rows
+    note = (f"<p class='meta'>{n_total - 1} rows" + (f", first {max_rows} shown" if
+            n_total - 1 > max_rows else "") + "</p>")
+    return note + "<div class='scroll'><table><tr>" + "".join(
+        f"<th>{html.escape(c)}</th>" for c in head) + "</tr>" + "".join(
+        "<tr>" + "".join(_fmt_cell(c) for c in r) + "</tr>" for r in body[:max_rows]) + \
+        "</table></div>"
+
+
+def _json_html(path: Path, limit: int = 20000) -> str:
+    try:
+        text = json.dumps(json.loads(path.read_text("utf-8")), indent=1)
+    except (OSError, ValueError):
+        text = path.read_text("utf-8", errors="replace")
+    if len(text) > limit:
+        text = text[:limit] + f"\n... ({len(text) - limit} more characters)"
+    return (f"<details><summary><code>{html.escape(path.name)}</code></summary>"
+            f"<pre>{html.escape(text)}</pre></details>")
+
+
+def _sweep_section(folder: Path) -> str:
+    man = json.loads((folder / "sweep.json").read_text("utf-8"))
+    n_runs = man.get("n_runs", "?")
+    done = len(list((folder / "runs").glob("*.json"))) if (folder / "runs").is_dir() else 0
+    parts = [f"<p>Sweep <b>{html.escape(str(man.get('name')))}</b>, spec hash "
+             f"<code>{html.escape(str(man.get('spec_hash')))}</code>, piezoavc "
+             f"{html.escape(str(man.get('version')))}: {done} of {n_runs} runs finished"
+             + ("" if done == n_runs else " <span class='bad'>(incomplete: rerun the same "
+                "command to finish)</span>") + ".</p>"]
+    spec = folder / "SWEEP.toml"
+    if spec.is_file():
+        parts.append(f"<details><summary>SWEEP.toml</summary><pre>"
+                     f"{html.escape(spec.read_text('utf-8'))}</pre></details>")
+    res = folder / "results.csv"
+    if res.is_file():
+        with open(res, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+        counts: dict[str, int] = {}
+        for r in rows:
+            counts[r.get("status", "?")] = counts.get(r.get("status", "?"), 0) + 1
+        parts.append("<p>Status: " + ", ".join(f"{v} {html.escape(k)}" for k, v in
+                                              sorted(counts.items())) + "</p>")
+        bad = [r for r in rows if r.get("status") != "ok"]
+        if bad:
+            parts.append("<h3>Runs that did not finish normally</h3><table><tr><th>run</th>"
+                         "<th>status</th><th>error</th></tr>" + "".join(
+                             f"<tr><td>{html.escape(r.get('run_id', ''))}</td><td class='t'>"
+                             f"{html.escape(r.get('status', ''))}</td><td class='t'>"
+                             f"{html.escape(r.get('error', '')[:300])}</td></tr>"
+                             for r in bad[:50]) + "</table>")
+        parts.append("<h3>results.csv</h3>" + _csv_html(res, max_rows=500))
+    return "\n".join(parts)
+
+
+def render_report(folder: str | Path) -> str:
+    """The HTML text of the report of ``folder``."""
+    from piezoavc import __version__
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ParameterError(f"folder={str(folder)!r} is invalid: allowed an existing run "
+                             "folder")
+    kind = detect_kind(folder)
+    title = f"piezoavc {kind} report: {folder.resolve().name}"
+    body = [f"<h1>{html.escape(title)}</h1>",
+            f"<p class='meta'>Folder <code>{html.escape(str(folder.resolve()))}</code>; "
+            f"kind <b>{kind}</b>; generated {time.strftime('%Y-%m-%d %H:%M:%S')} by piezoavc "
+            f"{html.escape(__version__)}. Self-contained: figures are embedded.</p>"]
+    mds = [p for p in sorted(folder.glob("*.md"))]
+    if kind == "sweep":
+        body.append("<h2>Sweep</h2>" + _sweep_section(folder))
+    for md in mds:
+        body.append(f"<h2>{html.escape(md.name)}</h2>")
+        body.append(markdown_to_html(md.read_text("utf-8", errors="replace")))
+    figs = _figures(folder)
+    if figs:
+        body.append("<h2>Figures</h2>")
+        body += [_figure_html(p, folder) for p in figs]
+    csvs = [p for p in sorted(folder.glob("*.csv")) if not (kind == "sweep" and
+                                                             p.name == "results.csv")]
+    if csvs:
+        body.append("<h2>Tables</h2>")
+        for p in csvs:
+            body.append(f"<h3>{html.escape(p.name)}</h3>" + _csv_html(p, max_rows=40))
+    jsons = sorted(folder.glob("*.json"))
+    if jsons:
+        body.append("<h2>Data files</h2>")
+        body += [_json_html(p) for p in jsons]
+    others = [p.name for p in sorted(folder.iterdir()) if p.is_file() and p.suffix.lower()
+              not in {".md", ".csv", ".json", ".html", *_FIG_EXT} and not p.name.startswith(".")]
+    if others:
+        body.append("<p class='meta'>Other files (not shown): "
+                    + ", ".join(f"<code>{html.escape(n)}</code>" for n in others) + "</p>")
+    return ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n"
+            + "\n".join(body) + "\n</body></html>\n")
+
+
+def write_report(folder: str | Path, *, output: str | Path | None = None) -> Path:
+    """Write the report of ``folder`` to ``output`` (default ``folder/report.html``)."""
+    text = render_report(folder)
+    path = Path(output) if output is not None else Path(folder) / "report.html"
+    buf = io.StringIO(text)
+    path.write_text(buf.getvalue(), encoding="utf-8")
+    return path

@@ -1,0 +1,44 @@
+"""The ``piezoavc sweep`` command body (kept here so cli.py stays a thin edge)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from piezoavc.errors import ParameterError
+
+__all__ = ["sweep_command"]
+
+
+def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None,
+                  workers: int | None = None, scheduler: str | None = None,
+                  serial: bool = False, seconds: float | None = None,
+                  progress: bool = True) -> str:
+    """Validate the options, run the sweep, return the one-paragraph summary printed."""
+    from piezoavc.sweeps.runner import run_sweep
+    from piezoavc.sweeps.spec import load_spec, parse_text
+
+    if (spec_file is None) == (study is None):
+        raise ParameterError("give either a SWEEP.toml or --study NAME (not both, not neither)")
+    if serial and (workers is not None or scheduler is not None):
+        raise ParameterError("--serial with --workers/--scheduler is invalid: allowed one "
+                             "backend")
+    if workers is not None and scheduler is not None:
+        raise ParameterError("--workers with --scheduler is invalid: the scheduler's workers "
+                             "are used")
+    if workers is not None and workers < 1:
+        raise ParameterError(f"--workers={workers} is invalid: allowed an integer >= 1")
+    if seconds is not None and study is None:
+        raise ParameterError("--seconds is only for --study: set run.seconds in SWEEP.toml")
+    if study is not None:
+        from piezoavc.sweeps.studies import study_text
+
+        text = study_text(study, seconds=seconds)
+        spec = parse_text(text, base_dir=out, where=f"study {study!r}")
+    else:
+        spec, text = load_spec(spec_file)  # type: ignore[arg-type]
+    res = run_sweep(spec, out, text=text, backend="serial" if serial else "dask",
+                    workers=workers, scheduler=scheduler, progress=progress)
+    counts = ", ".join(f"{v} {k}" for k, v in sorted(res.status_counts.items()))
+    return (f"sweep {spec.sweep.name} ({spec.hash}): {res.n_runs} runs, {res.n_done_before} "
+            f"already done, {res.n_computed} computed now; {counts}; "
+            f"table {Path(out) / 'results.parquet'}")

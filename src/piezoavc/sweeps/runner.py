@@ -1,0 +1,417 @@
+"""Run a sweep into a resumable run folder, serially or on dask.distributed.
+
+Run folder layout (``out``)::
+
+    SWEEP.toml        the spec as given (text)
+    sweep.json        kind, spec hash, normalised spec, number of runs, package version
+    runs/00042.json   one result row per finished run, written atomically as it completes
+    sessions.jsonl    one line per invocation: backend, runs already done, runs computed
+    results.parquet   the tidy table, one row per run (rewritten at the end of every session)
+    results.csv       the same table as CSV
+    figures/, summary.md   for built-in studies
+
+Resuming: a run is done when ``runs/<id>.json`` exists, whatever its status (a diverged or
+failed run is a result; delete its file to retry it).  Rerunning the same command after an
+interrupt computes only the missing runs.  A folder made from a different spec (different
+hash) is refused, as is a non-empty folder that is not a sweep folder.
+
+Backends
+    ``"serial"``: in this process, in index order.  ``"dask"``: an embedded
+    ``LocalCluster`` (``workers`` processes, one thread each, on 127.0.0.1) or an existing
+    scheduler (``scheduler="tcp://host:port"``; its workers must be able to import
+    ``piezoavc``).  Both call :func:`~piezoavc.sweeps.scenario.execute_run` with the same
+    arguments, so their rows are bit-identical (only ``wall_s`` differs).
+
+dask is imported only inside :func:`_run_dask`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import time
+import uuid
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from piezoavc.errors import ParameterError
+from piezoavc.sweeps.spec import RunSpec, SweepSpec, load_spec, parse_text
+
+__all__ = ["SweepResult", "load_table", "run_sweep"]
+
+Backend = Literal["serial", "dask"]
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+TIMING_COLUMNS = ("wall_s",)
+"""Columns that legitimately differ between otherwise identical runs."""
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    out
+        The run folder.
+    table
+        The results table (pandas DataFrame), one row per finished run, index order.
+    n_runs, n_done_before, n_computed
+        Runs of the spec, runs already in the folder at the start, runs computed now.
+    spec
+        The validated :class:`~piezoavc.sweeps.spec.SweepSpec`.
+    """
+
+    out: Path
+    table: Any
+    n_runs: int
+    n_done_before: int
+    n_computed: int
+    spec: SweepSpec
+
+    @property
+    def status_counts(self) -> dict[str, int]:
+        """``{"ok": n, "diverged": m, ...}``."""
+        return {str(k): int(v) for k, v in self.table["status"].value_counts().items()}
+
+
+def _context(spec: SweepSpec) -> dict[str, Any]:
+    cp = spec.config_path
+    return {"preset": spec.sweep.preset, "config_file": None if cp is None else str(cp),
+            "config": dict(spec.config), "run": dict(spec.run)}
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _row_json(row: dict[str, Any]) -> str:
+    def clean(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+        if isinstance(v, str):
+            return _ANSI.sub("", v)
+        return v
+
+    return json.dumps({k: clean(v) for k, v in row.items()}, indent=1) + "\n"
+
+
+def _prepare_folder(out: Path, spec: SweepSpec, text: str) -> set[int]:
+    """Create or check the run folder; returns the indices already done."""
+    manifest = out / "sweep.json"
+    if manifest.exists():
+        try:
+            old = json.loads(manifest.read_text("utf-8"))
+        except (OSError, ValueError) as exc:
+            raise ParameterError(f"out={str(out)!r}: sweep.json is unreadable ({exc}); "
+                                 "allowed a run folder written by piezoavc sweep") from None
+        if old.get("spec_hash") != spec.hash:
+            changed = _changed_tables(old.get("spec", {}), spec.to_json())
+            raise ParameterError(
+                f"out={str(out)!r} holds the sweep {old.get('spec_hash')} of a different "
+                f"SWEEP.toml (this one is {spec.hash}; changed: {', '.join(changed) or '?'}): "
+                "allowed the unchanged SWEEP.toml to resume, or a new --out folder")
+    elif out.exists() and any(p for p in out.iterdir() if not p.name.startswith(".")):
+        raise ParameterError(f"out={str(out)!r} is a non-empty folder that is not a sweep run "
+                             "folder (no sweep.json): allowed a new or empty folder")
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    if not manifest.exists():
+        from piezoavc import __version__
+
+        _write_atomic(out / "SWEEP.toml", text)
+        _write_atomic(manifest, json.dumps({
+            "kind": "sweep", "spec_hash": spec.hash, "name": spec.sweep.name,
+            "study": spec.sweep.study, "n_runs": len(spec.runs()), "swept": list(spec.swept),
+            "version": __version__, "spec": spec.to_json()}, indent=2, default=str) + "\n")
+    for stale in (out / "runs").glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+    return {int(p.stem) for p in (out / "runs").glob("*.json") if p.stem.isdigit()}
+
+
+def _changed_tables(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    out = []
+    for key in sorted(set(old) | set(new)):
+        if key == "sweep":
+            for k in sorted(set(old.get(key, {})) | set(new.get(key, {}))):
+                if old.get(key, {}).get(k) != new.get(key, {}).get(k):
+                    out.append(f"sweep.{k}")
+        elif json.dumps(old.get(key), sort_keys=True, default=str) != \
+                json.dumps(new.get(key), sort_keys=True, default=str):
+            out.append(f"[{key}]")
+    return out
+
+
+def run_sweep(
+    spec: SweepSpec | str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    *,
+    backend: Backend = "dask",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    figures: bool = True,
+    text: str | None = None,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> SweepResult:
+    """Run (or resume) a sweep into the run folder ``out``.
+
+    Parameters
+    ----------
+    spec
+        A :class:`SweepSpec` (then ``text`` is its SWEEP.toml text) or a SWEEP.toml path.
+    out
+        Run folder (created; resumed if it holds the same spec).
+    backend
+        ``"dask"`` (default: an embedded LocalCluster, or ``scheduler``) or ``"serial"``.
+    workers
+        LocalCluster worker processes (default: the CPU count, at most 8).
+    scheduler
+        Address of a running dask scheduler (``tcp://127.0.0.1:8786``); implies ``"dask"``.
+    progress
+        Show a tqdm progress bar (stderr).
+    figures
+        Draw the study figures (built-in studies) when all runs are done.
+    text
+        The SWEEP.toml text (required with a :class:`SweepSpec`; copied into the folder).
+    on_row
+        Called with each new result row (after it is written).
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    ParameterError
+        A changed spec in an existing run folder, a foreign folder, bad backend options.
+    ConfigError
+        A malformed SWEEP.toml (before any run starts).
+    """
+    if not isinstance(spec, SweepSpec):
+        spec, text = load_spec(spec)
+    elif text is None:
+        raise ParameterError("text=None is invalid with a SweepSpec: allowed its SWEEP.toml text")
+    if scheduler is not None:
+        backend = "dask"
+    if backend not in ("serial", "dask"):
+        raise ParameterError(f"backend={backend!r} is invalid: allowed 'serial' or 'dask'")
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise ParameterError(f"workers={workers!r} is invalid: allowed an integer >= 1")
+    if workers is not None and scheduler is not None:
+        raise ParameterError("workers with scheduler is invalid: the scheduler's workers are "
+                             "used; allowed one of --workers, --scheduler")
+    outp = Path(out)
+    done = _prepare_folder(outp, spec, text)
+    runs = spec.runs()
+    todo = [r for r in runs if r.index not in done]
+    session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "pid": os.getpid(),
+               "backend": backend if scheduler is None else f"dask@{scheduler}",
+               "workers": workers, "n_runs": len(runs), "done_before": len(done),
+               "todo": [r.index for r in todo]}
+    with open(outp / "sessions.jsonl", "a", encoding="utf-8") as fh:
+        fh.write(json.dumps(session) + "\n")
+    ctx = _context(spec)
+    computed = 0
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(runs), initial=len(done), unit="run", desc=spec.sweep.name,
+                   dynamic_ncols=True)
+
+    def record(row: dict[str, Any]) -> None:
+        nonlocal computed
+        idx = int(row["index"])
+        _write_atomic(outp / "runs" / f"{idx:05d}.json", _row_json(row))
+        computed += 1
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"last {idx:05d}: {row.get('status')}")
+        if on_row is not None:
+            on_row(row)
+
+    try:
+        if todo:
+            if backend == "serial":
+                _run_serial(ctx, todo, record)
+            else:
+                _run_dask(ctx, todo, record, workers=workers, scheduler=scheduler)
+    finally:
+        if bar is not None:
+            bar.close()
+    table = write_tables(outp, runs)
+    if figures and len(table) == len(runs):
+        if spec.sweep.study is not None:
+            from piezoavc.sweeps.studies import study_outputs
+
+            study_outputs(spec.sweep.study, table, outp)
+        else:
+            from piezoavc.plotting.sweeps import save_sweep_overview
+
+            (outp / "figures").mkdir(exist_ok=True)
+            save_sweep_overview(table, outp / "figures", swept=list(spec.swept))
+    _write_summary(outp, spec, table, len(done), computed)
+    return SweepResult(outp, table, len(runs), len(done), computed, spec)
+
+
+def _run_serial(ctx: dict[str, Any], todo: Iterable[RunSpec],
+                record: Callable[[dict[str, Any]], None]) -> None:
+    from piezoavc.sweeps.scenario import execute_run
+
+    for r in todo:
+        record(execute_run(ctx, r.index, r.seed, r.params))
+
+
+def _failure_row(r: RunSpec, exc: BaseException) -> dict[str, Any]:
+    from piezoavc.sweeps.scenario import _nan_metrics
+
+    n_rep = int(r.params.get("run.n_report", 5))
+    return {"index": r.index, "seed": r.seed, **r.params, **_nan_metrics(n_rep),
+            "status": "error", "error": f"{type(exc).__name__} on the worker: "
+            f"{' '.join(str(exc).split())}", "wall_s": float("nan")}
+
+
+def _run_dask(ctx: dict[str, Any], todo: list[RunSpec], record, *, workers: int | None,
+              scheduler: str | None) -> None:
+    import logging
+
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    from piezoavc.sweeps.scenario import execute_run
+
+    token = uuid.uuid4().hex[:8]
+    cluster = None
+    if scheduler is None:
+        n = workers or max(1, min(8, os.cpu_count() or 1))
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout=30)
+    try:
+        futures = {}
+        for r in todo:
+            f = client.submit(execute_run, ctx, r.index, r.seed, r.params, pure=False,
+                              key=f"piezoavc-run-{token}-{r.run_id}", retries=0)
+            futures[f.key] = (f, r)
+        for fut in as_completed([f for f, _ in futures.values()]):
+            r = futures[fut.key][1]
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker is one failed run
+                row = _failure_row(r, exc)
+            record(row)
+            fut.release()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------------------------
+def _read_rows(out: Path) -> list[dict[str, Any]]:
+    rows = []
+    for p in sorted((out / "runs").glob("*.json")):
+        if p.stem.isdigit():
+            rows.append(json.loads(p.read_text("utf-8")))
+    return rows
+
+
+def write_tables(out: Path, runs: list[RunSpec] | None = None):
+    """Collect ``runs/*.json`` into ``results.parquet`` and ``results.csv``; returns the table.
+
+    Columns: ``index, run_id, seed``, the swept parameters, ``status, error``, the metrics
+    (``attenuation_db``, ``atten_h<k>_db``, ``band_atten_h<k>_db``, ``convergence_time_s``,
+    ``periodic_residual``) and ``wall_s``.  Missing values are NaN.
+    """
+    import pandas as pd
+
+    rows = _read_rows(out)
+    for row in rows:
+        for k, v in row.items():
+            if v in ("inf", "-inf") and k != "error":
+                row[k] = float(v)
+    params: list[str] = []
+    for row in rows:
+        params += [k for k in row if (k.startswith("run.") or k.startswith("config."))
+                   and k not in params]
+    head = ["index", "run_id", "seed", *params, "status", "error"]
+    metrics: list[str] = []
+    for row in rows:
+        metrics += [k for k in row if k not in head and k not in metrics and k != "run_id"
+                    and k not in TIMING_COLUMNS]
+    cols = [*head, *metrics, *TIMING_COLUMNS]
+    df = pd.DataFrame(rows)
+    if df.empty:
+        df = pd.DataFrame(columns=cols)
+    df["run_id"] = [f"{int(i):05d}" for i in df["index"]] if len(df) else []
+    for c in cols:
+        if c not in df.columns:
+            df[c] = math.nan
+    df = df[cols].sort_values("index").reset_index(drop=True)
+    for c in [*metrics, *TIMING_COLUMNS]:
+        df[c] = pd.to_numeric(df[c], errors="coerce").astype("float64")
+    for c in params:  # a column mixing types (e.g. "match" and 1.2) is stored as text
+        kinds = {type(v) for v in df[c] if v is not None and not (isinstance(v, float)
+                                                                   and math.isnan(v))}
+        if len(kinds) > 1 and not kinds <= {int, float}:
+            df[c] = [None if v is None else str(v) for v in df[c]]
+    df["error"] = df["error"].fillna("").astype(str)
+    df["status"] = df["status"].astype(str)
+    _tmp = out / ".results.parquet.tmp"
+    df.to_parquet(_tmp, index=False)
+    os.replace(_tmp, out / "results.parquet")
+    _tmpc = out / ".results.csv.tmp"
+    df.to_csv(_tmpc, index=False, float_format="%.17g")
+    os.replace(_tmpc, out / "results.csv")
+    return df
+
+
+def load_table(out: str | os.PathLike[str]):
+    """The results table of a run folder (from ``results.parquet``)."""
+    import pandas as pd
+
+    return pd.read_parquet(Path(out) / "results.parquet")
+
+
+def _write_summary(out: Path, spec: SweepSpec, table, done_before: int, computed: int) -> None:
+    n = len(spec.runs())
+    counts = table["status"].value_counts().to_dict() if len(table) else {}
+    lines = [f"# piezoavc sweep: {spec.sweep.name}", "",
+             spec.sweep.description or "", "",
+             f"Spec hash `{spec.hash}`; root seed {spec.sweep.seed}; {n} runs "
+             f"({len(table)} finished: " + ", ".join(f"{v} {k}" for k, v in counts.items())
+             + f"); last session computed {computed} (had {done_before}).", "",
+             "Swept: " + (", ".join(f"`{s}`" for s in spec.swept) or "-"), "",
+             "Columns: `atten_h<k>_db` = attenuation of harmonic k, frozen weights, exact bins, "
+             "dB re the control-off fundamental (primary); `band_atten_h<k>_db` = the same for "
+             "the +-25 Hz band over the last adapting second (secondary); "
+             "`convergence_time_s` = settling of the 0.1 s error level to within 3 dB of its "
+             "final value (levels below -60 dB count as -60 dB).", ""]
+    figs = sorted(p.name for p in (out / "figures").glob("*.png")) if (out / "figures").is_dir() \
+        else []
+    if figs:
+        lines += ["Figures: " + ", ".join(f"`figures/{f}`" for f in figs), ""]
+    bad = table[table["status"] != "ok"] if len(table) else table
+    if len(bad):
+        lines += ["## Runs that did not finish normally", "", "| run | status | error |",
+                  "|---|---|---|"]
+        for _, r in bad.head(20).iterrows():
+            lines.append(f"| {r['run_id']} | {r['status']} | {str(r['error'])[:160]} |")
+        lines.append("")
+    (out / "summary.md").write_text("\n".join(lines), encoding="utf-8")
+
+
+def spec_from_folder(out: str | os.PathLike[str]) -> SweepSpec:
+    """The spec of an existing run folder (from its SWEEP.toml copy)."""
+    p = Path(out) / "SWEEP.toml"
+    return parse_text(p.read_text("utf-8"), base_dir=p.parent, where=str(p))

@@ -1,0 +1,258 @@
+"""One sweep run: configuration + run parameters -> a flat result row (never raises).
+
+:func:`execute_run` is the unit of work of both backends (the serial loop and the dask
+workers): it builds the plant from the configuration, runs
+:func:`~piezoavc.simulation.runner.simulate`, and returns a JSON-ready row with the
+attenuation at each harmonic, the convergence time and a status.  Any exception becomes
+``status = "diverged"`` (a :class:`~piezoavc.errors.DivergenceError`, with its sample and
+cause) or ``status = "error"`` (with the exception's type and message).
+
+Reference-frequency mismatch (``run.f_ref_offset``)
+    In :class:`~piezoavc.simulation.runner.ClosedLoop` the reference of A1/A2 *is* the base
+    acceleration, so it always has the disturbance frequency.  The study needs a reference at
+    ``f_ref = f0 (1 + offset)`` while the disturbance stays at ``f0``.  This is done from
+    outside the simulation layer: the controller is built for ``f_ref`` and wrapped in
+    :class:`OffsetReferenceFxLMS`, whose streaming :meth:`~OffsetReferenceFxLMS.step` ignores
+    the reference it is given and feeds its own ``a_r(n)``, the backward second difference of
+    ``X0 sin(2 pi f_ref n / fs)`` (the same construction as
+    :func:`~piezoavc.simulation.plant.base_motion`).  The streaming loop
+    (``compiled=False``) is used, which the simulation layer tests equal to the compiled one.
+    Controller ``H`` is not supported: its demodulation block must hold an integer number of
+    reference periods (``HarmonicParams`` requires it), which ``f_ref`` off 150 Hz by <= 1 %
+    at 2.5 kHz does not allow for any block of reasonable length; that needs a hook in
+    :mod:`piezoavc.control.harmonic` (a fractional-period block, or a continuous-phase
+    oscillator).
+
+Convergence time
+    See :func:`convergence_time`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import re
+import time
+import traceback
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from piezoavc.control.fxlms import FxLMS
+from piezoavc.errors import DivergenceError
+
+__all__ = ["OffsetReferenceFxLMS", "convergence_time", "execute_run"]
+
+
+class OffsetReferenceFxLMS(FxLMS):
+    """An FxLMS controller whose reference has its own frequency ``f_ref`` (streaming only).
+
+    Build with :meth:`wrap` from a controller made by the registry; use it only with the
+    streaming loop (``simulate(..., compiled=False)``): the compiled loop would bypass
+    :meth:`step`.
+    """
+
+    _CHUNK = 4096
+
+    @classmethod
+    def wrap(cls, ctrl: FxLMS, *, f_ref: float, fs: float, x0: float) -> OffsetReferenceFxLMS:
+        """A copy of ``ctrl`` (same weights, filters, generator) with reference ``f_ref`` Hz."""
+        obj = cls.__new__(cls)
+        obj.__dict__.update(ctrl.__dict__)
+        obj.f_ref, obj.ref_fs, obj.ref_x0 = float(f_ref), float(fs), float(x0)
+        obj.reset()
+        return obj
+
+    def reset(self) -> None:
+        """Initial weights and history; the reference oscillator back to sample 0."""
+        super().reset()
+        self._k = 0
+        self._ref = np.zeros(0)
+        self._ref_start = 0
+
+    def reference(self, k: int) -> float:
+        """``a_r(k)`` (m/s^2): reference acceleration at sample ``k``."""
+        if not self._ref_start <= k < self._ref_start + self._ref.size:
+            from piezoavc.simulation.plant import base_motion
+
+            _, self._ref = base_motion(self._CHUNK, f0=self.f_ref, fs=self.ref_fs,
+                                       x0=self.ref_x0, start=k)
+            self._ref_start = k
+        return float(self._ref[k - self._ref_start])
+
+    def step(self, x: float, e_prev: float = 0.0) -> float:
+        """Adapt with ``e_prev``; the given ``x`` is replaced by the own reference sample."""
+        xr = self.reference(self._k)
+        self._k += 1
+        return super().step(xr, e_prev)
+
+
+@functools.lru_cache(maxsize=8)
+def _base_config(preset: str | None, path: str | None):
+    from piezoavc.config import load_config
+
+    return load_config(path, preset=preset)
+
+
+def _plant(preset: str | None, path: str | None, overrides: tuple, fs: float, linear: bool):
+    """A fresh plant per run (only the validated configuration is cached)."""
+    from piezoavc.simulation.plant import Plant
+
+    cfg = _config(preset, path, overrides)
+    return Plant(cfg.build_actuator(), fs=fs, linear=linear)
+
+
+@functools.lru_cache(maxsize=64)
+def _config(preset: str | None, path: str | None, overrides: tuple):
+    cfg = _base_config(preset, path)
+    return cfg.with_overrides(dict(overrides)) if overrides else cfg
+
+
+def convergence_time(e: np.ndarray, e_off: np.ndarray, *, fs: float, f0: float,
+                     window: float = 0.1, tol_db: float = 3.0,
+                     floor_db: float = -60.0) -> float:
+    """Settling time of the adapting error level, s (NaN if there is no attenuation).
+
+    The level of window ``j`` is ``L_j = 20 log10(rms(e_j) / rms(e_off_j))`` dB over windows of
+    ``window`` s rounded up to whole disturbance periods (where ``f0/fs`` allows), clipped
+    below at ``floor_db`` (deeper attenuation counts as converged).  With ``L_f`` the level of
+    the last window, the convergence time is the end of the first window from which on every
+    level stays within ``tol_db`` of ``L_f``.  NaN when ``L_f > -tol_db`` (no attenuation).
+
+    Parameters
+    ----------
+    e, e_off
+        Error with control (adapting phase only) and without control, m/s^2, same length.
+    fs, f0
+        Sampling rate and disturbance frequency, Hz.
+    window
+        Window of the level, s.
+    tol_db
+        Settling band around the final level, dB.
+    floor_db
+        Levels below this count as this (dB re control off).
+    """
+    n = min(e.size, e_off.size)
+    w = max(1, int(round(window * fs)))
+    if fs == round(fs) and f0 == round(f0) and f0 > 0:
+        per = int(round(fs)) // math.gcd(int(round(fs)), int(round(f0)))  # samples per block
+        if per <= w:
+            w = int(math.ceil(w / per) * per)
+    m = n // w
+    if m < 2:
+        return float("nan")
+    r_on = np.sqrt(np.mean(e[: m * w].reshape(m, w) ** 2, axis=1))
+    r_off = np.sqrt(np.mean(e_off[: m * w].reshape(m, w) ** 2, axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lev = 20 * np.log10(r_on / r_off)
+    lev = np.maximum(np.nan_to_num(lev, nan=0.0, neginf=floor_db), floor_db)
+    final = lev[-1]
+    if final > -tol_db:
+        return float("nan")
+    bad = np.nonzero(lev > final + tol_db)[0]
+    j = 0 if bad.size == 0 else int(bad[-1]) + 1
+    return float((j + 1) * w / fs)
+
+
+def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
+                params: Mapping[str, Any]) -> dict[str, Any]:
+    """Run one sweep point; returns its result row (never raises).
+
+    Parameters
+    ----------
+    ctx
+        ``{"preset", "config_file", "config", "run", "n_report"}``: the sweep's fixed
+        settings (plain data, so it pickles to dask workers).
+    index, seed
+        Run index and its derived seed.
+    params
+        Swept values ``{"run.mu": 0.05, "config.preisach.n": 31}``.
+
+    Returns
+    -------
+    dict
+        ``index``, ``seed``, the swept values, ``status`` (``"ok"``, ``"diverged"``,
+        ``"error"``), ``error``, ``attenuation_db``, ``atten_h<k>_db`` (primary, frozen,
+        dB re the control-off fundamental), ``band_atten_h<k>_db`` (secondary),
+        ``convergence_time_s``, ``periodic_residual``, ``wall_s``.
+    """
+    from piezoavc.sweeps.spec import RunParams
+
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"index": int(index), "seed": int(seed), **dict(params)}
+    n_rep = int(ctx.get("n_report", 5))
+    try:
+        vals = dict(ctx.get("run", {}))
+        vals.update({k[4:]: v for k, v in params.items() if k.startswith("run.")})
+        rp = RunParams.model_validate(vals)
+        n_rep = rp.n_report
+        over = dict(ctx.get("config", {}))
+        over.update({k[7:]: v for k, v in params.items() if k.startswith("config.")})
+        plant = _plant(ctx.get("preset"), ctx.get("config_file"),
+                       tuple(sorted(over.items())), rp.fs, rp.linear)
+        # one BLAS thread, as on a dask worker: the secondary-path least squares then sums
+        # in the same order in every backend (bit-identical rows)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):
+            res = _simulate(rp, plant, seed)
+        row.update(_metrics(res, n_rep))
+        row["status"], row["error"] = "ok", ""
+    except DivergenceError as exc:
+        row.update(_nan_metrics(n_rep))
+        row["status"] = "diverged"
+        row["error"] = f"{exc} [sample {exc.sample}, cause: {exc.cause}]"
+    except Exception as exc:  # noqa: BLE001 - a single run's failure is data, not fatal
+        row.update(_nan_metrics(n_rep))
+        row["status"] = "error"
+        tb = traceback.extract_tb(exc.__traceback__)
+        at = f" (at {tb[-1].name}:{tb[-1].lineno})" if tb else ""
+        msg = re.sub(r"\x1b\[[0-9;]*m", "", " ".join(str(exc).split()))
+        row["error"] = f"{type(exc).__name__}: {msg[:2000]}{at}"
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _simulate(rp, plant, seed: int):
+    from piezoavc.control.base import get_controller
+    from piezoavc.simulation.runner import simulate
+
+    kw = rp.simulate_kwargs()
+    if rp.f_ref_offset == 0.0:
+        return simulate(plant=plant, seed=seed, **kw)
+    if rp.controller == "H":
+        raise ValueError("run.f_ref_offset != 0 is not supported for controller H")
+    name = kw.pop("controller")
+    f0, x0 = kw["f0"], kw["x0"]
+    f_ref = f0 * (1.0 + rp.f_ref_offset)
+    sim_keys = {"seconds", "settle", "measure", "f0", "x0", "n_report", "divergence_db"}
+    sim_kw = {k: v for k, v in kw.items() if k in sim_keys}
+    opts = {k: v for k, v in kw.items() if k not in sim_keys and k != "compiled"}
+    ctrl = get_controller(name)(plant, seed=seed, f0=f_ref, x0=x0, **opts)
+    wrapped = OffsetReferenceFxLMS.wrap(ctrl, f_ref=f_ref, fs=plant.fs, x0=x0)
+    res = simulate(wrapped, plant, seed=seed, compiled=False, **sim_kw)
+    res.info["f_ref"] = f_ref
+    return res
+
+
+def _metrics(res, n_rep: int) -> dict[str, Any]:
+    lv, bl = res.level_db, res.band_level_db
+    out: dict[str, Any] = {"attenuation_db": float(res.attenuation_db)}
+    for k in range(1, n_rep + 1):
+        out[f"atten_h{k}_db"] = -float(lv[str(k)])
+    for k in range(1, n_rep + 1):
+        out[f"band_atten_h{k}_db"] = -float(bl[str(k)])
+    out["convergence_time_s"] = convergence_time(res.e[: res.n_adapt], res.e_off[: res.n_adapt],
+                                                 fs=res.fs, f0=res.f0)
+    out["periodic_residual"] = float(res.periodic_residual)
+    return out
+
+
+def _nan_metrics(n_rep: int) -> dict[str, Any]:
+    nan = float("nan")
+    out: dict[str, Any] = {"attenuation_db": nan}
+    out.update({f"atten_h{k}_db": nan for k in range(1, n_rep + 1)})
+    out.update({f"band_atten_h{k}_db": nan for k in range(1, n_rep + 1)})
+    out.update({"convergence_time_s": nan, "periodic_residual": nan})
+    return out
