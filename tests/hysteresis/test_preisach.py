@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 from oracles import (
     E_MAX,
     PAPER,
@@ -17,6 +18,7 @@ from oracles import (
 )
 
 from piezoavc.hysteresis import PreisachModel, PreisachState
+from piezoavc.hysteresis._kernels import preisach_step
 from piezoavc.hysteresis.reference import RelayGridReference
 
 STATES = ["demagnetized", "negative", "positive"]
@@ -343,26 +345,24 @@ def test_demagnetized_state_on_symmetric_grids_odd_and_even(data, n, interp):
     np.testing.assert_allclose(model.run(seq), expected, rtol=1e-12, atol=1e-12)
 
 
+@njit(cache=True)
+def _step_loop(args, x, s, meta, e):
+    """A caller's numba loop around the per-sample kernel (compiled once per session)."""
+    mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center = args
+    out = np.empty(e.size)
+    for k in range(e.size):
+        out[k] = preisach_step(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg,
+                               nmass, center, x, s, meta, e[k])
+    return out
+
+
 def test_per_sample_kernel_in_a_numba_loop_equals_run(paper_model, rng):
     """``preisach_step`` (for plants and controllers) == ``run``, bit for bit."""
-    from numba import njit
-
-    from piezoavc.hysteresis._kernels import preisach_step
-
-    @njit
-    def loop(args, x, s, meta, e):
-        mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center = args
-        out = np.empty(e.size)
-        for k in range(e.size):
-            out[k] = preisach_step(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg,
-                                   nmass, center, x, s, meta, e[k])
-        return out
-
     e = np.clip(np.cumsum(rng.normal(0, 3e4, 3000)), -E_MAX, E_MAX)
     paper_model.reset()
     paper_model.run(e[:10])
     x, s, meta = paper_model.kernel_state()
-    got = loop(paper_model.kernel_args(), x, s, meta, e[10:])
+    got = _step_loop(paper_model.kernel_args(), x, s, meta, e[10:])
     assert np.array_equal(got, paper_model.run(e[10:]))
 
 
