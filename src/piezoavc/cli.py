@@ -368,3 +368,71 @@ def report_cmd(
     from piezoavc.report import write_report
 
     typer.echo(f"report: {write_report(folder, output=output)}")
+
+
+# rig experiment and real-time loop (issue 5) ---------------------------------------------------
+@reproduce_app.command("experiment")
+def reproduce_experiment_cmd(
+    out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    json_file: Path | None = typer.Option(None, "--json", help="Also write the JSON here.",
+                                          dir_okay=False),
+    seeds: int = typer.Option(3, "--seeds", help="Number of noise/identification seeds."),
+    seconds: float = typer.Option(12.0, "--seconds", help="Adaptation time per run, s."),
+) -> None:
+    """The §5 experiment on the virtual rig: A1e, A2e, H (Fig 17, attenuation table)."""
+    from piezoavc.studies.experiment import run_experiment_study
+
+    if seeds < 1:
+        raise ValueError(f"seeds={seeds} is invalid: allowed an integer >= 1")
+    s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
+                             seconds=seconds)
+    typer.echo("| controller | 150 Hz | 300 Hz | 450 Hz | 600 Hz | (paper) |")
+    typer.echo("|---|---|---|---|---|---|")
+    for c in ("A1e", "A2e", "H"):
+        a, p = s[c]["attenuation_db"], s[c]["paper_attenuation_db"]
+        paper = " / ".join(f"{p[k]:.1f}" for k in "1234") if p else "-"
+        typer.echo(f"| {c} | " + " | ".join(f"{a[k]:.1f}" for k in "1234") + f" | {paper} |")
+
+
+@app.command("run")
+def run_cmd(
+    backend: str = typer.Option("virtual", "--backend", help="I/O backend: virtual."),
+    realtime: bool = typer.Option(False, "--realtime/--fast", help="Pace in wall-clock time."),
+    controller: str = typer.Option("A2", "--controller", help="A1, A2 or H."),
+    seconds: float = typer.Option(60.0, "--seconds", help="Run time, s."),
+    block: int = typer.Option(10, "--block", help="Samples per block."),
+    latency: int | None = typer.Option(None, "--latency", help="Command latency, samples "
+                                       "(default 2 x block)."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Result folder (log).",
+                                    file_okay=False),
+    seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),
+) -> None:
+    """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
+    from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
+    from piezoavc.simulation.rig import Rig
+    from piezoavc.studies.experiment import make_rig_controller
+
+    if backend != "virtual":
+        raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
+    rig = Rig(seed=seed)
+    be = VirtualRigBackend(rig, block=block, latency=latency, paced=realtime)
+    ctrl = make_rig_controller(controller, rig.params, latency=be.latency, seed=seed)
+    if out is None:
+        out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
+    log = RealtimeRunner(be, ctrl, out=out).run(seconds)
+    t = log.timing()
+    e = log.e
+    n = min(e.size, int(be.fs))
+    typer.echo(f"{ctrl.name}: {log.u.size / be.fs:.1f} s, stop: {log.stop_reason}, missed "
+               f"deadlines: {log.missed}; controller time per block mean "
+               f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
+               f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
+               f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); e rms first/last second "
+               f"{np_rms(e[:n]):.4f} / {np_rms(e[-n:]):.4f} V; log in {out}")
+
+
+def np_rms(x) -> float:
+    """RMS of a sequence (0 for an empty one)."""
+    import numpy as np
+
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else 0.0

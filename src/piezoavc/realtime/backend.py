@@ -79,7 +79,7 @@ class VirtualRigBackend:
         start; a late block is still played (the virtual DAC waits), and counted here.
     """
 
-    def __init__(self, rig, *, block: int = 25, latency: int | None = None,
+    def __init__(self, rig, *, block: int = 10, latency: int | None = None,
                  paced: bool = False) -> None:
         require(isinstance(block, int) and block >= 1, "block", block, "an integer >= 1")
         lat = 2 * block if latency is None else latency
@@ -95,6 +95,7 @@ class VirtualRigBackend:
 
     def start(self) -> None:
         """Reset the rig; zeros queued for the first ``latency`` samples."""
+        self.rig.copy().run(np.zeros(self.block))  # compile before the clock starts
         self.rig.reset()
         self._cmd = np.zeros(self.latency)  # commands of samples c0 .. c0 + len - 1
         self._c0 = 0  # commands applied so far (the rig is at sample c0)
@@ -102,7 +103,7 @@ class VirtualRigBackend:
         self._j = 0
         self.missed = 0
         self.lateness: list[float] = []
-        self._t0 = time.perf_counter()
+        self._t0 = None  # the clock starts with the first read (sample 0 acquired then)
         self._started = True
 
     def _advance(self, c_stop: int) -> None:
@@ -122,6 +123,8 @@ class VirtualRigBackend:
         require(self._started, "backend", "not started", "start() before read()")
         B = self.block
         n0 = self._j * B
+        if self._t0 is None:
+            self._t0 = time.perf_counter()
         self._advance(n0 + B - 1)  # ADC(n0 + B - 1) needs the commands up to n0 + B - 2
         e, self._adc = self._adc[:B].copy(), self._adc[B:]
         x = _shaker(self.rig, n0, B)

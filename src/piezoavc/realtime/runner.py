@@ -159,6 +159,7 @@ class RealtimeRunner:
         ramp_left = None  # samples left in the ramp once stopping
         flush_left = None  # blocks of zeros still to write
         frozen = False
+        self._warm_up(ctrl, B)
         t_start = time.perf_counter()
         be.start()
         j = 0
@@ -236,6 +237,18 @@ class RealtimeRunner:
                 self._close_files(files, log)
         self.log = log
         return log
+
+    @staticmethod
+    def _warm_up(ctrl, n: int) -> None:
+        """Run a throw-away copy for one block so JIT compilation happens before the clock."""
+        import copy
+
+        try:
+            w = ctrl.copy() if hasattr(ctrl, "copy") else copy.deepcopy(ctrl)
+        except Exception:  # noqa: BLE001 - an uncopyable controller is just not warmed up
+            return
+        for _ in range(n):
+            w.step(0.0, 0.0)
 
     def _on_signal(self, signum, frame) -> None:
         self.stop(signal.Signals(signum).name)

@@ -115,7 +115,9 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
         The backend's command latency, samples: compensated by ``z^-latency`` in the
         secondary-path model (FxLMS); H's Jacobian identification absorbs it.
     mu
-        Normalised step (FxLMS, default 0.05) or H's Gauss-Newton factor (default 1).
+        Normalised step (FxLMS, default ``0.05 / (1 + latency / 10)``: a delayed LMS needs a
+        smaller step, 0.05 diverges at a 50-sample latency) or H's Gauss-Newton factor
+        (default 1).
     """
     from piezoavc.control.fxlms import FxLMS, FxLMSParams
     from piezoavc.control.harmonic import HarmonicController, HarmonicParams
@@ -123,6 +125,8 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
 
     params = params if params is not None else RigParams()
     key = name.upper().rstrip("E")
+    if mu is None and key in ("A1", "A2"):
+        mu = 0.05 / (1.0 + latency / 10.0)
     if key == "A1":
         info: dict[str, Any] = {}
         if h_hat is None:
