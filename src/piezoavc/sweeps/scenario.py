@@ -117,8 +117,9 @@ def convergence_time(e: np.ndarray, e_off: np.ndarray, *, fs: float, f0: float,
     The level of window ``j`` is ``L_j = 20 log10(rms(e_j) / rms(e_off_j))`` dB over windows of
     ``window`` s rounded up to whole disturbance periods (where ``f0/fs`` allows), clipped
     below at ``floor_db`` (deeper attenuation counts as converged).  With ``L_f`` the level of
-    the last window, the convergence time is the end of the first window from which on every
-    level stays within ``tol_db`` of ``L_f``.  NaN when ``L_f > -tol_db`` (no attenuation).
+    the last window, the convergence time is the start of the first window from which on every
+    level stays within ``tol_db`` of ``L_f`` (so it is late by less than
+    one window).  NaN when ``L_f > -tol_db`` (no attenuation).
 
     Parameters
     ----------
@@ -152,7 +153,7 @@ def convergence_time(e: np.ndarray, e_off: np.ndarray, *, fs: float, f0: float,
         return float("nan")
     bad = np.nonzero(lev > final + tol_db)[0]
     j = 0 if bad.size == 0 else int(bad[-1]) + 1
-    return float((j + 1) * w / fs)
+    return float(j * w / fs)
 
 
 def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
