@@ -49,7 +49,7 @@ def test_streaming_equals_whole_run_bit_for_bit(rng):
     whole = Rig(seed=7).run(u)
     r = Rig(seed=7)
     cuts = [0, 1, 17, 300, 301, 1024, 1100, 1500]
-    chunked = np.concatenate([r.run(u[a:b]) for a, b in zip(cuts[:-1], cuts[1:])])
+    chunked = np.concatenate([r.run(u[a:b]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)])
     assert np.array_equal(whole, chunked)
     r = Rig(seed=7)
     stepped = np.array([r.step(v) for v in u])

@@ -44,7 +44,8 @@ P_WA, P_SA, P_GC = 22, 23, 24
 P_ADC_LSB, P_ADC_MAX, P_DAC_LSB, P_DAC_MAX = 25, 26, 27, 28
 P_T, P_DT = 29, 30
 P_FIELD, P_EMIN, P_EMAX, P_BETA, P_HEIGHT, P_AREA = 31, 32, 33, 34, 35, 36
-P_ASG, P_BSG, P_CSG, P_ASE, P_BSE, P_CSE, P_AS, P_BS, P_A, P_B = 37, 38, 39, 40, 41, 42, 43, 44, 45, 46
+P_ASG, P_BSG, P_CSG, P_ASE, P_BSE, P_CSE = 37, 38, 39, 40, 41, 42
+P_AS, P_BS, P_A, P_B = 43, 44, 45, 46
 P_PERIOD = 47  # samples per integer number of shaker periods (0: no wrap of the time base)
 P_LINEAR = 48  # 1: hysteresis off (P_tilde = 0)
 P_HALF = 49  # 1 - exp(-dt / (2 tau_a)): the amplifier's step response over half a substep
@@ -133,7 +134,7 @@ def _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS, pme
         P = 0.0
     else:
         P = preisach_step(pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm,
-                          px, pS, pmeta, pbuf, E) - p[P_BETA] * E
+                          px, pS, pmeta, E) - p[P_BETA] * E
     ng = (p[P_ASG] * P + p[P_BSG]) * P + p[P_CSG]
     nE = (p[P_ASE] * P + p[P_BSE]) * P + p[P_CSE]
     n0 = (p[P_AS] * P + p[P_BS]) * P

@@ -109,6 +109,8 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
     ----------
     name
         ``"A1"``/``"A1e"``, ``"A2"``/``"A2e"`` or ``"H"``.
+    params
+        The rig (default :class:`RigParams`).
     h_hat
         A1's secondary-path FIR (V/V); identified on the rig when None.
     latency
@@ -118,6 +120,14 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
         Normalised step (FxLMS, default ``0.05 / (1 + latency / 10)``: a delayed LMS needs a
         smaller step, 0.05 diverges at a 50-sample latency) or H's Gauss-Newton factor
         (default 1).
+    u_g
+        A2's generator drive, V (spec §13.7: 40 V).
+    n_taps
+        FxLMS filter length ``n_W``.
+    n_harmonics
+        H's number of controlled harmonics ``K`` (= observed ``N``).
+    seed
+        Seed of the identification on the rig (A1).
     """
     from piezoavc.control.fxlms import FxLMS, FxLMSParams
     from piezoavc.control.harmonic import HarmonicController, HarmonicParams
