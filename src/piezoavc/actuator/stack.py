@@ -647,7 +647,7 @@ def matched_kappa(saturation_polarization: float, beta: float, e_max: float) -> 
 def paper_hysteresis(
     beta: float = PAPER_COEFFICIENTS.beta,
     *,
-    kappa: float | Literal["matched"] = "matched",
+    kappa: float | Literal["match"] = "match",
     interpolation: str = "linear",
 ) -> HysteresisModel:
     """The paper's Preisach model (:data:`PAPER_PREISACH`) with the amplitude rule of spec §8.4.
@@ -655,9 +655,9 @@ def paper_hysteresis(
     Parameters
     ----------
     beta
-        Linear rate of eq. (13) in F/m used by the ``"matched"`` rule.
+        Linear rate of eq. (13) in F/m used by the ``"match"`` rule.
     kappa
-        ``"matched"`` (default): ``kappa = beta * e_max / saturation_polarization`` so that the
+        ``"match"`` (default): ``kappa = beta * e_max / saturation_polarization`` so that the
         saturated loop peaks at ``beta * e_max``.  A number is used as given (``1.0`` is the
         paper's values taken literally under N-infinite).
     interpolation
@@ -675,7 +675,7 @@ def paper_hysteresis(
     """
     from piezoavc.hysteresis import PreisachModel
 
-    if kappa == "matched":
+    if kappa == "match":
         unit = PreisachModel.from_parameters(
             **PAPER_PREISACH, kappa=1.0, interpolation=interpolation
         )
@@ -834,7 +834,7 @@ class StackActuator:
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
-    def paper(cls, *, kappa: float | Literal["matched"] = "matched") -> StackActuator:
+    def paper(cls, *, kappa: float | Literal["match"] = "match") -> StackActuator:
         """Build the paper's stack, with the Preisach amplitude set by the rule of spec §8.4.
 
         PZT-5H, :data:`PAPER_GEOMETRY`, :data:`PAPER_COEFFICIENTS` and the Preisach model
@@ -843,7 +843,7 @@ class StackActuator:
         Parameters
         ----------
         kappa
-            ``"matched"`` (default, ``P_pres(e_max) = beta e_max``, about 2.08) or a number.
+            ``"match"`` (default, ``P_pres(e_max) = beta e_max``, 2.048 on the 51x51 grid) or a number.
         """
         hyst = paper_hysteresis(PAPER_COEFFICIENTS.beta, kappa=kappa)
         return cls(PAPER_GEOMETRY, PZT5H, PAPER_COEFFICIENTS, hyst)

@@ -39,19 +39,19 @@ class PlantParams:
     linear
         Switch hysteresis off: the linear stack law of eq. (11) (``P_tilde = 0``).
     kappa
-        Preisach amplitude factor: ``"matched"`` (spec §8.4) or a number.
+        Preisach amplitude factor: ``"match"`` (spec §8.4) or a number.
     """
 
     fs: float = 2500.0
     interpolation: PreisachMode = "linear"
     linear: bool = False
-    kappa: float | Literal["matched"] = "matched"
+    kappa: float | Literal["match"] = "match"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fs", require_positive("fs", self.fs))
         require(self.interpolation in ("linear", "none"), "interpolation", self.interpolation,
                 "'linear' or 'none'")
-        if self.kappa != "matched":
+        if self.kappa != "match":
             object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
 
 
@@ -126,7 +126,7 @@ class Plant:
     # ------------------------------------------------------------------ construction
     @classmethod
     def paper(cls, *, interpolation: PreisachMode = "linear", linear: bool = False,
-              kappa: float | Literal["matched"] = "matched", fs: float = 2500.0) -> Plant:
+              kappa: float | Literal["match"] = "match", fs: float = 2500.0) -> Plant:
         """The paper's stack (:meth:`StackActuator.paper`) with the chosen Preisach mode."""
         from piezoavc.actuator import (
             PAPER_COEFFICIENTS,

@@ -120,7 +120,7 @@ class RigParams:
         verified with control off only; with the stack driven the loose seat opens and
         64 vs 256 differs by up to 0.2 dB, 128 vs 512 by <= 0.1 dB (tests/rig, bench).
     kappa
-        Preisach amplitude factor [SPEC §8.4/§13.5: ``"matched"`` (2.0625 for the continuous
+        Preisach amplitude factor [SPEC §8.4/§13.5: ``"match"`` (2.0625 for the continuous
         51-node table) or a number].
     stack_area
         Electrode area used for the stack stiffness, m^2 [PAPER/SPEC §6: 1 cm^2; flag: the
@@ -161,7 +161,7 @@ class RigParams:
     dac_range: float = 10.0
     tau_c_fraction: float = 0.25
     oversampling: int = 128
-    kappa: Any = "matched"
+    kappa: Any = "match"
     stack_area: float = 1e-4
     linear_stack: bool = False
 
@@ -185,7 +185,7 @@ class RigParams:
             require(isinstance(b, int) and 4 <= b <= 32, name, b, "an integer in [4, 32]")
         require(self.f_aa < self.fs * self.oversampling / 4, "f_aa", self.f_aa,
                 "below a quarter of the integration rate")
-        if self.kappa != "matched":
+        if self.kappa != "match":
             object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
 
     # ---- derived quantities (spec §13.2-13.5) -------------------------------------------
