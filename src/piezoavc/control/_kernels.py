@@ -26,6 +26,26 @@ from numba import njit
 
 from piezoavc.hysteresis import _kernels as HK
 
+
+def _refcount_free() -> dict:
+    """``njit`` options that compile a kernel without NRT reference counting.
+
+    Every array a numba function receives or rebinds (including the arguments of an inlined
+    helper) costs an atomic ``NRT_incref``/``NRT_decref`` pair per call; with ~60 array
+    arguments per closed-loop sample these locked instructions, not the arithmetic, were the
+    cost of the loops (e.g. 25 ns for the divergence monitor, 100 ns for the linear plant
+    step).  The per-sample kernels below never allocate, so they are compiled with NRT off:
+    the caller (Python or another kernel) owns the arrays for the duration of the call.
+    ``_nrt`` is a numba target option without a public spelling; if a numba version lacks
+    it the kernels are compiled normally (slower, same results).
+    """
+    from numba.core.cpu import CPUTargetOptions
+
+    return {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
+
+
+_NORC = _refcount_free()
+
 RELAY = 0
 LINEAR = 1
 
@@ -70,7 +90,7 @@ def plant_room(X, M):
     return int(M[HK.M_L]) + 3 < X.shape[0]
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def stack_displacement(pf, p_pres, E):
     """Free-stack extension ``delta = n h gamma3`` (m), spec §4.5 (sigma3 = 0)."""
     P = p_pres - pf[PF_BETA] * E  # eq. (13)
@@ -80,7 +100,7 @@ def stack_displacement(pf, p_pres, E):
     return pf[PF_HEIGHT] * (-(n_E * E + n_0) / n_g)
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
     """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
 
@@ -105,7 +125,7 @@ def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
     return a
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def plant_run(pf, nodes, table, X, S, M, N, Z, u, xb, out, start):
     """Open-loop run from sample ``start``; returns the number of samples done."""
     for k in range(start, u.shape[0]):
@@ -136,7 +156,7 @@ def _dot(a, ia, b, ib, n):
     return (s0 + s1) + (s2 + s3)
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def monitor(mon, mp, u, e):
     """Divergence monitor; returns a status code (``ST_*``).
 
@@ -179,7 +199,7 @@ FP_ADAPT = 6
 FP_SIZE = 7
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x, e_prev):
     """One FxLMS sample (spec §10.2-10.4, eqs. 35-39); returns the command ``u`` (V).
 
@@ -234,7 +254,7 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     return _dot(w, 0, xbuf, pos, n_w)
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def fx_loop(pf, nodes, table, X, S, M, N, Z,
             fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
             mon, mp, xb, xref, u_out, e_out, lstate, start):
@@ -286,7 +306,7 @@ HI_NUPD = 9
 HI_SIZE = 10
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)
 def _solve(A, b):
     """Solve ``A x = b`` (small, symmetric positive definite) by Gaussian elimination."""
     n = b.shape[0]
@@ -349,7 +369,7 @@ def _h_apply(ip, theta, theta_app, delta):
         theta_app[j] += sgn * delta[j]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)
 def _h_gn_update(hp, ip, theta, jac, werr, eps):
     """Gauss-Newton step ``theta -= alpha (J^T W J + reg I)^-1 J^T W eps``."""
     n_p = theta.shape[0]
@@ -376,7 +396,7 @@ def _h_gn_update(hp, ip, theta, jac, werr, eps):
         theta[i] -= hp[HP_ALPHA] * dx[i]
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m, jac,
            werr, last_eps, e_prev):
     """One sample of the harmonic controller H; returns the command ``u`` (V).
@@ -438,7 +458,7 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, **_NORC)
 def h_loop(pf, nodes, table, X, S, M, N, Z,
            hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m, jac,
            werr, last_eps, mon, mp, xb, u_out, e_out, lstate, start):
