@@ -90,7 +90,7 @@ def plant_room(X, M):
     return int(M[HK.M_L]) + 3 < X.shape[0]
 
 
-@njit(cache=True, **_NORC)
+@njit(cache=True, inline="always", **_NORC)
 def stack_displacement(pf, p_pres, E):
     """Free-stack extension ``delta = n h gamma3`` (m), spec §4.5 (sigma3 = 0)."""
     P = p_pres - pf[PF_BETA] * E  # eq. (13)
@@ -100,7 +100,7 @@ def stack_displacement(pf, p_pres, E):
     return pf[PF_HEIGHT] * (-(n_E * E + n_0) / n_g)
 
 
-@njit(cache=True, **_NORC)
+@njit(cache=True, inline="always", **_NORC)
 def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
     """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
 
@@ -156,7 +156,7 @@ def _dot(a, ia, b, ib, n):
     return (s0 + s1) + (s2 + s3)
 
 
-@njit(cache=True, **_NORC)
+@njit(cache=True, inline="always", **_NORC)
 def monitor(mon, mp, u, e):
     """Divergence monitor; returns a status code (``ST_*``).
 
@@ -199,7 +199,7 @@ FP_ADAPT = 6
 FP_SIZE = 7
 
 
-@njit(cache=True, **_NORC)
+@njit(cache=True, inline="always", **_NORC)
 def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x, e_prev):
     """One FxLMS sample (spec §10.2-10.4, eqs. 35-39); returns the command ``u`` (V).
 
@@ -220,12 +220,13 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
             mu = mu / (st[1] + fp[FP_EPS])
         g = mu * e_prev
         c = 1.0 - mu * fp[FP_LEAK]
+        rv = rbuf[rpos:rpos + n_w]  # a view: unit-stride, vectorisable update
         if c != 1.0:
             for i in range(n_w):
-                w[i] = c * w[i] - g * rbuf[rpos + i]
+                w[i] = c * w[i] - g * rv[i]
         else:
             for i in range(n_w):
-                w[i] -= g * rbuf[rpos + i]
+                w[i] -= g * rv[i]
     # new reference sample
     if ip[2] != 0:
         xr = fp[FP_GSCALE] * plant_step(gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
