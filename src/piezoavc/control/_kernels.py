@@ -136,24 +136,26 @@ def plant_run(pf, nodes, table, X, S, M, N, Z, u, xb, out, start):
 
 
 # ----------------------------------------------------------------------- helpers
-@njit(cache=True, inline="always")
+@njit(cache=True, fastmath={"reassoc"}, **_NORC)
 def _dot(a, ia, b, ib, n):
-    """``sum(a[ia:ia+n] * b[ib:ib+n])`` with four fixed partial sums (deterministic)."""
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    k = 0
-    while k + 4 <= n:
-        s0 += a[ia + k] * b[ib + k]
-        s1 += a[ia + k + 1] * b[ib + k + 1]
-        s2 += a[ia + k + 2] * b[ib + k + 2]
-        s3 += a[ia + k + 3] * b[ib + k + 3]
-        k += 4
-    while k < n:
-        s0 += a[ia + k] * b[ib + k]
-        k += 1
-    return (s0 + s1) + (s2 + s3)
+    """``sum(a[ia:ia+n] * b[ib:ib+n])``, vectorised.
+
+    The two dot products per FxLMS sample (228 multiply-adds) were, once the call overheads
+    were gone, most of the controller's time as scalar code.  ``reassoc`` (only that: no
+    contraction into FMAs, IEEE inf/NaN semantics kept) lets LLVM vectorise the reduction
+    with several partial sums.  The order is fixed by the compiled code: deterministic, and
+    the same machine code serves the streaming ``step`` and the compiled loop (this function
+    is deliberately *not* inlined: an inlined body would be compiled with the caller's
+    flags), so both give identical results; another CPU with other vector widths may
+    differ in the last bits.  The views give unit-stride loops without negative-index
+    handling.
+    """
+    x = a[ia:ia + n]
+    y = b[ib:ib + n]
+    s = 0.0
+    for k in range(n):
+        s += x[k] * y[k]
+    return s
 
 
 @njit(cache=True, inline="always", **_NORC)
