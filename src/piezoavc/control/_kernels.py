@@ -24,27 +24,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from piezoavc._numba import NO_REFCOUNT
 from piezoavc.hysteresis import _kernels as HK
 
-
-def _refcount_free() -> dict:
-    """``njit`` options that compile a kernel without NRT reference counting.
-
-    Every array a numba function receives or rebinds (including the arguments of an inlined
-    helper) costs an atomic ``NRT_incref``/``NRT_decref`` pair per call; with ~60 array
-    arguments per closed-loop sample these locked instructions, not the arithmetic, were the
-    cost of the loops (e.g. 25 ns for the divergence monitor, 100 ns for the linear plant
-    step).  The per-sample kernels below never allocate, so they are compiled with NRT off:
-    the caller (Python or another kernel) owns the arrays for the duration of the call.
-    ``_nrt`` is a numba target option without a public spelling; if a numba version lacks
-    it the kernels are compiled normally (slower, same results).
-    """
-    from numba.core.cpu import CPUTargetOptions
-
-    return {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
-
-
-_NORC = _refcount_free()
+_NORC = NO_REFCOUNT  # see piezoavc._numba: no NRT reference counting (non-allocating kernels)
 
 RELAY = 0
 LINEAR = 1

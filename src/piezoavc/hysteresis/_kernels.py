@@ -25,13 +25,15 @@ from __future__ import annotations
 
 from numba import njit, prange
 
+from piezoavc._numba import NO_REFCOUNT
+
 RELAY = 0
 LINEAR = 1
 BLOCK = 1024
 """Samples per block; a memory must have room for BLOCK pushes before a block starts."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def _locate(mode, v, upper, e_min, inv_delta, n, nodes):
     """Grid position of an Everett-function argument.
 
@@ -65,7 +67,7 @@ def _locate(mode, v, upper, e_min, inv_delta, n, nodes):
     return i, t - i
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def _everett_at(mode, ia, fa, ib, fb, table):
     """Everett function from located arguments (see :func:`_locate`), C/m^2.
 
@@ -84,7 +86,7 @@ def _everett_at(mode, ia, fa, ib, fb, table):
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def _everett(mode, a, b, e_min, inv_delta, n, nodes, table):
     """Everett function ``F(a, b)`` for ``a >= b`` (0 otherwise), C/m^2."""
     if a < b:
@@ -113,7 +115,7 @@ def everett_many(mode, e_min, inv_delta, n, nodes, table, a, b, out):
         out[k] = _everett(mode, a[k], b[k], e_min, inv_delta, n, nodes, table)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def demag_correction(mode, hi, lo, npos, nneg, nmass, center_mass, inv_delta):
     """Output correction of the unswitched neutral cells, and whether any remain.
 
@@ -153,15 +155,16 @@ def locate_fixed_end(mode, e_min, inv_delta, n, nodes, x, meta):
     meta[M_FF] = ff
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def _advance(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um, rising, fi, ff, v):
-    """Memory update for one input ``v`` -- the per-sample twin of :func:`run_kernel`'s loop.
+    """Memory update for one input ``v``: wiping-out, a new extremum, the new ``P_plus``.
 
-    Scalars in, scalars out: ``(Lm, um, rising, fi, ff, p_plus)``.  The same statements
-    appear inline in :func:`run_kernel`: numba's inlining of this tuple-returning helper
-    into the bulk loop halves its speed (18 vs 40 M samples/s), so the bulk loop keeps
-    its own copy; ``test_per_sample_kernel_in_a_numba_loop_equals_run`` holds the two
-    bit-identical.
+    Scalars in, scalars out: ``(Lm, um, rising, fi, ff, p_plus)`` with ``Lm`` the top index,
+    ``um`` the current input, ``rising`` the direction of the current segment and
+    ``(fi, ff)`` the cached grid position of its fixed end ``x[Lm]``.  Shared by the bulk
+    loop (:func:`run_kernel`) and the per-sample entry (:func:`preisach_step`); both are
+    compiled without reference counting (:data:`piezoavc._numba.NO_REFCOUNT`), which is what
+    lets the inlined helper run at full speed.
     """
     moved = False
     if rising:  # rising from the minimum x[Lm]
@@ -206,7 +209,7 @@ def _advance(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um, rising, fi, 
     return Lm, um, rising, fi, ff, p
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center_mass,
                E, out, x, S, meta):
     """Advance the state ``(x, S, meta)`` through ``E``, writing the polarization into ``out``.
@@ -255,46 +258,8 @@ def run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass
             break
         for k in range(start, stop):
             v = E[k]
-            moved = False
-            if rising:  # rising from the minimum x[Lm]
-                if v >= um:
-                    um = v
-                    while Lm >= 2 and v >= x[Lm - 1]:
-                        Lm -= 2
-                        moved = True
-                else:  # reversal: um becomes a maximum
-                    Lm += 1
-                    x[Lm] = um
-                    S[Lm] = S[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n,
-                                                 nodes, table)
-                    um = v
-                    while Lm >= 3 and v <= x[Lm - 1]:
-                        Lm -= 2
-                    rising = False
-                    moved = True
-            else:  # falling from the maximum x[Lm]
-                if v <= um:
-                    um = v
-                    while Lm >= 3 and v <= x[Lm - 1]:
-                        Lm -= 2
-                        moved = True
-                else:  # reversal: um becomes a minimum
-                    Lm += 1
-                    x[Lm] = um
-                    S[Lm] = S[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n,
-                                                 nodes, table)
-                    um = v
-                    while Lm >= 2 and v >= x[Lm - 1]:
-                        Lm -= 2
-                    rising = True
-                    moved = True
-            if moved:
-                fi, ff = _locate(mode, x[Lm], not rising, e_min, inv_delta, n, nodes)
-            vi, vf = _locate(mode, um, rising, e_min, inv_delta, n, nodes)
-            if rising:
-                p = S[Lm] + _everett_at(mode, vi, vf, fi, ff, table)
-            else:
-                p = S[Lm] - _everett_at(mode, fi, ff, vi, vf, table)
+            Lm, um, rising, fi, ff, p = _advance(mode, e_min, inv_delta, n, nodes, table, x, S,
+                                                 Lm, um, rising, fi, ff, v)
             if active and (v > hi or v < lo):
                 hi = max(v, hi)
                 lo = min(v, lo)
@@ -313,7 +278,7 @@ def run_kernel(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass
     return start
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def preisach_step(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass, center_mass,
                   x, S, meta, v):
     """One sample of the Preisach operator: field ``v`` (V/m) -> polarization (C/m^2).
@@ -337,7 +302,7 @@ def preisach_step(mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nm
     return 2.0 * p - f_tot + meta[M_CORR]
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def _track_range(mode, npos, nneg, nmass, center_mass, inv_delta, meta, v):
     """Widen the input range since the demagnetised reset and refresh the correction."""
     meta[M_HI] = max(v, meta[M_HI])
