@@ -127,6 +127,28 @@ class RigParams:
         "150 N" figure implies 0.28 cm^2, which changes nothing below 1 kHz].
     linear_stack
         Hysteresis off (``P_tilde = 0``: linear eq. 11 stack) [option].
+
+    Notes
+    -----
+    Secondary path versus spec §13.6 (audit of issue 5; no parameter or code changed by it).
+    The amplifier lag, the DAC switch at ``n T + tau_c``, the algebraic platform acceleration
+    and the anti-alias input ``G_c S_a (a_p + n_a)`` follow spec §13.2-13.3 as written.  The
+    measured ``H_hat`` (|H| 1.7 / 6.5 / 17 / 41 V/V at 150-600 Hz, phases +50 / +7 / -23 /
+    -80 deg, seed 0) differs from the spec's 3.37 / 6.38 / 8.83 / 8.10 because this chain
+    has a plateau of about 80 V/V from 1 to 10 kHz (the acceleration rises as w^2, the 2nd-order
+    anti-alias filter falls as w^-2, the amplifier only above 5 kHz) with the stack mode at
+    15.7 kHz on top (845 V/V at Q_m = 65).  The DAC's ZOH images (sinc only, ~1/f) are sampled
+    by the ADC and fold back: in the linearised (closed-seat, P = 0) model the in-band term at
+    150 Hz is 2.45 V/V at -30 deg, the first images (2350/2650 Hz) add 11.6 V/V and the
+    images near the stack mode 6.6 V/V, giving 3.95 V/V at +55 deg.  This is the exact
+    discrete-time equivalent of the spec's chain, not an artefact; the spec's own +50 deg at
+    150 Hz is the same effect (the in-band path can only lag).  The same images also shake
+    the loose seat (closed-seat bounce 2.26 kHz, stack mode): a pure 150 Hz DAC command
+    changes the 300 Hz line by 3-16 dB when written at 2.5 kHz, and by < 1 dB when the same
+    analog sine is written at 10 kHz (hysteresis off: unchanged), which is why A1e moves
+    300 Hz.  With ``c_s`` = 1483 N s/m (the spec table's value, Q = 1.7) |H(600 Hz)| drops to
+    8.8 but the 150 Hz phase becomes +85 deg and A2-d's real gain diverges; the remaining
+    difference to the prototype (about one sample of phase) could not be traced to the spec.
     """
 
     fs: float = 2500.0
