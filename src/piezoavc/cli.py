@@ -379,7 +379,7 @@ def reproduce_experiment_cmd(
     seeds: int = typer.Option(3, "--seeds", help="Number of noise/identification seeds."),
     seconds: float = typer.Option(12.0, "--seconds", help="Adaptation time per run, s."),
 ) -> None:
-    """The §5 experiment on the virtual rig: A1e, A2e, H (Fig 17, attenuation table)."""
+    """The §5 experiment on the virtual rig: A1e, A2e, H, INV (Fig 17, attenuation table)."""
     from piezoavc.studies.experiment import run_experiment_study
 
     if seeds < 1:
@@ -388,7 +388,7 @@ def reproduce_experiment_cmd(
                              seconds=seconds)
     typer.echo("| controller | 150 Hz | 300 Hz | 450 Hz | 600 Hz | (paper) |")
     typer.echo("|---|---|---|---|---|---|")
-    for c in ("A1e", "A2e", "H"):
+    for c in ("A1e", "A2e", "H", "INV"):
         a, p = s[c]["attenuation_db"], s[c]["paper_attenuation_db"]
         paper = " / ".join(f"{p[k]:.1f}" for k in "1234") if p else "-"
         typer.echo(f"| {c} | " + " | ".join(f"{a[k]:.1f}" for k in "1234") + f" | {paper} |")

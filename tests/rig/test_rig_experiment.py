@@ -39,3 +39,14 @@ def test_a1e_and_a2e_attenuate_the_disturbance_line_on_a_short_run(tmp_path):
     d = r2.to_dict()
     json.dumps(d)
     assert set(d["attenuation_db"]) == {"1", "2", "3", "4"}
+
+
+def test_inverse_preisach_strategy_on_the_rig():
+    from piezoavc.control.inverse import InversePreisachFxLMS
+
+    r = run_experiment("INV", seed=0, seconds=2.0)
+    assert r.controller == "INV"
+    assert r.attenuation_db[0] > 10.0
+    assert "h_hat_fit_percent" in r.info  # identified through the inverse
+    h = np.r_[0.0, 2.7, np.zeros(98)]
+    assert type(make_rig_controller("INV", h_hat=h)) is InversePreisachFxLMS

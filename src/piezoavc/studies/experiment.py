@@ -50,12 +50,16 @@ N_HARM = 4
 
 
 def identify_rig_path(params: RigParams | None = None, *, n_taps: int = 100,
-                      n_samples: int = 20_000, std: float = 0.2, seed: int = 0):
+                      n_samples: int = 20_000, std: float = 0.2, seed: int = 0,
+                      linearise=None):
     """Fit the secondary-path FIR ``H_hat`` (ADC V per DAC V) on the rig (spec §13.6).
 
     Shaker off, accelerometer noise on, DAC white Gaussian noise of ``std`` V rms clipped at
     3 sigma, ``n_samples`` samples, least squares for ``n_taps`` taps.  The FIR follows the
     controllers' convention: output ``k`` is the error the command ``u(k)`` produced.
+    With ``linearise`` (an :class:`~piezoavc.control.inverse.InversePreisach`) the noise is
+    the *linearised* command ``v`` and the rig gets ``u = linearise.step(v)``: the FIR is
+    then the path ``v -> e`` the inverse-Preisach controller sees.
 
     Returns
     -------
@@ -68,7 +72,12 @@ def identify_rig_path(params: RigParams | None = None, *, n_taps: int = 100,
     rig = Rig(params, seed=seed + 10_000, noise=True, shaker=False)
     rng = np.random.default_rng(seed)
     u = np.clip(rng.normal(0.0, std, int(n_samples)), -3 * std, 3 * std)
-    y = rig.run(u)
+    if linearise is not None:
+        linearise.reset()
+        y = rig.run(linearise.run(u))
+        linearise.reset()
+    else:
+        y = rig.run(u)
     R = _regressor(u, int(n_taps))
     h = np.linalg.lstsq(R, y, rcond=None)[0]
     res = y - R @ h
@@ -108,7 +117,9 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
     Parameters
     ----------
     name
-        ``"A1"``/``"A1e"``, ``"A2"``/``"A2e"`` or ``"H"``.
+        ``"A1"``/``"A1e"``, ``"A2"``/``"A2e"``, ``"H"`` or ``"INV"`` (inverse-Preisach
+        linearisation + A1's linear FxLMS, :mod:`piezoavc.control.inverse`; its ``H_hat``
+        is identified on the rig through the inverse).
     params
         The rig (default :class:`RigParams`).
     h_hat
@@ -135,7 +146,7 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
 
     params = params if params is not None else RigParams()
     key = name.upper().rstrip("E")
-    if mu is None and key in ("A1", "A2"):
+    if mu is None and key in ("A1", "A2", "INV"):
         mu = 0.05 / (1.0 + latency / 10.0)
     if key == "A1":
         info: dict[str, Any] = {}
@@ -157,7 +168,23 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
             n_harmonics=n_harmonics, n_error=n_harmonics, alpha=1.0 if mu is None else mu,
             rel_step=0.02, min_step=0.005, reidentify_every=10, f0=params.f0, fs=params.fs),
             name="H")
-    raise ValueError(f"controller={name!r} is invalid: allowed 'A1', 'A2', 'H'")
+    if key == "INV":
+        from piezoavc.control.inverse import InversePreisach, InversePreisachFxLMS
+        from piezoavc.simulation.plant import Plant
+
+        inv = InversePreisach(Plant.paper(interpolation="linear", kappa=params.kappa,
+                                          fs=params.fs),
+                              amp_gain=params.g_amp, u_limit=params.u_max_stack)
+        info = {}
+        if h_hat is None:
+            est = identify_rig_path(params, seed=seed, linearise=inv)
+            h_hat = est.h
+            info["secondary_path"] = est
+        h = compensate_latency(h_hat, latency)
+        return InversePreisachFxLMS(h, FxLMSParams(n_taps=n_taps, mu=0.05 if mu is None
+                                                   else mu), inverse=inv, name="INV",
+                                    info=info)
+    raise ValueError(f"controller={name!r} is invalid: allowed 'A1', 'A2', 'H', 'INV'")
 
 
 def run_on_rig(rig: Rig, controller, n_samples: int, *, e0: float = 0.0,
@@ -288,7 +315,7 @@ def run_experiment(name: str, params: RigParams | None = None, *, seed: int = 0,
 
 def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None,
                          seeds: tuple[int, ...] = (0, 1, 2), seconds: float = 12.0,
-                         controllers: tuple[str, ...] = ("A1e", "A2e", "H"),
+                         controllers: tuple[str, ...] = ("A1e", "A2e", "H", "INV"),
                          params: RigParams | None = None, figures: bool = True,
                          progress=None) -> dict[str, Any]:
     """``piezoavc reproduce experiment``: every controller and seed; JSON, CSV, figure.
@@ -310,7 +337,8 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
         for c in controllers:
             r = run_experiment(c, params, seed=seed, seconds=seconds, e_off=e_off,
                                h_hat=est.h if c.upper().startswith("A1") else None)
-            r.info["h_hat_fit_percent"] = est.fit_percent
+            if c.upper().startswith("A1"):
+                r.info["h_hat_fit_percent"] = est.fit_percent
             runs[c].append(r)
             if progress is not None:
                 progress(c, seed, r)
