@@ -109,3 +109,31 @@ def test_default_step_within_0p1_db_of_4x_finer(drive):
     os0 = RigParams().oversampling
     lv = [_levels(Rig(RigParams(oversampling=o), noise=False).run(u)) for o in (os0, 4 * os0)]
     assert np.max(np.abs(lv[0] - lv[1])) <= 0.1, lv
+
+
+def _line_change_db(fs_mul, amp=0.18, phase_deg=140.0):
+    """Open loop, noise off: ADC change (dB) of 150-600 Hz for a 150 Hz DAC sine written at
+    ``2.5 kHz * fs_mul`` (same integration step), read at 2.5 kHz."""
+    from dataclasses import replace
+
+    def run(a):
+        p = replace(RigParams(), fs=2500.0 * fs_mul, oversampling=RigParams().oversampling
+                    // fs_mul)
+        n = int(1.2 * p.fs)
+        u = a * np.sin(2 * np.pi * 150 * np.arange(n) / p.fs + math.radians(phase_deg))
+        e = Rig(p, noise=False).run(u)[fs_mul - 1:: fs_mul]
+        return harmonic_amplitudes(e[-2500:], 2500.0, 150.0, 4)
+
+    return 20 * np.log10(run(0.0) / run(amp))
+
+
+@pytest.mark.slow
+def test_dac_images_shake_the_seat_into_300_hz():
+    # The mechanism behind A1e's 300 Hz change (RigParams notes): the ZOH images of a pure
+    # 150 Hz command at fs = 2.5 kHz move the 300 Hz line; the same sine written at 10 kHz
+    # (images far from the stack mode and the seat bounce) leaves it alone.
+    zoh = _line_change_db(1)
+    fine = _line_change_db(4)
+    assert abs(zoh[1]) > 4.0, zoh
+    assert abs(fine[1]) < 1.5, fine
+    assert zoh[0] > fine[0] + 6.0  # part of the ADC's 150 Hz "cancellation" is folded image

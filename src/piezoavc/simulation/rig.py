@@ -142,13 +142,26 @@ class RigParams:
     150 Hz is 2.45 V/V at -30 deg, the first images (2350/2650 Hz) add 11.6 V/V and the
     images near the stack mode 6.6 V/V, giving 3.95 V/V at +55 deg.  This is the exact
     discrete-time equivalent of the spec's chain, not an artefact; the spec's own +50 deg at
-    150 Hz is the same effect (the in-band path can only lag).  The same images also shake
-    the loose seat (closed-seat bounce 2.26 kHz, stack mode): a pure 150 Hz DAC command
-    changes the 300 Hz line by 3-16 dB when written at 2.5 kHz, and by < 1 dB when the same
-    analog sine is written at 10 kHz (hysteresis off: unchanged), which is why A1e moves
-    300 Hz.  With ``c_s`` = 1483 N s/m (the spec table's value, Q = 1.7) |H(600 Hz)| drops to
-    8.8 but the 150 Hz phase becomes +85 deg and A2-d's real gain diverges; the remaining
-    difference to the prototype (about one sample of phase) could not be traced to the spec.
+    150 Hz is the same effect (the in-band path can only lag).  Two consequences, measured
+    open loop with noise off, shaker on, a 150 Hz DAC sine at the amplitude/phase that best
+    cancels the ADC's 150 Hz line, then the same analog sine written at 10 kHz (images far
+    from every mode; its ZOH delay is 8 deg shorter at 150 Hz, which alone would cap the
+    cancellation near 17 dB):
+
+    * with ``c_s`` = 38.5 (Q_m = 65): ADC attenuation 29.3 / 8.8 / -4.9 / 1.5 dB at
+      150-600 Hz when written at 2.5 kHz, 12.5 / 0.2 / -2.9 / -1.0 dB at 10 kHz (A1e with
+      the hysteresis off still takes 300 Hz down by 17 dB).  The images near the lightly damped 15.7 kHz stack mode (and at
+      2350/2650 Hz, near the 2.26 kHz closed-seat bounce) shake the loose seat, which mixes
+      them into 300 Hz: this is why A1e moves 300 Hz by 16-22 dB;
+    * with ``c_s`` = 1483 N s/m (the spec table's value, Q = 1.7): 24.5 / -0.5 / -1.0 / 0.0 dB
+      at 2.5 kHz, 0.6 / 0.0 / -0.9 / 0.1 dB at 10 kHz: the harmonics stay put (the
+      prototype's A1 result), but the 150 Hz "cancellation" is almost all image folded back
+      into the ADC, not less platform motion.  |H(600 Hz)| drops to 8.8 there, while the
+      150 Hz phase becomes +85 deg and A2-d's real gain diverges; the remaining difference to
+      the prototype (about one sample of phase) could not be traced to the spec.
+
+    So the ADC attenuation at 150 Hz is partly an aliasing effect of the spec's 2nd-order
+    anti-alias filter (kept: a 4th order breaks A2-d, spec §13.3) and is not the platform's.
     """
 
     fs: float = 2500.0
