@@ -150,12 +150,15 @@ class RigParams:
 
     * with ``c_s`` = 38.5 (Q_m = 65): ADC attenuation 29.3 / 8.8 / -4.9 / 1.5 dB at
       150-600 Hz when written at 2.5 kHz, 12.5 / 0.2 / -2.9 / -1.0 dB at 10 kHz (A1e with
-      the hysteresis off still takes 300 Hz down by 17 dB).  The images near the lightly damped 15.7 kHz stack mode (and at
-      2350/2650 Hz, near the 2.26 kHz closed-seat bounce) shake the loose seat, which mixes
-      them into 300 Hz: this is why A1e moves 300 Hz by 16-22 dB;
+      the hysteresis off still takes 300 Hz down by 17 dB).  The images (2350/2650 Hz next
+      to the 2.26 kHz closed-seat bounce, and the band of the stack mode) shake the loose
+      seat, which mixes them into 300 Hz: this is why A1e moves 300 Hz by 16-22 dB.  The
+      effect grows with the command and depends on its phase (at 0.07 V it is -3...+6 dB at
+      300 Hz over all phases for both values of ``c_s``); A1e needs 0.18 V here because the
+      folded 150 Hz gain is low (1.7 V/V against 4.6 with ``c_s`` = 1483);
     * with ``c_s`` = 1483 N s/m (the spec table's value, Q = 1.7): 24.5 / -0.5 / -1.0 / 0.0 dB
-      at 2.5 kHz, 0.6 / 0.0 / -0.9 / 0.1 dB at 10 kHz: the harmonics stay put (the
-      prototype's A1 result), but the 150 Hz "cancellation" is almost all image folded back
+      at 2.5 kHz, 0.6 / 0.0 / -0.9 / 0.1 dB at 10 kHz for the cancelling 0.07 V command: the
+      harmonics stay put (the prototype's A1 result), but the 150 Hz "cancellation" is almost all image folded back
       into the ADC, not less platform motion.  |H(600 Hz)| drops to 8.8 there, while the
       150 Hz phase becomes +85 deg and A2-d's real gain diverges; the remaining difference to
       the prototype (about one sample of phase) could not be traced to the spec.
