@@ -34,7 +34,7 @@ def per_sample_cost(name: str, n: int = 25_000) -> np.ndarray:
 
 def main() -> None:
     print("streaming controller cost per sample (rig units, 10 s of samples)")
-    for name in ("A1", "A2", "H"):
+    for name in ("A1", "A2", "H", "INV"):
         c = per_sample_cost(name)
         print(f"  {name}: mean {c.mean() * 1e6:.2f} us, p99 {np.percentile(c, 99) * 1e6:.2f} us, "
               f"max {c.max() * 1e6:.1f} us  -> {100 * c.mean() / T:.2f} % of T (target < 5 %)")

@@ -398,7 +398,8 @@ def reproduce_experiment_cmd(
 def run_cmd(
     backend: str = typer.Option("virtual", "--backend", help="I/O backend: virtual."),
     realtime: bool = typer.Option(False, "--realtime/--fast", help="Pace in wall-clock time."),
-    controller: str = typer.Option("A2", "--controller", help="A1, A2 or H."),
+    controller: str = typer.Option("A2", "--controller",
+                                   help="A1, A2, H or INV (inverse Preisach + FxLMS)."),
     seconds: float = typer.Option(60.0, "--seconds", help="Run time, s."),
     block: int = typer.Option(10, "--block", help="Samples per block."),
     latency: int | None = typer.Option(None, "--latency", help="Command latency, samples "

@@ -53,6 +53,8 @@ def test_controller_protocol_and_linear_cancellation():
         e = d[k] - plant.step(u)
         es[k] = e
     assert np.sqrt(np.mean(es[-500:] ** 2)) < 1e-3 * np.sqrt(np.mean(d**2))
+    twin = ctrl.copy()
+    assert twin.step(0.3, 0.01) == ctrl.step(0.3, 0.01)
     ctrl.freeze()
     w = ctrl.weights
     ctrl.step(1.0, 1.0)

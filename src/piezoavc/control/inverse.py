@@ -223,6 +223,12 @@ class InversePreisachFxLMS:
         """Resume adapting."""
         self.linear.unfreeze()
 
+    def copy(self) -> InversePreisachFxLMS:
+        """Independent copy with the same state (weights, histories, inverse memory)."""
+        import copy as _copy
+
+        return _copy.deepcopy(self)
+
     @property
     def weights(self) -> np.ndarray:
         """The linear FxLMS weights (a copy)."""
