@@ -186,16 +186,17 @@ class InversePreisachFxLMS:
         Secondary-path FIR from the *linearised* command ``v`` to the error (identify it
         through :attr:`inverse`).
     params
-        :class:`~piezoavc.control.fxlms.FxLMSParams` of the linear FxLMS.
+        :class:`~piezoavc.control.fxlms.FxLMSParams` of the linear FxLMS (default: A1's).
     inverse
         The :class:`InversePreisach` linearisation (default: paper model, ``amp_gain`` 1).
     name
         Controller name.
     """
 
-    def __init__(self, h: np.ndarray, params: FxLMSParams = FxLMSParams(), *,
+    def __init__(self, h: np.ndarray, params: FxLMSParams | None = None, *,
                  inverse: InversePreisach | None = None, name: str = "INV",
                  info: dict | None = None) -> None:
+        params = params if params is not None else FxLMSParams()
         self.inverse = inverse if inverse is not None else InversePreisach()
         self.linear = FxLMS(h, params, name=name + "-linear")
         self.params = params

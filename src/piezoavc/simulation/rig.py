@@ -158,10 +158,11 @@ class RigParams:
       folded 150 Hz gain is low (1.7 V/V against 4.6 with ``c_s`` = 1483);
     * with ``c_s`` = 1483 N s/m (the spec table's value, Q = 1.7): 24.5 / -0.5 / -1.0 / 0.0 dB
       at 2.5 kHz, 0.6 / 0.0 / -0.9 / 0.1 dB at 10 kHz for the cancelling 0.07 V command: the
-      harmonics stay put (the prototype's A1 result), but the 150 Hz "cancellation" is almost all image folded back
-      into the ADC, not less platform motion.  |H(600 Hz)| drops to 8.8 there, while the
-      150 Hz phase becomes +85 deg and A2-d's real gain diverges; the remaining difference to
-      the prototype (about one sample of phase) could not be traced to the spec.
+      harmonics stay put (the prototype's A1 result), but the 150 Hz "cancellation" is
+      almost all image folded back into the ADC, not less platform motion.  |H(600 Hz)|
+      drops to 8.8 there, while the 150 Hz phase becomes +85 deg and A2-d's real gain
+      diverges; the remaining difference to the prototype (about one sample of phase) could
+      not be traced to the spec.
 
     So the ADC attenuation at 150 Hz is partly an aliasing effect of the spec's 2nd-order
     anti-alias filter (kept: a 4th order breaks A2-d, spec §13.3) and is not the platform's.
