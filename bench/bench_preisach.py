@@ -6,7 +6,7 @@ and from negative saturation) and of the brute-force relay-grid reference, plus
 the ratios.  Input: a 150 Hz sine sampled at 2.5 kHz whose amplitude varies
 slowly (0.25..0.95 E_max at 0.3 Hz).  Targets: >= 20 M samples/s ("none"),
 >= 10 M samples/s ("linear"), >= 200x the reference.  Numba's compile time is
-excluded (a warm-up call).  Never fails; it only reports.
+excluded (a warm-up call); best of 7.  Never fails; it only reports.
 
     python bench/bench_preisach.py [--samples N] [--reference-samples N]
 """
@@ -32,7 +32,7 @@ def signal(n_samples: int, fs: float = 2500.0) -> np.ndarray:
     return amp * np.sin(2 * np.pi * 150.0 * t)
 
 
-def best_rate(fn, n_samples: int, repeats: int = 3) -> float:
+def best_rate(fn, n_samples: int, repeats: int = 7) -> float:
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
