@@ -843,7 +843,8 @@ class StackActuator:
         Parameters
         ----------
         kappa
-            ``"match"`` (default, ``P_pres(e_max) = beta e_max``, 2.048 on the 51x51 grid) or a number.
+            ``"match"`` (default, ``P_pres(e_max) = beta e_max``, 2.048 on the 51x51 grid) or a
+            number.
         """
         hyst = paper_hysteresis(PAPER_COEFFICIENTS.beta, kappa=kappa)
         return cls(PAPER_GEOMETRY, PZT5H, PAPER_COEFFICIENTS, hyst)
