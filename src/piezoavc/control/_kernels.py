@@ -172,7 +172,8 @@ def monitor(mon, mp, u, e):
 # ----------------------------------------------------------------------- FxLMS (A1, A2)
 # fp = [mu_bar, leak, normalised, eps, g_scale, g_u, adapt]
 # ip = [n_w, n_h, use_generator]
-# st = [pos, pr, have_prev]  (pos: write index of the double-length buffers)
+# st = [pos, pr, n_in, rpos]  (pos: write index of the double-length buffers; n_in: reference
+#   samples taken in so far -- adaptation waits until the filtered-reference window is full)
 # buffers: xbuf (2*n_x), rbuf (2*n_w), with n_x = max(n_w, n_h)
 FP_MU = 0
 FP_LEAK = 1
@@ -193,13 +194,19 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     (normalised: ``mu = mu_bar / (|r|^2 + eps)``); then the new reference sample (A1: ``x``;
     A2: the harmonic generator's output for ``x``) enters, is filtered by ``h`` and
     ``u = w . x_vec`` (eq. 35).
+
+    The update starts only once the filtered-reference window holds ``n_w`` samples, each
+    filtered over a full window of ``n_h`` reference samples.  Updating from a half-empty
+    window (with a normalised step, whose ``|r|^2`` is then tiny) writes start-up transients
+    into ``w`` that no later update removes: they lie outside the span of the stationary
+    reference, so A1's weights would not be the pure ``f0`` sinusoid of the paper's Fig. 15.
     """
     n_w = ip[0]
     n_h = ip[1]
     n_x = xbuf.shape[0] // 2
     pos = int(st[0])
     rpos = int(st[3])
-    if st[2] != 0.0 and fp[FP_ADAPT] != 0.0:
+    if st[2] >= n_h + n_w - 1 and fp[FP_ADAPT] != 0.0:
         mu = fp[FP_MU]
         if fp[FP_NORM] != 0.0:
             mu = mu / (st[1] + fp[FP_EPS])
@@ -236,7 +243,7 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     st[1] = pr
     st[0] = pos
     st[3] = rpos
-    st[2] = 1.0
+    st[2] += 1.0
     return _dot(w, 0, xbuf, pos, n_w)
 
 
