@@ -247,6 +247,23 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     return _dot(w, 0, xbuf, pos, n_w)
 
 
+@njit(cache=True, inline="always", **_NORC)
+def _respond(pf, nodes, table, X, S, M, N, Z, mon, mp, u, xb, k, u_out, e_out, lstate):
+    """The plant's answer to the command ``u`` (V) at sample ``k``, logged and monitored.
+
+    Returns ``(status, advance)``: a command that is non-finite or beyond the voltage range
+    is refused before it reaches the plant (``advance = 0``: sample ``k`` not done);
+    otherwise the error is stored and ``advance = 1``.
+    """
+    if not np.isfinite(u) or abs(u) > mp[0]:
+        return monitor(mon, mp, u, 0.0), 0
+    e = plant_step(pf, nodes, table, X, S, M, N, Z, u, xb)
+    u_out[k] = u
+    e_out[k] = e
+    lstate[0] = e
+    return monitor(mon, mp, u, e), 1
+
+
 @njit(cache=True, **_NORC)
 def fx_loop(pf, nodes, table, X, S, M, N, Z,
             fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
@@ -260,15 +277,10 @@ def fx_loop(pf, nodes, table, X, S, M, N, Z,
             return ST_ROOM, k
         u = fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
                     xref[k], lstate[0])
-        if not np.isfinite(u) or abs(u) > mp[0]:
-            return monitor(mon, mp, u, 0.0), k
-        e = plant_step(pf, nodes, table, X, S, M, N, Z, u, xb[k])
-        code = monitor(mon, mp, u, e)
-        u_out[k] = u
-        e_out[k] = e
-        lstate[0] = e
+        code, advance = _respond(pf, nodes, table, X, S, M, N, Z, mon, mp, u, xb[k], k, u_out,
+                                 e_out, lstate)
         if code != ST_DONE:
-            return code, k + 1
+            return code, k + advance
     return ST_DONE, xb.shape[0]
 
 
@@ -461,13 +473,8 @@ def h_loop(pf, nodes, table, X, S, M, N, Z,
             return ST_ROOM, k
         u = h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m,
                    jac, werr, last_eps, lstate[0])
-        if not np.isfinite(u) or abs(u) > mp[0]:
-            return monitor(mon, mp, u, 0.0), k
-        e = plant_step(pf, nodes, table, X, S, M, N, Z, u, xb[k])
-        code = monitor(mon, mp, u, e)
-        u_out[k] = u
-        e_out[k] = e
-        lstate[0] = e
+        code, advance = _respond(pf, nodes, table, X, S, M, N, Z, mon, mp, u, xb[k], k, u_out,
+                                 e_out, lstate)
         if code != ST_DONE:
-            return code, k + 1
+            return code, k + advance
     return ST_DONE, xb.shape[0]
