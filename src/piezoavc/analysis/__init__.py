@@ -1,6 +1,8 @@
-"""Signal analysis: harmonic levels on exact bins, loop areas (pure numpy, SI units)."""
+"""Signal analysis beyond the harmonic levels (which live in :mod:`piezoavc.simulation.harmonics`).
 
-from piezoavc.analysis.metrics import loop_area, nrmse
-from piezoavc.analysis.spectra import HarmonicLevels, harmonic_levels
+Pure numpy, SI units.
+"""
 
-__all__ = ["HarmonicLevels", "harmonic_levels", "loop_area", "nrmse"]
+from piezoavc.analysis.metrics import loop_area
+
+__all__ = ["loop_area"]

@@ -8,7 +8,6 @@ Writes into ``out``: ``pe_loop.png``, ``displacement_loop.png``, ``displacement_
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -16,8 +15,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from piezoavc import __version__
-from piezoavc.analysis import harmonic_levels, loop_area
+from piezoavc.analysis import loop_area
 from piezoavc.errors import require, require_positive
+from piezoavc.simulation.harmonics import db, harmonic_amplitudes
 from piezoavc.studies._output import staged_output, write_json
 
 if TYPE_CHECKING:
@@ -76,12 +76,11 @@ def run_actuator_study(config: PiezoavcConfig, *, amplitude: float = 100.0,
         return 0.5 * float(np.ptp(x[steady]))
 
     def harmonics(x: np.ndarray) -> dict[str, Any]:
-        h = harmonic_levels(x[steady], fs, frequency, N_HARMONICS)
-        rel = h.relative_db()
+        amp = harmonic_amplitudes(x[steady], fs, frequency, N_HARMONICS)
+        rel = db(amp, float(amp[0]))  # floored at -400 dB for an exactly zero line
         return {
-            "amplitude_m": {str(k + 1): float(a) for k, a in enumerate(h.amplitude)},
-            "relative_db": {str(k + 1): (None if not math.isfinite(r) else float(r))
-                            for k, r in enumerate(rel)},
+            "amplitude_m": {str(k + 1): float(a) for k, a in enumerate(amp)},
+            "relative_db": {str(k + 1): float(r) for k, r in enumerate(rel)},
         }
 
     summary: dict[str, Any] = {
@@ -134,7 +133,7 @@ def run_actuator_study(config: PiezoavcConfig, *, amplitude: float = 100.0,
 def _markdown(s: dict[str, Any]) -> str:
     h_nl = s["displacement_harmonics"]["nonlinear"]["relative_db"]
     rows = "\n".join(
-        f"| {k} | {f'{v:.1f}' if v is not None else '-inf'} |" for k, v in h_nl.items())
+        f"| {k} | {v:.1f} |" for k, v in h_nl.items())
     return f"""# Actuator study
 
 Stack driven at {s['amplitude_V']:g} V, {s['frequency_Hz']:g} Hz
