@@ -18,7 +18,8 @@ def test_controllers_are_the_simulation_classes():
     assert type(a2) is FxLMS and a2.generator is not None
     assert a2.h[-1] == pytest.approx(RigParams().rig_gain)
     assert type(make_rig_controller("H")) is HarmonicController
-    assert make_rig_controller("A2", latency=20).h.size == 22
+    d = RigParams().chain_delay_samples
+    assert make_rig_controller("A2", latency=20).h.size == 20 + d + 1
     with pytest.raises(ValueError, match="controller"):
         make_rig_controller("B7")
 
@@ -50,3 +51,25 @@ def test_inverse_preisach_strategy_on_the_rig():
     assert "h_hat_fit_percent" in r.info  # identified through the inverse
     h = np.r_[0.0, 2.7, np.zeros(98)]
     assert type(make_rig_controller("INV", h_hat=h)) is InversePreisachFxLMS
+
+
+@pytest.mark.slow
+def test_experiment_targets_on_frozen_weights_over_two_seeds():
+    # Issue 5 "Must show", measured as the study does (12 s adaptation, frozen, 1 s
+    # exact bins), mean of two seeds: A1e >= 25 dB at 150 Hz and -6...+4 dB at 300-600 Hz;
+    # A2e >= 25 dB at 150 Hz, >= 3 dB better than A1e at 300 Hz and >= 6 dB at 450/600 Hz;
+    # H better than A2e at every harmonic.
+    seeds = (0, 1)
+    p = RigParams()
+    h_hat = identify_rig_path(p, seed=0).h
+    att = {}
+    for name in ("A1e", "A2e", "H"):
+        kw = {"h_hat": h_hat} if name == "A1e" else {}
+        att[name] = np.mean([run_experiment(name, p, seed=s, **kw).attenuation_db
+                             for s in seeds], axis=0)
+    a1, a2, h = att["A1e"], att["A2e"], att["H"]
+    assert a1[0] >= 25.0, att
+    assert np.all((a1[1:] >= -4.0) & (a1[1:] <= 6.0)), att  # change -6...+4 dB
+    assert a2[0] >= 25.0, att
+    assert a2[1] - a1[1] >= 3.0 and np.all(a2[2:] - a1[2:] >= 6.0), att
+    assert np.all(h > a2), att

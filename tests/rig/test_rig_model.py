@@ -64,16 +64,68 @@ def test_copy_continues_identically():
     assert np.array_equal(r.run(u), c.run(u))
 
 
-def test_noise_is_seeded_and_at_the_stated_level():
+def _noise_bandwidth(b, a):
+    """Equivalent noise bandwidth (Hz) of an analog low-pass, by quadrature of |H(j 2 pi f)|^2."""
+    from scipy import integrate, signal
+
+    def h2(f):
+        return abs(signal.freqs(b, a, worN=[2 * math.pi * f])[1][0]) ** 2
+
+    return integrate.quad(h2, 0.0, np.inf, limit=200)[0]
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_noise_is_seeded_and_at_the_stated_level(order):
     # shaker off, no command: the ADC sees only the accelerometer noise through the
-    # conditioner and the 2nd-order Butterworth (noise bandwidth pi/(2 sqrt 2) f_a).
-    p = RigParams()
+    # conditioner and the anti-alias filter (its noise bandwidth by quadrature; for the
+    # 2nd-order Butterworth the closed form pi/(2 sqrt 2) f_a).
+    p = RigParams(aa_order=order)
     a = Rig(p, seed=1, shaker=False).run(np.zeros(5000))
     b = Rig(p, seed=1, shaker=False).run(np.zeros(5000))
     c = Rig(p, seed=2, shaker=False).run(np.zeros(5000))
     assert np.array_equal(a, b) and not np.array_equal(a, c)
-    expected = p.s_a * p.g_cond * math.sqrt(p.noise_psd * math.pi / (2 * math.sqrt(2)) * p.f_aa)
+    bw = _noise_bandwidth(*p.anti_alias_filter())
+    if order == 2:
+        assert bw == pytest.approx(math.pi / (2 * math.sqrt(2)) * p.f_aa, rel=1e-6)
+    expected = p.s_a * p.g_cond * math.sqrt(p.noise_psd * bw)
     assert np.std(a[500:]) == pytest.approx(expected, rel=0.1)
+
+
+def test_drive_chain_is_the_exact_discretisation_of_filter_and_amplifier():
+    # Oracle: scipy.signal.lsim of the series connection reconstruction filter -> amplifier,
+    # driven by the DAC staircase (zero-order hold, switching tau_c after each sample start).
+    from scipy import signal
+
+    p = RigParams(oversampling=16)
+    r = Rig(p, shaker=False, noise=False)
+    u = 0.3 * np.sin(2 * np.pi * 200 * np.arange(60) / FS) + 0.1
+    v = r.run(u, record=True).v_stack
+    br, ar = p.reconstruction_filter()
+    sys_ = signal.TransferFunction(p.g_amp * br, np.polymul(ar, [1 / (2 * np.pi * p.f_amp), 1]))
+    dt = 1 / FS / p.oversampling
+    t = np.arange(60 * p.oversampling + 1) * dt
+    held = np.zeros(t.size)
+    for k, uk in enumerate(np.round(u / (20 / 2**16)) * (20 / 2**16)):
+        held[k * p.oversampling + p.tau_substeps:] = uk
+    # interp=False: the input is held over [t_i, t_i+1), as the DAC holds it
+    _, vr, _ = signal.lsim(sys_, held, t, interp=False)
+    assert np.allclose(v, vr[p.oversampling::p.oversampling], rtol=0, atol=3e-9)
+
+
+def test_chain_delay_predicts_the_identified_path_phase():
+    # The A2-d delay comes from the chain (ZOH, latency, filter group delays); the path
+    # identified on the rig must lag like it (within the filters' 6 deg non-linear phase
+    # and the plant's own phase, < 30 deg) at every controlled harmonic.
+    from piezoavc.studies.experiment import identify_rig_path
+
+    p = RigParams()
+    est = identify_rig_path(p, n_samples=10_000)
+    taps = p.chain_delay * p.fs - 1.0
+    f = F0 * np.arange(1, 5)
+    predicted = -360.0 * f / FS * taps
+    err = (np.asarray(est.info["phase_deg"]) - predicted + 180.0) % 360.0 - 180.0
+    assert np.max(np.abs(err)) < 30.0, err
+    assert p.chain_delay_samples == round(taps)
 
 
 def test_quantisation_and_clipping():
@@ -111,14 +163,13 @@ def test_default_step_within_0p1_db_of_4x_finer(drive):
     assert np.max(np.abs(lv[0] - lv[1])) <= 0.1, lv
 
 
-def _line_change_db(fs_mul, amp=0.18, phase_deg=140.0):
+def _line_change_db(fs_mul, amp=0.18, phase_deg=140.0, **chain):
     """Open loop, noise off: ADC change (dB) of 150-600 Hz for a 150 Hz DAC sine written at
     ``2.5 kHz * fs_mul`` (same integration step), read at 2.5 kHz."""
     from dataclasses import replace
 
     def run(a):
-        p = replace(RigParams(), fs=2500.0 * fs_mul, oversampling=RigParams().oversampling
-                    // fs_mul)
+        p = replace(RigParams(**chain), fs=2500.0 * fs_mul, oversampling=128 // fs_mul)
         n = int(1.2 * p.fs)
         u = a * np.sin(2 * np.pi * 150 * np.arange(n) / p.fs + math.radians(phase_deg))
         e = Rig(p, noise=False).run(u)[fs_mul - 1:: fs_mul]
@@ -128,12 +179,16 @@ def _line_change_db(fs_mul, amp=0.18, phase_deg=140.0):
 
 
 @pytest.mark.slow
-def test_dac_images_shake_the_seat_into_300_hz():
-    # The mechanism behind A1e's 300 Hz change (RigParams notes): the ZOH images of a pure
-    # 150 Hz command at fs = 2.5 kHz move the 300 Hz line; the same sine written at 10 kHz
-    # (images far from the stack mode and the seat bounce) leaves it alone.
-    zoh = _line_change_db(1)
-    fine = _line_change_db(4)
+def test_dac_images_shake_the_seat_into_300_hz_without_a_reconstruction_filter():
+    # The mechanism that made the spec's chain (no reconstruction filter, 2nd-order
+    # anti-alias) fail A1e (RigParams notes): the ZOH images of a pure 150 Hz command at
+    # fs = 2.5 kHz move the 300 Hz line; the same sine written at 10 kHz (images far from the
+    # stack mode and the seat bounce) leaves it alone.  The default chain removes the images.
+    spec = {"recon_order": 0, "aa_order": 2}
+    zoh = _line_change_db(1, **spec)
+    fine = _line_change_db(4, **spec)
     assert abs(zoh[1]) > 4.0, zoh
     assert abs(fine[1]) < 1.5, fine
     assert zoh[0] > fine[0] + 6.0  # part of the ADC's 150 Hz "cancellation" is folded image
+    default = _line_change_db(1)
+    assert abs(default[1]) < 1.5, default  # 450 Hz moves: the stack's own odd harmonic

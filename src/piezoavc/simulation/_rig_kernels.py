@@ -4,23 +4,29 @@ One kernel, :func:`rig_run`, advances the rig over a block of control samples.  
 interface (:meth:`piezoavc.simulation.rig.Rig.step` / ``run`` on blocks) and the whole-run
 interface (``run`` on the full command array) both call it, so chunked == one-shot bit for bit.
 
-State vector ``y`` (float64[N_Y])::
+Integrated state ``y`` (float64[6 + n_a]), RK4::
 
     x_b, v_b    plate (and outer casing), m, m/s
     x_h, v_h    stack holder / cartridge, m, m/s
     x_p, v_p    platform incl. accelerometer, m, m/s
-    V           amplifier output, V (the stack sees clip(V, +-V_max))
-    y1, y2      anti-alias filter output (V) and its derivative (V/s)
+    y_a[n_a]    anti-alias filter states (controllable canonical form, output ``C_a y_a``, V)
+
+Drive state ``z`` (float64[n_d]): the linear chain DAC -> reconstruction filter -> amplifier.
+Its input (the DAC value) is constant over every substep and it does not depend on the
+mechanics (the amplifier is a voltage source), so it is advanced *exactly*:
+``z <- A_d z + B_d u`` (matrix exponential, computed once in :mod:`rig`), and the stack
+voltage at the substep midpoint is ``C_mid z + d_mid u``.
 
 Sample-level state ``s`` (float64[S_SIZE]): the DAC value currently held (V) and the global
 sample counter.
 
 Per substep (``dt = T / OS``): the Preisach operator and ``k_s(P_tilde)`` are evaluated once at
-the clipped amplifier output and held over the four RK4 stages (the hysteresis memory is never
-touched by trial stages, spec §13.4); the accelerometer noise sample is held over the substep;
+the clipped amplifier output at the substep midpoint and held over the four RK4 stages (the
+hysteresis memory is never touched by trial stages, spec §13.4; centring the held value makes
+the scheme second order in ``dt``); the accelerometer noise sample is held over the substep;
 the shaker force is continuous (evaluated at every stage time); the DAC switches to the new
 command at substep ``tau_sub`` of each sample (``tau_c = tau_sub dt``).  At the end of every
-sample the ADC samples ``y1``, rounds to its LSB and clips.
+sample the ADC samples the anti-alias output, rounds to its LSB and clips.
 """
 
 from __future__ import annotations
@@ -39,23 +45,22 @@ P_KH, P_Q0, P_W, P_CJ, P_FJ0, P_KR = 5, 6, 7, 8, 9, 10
 P_KE, P_CE = 11, 12
 P_KS0, P_CS, P_KPC, P_FPRE = 13, 14, 15, 16
 P_FSH, P_W0 = 17, 18
-P_TAUA, P_GAMP, P_VMAX = 19, 20, 21
-P_WA, P_SA, P_GC = 22, 23, 24
-P_ADC_LSB, P_ADC_MAX, P_DAC_LSB, P_DAC_MAX = 25, 26, 27, 28
-P_T, P_DT = 29, 30
-P_FIELD, P_EMIN, P_EMAX, P_BETA, P_HEIGHT, P_AREA = 31, 32, 33, 34, 35, 36
-P_ASG, P_BSG, P_CSG, P_ASE, P_BSE, P_CSE = 37, 38, 39, 40, 41, 42
-P_AS, P_BS, P_A, P_B = 43, 44, 45, 46
-P_PERIOD = 47  # samples per integer number of shaker periods (0: no wrap of the time base)
-P_LINEAR = 48  # 1: hysteresis off (P_tilde = 0)
-P_HALF = 49  # 1 - exp(-dt / (2 tau_a)): the amplifier's step response over half a substep
-P_SIZE = 50
+P_DMID, P_VMAX = 19, 20  # midpoint feed-through of the drive chain (V/V); stack clip (V)
+P_SA, P_GC = 21, 22
+P_ADC_LSB, P_ADC_MAX, P_DAC_LSB, P_DAC_MAX = 23, 24, 25, 26
+P_T, P_DT = 27, 28
+P_FIELD, P_EMIN, P_EMAX, P_BETA, P_HEIGHT, P_AREA = 29, 30, 31, 32, 33, 34
+P_ASG, P_BSG, P_CSG, P_ASE, P_BSE, P_CSE = 35, 36, 37, 38, 39, 40
+P_AS, P_BS, P_A, P_B = 41, 42, 43, 44
+P_PERIOD = 45  # samples per integer number of shaker periods (0: no wrap of the time base)
+P_LINEAR = 46  # 1: hysteresis off (P_tilde = 0)
+P_SIZE = 47
 
 # ---- integer parameters (int64[I_SIZE]) -------------------------------------------------------
 I_OS, I_TAU = 0, 1
 I_SIZE = 2
 
-N_Y = 9
+N_MECH = 6
 S_UHELD, S_N = 0, 1
 S_SIZE = 2
 
@@ -75,8 +80,12 @@ def _quantise(v, lsb, vmax):
 
 
 @njit(cache=True, inline="always")
-def _deriv(p, t, y, dy, u, f_act, ks, na):
-    """Right-hand side at time ``t`` (s); ``f_act = k_s delta_free + F_pre (k_s/k_s0 - 1)``."""
+def _deriv(p, aa, t, y, dy, f_act, ks, na):
+    """Right-hand side at time ``t`` (s); ``f_act = k_s delta_free + F_pre (k_s/k_s0 - 1)``.
+
+    ``aa`` is the anti-alias filter ``[A_a | B_a | C_a]`` (n_a rows): ``y_a' = A_a y_a +
+    B_a G_c S_a (a_p + n_a)``.
+    """
     xb, vb, xh, vh, xp, vp = y[0], y[1], y[2], y[3], y[4], y[5]
     fsh = p[P_FSH] * math.sin(p[P_W0] * t)
     # loose Hertzian seat (smooth positive part) + retainer
@@ -110,10 +119,13 @@ def _deriv(p, t, y, dy, u, f_act, ks, na):
     dy[3] = (-fs + fj + fr) / p[P_MH]
     dy[4] = vp
     dy[5] = ap
-    dy[6] = (p[P_GAMP] * u - y[6]) / p[P_TAUA]
-    dy[7] = y[8]
-    wa = p[P_WA]
-    dy[8] = wa * wa * (p[P_GC] * p[P_SA] * (ap + na) - y[7]) - math.sqrt(2.0) * wa * y[8]
+    n_a = aa.shape[0]
+    ua = p[P_GC] * p[P_SA] * (ap + na)
+    for i in range(n_a):
+        acc = aa[i, n_a] * ua
+        for j in range(n_a):
+            acc += aa[i, j] * y[N_MECH + j]
+        dy[N_MECH + i] = acc
 
 
 @njit(cache=True, inline="always")
@@ -145,10 +157,23 @@ def _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS, pme
     return f_act, ks
 
 
+@njit(cache=True, inline="always")
+def _drive_out(dr, col, z):
+    """``dr[:, col] . z``: a row of the drive chain's output maps (V)."""
+    acc = 0.0
+    for i in range(z.shape[0]):
+        acc += dr[i, col] * z[i]
+    return acc
+
+
 @njit(cache=True)
-def rig_run(p, ip, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS, pmeta, pbuf,
-            y, s, u, e_out, v_out, noise, k0):
+def rig_run(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
+            pmeta, pbuf, y, z, s, u, e_out, v_out, noise, k0):
     """Advance the rig over the commands ``u[k0:]`` (DAC volts, one per control sample).
+
+    ``dr`` is the drive chain ``[A_d | B_d | C_mid | C_v]`` (n_d rows; ``A_d``, ``B_d`` the
+    exact one-substep map, ``C_mid`` the midpoint output map, ``C_v`` the output map) and
+    ``aa`` the anti-alias filter ``[A_a | B_a | C_a]``.
 
     For every sample ``k``: integrate ``[nT, (n+1)T]`` with the DAC holding the previous
     command until ``tau_c`` and ``u[k]`` (quantised) after it, then write the ADC sample at
@@ -165,12 +190,18 @@ def rig_run(p, ip, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS
     T = p[P_T]
     per = int(p[P_PERIOD])
     cap = px.shape[0]
-    k1 = np.empty(N_Y)
-    k2 = np.empty(N_Y)
-    k3 = np.empty(N_Y)
-    k4 = np.empty(N_Y)
-    yt = np.empty(N_Y)
+    ny = y.shape[0]
+    nd = z.shape[0]
+    n_a = aa.shape[0]
+    c_mid, c_v = nd + 1, nd + 2
+    k1 = np.empty(ny)
+    k2 = np.empty(ny)
+    k3 = np.empty(ny)
+    k4 = np.empty(ny)
+    yt = np.empty(ny)
+    zt = np.empty(nd)
     vmax = p[P_VMAX]
+    dmid = p[P_DMID]
     for k in range(k0, u.shape[0]):
         if int(pmeta[M_L]) + 2 * os_ + 8 >= cap:
             return ST_ROOM, k
@@ -183,28 +214,36 @@ def rig_run(p, ip, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS
                 s[S_UHELD] = unew
             ud = s[S_UHELD]
             na = noise[k * os_ + j]
-            # stack input at the substep midpoint (exact for the first-order amplifier), so the
-            # value held over the RK stages is centred: second order in dt, not first
-            vmid = y[6] + (p[P_GAMP] * ud - y[6]) * p[P_HALF]
+            vmid = _drive_out(dr, c_mid, z) + dmid * ud
             f_act, ks = _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
                                pmeta, pbuf, vmid)
             t = t0 + j * dt
-            _deriv(p, t, y, k1, ud, f_act, ks, na)
-            for i in range(N_Y):
+            _deriv(p, aa, t, y, k1, f_act, ks, na)
+            for i in range(ny):
                 yt[i] = y[i] + 0.5 * dt * k1[i]
-            _deriv(p, t + 0.5 * dt, yt, k2, ud, f_act, ks, na)
-            for i in range(N_Y):
+            _deriv(p, aa, t + 0.5 * dt, yt, k2, f_act, ks, na)
+            for i in range(ny):
                 yt[i] = y[i] + 0.5 * dt * k2[i]
-            _deriv(p, t + 0.5 * dt, yt, k3, ud, f_act, ks, na)
-            for i in range(N_Y):
+            _deriv(p, aa, t + 0.5 * dt, yt, k3, f_act, ks, na)
+            for i in range(ny):
                 yt[i] = y[i] + dt * k3[i]
-            _deriv(p, t + dt, yt, k4, ud, f_act, ks, na)
-            for i in range(N_Y):
+            _deriv(p, aa, t + dt, yt, k4, f_act, ks, na)
+            for i in range(ny):
                 y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            for i in range(nd):
+                acc = dr[i, nd] * ud
+                for m in range(nd):
+                    acc += dr[i, m] * z[m]
+                zt[i] = acc
+            for i in range(nd):
+                z[i] = zt[i]
         if tau >= os_:
             s[S_UHELD] = unew
         s[S_N] = n + 1
-        e_out[k] = _quantise(y[7], p[P_ADC_LSB], p[P_ADC_MAX])
-        vc = y[6]
+        ea = 0.0
+        for i in range(n_a):
+            ea += aa[i, n_a + 1] * y[N_MECH + i]
+        e_out[k] = _quantise(ea, p[P_ADC_LSB], p[P_ADC_MAX])
+        vc = _drive_out(dr, c_v, z)
         v_out[k] = vmax if vc > vmax else (-vmax if vc < -vmax else vc)
     return ST_DONE, u.shape[0]

@@ -10,10 +10,20 @@ Spec §13.  One axis, positive up, coordinates about the static equilibrium::
                           platform incl. accelerometer (m_p = 29 g)           x_p
     plate -- elastomer mounts (k_e, c_e) -- platform                          (parallel path)
 
-followed by the sensor/DAQ chain (accelerometer + noise, conditioner, 2nd-order Butterworth
-anti-alias, 16-bit ADC) and the actuation chain (16-bit DAC with computation latency, a
-first-order stack amplifier with a +-100 V output clip).  The controller sees ADC volts ``e``
-and writes DAC volts ``u``; its reference is the shaker drive ``x(n) = sin(w0 n T)``.
+followed by the sensor/DAQ chain (accelerometer + noise, conditioner, anti-alias low-pass,
+16-bit ADC) and the actuation chain (16-bit DAC with computation latency, a reconstruction
+low-pass, a first-order stack amplifier with a +-100 V output clip).  The controller sees ADC
+volts ``e`` and writes DAC volts ``u``; its reference is the shaker drive ``x(n) = sin(w0 n T)``.
+
+Departure from spec §13.3 (and why): the spec's chain has no reconstruction filter and a
+2nd-order anti-alias filter.  Its DAC images then shake the loose seat and fold back into the
+ADC (see :class:`RigParams`, Notes), which makes A1e move 300 Hz by 14-20 dB and dominates
+the identified secondary path.  The default rig uses the conventional matched pair of a
+4th-order Butterworth reconstruction filter and a 4th-order Butterworth anti-alias filter at
+1 kHz (0.4 fs); the spec's chain is ``recon_order=0, aa_order=2``.  The extra phase the spec
+warns about (about 90 deg at 600 Hz) is almost a pure delay (<= 6 deg off linear phase below
+600 Hz), known from the chain, and A2-d compensates it with ``G z^-D``
+(:attr:`RigParams.chain_delay_samples`).
 
 Integration: fixed-step classical RK4 with ``oversampling`` substeps per control sample, the
 continuous Preisach operator (spec §8.3b) evaluated once per substep at the clipped amplifier
@@ -45,6 +55,7 @@ from piezoavc.simulation import _rig_kernels as RK
 __all__ = ["Rig", "RigParams", "RigRecord", "shaker_reference"]
 
 _G = 9.80665  # standard gravity, m/s^2 (unit conversions of the accelerometer data)
+_FILTER_TYPES = ("butterworth", "bessel")
 
 
 @dataclass(frozen=True)
@@ -107,18 +118,25 @@ class RigParams:
         (9.8e-6)^2, typical 1 V/g ICP, 100 Hz - 1 kHz]; per substep ``sigma^2 = PSD f_os/2``.
     g_cond
         Signal conditioner gain, V/V [ASSUMED: 100; control-off ADC signal 0.47 V peak].
-    f_aa
-        Anti-alias 2nd-order Butterworth corner, Hz [ASSUMED: 1 kHz, 53 deg lag at 600 Hz; a
-        4th order would add ~90 deg at 600 Hz and break A2-d's real gain].
+    f_aa, aa_order, aa_type
+        Anti-alias low-pass: -3 dB corner (Hz), order, ``"butterworth"`` or ``"bessel"``
+        [ASSUMED: 1 kHz, 4th-order Butterworth: -30 dB at 2.35 kHz, 96 deg lag at 600 Hz,
+        within 6 deg of a pure 1.04-sample delay.  Spec §13.3 proposes 2nd order (-15 dB at
+        2.35 kHz), which lets the ZOH images fold back; ``aa_order=2`` restores it].
+    f_recon, recon_order, recon_type
+        DAC reconstruction (smoothing) low-pass between DAC and amplifier, as above; order 0
+        = none (the spec's chain) [ASSUMED: 1 kHz, 4th-order Butterworth, the usual matched
+        pair with the anti-alias filter].
     adc_bits, adc_range, dac_bits, dac_range
         Converters: bits and +- full scale, V [ASSUMED: 16 bit, +-10 V].
     tau_c_fraction
         Computation latency as a fraction of ``T`` (the DAC switches at ``n T + tau_c``)
         [ASSUMED: 1/4].
     oversampling
-        RK4 substeps per control sample.  Default 128 (320 kHz).  Spec §13.4 proposes 64,
-        verified with control off only; with the stack driven the loose seat opens and
-        64 vs 256 differs by up to 0.2 dB, 128 vs 512 by <= 0.1 dB (tests/rig, bench).
+        RK4 substeps per control sample.  Default 64 (160 kHz, spec §13.4).  With the
+        reconstruction filter the levels at 150-600 Hz agree with 512 to 0.01 dB, control
+        off or stack driven (tests/rig, bench); without it (the spec's chain) the DAC images
+        excite the loose seat and the stack mode, and 128 is needed for 0.1 dB.
     kappa
         Preisach amplitude factor [SPEC §8.4/§13.5: ``"match"`` (2.0625 for the continuous
         51-node table) or a number].
@@ -130,42 +148,32 @@ class RigParams:
 
     Notes
     -----
-    Secondary path versus spec §13.6 (audit of issue 5; no parameter or code changed by it).
-    The amplifier lag, the DAC switch at ``n T + tau_c``, the algebraic platform acceleration
-    and the anti-alias input ``G_c S_a (a_p + n_a)`` follow spec §13.2-13.3 as written.  The
-    measured ``H_hat`` (|H| 1.7 / 6.5 / 17 / 41 V/V at 150-600 Hz, phases +50 / +7 / -23 /
-    -80 deg, seed 0) differs from the spec's 3.37 / 6.38 / 8.83 / 8.10 because this chain
-    has a plateau of about 80 V/V from 1 to 10 kHz (the acceleration rises as w^2, the 2nd-order
-    anti-alias filter falls as w^-2, the amplifier only above 5 kHz) with the stack mode at
-    15.7 kHz on top (845 V/V at Q_m = 65).  The DAC's ZOH images (sinc only, ~1/f) are sampled
-    by the ADC and fold back: in the linearised (closed-seat, P = 0) model the in-band term at
-    150 Hz is 2.45 V/V at -30 deg, the first images (2350/2650 Hz) add 11.6 V/V and the
-    images near the stack mode 6.6 V/V, giving 3.95 V/V at +55 deg.  This is the exact
-    discrete-time equivalent of the spec's chain, not an artefact; the spec's own +50 deg at
-    150 Hz is the same effect (the in-band path can only lag).  Two consequences, measured
-    open loop with noise off, shaker on, a 150 Hz DAC sine at the amplitude/phase that best
-    cancels the ADC's 150 Hz line, then the same analog sine written at 10 kHz (images far
-    from every mode; its ZOH delay is 8 deg shorter at 150 Hz, which alone would cap the
-    cancellation near 17 dB):
+    Why the default chain differs from spec §13.3 (measured in the audit of issue 5 with
+    ``recon_order=0, aa_order=2``, the spec's chain; ``c_s`` = 38.5 N s/m throughout).
+    Through that chain the measured ``H_hat`` (|H| 2.2 / 6.8 / 17 / 40 V/V at 150-600 Hz,
+    phases +49 / +7 / -23 / -77 deg, seed 0) differs from the spec's 3.37 / 6.38 / 8.83 / 8.10:
+    the chain has a plateau of about 80 V/V from 1 to 10 kHz (the acceleration rises as w^2,
+    the 2nd-order anti-alias filter falls as w^-2, the amplifier only above 5 kHz) with the
+    stack mode at 15.7 kHz on top (845 V/V at Q_m = 65).  The DAC's ZOH images (sinc only,
+    ~1/f) are sampled by the ADC and fold back: in the linearised (closed-seat, P = 0) model
+    the in-band term at 150 Hz is 2.45 V/V at -30 deg, the first images (2350/2650 Hz) add
+    11.6 V/V and the images near the stack mode 6.6 V/V, giving 3.95 V/V at +55 deg.  The
+    spec's own +50 deg at 150 Hz is the same effect (the in-band path can only lag).  Open
+    loop, noise off, a 150 Hz DAC sine at the amplitude/phase that best cancels the ADC's
+    150 Hz line changes 150-600 Hz by 29.3 / 8.8 / -4.9 / 1.5 dB when written at 2.5 kHz,
+    but by 12.5 / 0.2 / -2.9 / -1.0 dB when the same analog sine is written at 10 kHz: the
+    images (2350/2650 Hz next to the 2.26 kHz closed-seat bounce, and the band of the stack
+    mode) shake the loose seat, which mixes them into 300 Hz, and part of the ADC's 150 Hz
+    "cancellation" is image folded back, not less platform motion.  A1e then moved 300 Hz
+    by 14-20 dB (target -6...+4).  The spec table's ``c_s`` = 1483 N s/m (Q = 1.7) hides the
+    stack-mode part (A1e then passes) but makes the 150 Hz phase +85 deg and A2-d diverges.
 
-    * with ``c_s`` = 38.5 (Q_m = 65): ADC attenuation 29.3 / 8.8 / -4.9 / 1.5 dB at
-      150-600 Hz when written at 2.5 kHz, 12.5 / 0.2 / -2.9 / -1.0 dB at 10 kHz (A1e with
-      the hysteresis off still takes 300 Hz down by 17 dB).  The images (2350/2650 Hz next
-      to the 2.26 kHz closed-seat bounce, and the band of the stack mode) shake the loose
-      seat, which mixes them into 300 Hz: this is why A1e moves 300 Hz by 16-22 dB.  The
-      effect grows with the command and depends on its phase (at 0.07 V it is -3...+6 dB at
-      300 Hz over all phases for both values of ``c_s``); A1e needs 0.18 V here because the
-      folded 150 Hz gain is low (1.7 V/V against 4.6 with ``c_s`` = 1483);
-    * with ``c_s`` = 1483 N s/m (the spec table's value, Q = 1.7): 24.5 / -0.5 / -1.0 / 0.0 dB
-      at 2.5 kHz, 0.6 / 0.0 / -0.9 / 0.1 dB at 10 kHz for the cancelling 0.07 V command: the
-      harmonics stay put (the prototype's A1 result), but the 150 Hz "cancellation" is
-      almost all image folded back into the ADC, not less platform motion.  |H(600 Hz)|
-      drops to 8.8 there, while the 150 Hz phase becomes +85 deg and A2-d's real gain
-      diverges; the remaining difference to the prototype (about one sample of phase) could
-      not be traced to the spec.
-
-    So the ADC attenuation at 150 Hz is partly an aliasing effect of the spec's 2nd-order
-    anti-alias filter (kept: a 4th order breaks A2-d, spec §13.3) and is not the platform's.
+    A real rig at fs = 2.5 kHz has a reconstruction filter; with the matched 4th-order pair
+    (the default) the images are 30 dB down, ``H_hat`` is a clean delayed path (|H| 1.4 /
+    6.5 / 15 / 27 V/V, phases -28 / -76 / -123 / -177 deg: the chain's 1.91-sample delay
+    within 13 deg), the integration converges at 64 substeps, and A1e leaves the harmonics
+    alone, as in the paper (tests/rig/test_rig_model.py keeps the spec chain's image
+    mechanism as a regression).
     """
 
     fs: float = 2500.0
@@ -194,12 +202,17 @@ class RigParams:
     noise_psd: float = (1e-6 * _G) ** 2
     g_cond: float = 100.0
     f_aa: float = 1000.0
+    aa_order: int = 4
+    aa_type: str = "butterworth"
+    f_recon: float = 1000.0
+    recon_order: int = 4
+    recon_type: str = "butterworth"
     adc_bits: int = 16
     adc_range: float = 10.0
     dac_bits: int = 16
     dac_range: float = 10.0
     tau_c_fraction: float = 0.25
-    oversampling: int = 128
+    oversampling: int = 64
     kappa: Any = "match"
     stack_area: float = 1e-4
     linear_stack: bool = False
@@ -223,6 +236,16 @@ class RigParams:
             b = getattr(self, name)
             require(isinstance(b, int) and 4 <= b <= 32, name, b, "an integer in [4, 32]")
         require(self.f_aa < self.fs * self.oversampling / 4, "f_aa", self.f_aa,
+                "below a quarter of the integration rate")
+        for name in ("aa_type", "recon_type"):
+            require(getattr(self, name) in _FILTER_TYPES, name, getattr(self, name),
+                    f"one of {_FILTER_TYPES}")
+        require(isinstance(self.aa_order, int) and 1 <= self.aa_order <= 8, "aa_order",
+                self.aa_order, "an integer in [1, 8]")
+        require(isinstance(self.recon_order, int) and 0 <= self.recon_order <= 8,
+                "recon_order", self.recon_order, "an integer in [0, 8] (0: no filter)")
+        object.__setattr__(self, "f_recon", require_positive("f_recon", self.f_recon))
+        require(self.f_recon < self.fs * self.oversampling / 4, "f_recon", self.f_recon,
                 "below a quarter of the integration rate")
         if self.kappa != "match":
             object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
@@ -285,6 +308,41 @@ class RigParams:
         nd33 = PAPER_GEOMETRY.n_layers * PZT5H.d33
         return self.w0**2 * nd33 * self.g_amp * self.s_a * self.g_cond
 
+    def anti_alias_filter(self) -> tuple[np.ndarray, np.ndarray]:
+        """Analog anti-alias filter ``(b, a)`` in ``s`` (rad/s), unit DC gain."""
+        return _lowpass(self.aa_type, self.aa_order, self.f_aa)
+
+    def reconstruction_filter(self) -> tuple[np.ndarray, np.ndarray]:
+        """Analog DAC reconstruction filter ``(b, a)`` (``([1], [1])`` when ``recon_order=0``)."""
+        if self.recon_order == 0:
+            return np.array([1.0]), np.array([1.0])
+        return _lowpass(self.recon_type, self.recon_order, self.f_recon)
+
+    @property
+    def chain_delay(self) -> float:
+        """Low-frequency delay of the converter/filter chain, s.
+
+        ZOH ``T/2`` + computation latency ``tau_c`` + the group delays at DC of the
+        reconstruction filter, the amplifier (``tau_a``) and the anti-alias filter
+        (``a1/a0 - b1/b0`` of each transfer function).  The mechanics add none below their
+        modes (the platform follows the stack stroke).
+        """
+        d = (0.5 + self.tau_substeps / self.oversampling) / self.fs
+        d += 1.0 / (2 * math.pi * self.f_amp)
+        for b, a in (self.reconstruction_filter(), self.anti_alias_filter()):
+            d += _dc_group_delay(b, a)
+        return d
+
+    @property
+    def chain_delay_samples(self) -> int:
+        """The chain delay as a secondary-path FIR lag ``D`` (>= 1): A2-d's ``G z^-D``.
+
+        In the controllers' convention tap 0 is the ADC sample at the end of the sample whose
+        command it answers, ``T`` after the command was due, so ``D = round(chain_delay / T
+        - 1)``; at least 1, the ``z^-1`` of A2-d (spec §10.4).
+        """
+        return max(1, int(round(self.chain_delay * self.fs - 1.0)))
+
     @property
     def tau_substeps(self) -> int:
         """The DAC switch as a substep index: ``round(tau_c_fraction * oversampling)``."""
@@ -298,6 +356,71 @@ class RigParams:
                         "c_e": self.c_e, "seat_deflection": self.seat_deflection,
                         "rig_gain": self.rig_gain}
         return d
+
+
+def _lowpass(kind: str, order: int, f_c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Analog low-pass ``(b, a)``, -3 dB at ``f_c`` (Hz), unit DC gain (scipy.signal)."""
+    from scipy import signal
+
+    wc = 2 * math.pi * f_c
+    if kind == "bessel":
+        return signal.bessel(order, wc, analog=True, norm="mag")
+    return signal.butter(order, wc, analog=True)
+
+
+def _dc_group_delay(b: np.ndarray, a: np.ndarray) -> float:
+    """Group delay at DC of ``b(s)/a(s)`` (coefficients highest power first), s."""
+    b1 = b[-2] / b[-1] if len(b) > 1 else 0.0
+    return float(a[-2] / a[-1] - b1) if len(a) > 1 else -b1
+
+
+def _chain_matrices(params: RigParams, dt: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """The kernel's drive chain, its midpoint feed-through and the anti-alias filter.
+
+    Returns ``([A_d | B_d | C_mid | C_v], d_mid, [A_a | B_a | C_a])`` (see
+    :mod:`piezoavc.simulation._rig_kernels`).  Drive: DAC -> reconstruction filter
+    ``(A_r, B_r, C_r, D_r)`` -> amplifier ``tau_a V' = G_amp r - V``, discretised exactly for
+    an input held over ``dt`` (and over ``dt/2`` for the midpoint map) with the matrix
+    exponential of the augmented system.
+    """
+    from scipy import linalg, signal
+
+    tau_a = 1.0 / (2 * math.pi * params.f_amp)
+    Ar, Br, Cr, Dr = signal.tf2ss(*params.reconstruction_filter())
+    nr = Ar.shape[0]
+    n = nr + 1
+    A = np.zeros((n, n))
+    B = np.zeros(n)
+    A[:nr, :nr] = Ar
+    B[:nr] = Br[:, 0]
+    A[nr, :nr] = params.g_amp * Cr[0] / tau_a
+    A[nr, nr] = -1.0 / tau_a
+    B[nr] = params.g_amp * Dr[0, 0] / tau_a
+    C = np.zeros(n)
+    C[nr] = 1.0
+
+    def held(h):
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n] = A * h
+        M[:n, n] = B * h
+        E = linalg.expm(M)
+        return E[:n, :n], E[:n, n]
+
+    Ad, Bd = held(dt)
+    Ah, Bh = held(0.5 * dt)
+    dr = np.zeros((n, n + 3))
+    dr[:, :n] = Ad
+    dr[:, n] = Bd
+    dr[:, n + 1] = C @ Ah
+    dr[:, n + 2] = C
+    Aa, Ba, Ca, Da = signal.tf2ss(*params.anti_alias_filter())
+    require(abs(Da[0, 0]) == 0.0, "aa_type", params.aa_type, "a strictly proper filter")
+    na = Aa.shape[0]
+    aa = np.zeros((na, na + 2))
+    aa[:, :na] = Aa
+    aa[:, na] = Ba[:, 0]
+    aa[:, na + 1] = Ca[0]
+    return np.ascontiguousarray(dr), float(C @ Bh), np.ascontiguousarray(aa)
 
 
 def shaker_reference(n_samples: int, *, f0: float = 150.0, fs: float = 2500.0,
@@ -389,10 +512,9 @@ class Rig:
         pf[RK.P_KPC], pf[RK.P_FPRE] = p.k_pc_ratio * ks0, p.f_pre
         pf[RK.P_FSH] = p.f_shaker if self.shaker else 0.0
         pf[RK.P_W0] = p.w0
-        pf[RK.P_TAUA], pf[RK.P_GAMP] = 1.0 / (2 * math.pi * p.f_amp), p.g_amp
+        self._dr, pf[RK.P_DMID], self._aa = _chain_matrices(p, T / p.oversampling)
         pf[RK.P_VMAX] = p.u_max_stack
-        pf[RK.P_HALF] = -math.expm1(-T / p.oversampling / (2 * pf[RK.P_TAUA]))
-        pf[RK.P_WA], pf[RK.P_SA], pf[RK.P_GC] = 2 * math.pi * p.f_aa, p.s_a, p.g_cond
+        pf[RK.P_SA], pf[RK.P_GC] = p.s_a, p.g_cond
         pf[RK.P_ADC_LSB] = 2 * p.adc_range / 2**p.adc_bits
         pf[RK.P_ADC_MAX] = p.adc_range
         pf[RK.P_DAC_LSB] = 2 * p.dac_range / 2**p.dac_bits
@@ -419,7 +541,8 @@ class Rig:
         self.hysteresis.reset()
         self.px, self.pS, self.pmeta = self.hysteresis.kernel_state(4096)
         self.pbuf = np.empty(2)
-        self.y = np.zeros(RK.N_Y)
+        self.y = np.zeros(RK.N_MECH + self._aa.shape[0])
+        self.z = np.zeros(self._dr.shape[0])
         self.s = np.zeros(RK.S_SIZE)
         self._rng = np.random.default_rng(self.seed)
         self._noise = np.zeros(0)
@@ -445,7 +568,8 @@ class Rig:
 
         new = Rig.__new__(Rig)
         new.__dict__.update(self.__dict__)
-        for name in ("px", "pS", "pmeta", "pbuf", "y", "s", "_noise", "_one", "_e1", "_v1"):
+        for name in ("px", "pS", "pmeta", "pbuf", "y", "z", "s", "_noise", "_one", "_e1",
+                     "_v1"):
             setattr(new, name, getattr(self, name).copy())
         new._rng = _copy.deepcopy(self._rng)
         new.hysteresis = self.hysteresis.copy()
@@ -491,8 +615,9 @@ class Rig:
         noise = self._noise_block(u.size)
         k = 0
         while k < u.size:
-            st, k = RK.rig_run(self.pf, self.ip, *self._pargs, self.px, self.pS, self.pmeta,
-                               self.pbuf, self.y, self.s, u, e, v, noise, k)
+            st, k = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._pargs, self.px,
+                               self.pS, self.pmeta, self.pbuf, self.y, self.z, self.s, u, e, v,
+                               noise, k)
             if st == RK.ST_ROOM:
                 self._grow()
         return RigRecord(e=e, v_stack=v, u=u) if record else e
@@ -514,8 +639,9 @@ class Rig:
         if not math.isfinite(b[0]):
             raise ParameterError(f"u={u!r} is invalid: allowed finite DAC volts")
         while True:
-            st, _ = RK.rig_run(self.pf, self.ip, *self._pargs, self.px, self.pS, self.pmeta,
-                               self.pbuf, self.y, self.s, b, self._e1, self._v1, noise, 0)
+            st, _ = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._pargs, self.px,
+                               self.pS, self.pmeta, self.pbuf, self.y, self.z, self.s, b,
+                               self._e1, self._v1, noise, 0)
             if st == RK.ST_DONE:
                 return float(self._e1[0])
             self._grow()
@@ -523,7 +649,8 @@ class Rig:
     @property
     def stack_voltage(self) -> float:
         """Clipped stack voltage at the last sampling instant, V."""
-        return float(np.clip(self.y[6], -self.params.u_max_stack, self.params.u_max_stack))
+        v = float(self._dr[:, -1] @ self.z)
+        return float(np.clip(v, -self.params.u_max_stack, self.params.u_max_stack))
 
     def reference(self, n_samples: int) -> np.ndarray:
         """The shaker drive for the next ``n_samples`` samples (from the current sample on)."""

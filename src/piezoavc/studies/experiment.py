@@ -36,7 +36,7 @@ from piezoavc.simulation.harmonics import band_amplitudes, harmonic_amplitudes
 from piezoavc.simulation.rig import Rig, RigParams, shaker_reference
 
 __all__ = ["ExperimentRun", "PAPER_ATTENUATION_DB", "identify_rig_path", "make_rig_controller",
-           "run_experiment", "run_experiment_study", "run_on_rig"]
+           "run_experiment", "run_experiment_study", "run_on_rig", "target_checks"]
 
 PAPER_ATTENUATION_DB = {"A1e": [33.7, -0.2, 1.3, -4.3], "A2e": [31.3, 9.4, 15.6, 6.7]}
 """Paper §5 / spec §11.2: attenuation at 150/300/450/600 Hz, dB (negative = increase)."""
@@ -47,6 +47,7 @@ only 450 Hz "about 15 dB below" the disturbance; the figure itself is not legibl
 source, so 300 and 600 Hz are the spec §13.7.1 ballparks (-18.2, -16.0), rounded."""
 
 N_HARM = 4
+_RIG_H_BLOCK = 250
 
 
 def identify_rig_path(params: RigParams | None = None, *, n_taps: int = 100,
@@ -86,7 +87,7 @@ def identify_rig_path(params: RigParams | None = None, *, n_taps: int = 100,
     Hf = np.array([np.sum(h * np.exp(-2j * math.pi * fk / params.fs * np.arange(h.size)))
                    for fk in f])
     lin = np.zeros(int(n_taps))
-    lin[1] = params.rig_gain
+    lin[params.chain_delay_samples] = params.rig_gain
     return SecondaryPathEstimate(
         h=h, method="ls", fit_percent=float(fit), residual_rms=float(np.sqrt(np.mean(res**2))),
         linear_fir=lin,
@@ -111,7 +112,8 @@ def _generator(params: RigParams, u_g: float):
 
 def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=None,
                         latency: int = 0, mu: float | None = None, u_g: float = 40.0,
-                        n_taps: int = 128, n_harmonics: int = N_HARM, seed: int = 0):
+                        n_taps: int = 128, n_harmonics: int = N_HARM, seed: int = 0,
+                        delay: int | None = None, block: int | None = None):
     """A controller of the experiment in rig units (the control classes, unchanged).
 
     Parameters
@@ -130,7 +132,7 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
     mu
         Normalised step (FxLMS, default ``0.05 / (1 + latency / 10)``: a delayed LMS needs a
         smaller step, 0.05 diverges at a 50-sample latency) or H's Gauss-Newton factor
-        (default 1).
+        (default 0.5, see ``block``).
     u_g
         A2's generator drive, V (spec §13.7: 40 V).
     n_taps
@@ -139,6 +141,16 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
         H's number of controlled harmonics ``K`` (= observed ``N``).
     seed
         Seed of the identification on the rig (A1).
+    delay
+        A2-d's model delay ``D`` in ``G z^-D`` (default: :attr:`RigParams.chain_delay_samples`,
+        from the converter/filter chain).
+    block
+        H's block length, samples (default 250 = 0.1 s, 15 periods).  On the rig every
+        Gauss-Newton step uses the error harmonics of one block, whose sensor-noise error is
+        ``sigma_e sqrt(2 / B)``: about 3.3 mV rms at the ADC gives -57 dB re the off 150 Hz
+        line for the shortest block (50 samples), the level at which H stopped with
+        ``alpha`` = 1.  ``B`` = 250 and ``alpha`` = 0.5 (which averages the noise over about
+        three steps) lower that by 11.8 dB.
     """
     from piezoavc.control.fxlms import FxLMS, FxLMSParams
     from piezoavc.control.harmonic import HarmonicController, HarmonicParams
@@ -159,14 +171,17 @@ def make_rig_controller(name: str, params: RigParams | None = None, *, h_hat=Non
                      name="A1e", info=info)
     if key == "A2":
         gen, scale = _generator(params, u_g)
-        h = compensate_latency(np.array([0.0, params.rig_gain]), latency)
+        d = params.chain_delay_samples if delay is None else int(delay)
+        h = compensate_latency(np.r_[np.zeros(d), params.rig_gain], latency)
         return FxLMS(h, FxLMSParams(n_taps=n_taps, mu=0.05 if mu is None else mu),
                      generator=gen, generator_gain=u_g, generator_scale=scale, name="A2e",
-                     info={"G": params.rig_gain, "u_g": u_g, "variant": "delayed"})
+                     info={"G": params.rig_gain, "u_g": u_g, "variant": "delayed",
+                           "delay_samples": d})
     if key == "H":
         return HarmonicController(HarmonicParams(
-            n_harmonics=n_harmonics, n_error=n_harmonics, alpha=1.0 if mu is None else mu,
-            rel_step=0.02, min_step=0.005, reidentify_every=10, f0=params.f0, fs=params.fs),
+            n_harmonics=n_harmonics, n_error=n_harmonics, alpha=0.5 if mu is None else mu,
+            rel_step=0.02, min_step=0.005, reidentify_every=10, f0=params.f0, fs=params.fs,
+            block=_RIG_H_BLOCK if block is None else block),
             name="H")
     if key == "INV":
         from piezoavc.control.inverse import InversePreisach, InversePreisachFxLMS
@@ -372,6 +387,7 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
     with staged_output(out) as tmp:
         write_json(tmp / "experiment.json", summary)
         _write_table(tmp / "attenuation.csv", summary, controllers)
+        (tmp / "summary.md").write_text(_markdown(summary, controllers, params))
         np.savez(tmp / "spectra.npz", **{f"{c}_seed{r.seed}_{k}": getattr(r, k)
                                         for c, rs in runs.items() for r in rs
                                         for k in ("e_off", "e_on")})
@@ -401,3 +417,55 @@ def _write_table(path: Path, summary: dict[str, Any], controllers) -> None:
             lines.append(f"{c},paper," + ",".join(f"{s['paper_attenuation_db'][k]:.1f}"
                                                    for k in "1234"))
     path.write_text("\n".join(lines) + "\n")
+
+
+def target_checks(summary: dict[str, Any]) -> dict[str, bool]:
+    """Issue 5's targets, evaluated on the mean frozen attenuations of ``summary`` (dB)."""
+    def att(c):
+        return np.array([summary[c]["attenuation_db"][k] for k in "1234"])
+
+    out: dict[str, bool] = {}
+    if "A1e" in summary:
+        a1 = att("A1e")
+        out["A1e >= 25 dB at 150 Hz"] = bool(a1[0] >= 25.0)
+        out["A1e changes 300-600 Hz by -6...+4 dB"] = bool(np.all((-a1[1:] >= -6.0)
+                                                              & (-a1[1:] <= 4.0)))
+    if "A1e" in summary and "A2e" in summary:
+        a1, a2 = att("A1e"), att("A2e")
+        out["A2e >= 25 dB at 150 Hz"] = bool(a2[0] >= 25.0)
+        out["A2e - A1e >= 3 dB at 300 Hz"] = bool(a2[1] - a1[1] >= 3.0)
+        out["A2e - A1e >= 6 dB at 450 and 600 Hz"] = bool(np.all(a2[2:] - a1[2:] >= 6.0))
+    if "A2e" in summary and "H" in summary:
+        out["H beats A2e at every harmonic"] = bool(np.all(att("H") > att("A2e")))
+    return out
+
+
+def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
+    seeds = summary["settings"]["seeds"]
+    lines = ["# The §5 experiment on the virtual rig", "",
+             f"Frozen weights after {summary['settings']['seconds']:g} s of adaptation; "
+             f"attenuation in dB (positive = reduction), mean of seeds {seeds} "
+             "(min ... max in brackets).", "",
+             "| controller | 150 Hz | 300 Hz | 450 Hz | 600 Hz | paper |",
+             "|---|---|---|---|---|---|"]
+    for c in controllers:
+        s = summary[c]
+        cells = [f"{s['attenuation_db'][k]:.1f} ({s['min'][k]:.1f} ... {s['max'][k]:.1f})"
+                 for k in "1234"]
+        paper = (" / ".join(f"{v:.1f}" for v in s["paper_attenuation_db"].values())
+                 if s["paper_attenuation_db"] else "-")
+        lines.append(f"| {c} | " + " | ".join(cells) + f" | {paper} |")
+    lines += ["", "Targets (issue 5):", ""]
+    lines += [f"- {'PASS' if ok else 'FAIL'}: {name}"
+              for name, ok in target_checks(summary).items()]
+    off = summary["control_off_db_re_150"]
+    lines += ["", "Control off, dB re 150 Hz (rig / read from the paper): " + ", ".join(
+        f"{150 * int(k)} Hz {off['rig'][k]:.1f} / {v:.1f}"
+        for k, v in off["read_from_paper"].items()), "",
+        f"Rig chain: {params.recon_order}-order {params.recon_type} reconstruction at "
+        f"{params.f_recon:g} Hz, {params.aa_order}-order {params.aa_type} anti-alias at "
+        f"{params.f_aa:g} Hz, chain delay {params.chain_delay * params.fs:.2f} samples "
+        f"(A2-d: G z^-{params.chain_delay_samples}), {params.oversampling} RK4 substeps.",
+        "", "Files: `experiment.json` (everything, per seed), `attenuation.csv`, "
+        "`spectra.npz` (error signals), `fig17_error_spectra.png`.", ""]
+    return "\n".join(lines)
