@@ -11,6 +11,9 @@ Commands
     Check a user file; print ``ok: ...`` or fail.
 ``piezoavc actuator [--preset paper] [--file F] [--amplitude 100] [--frequency 150] --out DIR``
     The actuator study, delegated to :func:`piezoavc.studies.actuator.run_actuator_study`.
+``piezoavc rig show [--rig my_rig.toml]``
+    The virtual rig's parameters with their sources (preset ``config/rigs/paper.toml``);
+    ``--rig`` also selects the rig of ``reproduce experiment`` and ``run``.
 
 Error boundary
 --------------
@@ -371,6 +374,31 @@ def report_cmd(
 
 
 # rig experiment and real-time loop (issue 5) ---------------------------------------------------
+_RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezoavc rig show`).")
+
+
+@app.command("rig")
+def rig_cmd(
+    action: str = typer.Argument("show", help="show: print the rig preset with its sources."),
+    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+) -> None:
+    """Print the virtual rig's parameters (the preset, or the preset + --rig file)."""
+    from piezoavc.simulation.rig import RigParams, rig_preset
+
+    if action != "show":
+        raise ValueError(f"action={action!r} is invalid: allowed 'show'")
+    p = RigParams.from_toml(rig_file)
+    src = rig_preset()["sources"]
+    for k, v in p.to_dict().items():
+        if k == "derived":
+            continue
+        s = src.get(f"rig.{k}", {})
+        typer.echo(f"{k} = {v!r}  # [{s.get('tag', '?')}] {s.get('source', '')}")
+    for k, v in p.to_dict()["derived"].items():
+        typer.echo(f"# derived: {k} = {v:.6g}")
+    typer.echo(f"# derived: chain_delay_samples = {p.chain_delay_samples}")
+
+
 @reproduce_app.command("experiment")
 def reproduce_experiment_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
@@ -378,14 +406,16 @@ def reproduce_experiment_cmd(
                                           dir_okay=False),
     seeds: int = typer.Option(3, "--seeds", help="Number of noise/identification seeds."),
     seconds: float = typer.Option(12.0, "--seconds", help="Adaptation time per run, s."),
+    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
 ) -> None:
     """The §5 experiment on the virtual rig: A1e, A2e, H, INV (Fig 17, attenuation table)."""
+    from piezoavc.simulation.rig import RigParams
     from piezoavc.studies.experiment import run_experiment_study
 
     if seeds < 1:
         raise ValueError(f"seeds={seeds} is invalid: allowed an integer >= 1")
     s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
-                             seconds=seconds)
+                             seconds=seconds, params=RigParams.from_toml(rig_file))
     typer.echo("| controller | 150 Hz | 300 Hz | 450 Hz | 600 Hz | (paper) |")
     typer.echo("|---|---|---|---|---|---|")
     for c in ("A1e", "A2e", "H", "INV"):
@@ -407,15 +437,16 @@ def run_cmd(
     out: Path | None = typer.Option(None, "--out", "-o", help="Result folder (log).",
                                     file_okay=False),
     seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),
+    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
     from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
-    from piezoavc.simulation.rig import Rig
+    from piezoavc.simulation.rig import Rig, RigParams
     from piezoavc.studies.experiment import make_rig_controller
 
     if backend != "virtual":
         raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
-    rig = Rig(seed=seed)
+    rig = Rig(RigParams.from_toml(rig_file), seed=seed)
     be = VirtualRigBackend(rig, block=block, latency=latency, paced=realtime)
     ctrl = make_rig_controller(controller, rig.params, latency=be.latency, seed=seed)
     if out is None:

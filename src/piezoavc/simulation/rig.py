@@ -44,15 +44,16 @@ True
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from piezoavc.errors import ParameterError, require, require_positive
+from piezoavc.errors import ConfigError, ParameterError, require, require_positive
 from piezoavc.simulation import _rig_kernels as RK
 
-__all__ = ["Rig", "RigParams", "RigRecord", "shaker_reference"]
+__all__ = ["Rig", "RigParams", "RigRecord", "rig_preset", "shaker_reference"]
 
 _G = 9.80665  # standard gravity, m/s^2 (unit conversions of the accelerometer data)
 _FILTER_TYPES = ("butterworth", "bessel")
@@ -247,6 +248,8 @@ class RigParams:
         object.__setattr__(self, "f_recon", require_positive("f_recon", self.f_recon))
         require(self.f_recon < self.fs * self.oversampling / 4, "f_recon", self.f_recon,
                 "below a quarter of the integration rate")
+        require(isinstance(self.linear_stack, bool), "linear_stack", self.linear_stack,
+                "true or false")
         if self.kappa != "match":
             object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
 
@@ -348,6 +351,38 @@ class RigParams:
         """The DAC switch as a substep index: ``round(tau_c_fraction * oversampling)``."""
         return int(round(self.tau_c_fraction * self.oversampling))
 
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None, *, preset: str = "paper") -> RigParams:
+        """The rig preset with the ``[rig]`` table of the user file ``path`` on top.
+
+        The preset is ``piezoavc/config/rigs/<preset>.toml``; the user file may set any subset
+        of the fields.
+
+        Raises
+        ------
+        ConfigError
+            Unreadable or invalid TOML, a file without a ``[rig]`` table or with unknown keys
+            (the message names the key and lists the allowed ones).
+        ParameterError
+            A value out of range (named, with the allowed range).
+        """
+        from piezoavc.config.loader import read_toml
+
+        values = dict(rig_preset(preset)["rig"])
+        if path is not None:
+            user = read_toml(path)
+            extra = sorted(set(user) - {"rig", "sources"})
+            if "rig" not in user or extra:
+                raise ConfigError(f"{path}: expected a [rig] table (and optional [sources]); "
+                                  f"found {sorted(user)}")
+            known = {f.name for f in fields(cls)}
+            for key in user["rig"]:
+                if key not in known:
+                    raise ConfigError(f"rig.{key} is unknown: allowed " + ", ".join(
+                        sorted(known)))
+            values.update(user["rig"])
+        return cls(**values)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-data export (derived values under ``"derived"``)."""
         d = asdict(self)
@@ -356,6 +391,18 @@ class RigParams:
                         "c_e": self.c_e, "seat_deflection": self.seat_deflection,
                         "rig_gain": self.rig_gain}
         return d
+
+
+def rig_preset(name: str = "paper") -> dict[str, Any]:
+    """The built-in rig preset ``name`` as parsed TOML (``{"rig": ..., "sources": ...}``)."""
+    import tomllib
+    from importlib import resources
+
+    folder = resources.files("piezoavc.config").joinpath("rigs")
+    known = sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    if name not in known:
+        raise ConfigError(f"rig preset={name!r} is invalid: allowed " + ", ".join(known))
+    return tomllib.loads(folder.joinpath(f"{name}.toml").read_text("utf-8"))
 
 
 def _lowpass(kind: str, order: int, f_c: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,74 @@
+"""The rig preset (``config/rigs/paper.toml``): complete, sourced, equal to the defaults."""
+
+import re
+from dataclasses import fields
+from importlib import resources
+
+import pytest
+from typer.testing import CliRunner
+
+from piezoavc.cli import app
+from piezoavc.errors import ConfigError
+from piezoavc.simulation.rig import RigParams, rig_preset
+
+TAGS = {"PAPER", "SPEC", "ASSUMED", "DERIVED", "CHANGED"}
+
+
+def test_preset_equals_the_dataclass_defaults():
+    assert RigParams.from_toml() == RigParams()
+
+
+def test_every_field_is_in_the_preset_with_a_tagged_source():
+    names = {f.name for f in fields(RigParams)}
+    preset = rig_preset()
+    assert set(preset["rig"]) == names - {"c_s"}  # c_s omitted: from q_m
+    assert set(preset["sources"]) == {f"rig.{n}" for n in names - {"c_s"}}
+    assert all(s["tag"] in TAGS and s["source"] for s in preset["sources"].values())
+    text = resources.files("piezoavc.config").joinpath("rigs", "paper.toml").read_text()
+    for line in text.splitlines():
+        m = re.match(r"^(\w+) = .*#\s*\[(\w+)\]", line)
+        if m:
+            assert m.group(2) == preset["sources"][f"rig.{m.group(1)}"]["tag"], line
+    tagged = {m.group(1) for m in re.finditer(r"(?m)^(\w+) = .*#\s*\[\w+\]", text)}
+    assert tagged == names - {"c_s"}
+
+
+def test_user_file_overrides_a_subset(tmp_path):
+    f = tmp_path / "my_rig.toml"
+    f.write_text("[rig]\nrecon_order = 0\naa_order = 2\nc_s = 1483.0\n")
+    p = RigParams.from_toml(f)
+    assert (p.recon_order, p.aa_order, p.c_s) == (0, 2, 1483.0)
+    assert p.m_h == RigParams().m_h
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("[rig]\nfoo = 1\n", "rig.foo is unknown"),
+    ("[stack]\nm_h = 1\n", r"\[rig\] table"),
+    ("[rig]\nm_h = -0.1\n", "m_h"),
+    ("[rig]\nrecon_type = 'elliptic'\n", "recon_type"),
+    ("[rig]\naa_order = 9\n", "aa_order"),
+    ("[rig\n", "invalid TOML"),
+])
+def test_bad_rig_files_name_the_field(tmp_path, text, match):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        RigParams.from_toml(f)
+
+
+def test_unknown_preset():
+    with pytest.raises(ConfigError, match="rig preset"):
+        rig_preset("nope")
+
+
+def test_cli_rig_show_and_bad_file_leaves_no_output(tmp_path):
+    r = CliRunner().invoke(app, ["rig", "show"])
+    assert r.exit_code == 0, r.output
+    for f in fields(RigParams):
+        assert f"\n{f.name} = " in "\n" + r.output
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[rig]\nfs = -1\n")
+    out = tmp_path / "exp"
+    r = CliRunner().invoke(app, ["reproduce", "experiment", "--out", str(out), "--rig", str(bad)])
+    assert r.exit_code == 2 and "fs" in r.output
+    assert not out.exists()
