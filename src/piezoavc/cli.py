@@ -433,7 +433,7 @@ def run_cmd(
     seconds: float = typer.Option(60.0, "--seconds", help="Run time, s."),
     block: int = typer.Option(10, "--block", help="Samples per block."),
     latency: int | None = typer.Option(None, "--latency", help="Command latency, samples "
-                                       "(default 2 x block)."),
+                                       "(default 3 x block)."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Result folder (log).",
                                     file_okay=False),
     seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),

@@ -117,5 +117,54 @@ def test_paced_backend_keeps_wall_clock_time():
     wall = time.perf_counter() - t
     assert wall >= 0.4 * 0.95
     assert log.lateness.size == log.info["n_blocks"]
-    # zero misses is the bench/CLI figure; on a loaded CI core allow a few
-    assert log.missed <= log.info["n_blocks"] // 10
+    assert log.missed == int(np.sum(log.lateness > 0))
+    # Zero misses over 60 s is the CLI/README figure.  A VM can stall the process for
+    # 50-150 ms now and then (the blocks after it are late until the loop catches up), so
+    # here: most blocks on time, with the slack a loop that keeps up has (4.4 ms budget)
+    assert np.median(log.lateness) < -1e-3, np.median(log.lateness)
+    assert np.mean(log.lateness <= 0) >= 0.6, log.missed
+
+
+@pytest.mark.parametrize("name", ["A1", "A2", "H"])
+def test_a_copy_of_a_controller_has_the_originals_kernel_signature(name):
+    # The runner warms up a deep copy before the clock starts; it only warms the original's
+    # machine code if every kernel argument has the same numba type (read-only arrays are a
+    # different type, and a fresh specialisation in block 0 missed its deadline).
+    import copy
+
+    from numba import typeof
+
+    h = np.r_[0.0, 2.7, np.zeros(8)]
+    ctrl = make_rig_controller(name, h_hat=h)
+    twin = copy.deepcopy(ctrl)
+    assert [typeof(a) for a in ctrl.kernel_args] == [typeof(a) for a in twin.kernel_args]
+
+
+def test_paced_run_restores_the_process_and_logs_the_os_measures(tmp_path):
+    import gc
+    import sys
+
+    sched = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
+    switch = sys.getswitchinterval()
+    be = VirtualRigBackend(Rig(seed=0), block=10, paced=True)
+    log = RealtimeRunner(be, Const(0.0), out=tmp_path / "p", handle_signals=False,
+                         ramp=0.0).run(0.1)
+    info = json.loads((tmp_path / "p" / "run.json").read_text())["info"]["os"]
+    assert info == log.info["os"] and set(info) >= {"mlockall", "sched_fifo"}
+    assert info["gil_switch_interval_s"] == 1e-4
+    assert gc.isenabled() and sys.getswitchinterval() == switch
+    if sched is not None:
+        assert os.sched_getscheduler(0) == sched
+    fast = RealtimeRunner(VirtualRigBackend(Rig(seed=0), block=10), Const(0.0),
+                          handle_signals=False, ramp=0.0).run(0.05)
+    assert fast.info["os"] == {"mlockall": False, "sched_fifo": None}  # fast mode: untouched
+
+
+def test_log_writer_reports_a_failed_write(tmp_path):
+    from piezoavc.realtime.runner import _LogWriter
+
+    w = _LogWriter(tmp_path)
+    w._sig.close()  # the next write fails inside the writer thread
+    w.put((0, 0.0, 0.0, np.zeros(2), np.zeros(2), np.zeros(2), "run"))
+    with pytest.raises(OSError, match="run log"):
+        w.close()

@@ -131,7 +131,11 @@ class FxLMS(ArrayStateMixin):
         if self.generator is not None:
             self.generator.reset()
             g = self.generator
-            self.gpf, self.gnodes, self.gtable = g.pf, g.nodes, g.table
+            # writable copies of the generator's read-only constants: a deep copy of this
+            # controller (the real-time runner warms one up) then has the same numba
+            # signature (a read-only array is another type, so the original's first step
+            # would otherwise compile or load a second specialisation, ~5-10 ms)
+            self.gpf, self.gnodes, self.gtable = g.pf, np.array(g.nodes), np.array(g.table)
             self.gX, self.gS, self.gM, self.gN, self.gZ = g.X, g.S, g.M, g.N, g.Z
         else:  # typed placeholders, never touched
             self.gpf = np.zeros(K.PF_SIZE)

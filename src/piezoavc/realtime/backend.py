@@ -65,7 +65,10 @@ class VirtualRigBackend:
     block
         Samples per block ``B``.
     latency
-        Command latency in samples (default ``2 B``; ``>= B - 1``).
+        Command latency in samples (default ``3 B``; ``>= B - 1``).  A block's commands are
+        due ``(latency - B + 1) T + tau_c`` after its last sample was acquired: 8.5 ms at the
+        defaults, which covers the scheduling stalls of up to 7 ms measured on a 2-core VM
+        with the runner's OS measures (4.5 ms with ``2 B`` missed a few blocks per minute).
     paced
         ``True``: :meth:`read` returns a block no earlier than the wall-clock instant its last
         sample would have been acquired (real-time pacing; the rig is simulated while
@@ -82,7 +85,7 @@ class VirtualRigBackend:
     def __init__(self, rig, *, block: int = 10, latency: int | None = None,
                  paced: bool = False) -> None:
         require(isinstance(block, int) and block >= 1, "block", block, "an integer >= 1")
-        lat = 2 * block if latency is None else latency
+        lat = 3 * block if latency is None else latency
         require(isinstance(lat, int) and lat >= block - 1, "latency", lat,
                 f"an integer >= block - 1 = {block - 1}")
         self.rig = rig

@@ -10,21 +10,29 @@ linearly to zero over ``ramp`` seconds, zeros are written until the latency queu
 zeros, the backend is stopped, and the log is flushed.  The result folder then holds
 
 ``signals.bin``
-    float64 records ``(x, e, u)`` per sample, appended and flushed every block (readable after
-    a crash: ``np.fromfile(path).reshape(-1, 3)``);
+    float64 records ``(x, e, u)`` per sample, appended and flushed as the blocks come
+    (readable after a crash: ``np.fromfile(path).reshape(-1, 3)``);
 ``blocks.csv``
-    one line per block: index, wall time (s), controller time (s), late (s), phase;
+    one line per block: index, wall time (s), controller time (s), phase;
 ``run.json``
     settings, controller name, stop reason, timing statistics (written last);
 ``signals.npz``
     the same signals as arrays (written on a clean stop).
+
+The loop itself never touches the disk: blocks go through a queue to a writer thread that
+appends and flushes them (a write or flush that blocks on the file system for tens of ms would
+otherwise miss deadlines), and the cyclic garbage collector is paused during the run (the loop
+creates no reference cycles; a collection pass over a long run's objects is a stall).
 """
 
 from __future__ import annotations
 
+import gc
 import json
 import math
+import queue
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -116,17 +124,22 @@ class RealtimeRunner:
         Install SIGINT/SIGTERM handlers during :meth:`run` (main thread only).
     u_limit
         Commands are clipped to +-u_limit (DAC V) before they are written.
+    rt_priority
+        Paced backends only: run the loop under ``SCHED_FIFO`` at this priority and with
+        all memory locked (:mod:`piezoavc.realtime._os`), if the OS permits; None: neither.
+        What was applied is logged (``run.json``: ``info.os``).
     """
 
     def __init__(self, backend, controller, *, out: str | Path | None = None,
                  ramp: float = 0.1, handle_signals: bool = True,
-                 u_limit: float = 10.0) -> None:
+                 u_limit: float = 10.0, rt_priority: int | None = 50) -> None:
         self.backend = backend
         self.controller = controller
         self.out = Path(out) if out is not None else None
         self.ramp = float(ramp)
         self.handle_signals = bool(handle_signals)
         self.u_limit = float(u_limit)
+        self.rt_priority = rt_priority
         self._stop = threading.Event()
         self._reason = ""
         self.freeze_at: int | None = None
@@ -160,6 +173,20 @@ class RealtimeRunner:
         flush_left = None  # blocks of zeros still to write
         frozen = False
         self._warm_up(ctrl, B)
+        os_info: dict[str, Any] = {"mlockall": False, "sched_fifo": None}
+        old_sched = None
+        if self.rt_priority is not None and getattr(be, "paced", False):
+            from piezoavc.realtime import _os
+
+            os_info["mlockall"] = _os.lock_memory()
+            old_sched = _os.set_fifo(self.rt_priority)
+            os_info["sched_fifo"] = self.rt_priority if old_sched is not None else None
+        old_switch = sys.getswitchinterval()
+        if getattr(be, "paced", False):
+            sys.setswitchinterval(1e-4)
+            os_info["gil_switch_interval_s"] = 1e-4
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
         t_start = time.perf_counter()
         be.start()
         j = 0
@@ -219,6 +246,15 @@ class RealtimeRunner:
             try:
                 be.stop()
             finally:
+                if gc_was_enabled:
+                    gc.enable()
+                sys.setswitchinterval(old_switch)
+                if old_sched is not None or os_info["mlockall"]:
+                    from piezoavc.realtime import _os
+
+                    _os.restore_scheduler(old_sched)
+                    if os_info["mlockall"]:
+                        _os.unlock_memory()
                 for sig, h in old.items():
                     signal.signal(sig, h)
                 log = RunLog(
@@ -232,7 +268,7 @@ class RealtimeRunner:
                           "paced": bool(getattr(be, "paced", False)),
                           "controller": getattr(ctrl, "name", type(ctrl).__name__),
                           "seconds_requested": seconds, "ramp_s": self.ramp,
-                          "freeze_after_s": freeze_after, "n_blocks": j,
+                          "freeze_after_s": freeze_after, "n_blocks": j, "os": os_info,
                           "wall_s": time.perf_counter() - t_start})
                 self._close_files(files, log)
         self.log = log
@@ -254,29 +290,62 @@ class RealtimeRunner:
         self.stop(signal.Signals(signum).name)
 
     # ---- logging ----------------------------------------------------------------------------
-    def _open_files(self):
+    def _open_files(self) -> _LogWriter | None:
         if self.out is None:
             return None
         self.out.mkdir(parents=True, exist_ok=True)
-        sig = open(self.out / "signals.bin", "wb")  # noqa: SIM115
-        blk = open(self.out / "blocks.csv", "w")  # noqa: SIM115
-        blk.write("block,wall_s,controller_s,phase\n")
-        return sig, blk
+        return _LogWriter(self.out)
 
-    def _log_block(self, files, j, t, ct, x, e, u, phase) -> None:
-        if files is None:
-            return
-        sig, blk = files
-        np.column_stack([x, e, u]).astype(np.float64).tofile(sig)
-        blk.write(f"{j},{t:.6f},{ct:.9f},{phase}\n")
-        sig.flush()
-        blk.flush()
+    @staticmethod
+    def _log_block(files, j, t, ct, x, e, u, phase) -> None:
+        if files is not None:
+            files.put((j, t, ct, x, e, u, phase))
 
     def _close_files(self, files, log: RunLog) -> None:
         if files is None:
             return
-        for f in files:
-            f.close()
+        files.close()
         np.savez(self.out / "signals.npz", x=log.x, e=log.e, u=log.u,
                  controller_time=log.controller_time, lateness=log.lateness)
         (self.out / "run.json").write_text(json.dumps(log.to_dict(), indent=2) + "\n")
+
+
+class _LogWriter:
+    """Appends the logged blocks to ``signals.bin`` / ``blocks.csv`` from a writer thread."""
+
+    def __init__(self, out: Path) -> None:
+        self._sig = open(out / "signals.bin", "wb")  # noqa: SIM115
+        self._blk = open(out / "blocks.csv", "w")  # noqa: SIM115
+        self._blk.write("block,wall_s,controller_s,phase\n")
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._work, name="piezoavc-log", daemon=True)
+        self._thread.start()
+
+    def put(self, item) -> None:
+        self._q.put(item)
+
+    def _work(self) -> None:
+        try:
+            while True:
+                item = self._q.get()
+                if item is None:
+                    break
+                j, t, ct, x, e, u, phase = item
+                np.column_stack([x, e, u]).astype(np.float64).tofile(self._sig)
+                self._blk.write(f"{j},{t:.6f},{ct:.9f},{phase}\n")
+                if self._q.empty():
+                    self._sig.flush()
+                    self._blk.flush()
+        except (OSError, ValueError) as exc:  # disk full, file closed: reported by close()
+            self.error: Exception | None = exc
+
+    error: Exception | None = None
+
+    def close(self) -> None:
+        """Write everything queued, flush and close; raise the writer's I/O error if any."""
+        self._q.put(None)
+        self._thread.join()
+        self._sig.close()
+        self._blk.close()
+        if self.error is not None:
+            raise OSError(f"run log: writing failed: {self.error}") from self.error

@@ -592,7 +592,10 @@ class Rig:
         self.z = np.zeros(self._dr.shape[0])
         self.s = np.zeros(RK.S_SIZE)
         self._rng = np.random.default_rng(self.seed)
-        self._noise = np.zeros(0)
+        # the first noise chunk is drawn now (same sequence as drawing it on first use), so the
+        # first block of a paced run does not pay for it
+        self._noise = (self.noise_sigma * self._rng.standard_normal(
+            self.NOISE_CHUNK * self.params.oversampling) if self.noise else np.zeros(0))
         self._npos = 0
         self._one = np.zeros(1)
         self._e1 = np.zeros(1)
