@@ -73,3 +73,42 @@ def test_experiment_targets_on_frozen_weights_over_two_seeds():
     assert a2[0] >= 25.0, att
     assert a2[1] - a1[1] >= 3.0 and np.all(a2[2:] - a1[2:] >= 6.0), att
     assert np.all(h > a2), att
+
+
+def _summary(a1, a2, h):
+    return {c: {"attenuation_db": dict(zip("1234", v, strict=True))}
+            for c, v in (("A1e", a1), ("A2e", a2), ("H", h))}
+
+
+def test_target_checks_pass_and_fail_on_the_numbers():
+    from piezoavc.studies.experiment import target_checks
+
+    good = target_checks(_summary([30, 0, 1, -1], [40, 5, 10, 10], [50, 20, 20, 20]))
+    assert all(good.values()) and len(good) == 6
+    bad = target_checks(_summary([24, 7, 1, -5], [40, 5, 5, 10], [39, 20, 20, 20]))
+    assert not bad["A1e >= 25 dB at 150 Hz"]
+    assert not bad["A1e changes 300-600 Hz by -6...+4 dB"]  # 7 dB down, 5 dB up
+    assert not bad["A2e - A1e >= 3 dB at 300 Hz"]
+    assert not bad["A2e - A1e >= 6 dB at 450 and 600 Hz"]
+    assert not bad["H beats A2e at every harmonic"]
+    assert bad["A2e >= 25 dB at 150 Hz"]
+
+
+@pytest.mark.slow
+def test_reproduce_experiment_cli_writes_every_output(tmp_path):
+    from typer.testing import CliRunner
+
+    from piezoavc.cli import app
+
+    out, js = tmp_path / "exp", tmp_path / "exp.json"
+    r = CliRunner().invoke(app, ["reproduce", "experiment", "--out", str(out), "--json",
+                                 str(js), "--seeds", "1", "--seconds", "2"])
+    assert r.exit_code == 0, r.output
+    for name in ("experiment.json", "attenuation.csv", "summary.md", "spectra.npz",
+                 "fig17_error_spectra.png"):
+        assert (out / name).stat().st_size > 0, name
+    d = json.loads(js.read_text())
+    assert set(d) == {"A1e", "A2e", "H", "INV"}
+    assert all(set(v["attenuation_db"]) == {"1", "2", "3", "4"} for v in d.values())
+    md = (out / "summary.md").read_text()
+    assert "| A1e |" in md and ("PASS" in md or "FAIL" in md) and "4th-order" in md

@@ -440,6 +440,12 @@ def target_checks(summary: dict[str, Any]) -> dict[str, bool]:
     return out
 
 
+def _order(n: int) -> str:
+    if n == 0:
+        return "no"
+    return f"{n}{ {1: 'st', 2: 'nd', 3: 'rd'}.get(n, 'th') }-order"
+
+
 def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
     seeds = summary["settings"]["seeds"]
     lines = ["# The §5 experiment on the virtual rig", "",
@@ -462,8 +468,8 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
     lines += ["", "Control off, dB re 150 Hz (rig / read from the paper): " + ", ".join(
         f"{150 * int(k)} Hz {off['rig'][k]:.1f} / {v:.1f}"
         for k, v in off["read_from_paper"].items()), "",
-        f"Rig chain: {params.recon_order}-order {params.recon_type} reconstruction at "
-        f"{params.f_recon:g} Hz, {params.aa_order}-order {params.aa_type} anti-alias at "
+        f"Rig chain: {_order(params.recon_order)} {params.recon_type} reconstruction at "
+        f"{params.f_recon:g} Hz, {_order(params.aa_order)} {params.aa_type} anti-alias at "
         f"{params.f_aa:g} Hz, chain delay {params.chain_delay * params.fs:.2f} samples "
         f"(A2-d: G z^-{params.chain_delay_samples}), {params.oversampling} RK4 substeps.",
         "", "Files: `experiment.json` (everything, per seed), `attenuation.csv`, "
