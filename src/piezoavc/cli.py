@@ -455,8 +455,11 @@ def run_cmd(
     t = log.timing()
     e = log.e
     n = min(e.size, int(be.fs))
+    eps = log.late_episodes() if log.lateness.size else []
+    stalls = (f" in {len(eps)} episode(s), worst {1e3 * max(x['max_late_s'] for x in eps):.1f}"
+              " ms late" if eps else "")
     typer.echo(f"{ctrl.name}: {log.u.size / be.fs:.1f} s, stop: {log.stop_reason}, missed "
-               f"deadlines: {log.missed}; controller time per block mean "
+               f"deadlines: {log.missed}{stalls}; controller time per block mean "
                f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
                f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
                f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); e rms first/last second "

@@ -168,3 +168,16 @@ def test_log_writer_reports_a_failed_write(tmp_path):
     w.put((0, 0.0, 0.0, np.zeros(2), np.zeros(2), np.zeros(2), "run"))
     with pytest.raises(OSError, match="run log"):
         w.close()
+
+
+def test_late_episodes_group_consecutive_late_blocks():
+    from piezoavc.realtime.runner import RunLog
+
+    lat = np.array([-1, 2, 1, -1, -1, 3, -1, 0.5]) * 1e-3
+    log = RunLog(x=np.zeros(0), e=np.zeros(0), u=np.zeros(0), controller_time=np.zeros(8),
+                 lateness=lat, missed=4, stop_reason="duration")
+    assert log.late_episodes() == [
+        {"first_block": 1, "blocks": 2, "max_late_s": 2e-3},
+        {"first_block": 5, "blocks": 1, "max_late_s": 3e-3},
+        {"first_block": 7, "blocks": 1, "max_late_s": 0.5e-3}]
+    assert log.to_dict()["late_episodes"] == log.late_episodes()

@@ -104,7 +104,22 @@ class RunLog:
              "stop_reason": self.stop_reason, "timing": self.timing(), "info": self.info}
         if self.lateness.size:
             d["lateness_max_s"] = float(self.lateness.max())
+            d["late_episodes"] = self.late_episodes()
         return d
+
+    def late_episodes(self) -> list[dict[str, float]]:
+        """Runs of consecutive late blocks: first block, length and worst lateness (s).
+
+        One stall of the process makes the blocks after it late until the loop catches up,
+        so the episodes (not the count of late blocks) say how often the loop was held up and
+        for how long (``max_late_s`` + the block's slack ~ the stall).
+        """
+        late = np.flatnonzero(self.lateness > 0)
+        if late.size == 0:
+            return []
+        runs = np.split(late, np.flatnonzero(np.diff(late) > 1) + 1)
+        return [{"first_block": int(r[0]), "blocks": int(r.size),
+                 "max_late_s": float(self.lateness[r].max())} for r in runs]
 
 
 class RealtimeRunner:
