@@ -41,7 +41,6 @@ run.x0 = { uniform = [0.5e-6, 1.5e-6] }
     ('[random]\nn = 2\nrun.n_taps = { uniform = [10, 20] }\n', "random.run.n_taps"),
     ('[run]\nmu = 0.1\n[grid]\nrun.mu = [0.1, 0.2]\n', "grid.run.mu is both fixed"),
     ('[sweep]\nseed = 1\n', "no parameters"),
-    ('[grid]\nrun.controller = ["H"]\nrun.f_ref_offset = [0.01]\n', "run.f_ref_offset=0.01"),
 ])
 def test_malformed_sweep_names_the_field(text, field):
     with pytest.raises(ConfigError) as exc:

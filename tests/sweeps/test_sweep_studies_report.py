@@ -3,6 +3,7 @@
 import base64
 import re
 
+import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -48,7 +49,7 @@ def test_amplitude_study_cli_figures_and_report(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name, figure, n", [("step-size", "step_size.png", 21),
                                              ("frequency-mismatch", "frequency_mismatch.png",
-                                              18)])
+                                              27)])
 def test_step_size_and_mismatch_studies(tmp_path, name, figure, n):
     out = tmp_path / name
     t = _study(name, out)
@@ -60,6 +61,12 @@ def test_step_size_and_mismatch_studies(tmp_path, name, figure, n):
         # frozen weights fed at f_ref != f0 do not cancel the line at f0; matched ones do
         assert a1.loc[0.0, "atten_h1_db"] > 20 > 5 > a1.loc[0.01, "atten_h1_db"]
         assert a1.loc[0.0, "band_atten_h1_db"] > a1.loc[0.01, "band_atten_h1_db"]
+        h = t[t["run.controller"] == "H"].set_index("run.f_ref_offset")
+        assert h.loc[0.0, "status"] == "ok" and h.loc[0.0, "atten_h1_db"] > 40
+        off = h.drop(index=0.0)  # continuous-phase H against a turning disturbance
+        assert set(off["status"]) <= {"ok", "diverged"}
+        assert np.all(off.loc[off["status"] == "ok", "atten_h1_db"] < 10), off["atten_h1_db"]
+        assert all("voltage range" in e for e in off.loc[off["status"] == "diverged", "error"])
     else:
         assert set(t.loc[t["run.controller"] == "H", "status"]) == {"ok"}
 

@@ -21,6 +21,8 @@ Preisach memory (extrema, prefix sums), ``M`` its state vector (``hysteresis._ke
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -297,7 +299,9 @@ HP_REL = 1
 HP_MIN = 2
 HP_REG = 3
 HP_ADAPT = 4
-HP_SIZE = 5
+HP_W0T = 5  # w0 T, rad per sample (continuous-phase oscillator)
+HP_CONT = 6  # 1: continuous-phase oscillator, 0: block tables
+HP_SIZE = 7
 HI_K = 0
 HI_N = 1
 HI_B = 2
@@ -418,10 +422,21 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
         j = (c - 1) % B
         blk = ((c - 1) // B) % 2  # 0 settle, 1 measure
         if blk == 1:
-            acc[0] += e_prev * cosb[0, j]
-            for m in range(1, N + 1):
-                acc[2 * m - 1] += e_prev * cosb[m, j]
-                acc[2 * m] += e_prev * sinb[m, j]
+            if hp[HP_CONT] != 0.0:
+                # continuous phase of the sample the error belongs to; the block need not
+                # hold whole periods (the bins are then approximate, and J is identified
+                # through the same demodulation)
+                ph = hp[HP_W0T] * (c - 1)
+                g = 2.0 / B
+                acc[0] += e_prev / B
+                for m in range(1, N + 1):
+                    acc[2 * m - 1] += e_prev * g * math.cos(m * ph)
+                    acc[2 * m] += e_prev * g * math.sin(m * ph)
+            else:
+                acc[0] += e_prev * cosb[0, j]
+                for m in range(1, N + 1):
+                    acc[2 * m - 1] += e_prev * cosb[m, j]
+                    acc[2 * m] += e_prev * sinb[m, j]
         if j == B - 1 and blk == 1:
             # a measurement block is complete: eps = real harmonic error vector
             for r in range(2 * N + 1):
@@ -455,10 +470,16 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
                         ip[HI_SUB] = 0
                         _h_set_deltas(hp, ip, theta, delta)
             _h_apply(ip, theta, theta_app, delta)
-    j = c % B
     u = 0.0
-    for k in range(K):
-        u += theta_app[2 * k] * ucos[k, j] + theta_app[2 * k + 1] * usin[k, j]
+    if hp[HP_CONT] != 0.0:
+        ph = hp[HP_W0T] * c
+        for k in range(K):
+            u += (theta_app[2 * k] * math.cos((k + 1) * ph)
+                  + theta_app[2 * k + 1] * math.sin((k + 1) * ph))
+    else:
+        j = c % B
+        for k in range(K):
+            u += theta_app[2 * k] * ucos[k, j] + theta_app[2 * k + 1] * usin[k, j]
     ip[HI_COUNT] = c + 1
     return u
 

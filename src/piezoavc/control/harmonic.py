@@ -66,7 +66,16 @@ class HarmonicParams:
         Disturbance frequency and sampling rate, Hz; ``block`` samples must hold an integer
         number of periods.
     block
-        Samples per block ``B`` (default: the shortest integer-period block, 50).
+        Samples per block ``B`` (default: the shortest integer-period block, 50; with the
+        continuous oscillator the shortest block of at least three periods).
+    oscillator
+        ``"block"`` (default): the command and demodulation use tables over one block, which
+        must hold an integer number of periods (exact bins).  ``"continuous"``: a
+        continuous-phase oscillator ``k w0 T n`` on the sample counter, so ``f0`` may be any
+        frequency (e.g. a reference that is off the disturbance, the frequency-mismatch
+        study); the bins of a block without whole periods leak by ``O(1 / (B w0 T))`` and the
+        identified Jacobian carries the same leakage, so the Gauss-Newton fixed point is
+        unchanged for a disturbance at ``f0``.
     """
 
     n_harmonics: int = 3
@@ -79,6 +88,7 @@ class HarmonicParams:
     f0: float = 150.0
     fs: float = 2500.0
     block: int | None = None
+    oscillator: str = "block"
 
     def __post_init__(self) -> None:
         require(isinstance(self.n_harmonics, int) and self.n_harmonics >= 1, "n_harmonics",
@@ -96,13 +106,23 @@ class HarmonicParams:
         fs = require_positive("fs", self.fs)
         require(self.n_error * f0 < fs / 2, "n_error", self.n_error,
                 f"n_error * f0 < fs / 2 = {fs / 2:g} Hz")
+        require(self.oscillator in ("block", "continuous"), "oscillator", self.oscillator,
+                "'block' or 'continuous'")
         b = self.block_samples
-        require(b is not None, "block", self.block,
-                "an integer number of samples holding an integer number of periods")
+        if self.oscillator == "continuous":
+            require(b is not None and b >= 2, "block", self.block, "an integer >= 2")
+        else:
+            require(b is not None, "block", self.block,
+                    "an integer number of samples holding an integer number of periods "
+                    "(or oscillator='continuous')")
 
     @property
     def block_samples(self) -> int | None:
         """``B``: the block length in samples."""
+        if self.oscillator == "continuous":
+            if self.block is not None:
+                return int(self.block) if int(self.block) == self.block else None
+            return max(2, int(math.ceil(3.0 * self.fs / self.f0 - 1e-9)))
         if self.block is not None:
             b = int(self.block)
             per = b * self.f0 / self.fs
@@ -140,7 +160,8 @@ class HarmonicController(ArrayStateMixin):
         self.ucos = np.ascontiguousarray(np.cos(k * w0T * j))
         self.usin = np.ascontiguousarray(np.sin(k * w0T * j))
         self.werr = np.concatenate([[1.0], np.full(2 * N, 0.5)])
-        self.hp = np.array([p.alpha, p.rel_step, p.min_step, p.reg, 1.0])
+        self.hp = np.array([p.alpha, p.rel_step, p.min_step, p.reg, 1.0, w0T,
+                            1.0 if p.oscillator == "continuous" else 0.0])
         self.reset()
 
     def reset(self) -> None:
@@ -232,10 +253,10 @@ class HarmonicController(ArrayStateMixin):
 @register("H")
 def make_h(plant, *, mu: float | None = None, n_harmonics: int = 3, n_error: int | None = None,
            rel_step: float = 0.01, min_step: float = 0.5, reidentify_every: int = 10,
-           f0: float = 150.0, **_: object) -> HarmonicController:
+           f0: float = 150.0, oscillator: str = "block", **_: object) -> HarmonicController:
     """Controller ``H``; ``mu`` is the Gauss-Newton step factor ``alpha`` (default 1)."""
     return HarmonicController(HarmonicParams(
         n_harmonics=n_harmonics, n_error=n_harmonics if n_error is None else n_error,
         alpha=1.0 if mu is None else mu,
         rel_step=rel_step, min_step=min_step, reidentify_every=reidentify_every, f0=f0,
-        fs=plant.fs))
+        fs=plant.fs, oscillator=oscillator))

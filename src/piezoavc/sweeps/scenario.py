@@ -17,11 +17,16 @@ Reference-frequency mismatch (``run.f_ref_offset``)
     ``X0 sin(2 pi f_ref n / fs)`` (the same construction as
     :func:`~piezoavc.simulation.plant.base_motion`).  The streaming loop
     (``compiled=False``) is used, which the simulation layer tests equal to the compiled one.
-    Controller ``H`` is not supported: its demodulation block must hold an integer number of
-    reference periods (``HarmonicParams`` requires it), which ``f_ref`` off 150 Hz by <= 1 %
-    at 2.5 kHz does not allow for any block of reasonable length; that needs a hook in
-    :mod:`piezoavc.control.harmonic` (a fractional-period block, or a continuous-phase
-    oscillator).
+    Controller ``H`` takes no reference signal (its time base is its own oscillator, as with a
+    tachometer): it is built for ``f_ref`` with the continuous-phase oscillator
+    (``HarmonicParams(oscillator="continuous")``: no block of reasonable length holds whole
+    periods of a frequency <= 1 % off 150 Hz at 2.5 kHz), so the disturbance turns slowly
+    against its harmonic basis at ``f0 - f_ref``.  Measured: H does not survive that (frozen
+    attenuation < 0 dB, or divergence beyond the 100 V range after its first Jacobian
+    identification, for every offset in the study): the central difference of two blocks
+    40 ms apart then contains the disturbance's rotation, |d| w_off 40 ms, which at 0.1 %
+    is already larger than the response to the 0.5 V perturbation.  Tracking a mismatch
+    needs a frequency estimate or a drift-compensated identification, not a better step.
 
 Convergence time
     See :func:`convergence_time`.
@@ -222,17 +227,19 @@ def _simulate(rp, plant, seed: int):
     kw = rp.simulate_kwargs()
     if rp.f_ref_offset == 0.0:
         return simulate(plant=plant, seed=seed, **kw)
-    if rp.controller == "H":
-        raise ValueError("run.f_ref_offset != 0 is not supported for controller H")
     name = kw.pop("controller")
     f0, x0 = kw["f0"], kw["x0"]
     f_ref = f0 * (1.0 + rp.f_ref_offset)
     sim_keys = {"seconds", "settle", "measure", "f0", "x0", "n_report", "divergence_db"}
     sim_kw = {k: v for k, v in kw.items() if k in sim_keys}
     opts = {k: v for k, v in kw.items() if k not in sim_keys and k != "compiled"}
-    ctrl = get_controller(name)(plant, seed=seed, f0=f_ref, x0=x0, **opts)
-    wrapped = OffsetReferenceFxLMS.wrap(ctrl, f_ref=f_ref, fs=plant.fs, x0=x0)
-    res = simulate(wrapped, plant, seed=seed, compiled=False, **sim_kw)
+    if name == "H":
+        ctrl = get_controller(name)(plant, seed=seed, f0=f_ref, oscillator="continuous", **opts)
+        res = simulate(ctrl, plant, seed=seed, **sim_kw)
+    else:
+        ctrl = get_controller(name)(plant, seed=seed, f0=f_ref, x0=x0, **opts)
+        wrapped = OffsetReferenceFxLMS.wrap(ctrl, f_ref=f_ref, fs=plant.fs, x0=x0)
+        res = simulate(wrapped, plant, seed=seed, compiled=False, **sim_kw)
     res.info["f_ref"] = f_ref
     return res
 

@@ -508,15 +508,10 @@ def _check_runs(spec: SweepSpec) -> None:
     """Whole-run checks (combinations), before anything runs."""
     for r in spec.runs():
         try:
-            rp = spec.run_params(r.params)
+            spec.run_params(r.params)
         except ValidationError as exc:  # pragma: no cover - single values were checked
             raise ConfigError(f"run {r.run_id}: {exc.errors(include_url=False)[0]['msg']}") \
                 from None
-        if rp.f_ref_offset != 0.0 and rp.controller == "H":
-            raise ConfigError(
-                f"run {r.run_id}: run.f_ref_offset={rp.f_ref_offset:g} with run.controller='H' "
-                "is not supported: allowed f_ref_offset = 0 for H (its exact-bin block must hold "
-                "an integer number of reference periods; see piezoavc.sweeps.scenario)")
 
 
 def load_spec(path: str | os.PathLike[str]) -> tuple[SweepSpec, str]:

@@ -45,14 +45,14 @@ run.mu = [0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.3]
 [sweep]
 name = "frequency-mismatch"
 study = "frequency-mismatch"
-description = "Reference frequency f0 (1 + offset) vs disturbance at f0 = 150 Hz (A1, A2)."
+description = "Reference frequency f0 (1 + offset) vs disturbance at f0 = 150 Hz (A1, A2, H)."
 seed = 20261213
 
 [run]
 seconds = 6.0
 
 [grid]
-run.controller = ["A1", "A2"]
+run.controller = ["A1", "A2", "H"]
 run.f_ref_offset = [-0.01, -0.005, -0.002, -0.001, 0.0, 0.001, 0.002, 0.005, 0.01]
 """,
     "amplitude": """\
