@@ -387,16 +387,24 @@ def rig_cmd(
 
     if action != "show":
         raise ValueError(f"action={action!r} is invalid: allowed 'show'")
+    from piezoavc.simulation import _rig_kernels as RK
+    from piezoavc.simulation.rig import Rig
+
     p = RigParams.from_toml(rig_file)
     src = rig_preset()["sources"]
+    rig = Rig(p, noise=False)
     for k, v in p.to_dict().items():
         if k == "derived":
             continue
         s = src.get(f"rig.{k}", {})
+        if k == "c_s" and v is None:
+            s = {"tag": "DERIVED", "source": f"from q_m: k_s0 / (Q_m w_s) = "
+                 f"{rig.pf[RK.P_CS]:.4g} N s/m (spec table: 1483)"}
         typer.echo(f"{k} = {v!r}  # [{s.get('tag', '?')}] {s.get('source', '')}")
     for k, v in p.to_dict()["derived"].items():
         typer.echo(f"# derived: {k} = {v:.6g}")
-    typer.echo(f"# derived: chain_delay_samples = {p.chain_delay_samples}")
+    typer.echo(f"# derived: k_s0 = {rig.k_s0:.6g} N/m, chain_delay = "
+               f"{p.chain_delay * p.fs:.3f} samples, A2-d delay D = {p.chain_delay_samples}")
 
 
 @reproduce_app.command("experiment")
