@@ -461,8 +461,8 @@ def run_cmd(
         out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
     log = RealtimeRunner(be, ctrl, out=out).run(seconds)
     t = log.timing()
-    e = log.e
-    n = min(e.size, int(be.fs))
+    levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
+                                be.fs, rig.params.f0)
     eps = log.late_episodes() if log.lateness.size else []
     stalls = (f" in {len(eps)} episode(s), worst {1e3 * max(x['max_late_s'] for x in eps):.1f}"
               " ms late" if eps else "")
@@ -470,12 +470,25 @@ def run_cmd(
                f"deadlines: {log.missed}{stalls}; controller time per block mean "
                f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
                f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
-               f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); e rms first/last second "
-               f"{np_rms(e[:n]):.4f} / {np_rms(e[-n:]):.4f} V; log in {out}")
+               f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); {levels}; log in {out}")
 
 
-def np_rms(x) -> float:
-    """RMS of a sequence (0 for an empty one)."""
+def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:
+    """Error harmonics 1-4 (dBV at the ADC), first and last whole second, as text.
+
+    The last second is the one before the ramp-down: the adaptation's progress at a glance.
+    """
     import numpy as np
 
-    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else 0.0
+    from piezoavc.simulation.harmonics import harmonic_amplitudes
+
+    n = int(round(fs))
+    if n_run < 2 * n:
+        return "run shorter than 2 s: no harmonic read-out"
+
+    def db(x):
+        a = harmonic_amplitudes(x, fs, f0, 4)
+        return "/".join(f"{v:.1f}" for v in 20 * np.log10(np.maximum(a, 1e-12)))
+
+    return (f"error at {f0:g}-{4 * f0:g} Hz, first -> last second: {db(e[:n])} -> "
+            f"{db(e[n_run - n:n_run])} dBV")

@@ -181,3 +181,23 @@ def test_late_episodes_group_consecutive_late_blocks():
         {"first_block": 5, "blocks": 1, "max_late_s": 3e-3},
         {"first_block": 7, "blocks": 1, "max_late_s": 0.5e-3}]
     assert log.to_dict()["late_episodes"] == log.late_episodes()
+
+
+def test_cli_run_fast_writes_the_log_and_reads_out_the_harmonics(tmp_path):
+    from typer.testing import CliRunner
+
+    from piezoavc.cli import app
+
+    out = tmp_path / "r"
+    r = CliRunner().invoke(app, ["run", "--backend", "virtual", "--controller", "A2",
+                                 "--seconds", "2.5", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "error at 150-600 Hz, first -> last second" in r.output
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["stop_reason"] == "duration" and meta["info"]["latency"] == 30
+    assert meta["info"]["os"] == {"mlockall": False, "sched_fifo": None}  # fast: untouched
+    for args, word in ((["--backend", "nidaq"], "backend"), (["--controller", "B7"],
+                                                             "controller")):
+        r = CliRunner().invoke(app, ["run", *args, "--seconds", "1", "--out",
+                                     str(tmp_path / "x")])
+        assert r.exit_code == 2 and word in r.output
