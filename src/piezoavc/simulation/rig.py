@@ -27,7 +27,9 @@ warns about (about 90 deg at 600 Hz) is almost a pure delay (<= 6 deg off linear
 
 Integration: fixed-step classical RK4 with ``oversampling`` substeps per control sample, the
 continuous Preisach operator (spec §8.3b) evaluated once per substep at the clipped amplifier
-output and held over the RK stages.  Compiled in :mod:`piezoavc.simulation._rig_kernels`.
+output at the substep midpoint and held over the RK stages (second order; spec §13.4 holds the
+start value, first order); the linear drive chain is advanced exactly.  Compiled in
+:mod:`piezoavc.simulation._rig_kernels`.
 
 Examples
 --------
@@ -121,13 +123,14 @@ class RigParams:
         Signal conditioner gain, V/V [ASSUMED: 100; control-off ADC signal 0.47 V peak].
     f_aa, aa_order, aa_type
         Anti-alias low-pass: -3 dB corner (Hz), order, ``"butterworth"`` or ``"bessel"``
-        [ASSUMED: 1 kHz, 4th-order Butterworth: -30 dB at 2.35 kHz, 96 deg lag at 600 Hz,
-        within 6 deg of a pure 1.04-sample delay.  Spec §13.3 proposes 2nd order (-15 dB at
-        2.35 kHz), which lets the ZOH images fold back; ``aa_order=2`` restores it].
+        [CHANGED from spec §13.3: 1 kHz, 4th-order Butterworth: -30 dB at 2.35 kHz, 96 deg
+        lag at 600 Hz, within 6 deg of a pure 1.04-sample delay.  Spec §13.3 proposes 2nd
+        order (-15 dB at 2.35 kHz), which lets the ZOH images fold back; ``aa_order=2``
+        restores it].
     f_recon, recon_order, recon_type
         DAC reconstruction (smoothing) low-pass between DAC and amplifier, as above; order 0
-        = none (the spec's chain) [ASSUMED: 1 kHz, 4th-order Butterworth, the usual matched
-        pair with the anti-alias filter].
+        = none (the spec's chain) [CHANGED, not in spec §13.3: 1 kHz, 4th-order Butterworth,
+        the usual matched pair with the anti-alias filter].
     adc_bits, adc_range, dac_bits, dac_range
         Converters: bits and +- full scale, V [ASSUMED: 16 bit, +-10 V].
     tau_c_fraction
