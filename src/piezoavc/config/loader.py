@@ -20,32 +20,36 @@ __all__ = ["available_presets", "load_config", "preset_text", "read_toml"]
 
 _PRESET_PACKAGE = "piezoavc.config"
 _PRESET_DIR = "presets"
+_PRESET_LABELS = {"presets": "preset", "rigs": "rig preset"}  # folder -> name in messages
 
 
-def available_presets() -> tuple[str, ...]:
-    """Names of the built-in presets (``presets/<name>.toml`` shipped with the package)."""
-    folder = resources.files(_PRESET_PACKAGE).joinpath(_PRESET_DIR)
+def available_presets(folder: str = _PRESET_DIR) -> tuple[str, ...]:
+    """Names of the built-in presets (``<folder>/<name>.toml`` shipped with the package).
+
+    ``folder`` is ``"presets"`` (model configurations) or ``"rigs"`` (virtual rigs,
+    :meth:`piezoavc.simulation.rig.RigParams.from_toml`).
+    """
+    here = resources.files(_PRESET_PACKAGE).joinpath(folder)
     return tuple(
-        sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+        sorted(p.name[: -len(".toml")] for p in here.iterdir() if p.name.endswith(".toml"))
     )
 
 
-def preset_text(name: str) -> str:
-    """The TOML text of the built-in preset ``name``.
+def preset_text(name: str, folder: str = _PRESET_DIR) -> str:
+    """The TOML text of the built-in preset ``name`` (in ``folder``, see :func:`available_presets`).
 
     Raises
     ------
     ConfigError
         If there is no such preset; the message lists the known ones.
     """
-    known = available_presets()
+    known = available_presets(folder)
     if name not in known:
         raise ConfigError(
-            f"preset={name!r} is invalid: allowed one of " + ", ".join(repr(k) for k in known)
+            f"{_PRESET_LABELS.get(folder, 'preset')}={name!r} is invalid: allowed one of "
+            + ", ".join(repr(k) for k in known)
         )
-    return (
-        resources.files(_PRESET_PACKAGE).joinpath(_PRESET_DIR, f"{name}.toml").read_text("utf-8")
-    )
+    return resources.files(_PRESET_PACKAGE).joinpath(folder, f"{name}.toml").read_text("utf-8")
 
 
 def _parse(text: str, where: str) -> dict[str, Any]:

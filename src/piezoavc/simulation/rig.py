@@ -224,7 +224,8 @@ class RigParams:
     def __post_init__(self) -> None:
         for name in ("fs", "f0", "x0", "m_b", "f_b", "m_h", "k_hertz", "q0", "w_seat",
                      "k_retainer", "m_p", "k_e", "q_m", "u_max_stack", "g_amp", "f_amp",
-                     "s_a", "g_cond", "f_aa", "adc_range", "dac_range", "stack_area"):
+                     "s_a", "g_cond", "f_aa", "f_recon", "adc_range", "dac_range",
+                     "stack_area"):
             object.__setattr__(self, name, require_positive(name, getattr(self, name)))
         if self.c_s is not None:
             object.__setattr__(self, "c_s", require_positive("c_s", self.c_s))
@@ -239,8 +240,9 @@ class RigParams:
         for name in ("adc_bits", "dac_bits"):
             b = getattr(self, name)
             require(isinstance(b, int) and 4 <= b <= 32, name, b, "an integer in [4, 32]")
-        require(self.f_aa < self.fs * self.oversampling / 4, "f_aa", self.f_aa,
-                "below a quarter of the integration rate")
+        for name in ("f_aa", "f_recon"):
+            require(getattr(self, name) < self.fs * self.oversampling / 4, name,
+                    getattr(self, name), "below a quarter of the integration rate")
         for name in ("aa_type", "recon_type"):
             require(getattr(self, name) in _FILTER_TYPES, name, getattr(self, name),
                     f"one of {_FILTER_TYPES}")
@@ -248,9 +250,6 @@ class RigParams:
                 self.aa_order, "an integer in [1, 8]")
         require(isinstance(self.recon_order, int) and 0 <= self.recon_order <= 8,
                 "recon_order", self.recon_order, "an integer in [0, 8] (0: no filter)")
-        object.__setattr__(self, "f_recon", require_positive("f_recon", self.f_recon))
-        require(self.f_recon < self.fs * self.oversampling / 4, "f_recon", self.f_recon,
-                "below a quarter of the integration rate")
         require(isinstance(self.linear_stack, bool), "linear_stack", self.linear_stack,
                 "true or false")
         if self.kappa != "match":
@@ -399,13 +398,10 @@ class RigParams:
 def rig_preset(name: str = "paper") -> dict[str, Any]:
     """The built-in rig preset ``name`` as parsed TOML (``{"rig": ..., "sources": ...}``)."""
     import tomllib
-    from importlib import resources
 
-    folder = resources.files("piezoavc.config").joinpath("rigs")
-    known = sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
-    if name not in known:
-        raise ConfigError(f"rig preset={name!r} is invalid: allowed " + ", ".join(known))
-    return tomllib.loads(folder.joinpath(f"{name}.toml").read_text("utf-8"))
+    from piezoavc.config.loader import preset_text
+
+    return tomllib.loads(preset_text(name, folder="rigs"))
 
 
 def _lowpass(kind: str, order: int, f_c: float) -> tuple[np.ndarray, np.ndarray]:
@@ -597,8 +593,7 @@ class Rig:
         self._rng = np.random.default_rng(self.seed)
         # the first noise chunk is drawn now (same sequence as drawing it on first use), so the
         # first block of a paced run does not pay for it
-        self._noise = (self.noise_sigma * self._rng.standard_normal(
-            self.NOISE_CHUNK * self.params.oversampling) if self.noise else np.zeros(0))
+        self._noise = self._noise_chunk() if self.noise else np.zeros(0)
         self._npos = 0
         self._one = np.zeros(1)
         self._e1 = np.zeros(1)
@@ -635,6 +630,11 @@ class Rig:
             a[: getattr(self, name).size] = getattr(self, name)
             setattr(self, name, a)
 
+    def _noise_chunk(self) -> np.ndarray:
+        """The next ``NOISE_CHUNK`` control samples of accelerometer noise (m/s^2)."""
+        return self.noise_sigma * self._rng.standard_normal(
+            self.NOISE_CHUNK * self.params.oversampling)
+
     def _noise_block(self, n: int) -> np.ndarray:
         """The next ``n * OS`` noise samples (m/s^2), drawn in fixed chunks."""
         os_ = self.params.oversampling
@@ -644,8 +644,7 @@ class Rig:
         parts = []
         while need > 0:
             if self._npos >= self._noise.size:
-                self._noise = self.noise_sigma * self._rng.standard_normal(
-                    self.NOISE_CHUNK * os_)
+                self._noise = self._noise_chunk()
                 self._npos = 0
             take = min(need, self._noise.size - self._npos)
             parts.append(self._noise[self._npos: self._npos + take])
@@ -698,6 +697,11 @@ class Rig:
             if st == RK.ST_DONE:
                 return float(self._e1[0])
             self._grow()
+
+    @property
+    def stack_damping(self) -> float:
+        """Stack damping ``c_s`` in use, N s/m (``params.c_s`` or ``k_s0 / (Q_m w_s)``)."""
+        return float(self.pf[RK.P_CS])
 
     @property
     def stack_voltage(self) -> float:
