@@ -387,7 +387,6 @@ def rig_cmd(
 
     if action != "show":
         raise ValueError(f"action={action!r} is invalid: allowed 'show'")
-    from piezoavc.simulation import _rig_kernels as RK
     from piezoavc.simulation.rig import Rig
 
     p = RigParams.from_toml(rig_file)
@@ -399,7 +398,7 @@ def rig_cmd(
         s = src.get(f"rig.{k}", {})
         if k == "c_s" and v is None:
             s = {"tag": "DERIVED", "source": f"from q_m: k_s0 / (Q_m w_s) = "
-                 f"{rig.pf[RK.P_CS]:.4g} N s/m (spec table: 1483)"}
+                 f"{rig.stack_damping:.4g} N s/m (spec table: 1483)"}
         typer.echo(f"{k} = {v!r}  # [{s.get('tag', '?')}] {s.get('source', '')}")
     for k, v in p.to_dict()["derived"].items():
         typer.echo(f"# derived: {k} = {v:.6g}")

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from piezoavc.errors import require
+from piezoavc.realtime import _os
 
 __all__ = ["RealtimeRunner", "RunLog", "compensate_latency"]
 
@@ -191,8 +192,6 @@ class RealtimeRunner:
         os_info: dict[str, Any] = {"mlockall": False, "sched_fifo": None}
         old_sched = None
         if self.rt_priority is not None and getattr(be, "paced", False):
-            from piezoavc.realtime import _os
-
             os_info["mlockall"] = _os.lock_memory()
             old_sched = _os.set_fifo(self.rt_priority)
             os_info["sched_fifo"] = self.rt_priority if old_sched is not None else None
@@ -264,12 +263,9 @@ class RealtimeRunner:
                 if gc_was_enabled:
                     gc.enable()
                 sys.setswitchinterval(old_switch)
-                if old_sched is not None or os_info["mlockall"]:
-                    from piezoavc.realtime import _os
-
-                    _os.restore_scheduler(old_sched)
-                    if os_info["mlockall"]:
-                        _os.unlock_memory()
+                _os.restore_scheduler(old_sched)
+                if os_info["mlockall"]:
+                    _os.unlock_memory()
                 for sig, h in old.items():
                     signal.signal(sig, h)
                 log = RunLog(
