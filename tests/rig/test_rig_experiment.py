@@ -8,7 +8,12 @@ import pytest
 from piezoavc.control.fxlms import FxLMS
 from piezoavc.control.harmonic import HarmonicController
 from piezoavc.simulation.rig import RigParams
-from piezoavc.studies.experiment import identify_rig_path, make_rig_controller, run_experiment
+from piezoavc.studies.experiment import (
+    identify_rig_path,
+    make_rig_controller,
+    run_experiment,
+    target_checks,
+)
 
 
 def test_controllers_are_the_simulation_classes():
@@ -67,12 +72,8 @@ def test_experiment_targets_on_frozen_weights_over_two_seeds():
         kw = {"h_hat": h_hat} if name == "A1e" else {}
         att[name] = np.mean([run_experiment(name, p, seed=s, **kw).attenuation_db
                              for s in seeds], axis=0)
-    a1, a2, h = att["A1e"], att["A2e"], att["H"]
-    assert a1[0] >= 25.0, att
-    assert np.all((a1[1:] >= -4.0) & (a1[1:] <= 6.0)), att  # change -6...+4 dB
-    assert a2[0] >= 25.0, att
-    assert a2[1] - a1[1] >= 3.0 and np.all(a2[2:] - a1[2:] >= 6.0), att
-    assert np.all(h > a2), att
+    checks = target_checks(_summary(att["A1e"], att["A2e"], att["H"]))
+    assert len(checks) == 6 and all(checks.values()), (checks, att)
 
 
 def _summary(a1, a2, h):
@@ -81,8 +82,6 @@ def _summary(a1, a2, h):
 
 
 def test_target_checks_pass_and_fail_on_the_numbers():
-    from piezoavc.studies.experiment import target_checks
-
     good = target_checks(_summary([30, 0, 1, -1], [40, 5, 10, 10], [50, 20, 20, 20]))
     assert all(good.values()) and len(good) == 6
     bad = target_checks(_summary([24, 7, 1, -5], [40, 5, 5, 10], [39, 20, 20, 20]))

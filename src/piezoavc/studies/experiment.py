@@ -466,7 +466,7 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
               for name, ok in target_checks(summary).items()]
     off = summary["control_off_db_re_150"]
     lines += ["", "Control off, dB re 150 Hz (rig / read from the paper): " + ", ".join(
-        f"{150 * int(k)} Hz {off['rig'][k]:.1f} / {v:.1f}"
+        f"{params.f0 * int(k):g} Hz {off['rig'][k]:.1f} / {v:.1f}"
         for k, v in off["read_from_paper"].items()), "",
         f"Rig chain: {_order(params.recon_order)} {params.recon_type} reconstruction at "
         f"{params.f_recon:g} Hz, {_order(params.aa_order)} {params.aa_type} anti-alias at "
