@@ -312,28 +312,44 @@ def reproduce_table1_cmd(
     typer.echo(data["_markdown"])
 
 
+_RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezoavc rig show`).")
+
+
 @app.command("simulate")
 def simulate_cmd(
-    controller: str = typer.Option(..., "--controller", help="A1, A2 or H."),
+    controller: str = typer.Option(..., "--controller", help="A1, A2, H or INV."),
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
     mu: float | None = typer.Option(None, "--mu", help="Step size (README: normalised "
-                                    "mu_bar for A1/A2, Gauss-Newton factor for H)."),
+                                    "mu_bar for A1/A2/INV, Gauss-Newton factor for H)."),
     seconds: float = typer.Option(6.0, "--seconds", help="Adaptation time, s."),
+    f0: float | None = typer.Option(None, "--f0", help="Disturbance frequency, Hz "
+                                    "(default 150; on the rig: the rig's)."),
+    fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default 2500; on "
+                                    "the rig: the rig's)."),
+    plant: str = typer.Option("paper", "--plant", help="paper (the nonlinear stack on a "
+                              "moving base) or rig (the virtual isolator)."),
     config: Path | None = typer.Option(None, "--config", help="User TOML (over the paper "
-                                       "preset).", dir_okay=False),
+                                       "preset; paper plant).", dir_okay=False),
+    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
 ) -> None:
-    """One closed-loop run with the nonlinear plant; writes JSON, CSV, figures, summary."""
+    """One closed-loop run (paper plant or rig); writes JSON, CSV, figures, summary."""
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.simulate import run_simulation
 
     cfg = _load("paper", config) if config is not None else None
     try:
-        data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg)
+        data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg,
+                              f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed)
     except DivergenceError as exc:
         _diverged(exc)
     lv = data["level_db"]
-    typer.echo(f"{controller}: attenuation {data['attenuation_db']:.1f} dB; levels (dB re off "
-               f"f0, frozen) " + ", ".join(f"{k}f0 {v:.1f}" for k, v in lv.items()))
+    sc = data["scenario"]
+    typer.echo(f"{data['controller']}: attenuation {data['attenuation_db']:.1f} dB at "
+               f"{sc['f0']:g} Hz; levels (dB re off f0, frozen) "
+               + ", ".join(f"{int(k) * sc['f0']:g} Hz {v:.1f}" for k, v in lv.items()))
+    for w in data.get("warnings", []):
+        typer.echo(f"warning: {w}", err=True)
 
 
 # sweeps and reports (issue 6) -----------------------------------------------------------------
@@ -374,7 +390,6 @@ def report_cmd(
 
 
 # rig experiment and real-time loop (issue 5) ---------------------------------------------------
-_RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezoavc rig show`).")
 
 
 @app.command("rig")
@@ -413,22 +428,41 @@ def reproduce_experiment_cmd(
                                           dir_okay=False),
     seeds: int = typer.Option(3, "--seeds", help="Number of noise/identification seeds."),
     seconds: float = typer.Option(12.0, "--seconds", help="Adaptation time per run, s."),
+    f0: float | None = typer.Option(None, "--f0", help="Shaker frequency, Hz (default: "
+                                    "the rig's, 150)."),
+    fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default: the "
+                                    "rig's, 2500)."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
 ) -> None:
     """The §5 experiment on the virtual rig: A1e, A2e, H, INV (Fig 17, attenuation table)."""
-    from piezoavc.simulation.rig import RigParams
     from piezoavc.studies.experiment import run_experiment_study
 
     if seeds < 1:
         raise ValueError(f"seeds={seeds} is invalid: allowed an integer >= 1")
+    params = _rig_params(rig_file, f0, fs)
     s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
-                             seconds=seconds, params=RigParams.from_toml(rig_file))
-    typer.echo("| controller | 150 Hz | 300 Hz | 450 Hz | 600 Hz | (paper) |")
-    typer.echo("|---|---|---|---|---|---|")
+                             seconds=seconds, params=params)
+    keys = list(s["A1e"]["attenuation_db"])
+    typer.echo("| controller | " + " | ".join(f"{params.f0 * int(k):g} Hz" for k in keys)
+               + " | (paper) |")
+    typer.echo("|---|" + "---|" * (len(keys) + 1))
     for c in ("A1e", "A2e", "H", "INV"):
         a, p = s[c]["attenuation_db"], s[c]["paper_attenuation_db"]
-        paper = " / ".join(f"{p[k]:.1f}" for k in "1234") if p else "-"
-        typer.echo(f"| {c} | " + " | ".join(f"{a[k]:.1f}" for k in "1234") + f" | {paper} |")
+        paper = " / ".join(f"{p[k]:.1f}" for k in keys) if p else "-"
+        typer.echo(f"| {c} | " + " | ".join(f"{a[k]:.1f}" for k in keys) + f" | {paper} |")
+        for w in s[c]["warnings"]:
+            typer.echo(f"warning: {c}: {w}", err=True)
+
+
+def _rig_params(rig_file: Path | None, f0: float | None, fs: float | None):
+    """Rig parameters from the preset/user file, with ``--f0``/``--fs`` over them."""
+    from dataclasses import replace
+
+    from piezoavc.simulation.rig import RigParams
+
+    params = RigParams.from_toml(rig_file)
+    changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
+    return replace(params, **changes) if changes else params
 
 
 @app.command("run")
@@ -448,14 +482,15 @@ def run_cmd(
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
     from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
-    from piezoavc.simulation.rig import Rig, RigParams
-    from piezoavc.studies.experiment import make_rig_controller
+    from piezoavc.simulation.rig import Rig, RigParams, rig_controller
 
     if backend != "virtual":
         raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
     rig = Rig(RigParams.from_toml(rig_file), seed=seed)
     be = VirtualRigBackend(rig, block=block, latency=latency, paced=realtime)
-    ctrl = make_rig_controller(controller, rig.params, latency=be.latency, seed=seed)
+    ctrl = rig_controller(controller, rig, latency=be.latency, seed=seed,
+                          **({"mu": 0.05 / (1.0 + be.latency / 10.0)}
+                             if controller.upper().rstrip("E") in ("A1", "A2") else {}))
     if out is None:
         out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
     log = RealtimeRunner(be, ctrl, out=out).run(seconds)

@@ -21,20 +21,28 @@ per-sample functions, so ``run`` (compiled) equals a Python loop of ``step`` (te
 
 :data:`CONTROLLERS` maps the names used by the config and the CLI (``"A1"``, ``"A2"``,
 ``"H"``) to factories.
+
+Controllers are built by factories from a :class:`Design` -- the operating point and the
+secondary path a user can measure (:class:`~piezoavc.control.path.PathModel`, identified
+through the plant protocol on a simulated plant, the virtual rig or hardware alike) -- never
+from a simulator's internals.  Adding a controller is one module with a factory decorated
+with :func:`register` (and its test); :func:`_load_builtin` lists the built-in modules.
 """
 
 from __future__ import annotations
 
 import copy
+import inspect
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from piezoavc.errors import ParameterError
 
-__all__ = ["CONTROLLERS", "Controller", "ControllerState", "get_controller", "register"]
+__all__ = ["CONTROLLERS", "Controller", "ControllerState", "Design", "get_controller",
+           "register"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +62,7 @@ class Controller(Protocol):
     """Streaming controller protocol (see the module docstring)."""
 
     name: str
+    fs: float
 
     def reset(self) -> None:
         """Initial weights, empty history."""
@@ -93,16 +102,83 @@ class ArrayStateMixin:
         return copy.deepcopy(self)
 
 
+@dataclass(eq=False)
+class Design:
+    """What a controller is built from: the operating point and the measurable path.
+
+    Parameters
+    ----------
+    f0, fs
+        Disturbance frequency and sampling rate, Hz.
+    n_harmonics
+        Harmonics of ``f0`` the scenario measures (H's default number of controlled lines).
+    reference_amplitude
+        Amplitude of the reference signal's fundamental (reference unit: m/s^2 on the paper
+        plant, 1 for the rig's shaker drive).
+    identify
+        ``identify(*, n_taps, method, seed, linearise) -> PathModel``: secondary-path
+        identification through the plant protocol (``None``: only ``path`` can be used).
+    path
+        A given secondary-path model (skips the identification).
+    seed
+        Seed of the identification.
+    """
+
+    f0: float
+    fs: float
+    n_harmonics: int = 5
+    reference_amplitude: float = 1.0
+    identify: Callable[..., Any] | None = None
+    path: Any = None
+    seed: int = 0
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    def secondary_path(self, *, n_taps: int = 100, method: str = "ls", linearise=None):
+        """The secondary path: the given one, or identified once per setting (cached)."""
+        if self.path is not None and linearise is None:
+            self.path.check_rate(self.fs, what="design")
+            return self.path
+        if self.identify is None:
+            raise ParameterError("design.path=None is invalid: allowed a PathModel when "
+                                 "the design has no plant to identify it on")
+        key = (int(n_taps), method, id(linearise))
+        if key not in self._cache:
+            self._cache[key] = self.identify(n_taps=n_taps, method=method, seed=self.seed,
+                                             linearise=linearise)
+        return self._cache[key]
+
+
 CONTROLLERS: dict[str, Callable[..., Any]] = {}
-"""Registry: controller name -> factory ``(plant, **options) -> Controller``."""
+"""Registry: controller name -> factory ``(design: Design, **options) -> Controller``."""
 
 
 def register(name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """Class/function decorator adding a factory to :data:`CONTROLLERS`."""
+    """Decorator adding a factory ``(design, *, option=...)`` to :data:`CONTROLLERS`.
+
+    The factory's keyword-only parameters are its options; the registry wraps it so that an
+    unknown option raises a :class:`TypeError` naming it and the allowed ones.
+    """
 
     def deco(factory: Callable[..., Any]) -> Callable[..., Any]:
-        CONTROLLERS[name] = factory
-        return factory
+        sig = inspect.signature(factory)
+        allowed = [p.name for p in sig.parameters.values() if p.kind is p.KEYWORD_ONLY]
+        if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
+            raise TypeError(f"controller factory {name!r} must list its options explicitly "
+                            "(no **kwargs)")
+
+        def checked(design: Design, **options: Any) -> Any:
+            bad = sorted(set(options) - set(allowed))
+            if bad:
+                raise TypeError(f"controller {name!r} got unknown option(s) "
+                                f"{', '.join(bad)}; allowed: {', '.join(allowed)}")
+            return factory(design, **options)
+
+        checked.__name__ = factory.__name__
+        checked.__doc__ = factory.__doc__
+        checked.options = tuple(allowed)  # type: ignore[attr-defined]
+        checked.factory = factory  # type: ignore[attr-defined]
+        CONTROLLERS[name] = checked
+        return checked
 
     return deco
 
@@ -117,6 +193,13 @@ def get_controller(name: str) -> Callable[..., Any]:
                              f"{', '.join(sorted(CONTROLLERS))}") from None
 
 
+def controller_names() -> list[str]:
+    """Registered controller names."""
+    _load_builtin()
+    return sorted(CONTROLLERS)
+
+
 def _load_builtin() -> None:
     import piezoavc.control.fxlms  # noqa: F401
     import piezoavc.control.harmonic  # noqa: F401
+    import piezoavc.control.inverse  # noqa: F401

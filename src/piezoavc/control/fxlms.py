@@ -93,19 +93,24 @@ class FxLMS(ArrayStateMixin):
         V per (m/s^2) of reference, and the rescaling of the generator's acceleration (-).
     name
         Registry name (``"A1"``, ``"A2"``).
+    fs
+        Sampling rate the controller was designed for, Hz (a loop at another rate refuses it;
+        None: not checked).
     """
 
     _state_names = ("w", "xbuf", "rbuf", "st", "gX", "gS", "gM", "gZ")
 
     def __init__(self, h: np.ndarray, params: FxLMSParams = FxLMSParams(), *,
                  generator=None, generator_gain: float = 0.0, generator_scale: float = 1.0,
-                 name: str = "fxlms", info: dict | None = None) -> None:
+                 name: str = "fxlms", info: dict | None = None,
+                 fs: float | None = None) -> None:
         h = np.ascontiguousarray(np.asarray(h, dtype=float).ravel())
         require(h.size >= 1 and bool(np.all(np.isfinite(h))), "h", f"{h.size} taps",
                 "a non-empty finite FIR")
         self.h = h
         self.params = params
         self.name = name
+        self.fs = None if fs is None else float(fs)
         self.info = dict(info or {})
         self.generator = generator
         p = params
@@ -165,6 +170,10 @@ class FxLMS(ArrayStateMixin):
         """Stop adapting (weights kept)."""
         self.fp[K.FP_ADAPT] = 0.0
 
+    def set_step_scale(self, scale: float) -> None:
+        """Scale the step to ``scale * mu`` (the runner's taper before freezing; 1 restores)."""
+        self.fp[K.FP_MU] = self.params.mu * float(scale)
+
     def unfreeze(self) -> None:
         """Resume adapting."""
         self.fp[K.FP_ADAPT] = 1.0
@@ -179,41 +188,141 @@ class FxLMS(ArrayStateMixin):
                 f"mu={self.params.mu:g}, generator={self.generator is not None})")
 
 
-@register("A1")
-def make_a1(plant, *, mu: float = 0.05, n_taps: int = 128, leak: float = 0.0,
-            normalised: bool = True, h: np.ndarray | None = None, n_h: int = 100,
-            identification: Literal["ls", "lms", "linear"] = "ls", seed: int = 0,
-            **_: object) -> FxLMS:
-    """A1: single-frequency FxLMS with an identified FIR ``H_hat`` (spec §10.3)."""
-    info: dict = {}
-    if h is None:
-        from piezoavc.control.secondary_path import identify_secondary_path
+def with_latency(path, latency: int):
+    """The path model with ``latency`` samples of pure delay in front (a backend's)."""
+    from piezoavc.control.path import PathModel
 
-        est = identify_secondary_path(plant, n_taps=n_h, method=identification, seed=seed)
-        h = est.h
-        info["secondary_path"] = est
-    return FxLMS(h, FxLMSParams(n_taps=n_taps, mu=mu, leak=leak, normalised=normalised),
-                 name="A1", info=info)
+    require(isinstance(latency, int) and latency >= 0, "latency", latency, "an integer >= 0")
+    if latency == 0:
+        return path
+    return PathModel(np.r_[np.zeros(latency), path.h], path.fs,
+                     {**path.info, "latency": latency})
+
+
+def _step(design, path, mu, time_constant, margin):
+    """``(mu_bar, info)``: the given step, or the rate-invariant default from the path."""
+    from piezoavc.control.path import normalised_step
+
+    mu_d, info = normalised_step(path, design.f0, fs=design.fs, time_constant=time_constant,
+                                 margin=margin)
+    if mu is None:
+        return mu_d, {**info, "mu_rule": "time constant"}
+    return float(mu), {**info, "mu_rule": "given"}
+
+
+@register("A1")
+def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
+            margin: float = 1.0, n_taps: int = 128, leak: float = 0.0,
+            normalised: bool = True, h: np.ndarray | None = None, n_h: int = 100,
+            identification: Literal["ls", "lms", "linear"] = "ls", latency: int = 0) -> FxLMS:
+    """A1: single-frequency FxLMS with an identified FIR ``H_hat`` (spec §10.3).
+
+    Parameters
+    ----------
+    design
+        :class:`~piezoavc.control.base.Design` (operating point, path identification).
+    mu
+        Normalised step ``mu_bar``; default: from ``time_constant`` and the path
+        (:func:`~piezoavc.control.path.normalised_step`), so the convergence time does not
+        depend on ``fs`` or ``f0``.
+    time_constant, margin
+        Convergence time constant of the default step, s, and its stability margin (-).
+    n_taps, leak, normalised
+        Filter length ``n_W``, leakage, step normalisation.
+    h
+        A secondary-path FIR to use instead of identifying one (at ``design.fs``).
+    n_h, identification
+        Identified FIR length and method (``"ls"``, ``"lms"``; ``"linear"`` is the paper
+        plant's linear model and needs a plant that has one).
+    latency
+        A backend's command latency, samples, not seen by the identification: the model
+        gets ``z^-latency`` in front.
+    """
+    from piezoavc.control.path import PathModel
+
+    path = (PathModel.from_fir(h, design.fs, method="given") if h is not None
+            else design.secondary_path(n_taps=n_h, method=identification))
+    path = with_latency(path, latency)
+    mu_bar, info = _step(design, path, mu, time_constant, margin)
+    info["secondary_path"] = path
+    return FxLMS(path.h, FxLMSParams(n_taps=n_taps, mu=mu_bar, leak=leak,
+                                     normalised=normalised),
+                 name="A1", info=info, fs=design.fs)
+
+
+def harmonic_generator(stack, *, fs: float, f0: float, u_g: float):
+    """A2's harmonic generator: a free-stack model and the scale of its output (spec §10.4).
+
+    The generator is the stack *model* (a :class:`~piezoavc.actuator.StackActuator`, e.g. one
+    identified from the user's measurements, ``load_model``) as a per-sample free-stack
+    acceleration model at ``fs``.  Driven with ``u_g sin(w0 t)`` its fundamental has the
+    amplitude ``A_g``, measured here over one second; ``1 / A_g`` rescales its output so the
+    reference entering the filter has unit fundamental (times the reference amplitude).
+
+    Returns
+    -------
+    (generator, A_g)
+        The model (demagnetised) and its fundamental amplitude, m/s^2.
+    """
+    from piezoavc.simulation.harmonics import harmonic_amplitudes
+    from piezoavc.simulation.plant import Plant
+    from piezoavc.simulation.scenario import whole_periods
+
+    gen = Plant(stack, fs=fs)
+    n = whole_periods(1.0, f0, fs)
+    t = np.arange(2 * n) / fs
+    a = gen.copy().run(u_g * np.sin(2 * math.pi * f0 * t))
+    amp = float(harmonic_amplitudes(a[-n:], fs, f0, 1)[0])
+    require(amp > 0 and math.isfinite(amp), "u_g", u_g, "a drive that moves the generator")
+    return gen, amp
 
 
 @register("A2")
-def make_a2(plant, *, mu: float = 0.05, n_taps: int = 128, leak: float = 0.0,
+def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
+            margin: float = 1.0, n_taps: int = 128, leak: float = 0.0,
             normalised: bool = True, variant: Literal["delayed", "literal"] = "delayed",
-            u_g: float = 36.0, f0: float = 150.0, x0: float = 1e-6, **_: object) -> FxLMS:
+            u_g: float = 36.0, stack=None, gain: float | None = None,
+            delay: int | None = None, n_h: int = 100, latency: int = 0) -> FxLMS:
     """A2: harmonic-generator reference, real gain ``G`` (eq. 39), spec §10.4.
 
-    ``G = w0^2 |d delta/du|`` ((m/s^2)/V, 0.02634 for the paper's stack, spec §9.3);
-    ``variant="delayed"`` uses ``G z^-1`` (stable A2-d), ``"literal"`` the printed ``G``.
+    Parameters
+    ----------
+    design
+        :class:`~piezoavc.control.base.Design`.
+    mu, time_constant, margin, n_taps, leak, normalised
+        As for A1 (the default step uses the identified path).
+    variant
+        ``"delayed"`` (A2-d, default): the real gain with the path's delay, ``G z^-D``;
+        ``"literal"``: ``G`` as printed (diverges, kept to show it).
+    u_g
+        Generator drive amplitude, V.
+    stack
+        The stack model of the generator (default: the paper's stack, continuous Preisach).
+    gain, delay
+        ``G`` (error unit per V) and ``D`` (samples); default: the real gain and delay that
+        match the identified path at the harmonics
+        (:meth:`~piezoavc.control.path.PathModel.gain_delay`).
+    n_h
+        Taps of the identified path the gain and delay are read from.
+    latency
+        A backend's command latency, samples (added to the path model).
     """
     require(variant in ("delayed", "literal"), "variant", variant, "'delayed' or 'literal'")
-    w0 = 2 * math.pi * f0
-    lg = plant.linear_gain()  # d delta / du, m/V (negative for the paper's convention)
-    G = -w0**2 * lg
-    h = np.array([0.0, G]) if variant == "delayed" else np.array([G])
-    gen = plant.copy()
-    gen.reset()
-    gain = u_g / (w0**2 * x0)
-    scale = -x0 / (lg * u_g)
-    return FxLMS(h, FxLMSParams(n_taps=n_taps, mu=mu, leak=leak, normalised=normalised),
-                 generator=gen, generator_gain=gain, generator_scale=scale, name="A2",
-                 info={"G": G, "variant": variant, "u_g": u_g})
+    path = with_latency(design.secondary_path(n_taps=n_h), latency)
+    G, D = path.gain_delay(design.f0, design.n_harmonics)
+    G = G if gain is None else float(gain)
+    D = D if delay is None else int(delay)
+    require(D >= 0, "delay", D, "an integer >= 0")
+    h = np.r_[np.zeros(D), G] if variant == "delayed" else np.array([G])
+    mu_bar, info = _step(design, path, mu, time_constant, margin)
+    if stack is None:
+        from piezoavc.actuator import StackActuator
+
+        stack = StackActuator.paper()
+    gen, amp = harmonic_generator(stack, fs=design.fs, f0=design.f0, u_g=u_g)
+    x_amp = float(design.reference_amplitude)
+    require(x_amp > 0, "design.reference_amplitude", x_amp, "> 0")
+    info.update({"G": G, "delay_samples": D, "variant": variant, "u_g": u_g})
+    return FxLMS(h, FxLMSParams(n_taps=n_taps, mu=mu_bar, leak=leak, normalised=normalised),
+                 generator=gen, generator_gain=u_g / x_amp, generator_scale=x_amp / amp,
+                 name="A2", info=info, fs=design.fs)

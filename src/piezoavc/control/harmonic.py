@@ -147,6 +147,7 @@ class HarmonicController(ArrayStateMixin):
     def __init__(self, params: HarmonicParams = HarmonicParams(), *, name: str = "H") -> None:
         self.params = params
         self.name = name
+        self.fs = float(params.fs)
         p = params
         self.B = int(p.block_samples)  # type: ignore[arg-type]
         Kh, N, B = p.n_harmonics, p.n_error, self.B
@@ -200,6 +201,10 @@ class HarmonicController(ArrayStateMixin):
         self.ip[K.HI_PHASE] = 1
         self.theta_app[:] = self.theta
 
+    def set_step_scale(self, scale: float) -> None:
+        """Scale the Gauss-Newton factor to ``scale * alpha`` (the runner's taper)."""
+        self.hp[K.HP_ALPHA] = self.params.alpha * float(scale)
+
     def unfreeze(self) -> None:
         """Resume adapting (with a fresh identification)."""
         self.hp[K.HP_ADAPT] = 1.0
@@ -235,6 +240,15 @@ class HarmonicController(ArrayStateMixin):
         return out
 
     @property
+    def identification_time(self) -> float:
+        """Time of one Jacobian identification and the first update, s.
+
+        Each of the ``2K`` parameters is perturbed both ways for a settling and a measurement
+        block (``8 K`` blocks), then an iteration takes two blocks.
+        """
+        return (8 * self.params.n_harmonics + 2) * self.B / self.fs
+
+    @property
     def n_identifications(self) -> int:
         """Number of completed Jacobian identifications."""
         return int(self.ip[K.HI_NJAC])
@@ -251,12 +265,44 @@ class HarmonicController(ArrayStateMixin):
 
 
 @register("H")
-def make_h(plant, *, mu: float | None = None, n_harmonics: int = 3, n_error: int | None = None,
-           rel_step: float = 0.01, min_step: float = 0.5, reidentify_every: int = 10,
-           f0: float = 150.0, oscillator: str = "block", **_: object) -> HarmonicController:
-    """Controller ``H``; ``mu`` is the Gauss-Newton step factor ``alpha`` (default 1)."""
+def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
+           n_error: int | None = None, rel_step: float = 0.01, min_step: float = 0.5,
+           reg: float = 1e-9, reidentify_every: int = 10, block_time: float = 0.02,
+           oscillator: str = "continuous") -> HarmonicController:
+    """Controller ``H`` for the design's operating point.
+
+    Parameters
+    ----------
+    design
+        :class:`~piezoavc.control.base.Design` (``f0``, ``fs``, ``n_harmonics``).
+    mu
+        Gauss-Newton step factor ``alpha`` (default 1).
+    n_controlled
+        ``K``, controlled harmonics (default: the scenario's ``n_harmonics``, i.e. every
+        harmonic the scenario measures).
+    n_error
+        ``N >= K``, observed harmonics (default ``K``).  Observing more lines than are driven
+        makes the Gauss-Newton fixed point a compromise over lines whose response to the
+        gains is strongly nonlinear; on the paper plant ``N = K + 2`` leaves f0 at -27 dB
+        instead of below -200 dB and does not lower the total error.
+    rel_step, min_step, reg, reidentify_every
+        See :class:`HarmonicParams`.
+    block_time
+        Block length, s (at least two periods of ``f0`` are used).
+    oscillator
+        ``"continuous"`` (default; any ``fs / f0``) or ``"block"`` (whole-period tables).
+    """
+    f0, fs = design.f0, design.fs
+    k = int(design.n_harmonics if n_controlled is None else n_controlled)
+    n_max = max(1, int(math.ceil(fs / 2 / f0)) - 1)
+    require(1 <= k <= n_max, "n_controlled", k, f"1 ... {n_max} (harmonics below fs/2 at "
+            f"f0 = {f0:g} Hz, fs = {fs:g} Hz)")
+    n = k if n_error is None else int(n_error)
+    block = max(int(round(require_positive("block_time", block_time) * fs)),
+                int(math.ceil(2.0 * fs / f0)))
+    if oscillator == "block":
+        block = None
     return HarmonicController(HarmonicParams(
-        n_harmonics=n_harmonics, n_error=n_harmonics if n_error is None else n_error,
-        alpha=1.0 if mu is None else mu,
-        rel_step=rel_step, min_step=min_step, reidentify_every=reidentify_every, f0=f0,
-        fs=plant.fs, oscillator=oscillator))
+        n_harmonics=k, n_error=n, alpha=1.0 if mu is None else mu, rel_step=rel_step,
+        min_step=min_step, reg=reg, reidentify_every=reidentify_every, f0=f0, fs=fs,
+        block=block, oscillator=oscillator))

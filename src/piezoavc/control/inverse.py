@@ -40,7 +40,8 @@ import numpy as np
 from numba import njit
 
 from piezoavc.control import _kernels as K
-from piezoavc.control.fxlms import FxLMS, FxLMSParams
+from piezoavc.control.base import ControllerState, register
+from piezoavc.control.fxlms import FxLMS, FxLMSParams, _step, with_latency
 from piezoavc.errors import require, require_positive
 from piezoavc.hysteresis import _kernels as HK
 
@@ -195,11 +196,12 @@ class InversePreisachFxLMS:
 
     def __init__(self, h: np.ndarray, params: FxLMSParams | None = None, *,
                  inverse: InversePreisach | None = None, name: str = "INV",
-                 info: dict | None = None) -> None:
+                 info: dict | None = None, fs: float | None = None) -> None:
         params = params if params is not None else FxLMSParams()
         self.inverse = inverse if inverse is not None else InversePreisach()
-        self.linear = FxLMS(h, params, name=name + "-linear")
+        self.linear = FxLMS(h, params, name=name + "-linear", fs=fs)
         self.params = params
+        self.fs = self.linear.fs
         self.name = name
         self.info = dict(info or {})
         self.last_v = 0.0
@@ -224,6 +226,35 @@ class InversePreisachFxLMS:
         """Resume adapting."""
         self.linear.unfreeze()
 
+    def set_step_scale(self, scale: float) -> None:
+        """Scale the linear FxLMS step (the runner's taper)."""
+        self.linear.set_step_scale(scale)
+
+    _MODEL_ARRAYS = ("X", "S", "M", "Z")
+
+    @property
+    def state(self) -> ControllerState:
+        """Snapshot: the linear FxLMS arrays and the inverse model's Preisach memory."""
+        arrays = {f"linear.{k}": v for k, v in self.linear.state.arrays.items()}
+        m = self.inverse.model
+        arrays.update({f"model.{k}": getattr(m, k).copy() for k in self._MODEL_ARRAYS})
+        arrays["last_v"] = np.array([self.last_v])
+        return ControllerState(self.name, arrays)
+
+    def restore(self, state: ControllerState) -> None:
+        """Continue from a snapshot taken by :attr:`state`."""
+        require(isinstance(state, ControllerState) and state.name == self.name, "state",
+                state, f"a ControllerState of {self.name}")
+        a = state.copy_arrays()
+        self.linear.restore(ControllerState(self.linear.name, {
+            k[7:]: v for k, v in a.items() if k.startswith("linear.")}))
+        m = self.inverse.model
+        for k in self._MODEL_ARRAYS:
+            setattr(m, k, a[f"model.{k}"])
+        self.inverse._Xt = np.zeros_like(m.X)
+        self.inverse._St = np.zeros_like(m.S)
+        self.last_v = float(a["last_v"][0])
+
     def copy(self) -> InversePreisachFxLMS:
         """Independent copy with the same state (weights, histories, inverse memory)."""
         import copy as _copy
@@ -237,3 +268,39 @@ class InversePreisachFxLMS:
 
     def __repr__(self) -> str:
         return f"InversePreisachFxLMS(name={self.name!r}, linear={self.linear!r})"
+
+
+@register("INV")
+def make_inv(design, *, mu: float | None = None, time_constant: float = 0.05,
+             margin: float = 1.0, n_taps: int = 128, leak: float = 0.0, n_h: int = 100,
+             stack=None, amp_gain: float = 1.0, u_limit: float | None = None,
+             latency: int = 0) -> InversePreisachFxLMS:
+    """INV: inverse-Preisach linearisation + A1's linear FxLMS.
+
+    Parameters
+    ----------
+    design
+        :class:`~piezoavc.control.base.Design`; the secondary path is identified *through*
+        the inverse (from the linearised command to the error).
+    mu, time_constant, margin, n_taps, leak, n_h
+        As for A1.
+    stack
+        The stack model that is inverted (default: the paper's stack, continuous Preisach).
+    amp_gain, u_limit
+        Stack volts per command volt and the largest stack voltage (see
+        :class:`InversePreisach`).
+    latency
+        A backend's command latency, samples (added to the path model).
+    """
+    from piezoavc.simulation.plant import Plant
+
+    if stack is None:
+        from piezoavc.actuator import StackActuator
+
+        stack = StackActuator.paper()
+    inv = InversePreisach(Plant(stack, fs=design.fs), amp_gain=amp_gain, u_limit=u_limit)
+    path = with_latency(design.secondary_path(n_taps=n_h, linearise=inv), latency)
+    mu_bar, info = _step(design, path, mu, time_constant, margin)
+    info["secondary_path"] = path
+    return InversePreisachFxLMS(path.h, FxLMSParams(n_taps=n_taps, mu=mu_bar, leak=leak),
+                                inverse=inv, name="INV", info=info, fs=design.fs)

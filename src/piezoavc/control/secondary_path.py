@@ -1,124 +1,139 @@
-"""Secondary-path identification: FIR model ``H_hat`` of voltage -> platform acceleration.
+"""Secondary-path identification through the loop-plant protocol (spec §10.3, §13.6).
 
-Spec §10.3: least squares (default) or LMS fit of an ``n_taps`` FIR from broadband excitation
-(Gaussian white noise, std 10 V clipped at +-30 V, 20 000 samples, base at rest) through the
-*nonlinear* plant, with a fit report.
+One function, :func:`identify_path`, for every plant: it asks the plant for a quiet copy
+(disturbance off: the paper plant's base at rest, the rig's shaker off, on hardware the
+disturbance source switched off), drives it with clipped Gaussian noise at the plant's safe
+excitation level and fits an ``n_taps`` FIR by least squares (default) or one pass of
+normalised LMS.  The result is a :class:`~piezoavc.control.path.PathModel` with the fit
+report in its ``info``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Literal
+import math
+from typing import Literal
 
 import numpy as np
 
-from piezoavc.errors import require
+from piezoavc.control.path import PathModel
+from piezoavc.errors import ParameterError, require
 
-__all__ = ["SecondaryPathEstimate", "identify_secondary_path"]
-
-
-@dataclass(frozen=True, eq=False)
-class SecondaryPathEstimate:
-    """An identified FIR secondary path and its fit report.
-
-    Attributes
-    ----------
-    h
-        FIR taps, (m/s^2)/V, shape (n_taps,).
-    method
-        ``"ls"``, ``"lms"`` or ``"linear"`` (the linear model ``[1, -2, 1] n d33 / T^2``).
-    fit_percent
-        ``100 (1 - |e - H_hat u| / |e - mean(e)|)`` on the identification data (NRMSE fit).
-    residual_rms
-        RMS of the output residual, m/s^2.
-    linear_fir
-        The linear model's taps for comparison, (m/s^2)/V.
-    info
-        Excitation settings (std, clip, n_samples, seed).
-    """
-
-    h: np.ndarray
-    method: str
-    fit_percent: float
-    residual_rms: float
-    linear_fir: np.ndarray
-    info: dict[str, Any] = field(default_factory=dict)
-
-    def report(self) -> str:
-        """A short text fit report."""
-        lin = self.linear_fir
-        return (f"secondary path ({self.method}, {self.h.size} taps): fit {self.fit_percent:.2f} %,"
-                f" residual {self.residual_rms:.4g} m/s^2; first taps "
-                f"{np.array2string(self.h[:3], precision=4)} vs linear "
-                f"{np.array2string(lin[:3], precision=4)}")
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-data export."""
-        return {"h": self.h.tolist(), "method": self.method, "fit_percent": self.fit_percent,
-                "residual_rms": self.residual_rms, "info": dict(self.info)}
+__all__ = ["identify_path", "path_report"]
 
 
 def _regressor(u: np.ndarray, n_taps: int) -> np.ndarray:
-    n = u.size
-    R = np.zeros((n, n_taps))
-    for k in range(n_taps):
-        R[k:, k] = u[: n - k]
-    return R
+    """Toeplitz regressor ``R[n, k] = u[n - k]`` (zero before the start), (n, n_taps)."""
+    from scipy.linalg import toeplitz
+
+    first_row = np.zeros(n_taps)
+    first_row[0] = u[0]
+    return toeplitz(u, first_row)
 
 
-def identify_secondary_path(
+def identify_path(
     plant,
     *,
     n_taps: int = 100,
     n_samples: int = 20_000,
-    std: float = 10.0,
-    clip: float = 30.0,
+    std: float | None = None,
+    clip: float | None = None,
     method: Literal["ls", "lms", "linear"] = "ls",
     mu: float = 0.01,
     seed: int = 0,
-) -> SecondaryPathEstimate:
-    """Fit a FIR ``H_hat`` to a copy of ``plant`` driven by clipped Gaussian noise (spec §10.3).
+    linearise=None,
+    f0: float | None = None,
+    n_harmonics: int = 4,
+) -> PathModel:
+    """Fit the FIR ``H_hat`` of command -> error on a quiet copy of ``plant``.
 
     Parameters
     ----------
     plant
-        A :class:`~piezoavc.simulation.plant.Plant`; a reset copy is used (base at rest).
+        A loop plant (``quiet``, ``run``, ``fs``, ``identification_std``/``_clip``).
     n_taps
         FIR length ``n_H`` (paper: 100).
-    n_samples, std, clip
-        Excitation: ``n_samples`` of N(0, std^2) volts clipped to +-clip.
+    n_samples
+        Excitation length, samples.
+    std, clip
+        Excitation std and clip, command units (default: the plant's safe level).
     method
-        ``"ls"`` least squares, ``"lms"`` normalised LMS (one pass, step ``mu``),
-        ``"linear"`` the linear model (no data).
+        ``"ls"`` least squares, ``"lms"`` one pass of normalised LMS (step ``mu``),
+        ``"linear"`` the plant's linear model (paper plant only; no data).
     mu
         NLMS step of ``method="lms"`` (-).
     seed
-        Seed of the excitation.
+        Seed of the excitation (and of the quiet plant's noise).
+    linearise
+        A linearising pre-inverse (``step``/``run``/``reset``, e.g.
+        :class:`~piezoavc.control.inverse.InversePreisach`): the noise is then the linearised
+        command ``v`` and the plant gets ``linearise.run(v)``, so the FIR is the path
+        ``v -> e`` a controller in front of the inverse sees.
+    f0, n_harmonics
+        If given, the response at ``k f0`` (k = 1..n_harmonics) goes into the report.
+
+    Returns
+    -------
+    PathModel
+        ``h`` and, in ``info``: ``method``, ``fit_percent`` (``100 (1 - |e - R h| / |e -
+        mean e|)``), ``residual_rms``, ``residual_db`` (re the output), the excitation and,
+        with ``f0``, ``magnitude`` and ``phase_deg`` at the harmonics.
     """
-    require(int(n_taps) >= 3, "n_taps", n_taps, "an integer >= 3")
-    require(int(n_samples) > 2 * int(n_taps), "n_samples", n_samples, f"> 2 n_taps = {2*n_taps}")
+    require(isinstance(n_taps, int) and n_taps >= 3, "n_taps", n_taps, "an integer >= 3")
+    require(int(n_samples) > 2 * n_taps, "n_samples", n_samples, f"> 2 n_taps = {2 * n_taps}")
     require(method in ("ls", "lms", "linear"), "method", method, "'ls', 'lms' or 'linear'")
-    n_taps = int(n_taps)
-    lin = plant.linear_fir(n_taps)
+    std = float(plant.identification_std if std is None else std)
+    clip = float(plant.identification_clip if clip is None else clip)
+    require(std > 0 and math.isfinite(std), "std", std, "a finite excitation std > 0")
+    require(clip > 0 and math.isfinite(clip), "clip", clip, "a finite clip level > 0")
+    info: dict = {"method": method, "std": std, "clip": clip, "n_samples": int(n_samples),
+                  "seed": int(seed), "fs": float(plant.fs)}
+    if method == "linear":
+        if not hasattr(plant, "linear_fir"):
+            raise ParameterError("method='linear' is invalid for this plant: allowed 'ls' or "
+                                 "'lms' (the plant has no linear model)")
+        h = plant.linear_fir(n_taps)
+        info.update({"fit_percent": float("nan"), "residual_rms": float("nan"),
+                     "residual_db": float("nan")})
+        return _with_response(PathModel(h, plant.fs, info), f0, n_harmonics)
     rng = np.random.default_rng(seed)
-    u = np.clip(rng.normal(0.0, std, int(n_samples)), -clip, clip)
-    p = plant.copy()
-    p.reset()
-    y = p.run(u)
-    R = _regressor(u, n_taps)
+    v = np.clip(rng.normal(0.0, std, int(n_samples)), -clip, clip)
+    q = plant.quiet(seed=seed)
+    if linearise is not None:
+        linearise.reset()
+        y = q.run(linearise.run(v))
+        linearise.reset()
+    else:
+        y = q.run(v)
+    R = _regressor(v, n_taps)
     if method == "ls":
         h = np.linalg.lstsq(R, y, rcond=None)[0]
-    elif method == "lms":
-        h = np.zeros(n_taps)
-        for k in range(u.size):
-            r = R[k]
-            e = y[k] - h @ r
-            h += mu * e * r / (r @ r + 1e-12)
     else:
-        h = lin.copy()
+        h = np.zeros(n_taps)
+        for k in range(v.size):
+            r = R[k]
+            h += mu * (y[k] - h @ r) * r / (r @ r + 1e-12)
     res = y - R @ h
-    fit = 100.0 * (1.0 - np.linalg.norm(res) / np.linalg.norm(y - y.mean()))
-    return SecondaryPathEstimate(h=h, method=method, fit_percent=float(fit),
-                                 residual_rms=float(np.sqrt(np.mean(res**2))), linear_fir=lin,
-                                 info={"std": std, "clip": clip, "n_samples": int(n_samples),
-                                       "seed": seed})
+    ny = float(np.linalg.norm(y - y.mean()))
+    info["fit_percent"] = float(100.0 * (1.0 - np.linalg.norm(res) / ny))
+    info["residual_rms"] = float(np.sqrt(np.mean(res**2)))
+    info["residual_db"] = float(20 * math.log10(max(np.linalg.norm(res), 1e-300)
+                                                / max(float(np.linalg.norm(y)), 1e-300)))
+    return _with_response(PathModel(h, plant.fs, info), f0, n_harmonics)
+
+
+def _with_response(path: PathModel, f0: float | None, n_harmonics: int) -> PathModel:
+    if f0 is not None:
+        ks = [k for k in range(1, n_harmonics + 1) if k * f0 < path.fs / 2]
+        H = path.response(np.array(ks, dtype=float) * f0)
+        path.info["magnitude"] = np.abs(H).tolist()
+        path.info["phase_deg"] = np.degrees(np.angle(H)).tolist()
+    return path
+
+
+def path_report(path: PathModel) -> str:
+    """A one-line fit report of an identified path."""
+    i = path.info
+    return (f"secondary path ({i.get('method', '?')}, {path.n_taps} taps at {path.fs:g} Hz): "
+            f"fit {i.get('fit_percent', float('nan')):.2f} %, residual "
+            f"{i.get('residual_rms', float('nan')):.4g}; first taps "
+            f"{np.array2string(path.h[:3], precision=4)}")

@@ -24,18 +24,19 @@ def plot_experiment(runs: Mapping[str, object], *, fs: float = 2500.0, f0: float
                     fmax: float = 1000.0):
     """Error spectra control off / on (frozen), one panel per controller (Fig 17), dBV at ADC.
 
-    ``runs`` maps a controller name to an :class:`~piezoavc.studies.experiment.ExperimentRun`.
+    ``runs`` maps a controller name to its
+    :class:`~piezoavc.simulation.result.SimulationResult` on the rig.
     """
     n = len(runs)
     fig, axes = plt.subplots(n, 1, figsize=(7, 2.6 * n), sharex=True, squeeze=False)
     for ax, (name, r) in zip(axes[:, 0], runs.items(), strict=True):
-        f, off = _spec_dbv(r.e_off, fs)
-        _, on = _spec_dbv(r.e_on, fs)
+        f, off = _spec_dbv(r.e_off[-r.n_measure:], fs)
+        _, on = _spec_dbv(r.e[-r.n_measure:], fs)
         ax.plot(f, off, lw=0.8, color="0.55", label="control off")
         ax.plot(f, on, lw=0.8, label=f"{name} (frozen)")
-        att = r.attenuation_db
-        ax.set_title(f"{name}: attenuation " + ", ".join(
-            f"{int(f0 * (k + 1))} Hz {a:.1f} dB" for k, a in enumerate(att)), fontsize=9)
+        att = r.harmonic_attenuation_db
+        ax.set_title(f"{name}, seed {r.info.get('seed', 0)}: attenuation " + ", ".join(
+            f"{f0 * (k + 1):g} Hz {a:.1f} dB" for k, a in enumerate(att)), fontsize=9)
         ax.set_ylabel("dBV (ADC)")
         ax.set_xlim(0, fmax)
         ax.set_ylim(-130, 0)

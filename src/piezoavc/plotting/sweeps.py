@@ -143,3 +143,40 @@ def save_sweep_overview(df: Any, out: Path, *, swept: list[str]) -> list[str]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return [_save(fig, out / "overview.png")]
+
+
+def save_envelope_figures(checks, fig_dir) -> list[str]:
+    """Heat maps of the operating envelope: A1 at f0, A2's margins, H's worst line (dB)."""
+    from pathlib import Path
+
+    panels = [("A1_f0_db", "A1: attenuation at f0 (dB)"),
+              ("A2_margin_2_db", "A2 below A1 at 2f0 (dB)"),
+              ("A2_margin_3_db", "A2 below A1 at 3f0 (dB)"),
+              ("H_min_db", "H: worst of f0..3f0 below off f0 (dB)")]
+    f0s = sorted(checks["f0"].unique())
+    fss = sorted(checks["fs"].unique())
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.6))
+    for ax, (col, title) in zip(axes, panels, strict=True):
+        grid = np.full((len(fss), len(f0s)), np.nan)
+        for _, r in checks.iterrows():
+            grid[fss.index(r["fs"]), f0s.index(r["f0"])] = r[col]
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        for i in range(len(fss)):
+            for j in range(len(f0s)):
+                txt = "n/a" if np.isnan(grid[i, j]) else f"{grid[i, j]:.0f}"
+                ax.text(j, i, txt, ha="center", va="center", fontsize=8,
+                        color="w" if np.isnan(grid[i, j]) or grid[i, j] < np.nanmean(grid)
+                        else "k")
+        ax.set_xticks(range(len(f0s)), [f"{f:g}" for f in f0s])
+        ax.set_yticks(range(len(fss)), [f"{f / 1000:g}k" for f in fss])
+        ax.set_xlabel("f0 (Hz)")
+        ax.set_ylabel("fs (Hz)")
+        ax.set_title(title, fontsize=9)
+        fig.colorbar(im, ax=ax, label="dB")
+    fig.suptitle("Operating envelope, default options, 20 s adaptation, frozen "
+                 "(n/a: f0 > fs/6, not run)", fontsize=10)
+    fig.tight_layout()
+    name = "operating_envelope.png"
+    fig.savefig(Path(fig_dir) / name, dpi=110)
+    plt.close(fig)
+    return [name]

@@ -38,15 +38,42 @@ def spectrum_amplitude(e: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray
 
 
 def harmonic_amplitudes(e: np.ndarray, fs: float, f0: float, n_harmonics: int = 5) -> np.ndarray:
-    """Peak amplitudes of harmonics ``1..n_harmonics`` of ``f0`` on exact bins, shape (n,)."""
+    """Peak amplitudes of harmonics ``1..n_harmonics`` of ``f0``, shape (n,).
+
+    On a record of whole periods the amplitudes are read on exact DFT bins.  Otherwise (``fs /
+    f0`` not rational with a small denominator, e.g. 137 Hz at 2.5 kHz) they are the least-
+    squares amplitudes of ``DC + sum_k a_k cos(k w0 t) + b_k sin(k w0 t)`` over every harmonic
+    below Nyquist; for an exactly periodic signal both give the line amplitudes.
+    Harmonics at or above ``fs / 2`` are NaN.
+    """
     e = np.asarray(e, dtype=float)
-    per = check_integer_periods(e.size, f0, fs)
+    per_f = e.size * f0 / fs
+    if not (abs(per_f - round(per_f)) < 1e-9 and round(per_f) >= 1):
+        return _ls_amplitudes(e, fs, f0, n_harmonics)
+    per = int(round(per_f))
     _, X = spectrum_amplitude(e, fs)
     out = np.full(n_harmonics, np.nan)
     for k in range(1, n_harmonics + 1):
         b = k * per
         if b < X.size:
             out[k - 1] = X[b]
+    return out
+
+
+def _ls_amplitudes(e: np.ndarray, fs: float, f0: float, n_harmonics: int) -> np.ndarray:
+    k_max = int(math.ceil(fs / 2 / f0)) - 1
+    require(k_max >= 1, "f0", f0, f"< fs/2 = {fs / 2:g} Hz")
+    require(e.size * f0 / fs >= 1.0 - 1e-9, "n_samples", e.size,
+            f">= one period of f0={f0:g} Hz at fs={fs:g} Hz")
+    t = np.arange(e.size) / fs
+    ks = np.arange(1, k_max + 1)
+    ph = 2 * math.pi * f0 * np.outer(t, ks)
+    A = np.hstack([np.ones((e.size, 1)), np.cos(ph), np.sin(ph)])
+    c = np.linalg.lstsq(A, e, rcond=None)[0]
+    amp = np.hypot(c[1: k_max + 1], c[k_max + 1:])
+    out = np.full(n_harmonics, np.nan)
+    m = min(n_harmonics, k_max)
+    out[:m] = amp[:m]
     return out
 
 

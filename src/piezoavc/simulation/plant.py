@@ -244,3 +244,116 @@ def initial_history(*, f0: float = 150.0, fs: float = 2500.0, x0: float = 1e-6) 
     n = np.array([-1.0, -2.0])
     z = x0 * np.sin(2 * math.pi * f0 * n / fs)
     return float(z[0]), float(z[1])
+
+
+class DisturbedPlant:
+    """The paper plant with its base disturbance, as a loop plant (spec §9.2).
+
+    The loop-plant protocol every closed loop runs on (this class, the virtual
+    :class:`~piezoavc.simulation.rig.Rig`, a hardware backend's adapter):
+
+    ``fs``, ``u_max``
+        Sampling rate (Hz) and the command limit the divergence monitor uses.
+    ``reset()``
+        Rest state; the disturbance restarts at sample 0.
+    ``step(u) -> e``, ``run(u) -> e``
+        Command(s) in, error(s) out; ``e`` returned for ``u(n)`` is the error the
+        controller adapts with at ``n + 1``.
+    ``reference(n_samples)``
+        The controller's reference for the next samples (here the base acceleration
+        ``a_b``, spec §9.2).
+    ``copy()``, ``quiet(seed=)``
+        An independent copy; a reset copy with the disturbance off, for identification.
+    ``identification_std``, ``identification_clip``
+        The safe excitation level of a secondary-path identification, command units.
+
+    Parameters
+    ----------
+    plant
+        The stack :class:`Plant` (its state is this object's state).
+    f0, x0
+        Disturbance frequency (Hz) and base displacement amplitude (m).
+    f_ref
+        Frequency of the reference the controller gets, Hz (default ``f0``): a reference
+        that is off the disturbance (the frequency-mismatch study) is the acceleration of a
+        base motion of amplitude ``x0`` at ``f_ref``.
+    """
+
+    def __init__(self, plant: Plant, *, f0: float = 150.0, x0: float = 1e-6,
+                 f_ref: float | None = None) -> None:
+        self.plant = plant
+        self.f0 = require_positive("f0", f0)
+        self.f_ref = self.f0 if f_ref is None else require_positive("f_ref", f_ref)
+        self.x0 = float(x0)
+        require(math.isfinite(self.x0) and self.x0 >= 0, "x0", x0, "a finite number >= 0 m")
+        self.n = 0
+        self.reset()
+
+    @property
+    def fs(self) -> float:
+        """Sampling rate, Hz."""
+        return self.plant.fs
+
+    @property
+    def u_max(self) -> float:
+        """Actuator voltage limit, V."""
+        return self.plant.u_max
+
+    @property
+    def identification_std(self) -> float:
+        """Excitation std of a path identification: 10 % of the voltage range (spec §10.3)."""
+        return 0.1 * self.plant.u_max
+
+    @property
+    def identification_clip(self) -> float:
+        """Excitation clip: 30 % of the voltage range, V."""
+        return 0.3 * self.plant.u_max
+
+    def reset(self) -> None:
+        """Demagnetised stack at rest on the moving base, sample 0."""
+        self.plant.reset()
+        self.plant.set_history(*initial_history(f0=self.f0, fs=self.fs, x0=self.x0))
+        self.n = 0
+
+    def base(self, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
+        """Base displacement (m) and acceleration (m/s^2) for the next ``n_samples``."""
+        return base_motion(n_samples, f0=self.f0, fs=self.fs, x0=self.x0, start=self.n)
+
+    def reference(self, n_samples: int) -> np.ndarray:
+        """The reference ``a_b`` (m/s^2) for the next ``n_samples`` samples (at ``f_ref``)."""
+        if self.f_ref == self.f0:
+            return self.base(n_samples)[1]
+        return base_motion(n_samples, f0=self.f_ref, fs=self.fs, x0=max(self.x0, 1e-12),
+                           start=self.n)[1]
+
+    def step(self, u: float) -> float:
+        """One sample: voltage ``u`` (V) -> platform acceleration (m/s^2)."""
+        xb = self.x0 * math.sin(2 * math.pi * self.f0 * self.n / self.fs)
+        self.n += 1
+        return self.plant.step(u, xb)
+
+    def run(self, u: np.ndarray) -> np.ndarray:
+        """Accelerations (m/s^2) for the voltages ``u`` (V)."""
+        u = np.asarray(u, dtype=float)
+        xb, _ = self.base(u.size)
+        out = self.plant.run(u, xb)
+        self.n += u.size
+        return out
+
+    def copy(self) -> DisturbedPlant:
+        """Independent copy with the same state."""
+        new = DisturbedPlant.__new__(DisturbedPlant)
+        new.__dict__.update(self.__dict__)
+        new.plant = self.plant.copy()
+        return new
+
+    def quiet(self, *, seed: int = 0) -> DisturbedPlant:
+        """A reset copy with the base at rest (``seed`` unused: the plant has no noise)."""
+        return DisturbedPlant(self.plant.copy(), f0=self.f0, x0=0.0, f_ref=self.f_ref)
+
+    def linear_fir(self, n_taps: int = 100) -> np.ndarray:
+        """The linear law's secondary path (:meth:`Plant.linear_fir`)."""
+        return self.plant.linear_fir(n_taps)
+
+    def __repr__(self) -> str:
+        return f"DisturbedPlant({self.plant!r}, f0={self.f0:g}, x0={self.x0:g})"

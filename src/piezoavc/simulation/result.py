@@ -40,6 +40,11 @@ class SimulationResult:
         Final FIR weights (FxLMS), complex gains and ``|Phi|`` (H), or None.
     info
         Settings (plant mode, mu, seed, package version, secondary-path report ...).
+    scenario
+        The :class:`~piezoavc.simulation.scenario.Scenario` of the run.
+    warnings
+        What the run could not serve (e.g. H made no update): printed by the commands and
+        written into every summary.
     """
 
     controller: str
@@ -59,6 +64,8 @@ class SimulationResult:
     phi: np.ndarray | None = None
     e_off: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    scenario: Any = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def reference(self) -> float:
@@ -90,6 +97,32 @@ class SimulationResult:
         """Attenuation of the fundamental (primary measurement), dB (positive = reduction)."""
         return -self.level_db["1"]
 
+    @property
+    def harmonic_attenuation_db(self) -> np.ndarray:
+        """Frozen ``20 log10(off / on)`` at every measured harmonic, dB (positive = less)."""
+        from piezoavc.simulation.harmonics import db
+
+        return db(self.off_amplitude, 1.0) - db(self.amplitude, 1.0)
+
+    @property
+    def band_attenuation_db(self) -> np.ndarray:
+        """While adapting: ``20 log10(off / band)`` at every measured harmonic, dB."""
+        from piezoavc.simulation.harmonics import db
+
+        return db(self.off_amplitude, 1.0) - db(self.band_amplitude, 1.0)
+
+    @property
+    def error_rms(self) -> float:
+        """Total error RMS over the frozen measurement (all frequencies), error unit."""
+        return float(np.sqrt(np.mean(self.e[-self.n_measure:] ** 2)))
+
+    @property
+    def off_rms(self) -> float:
+        """Total control-off error RMS over the same samples, error unit."""
+        if self.e_off is None:
+            return float("nan")
+        return float(np.sqrt(np.mean(self.e_off[-self.n_measure:] ** 2)))
+
     def summary(self, n: int = 3) -> dict[str, Any]:
         """JSON-ready dict of the Table-1 quantities for harmonics 1..n."""
         keep = [str(k) for k in range(1, n + 1)]
@@ -102,10 +135,13 @@ class SimulationResult:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data export (no large arrays except the weights/gains)."""
         d = {"controller": self.controller, "fs": self.fs, "f0": self.f0,
+             "scenario": None if self.scenario is None else self.scenario.to_dict(),
              "n_adapt": self.n_adapt, "n_settle": self.n_settle, "n_measure": self.n_measure,
              "reference_m_s2": self.reference, "off_level_db": self.off_level_db,
              "level_db": self.level_db, "band_level_db": self.band_level_db,
              "attenuation_db": self.attenuation_db,
+             "error_rms": self.error_rms, "off_rms": self.off_rms,
+             "warnings": list(self.warnings),
              "periodic_residual_m_s2": self.periodic_residual,
              "info": {k: v for k, v in self.info.items() if _plain(v)}}
         if self.weights is not None:

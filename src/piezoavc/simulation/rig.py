@@ -699,6 +699,23 @@ class Rig:
             self._grow()
 
     @property
+    def u_max(self) -> float:
+        """DAC range, V (the command limit of the loop's divergence monitor)."""
+        return float(self.params.dac_range)
+
+    identification_std = 0.2
+    """Excitation std of a path identification on the rig, DAC V (spec §13.6)."""
+
+    @property
+    def identification_clip(self) -> float:
+        """Excitation clip, DAC V (3 sigma)."""
+        return 3 * self.identification_std
+
+    def quiet(self, *, seed: int = 0) -> Rig:
+        """A fresh rig with the shaker off and its own noise seed (path identification)."""
+        return Rig(self.params, seed=seed + 10_000, noise=self.noise, shaker=False)
+
+    @property
     def stack_damping(self) -> float:
         """Stack damping ``c_s`` in use, N s/m (``params.c_s`` or ``k_s0 / (Q_m w_s)``)."""
         return float(self.pf[RK.P_CS])
@@ -723,3 +740,79 @@ class Rig:
         return (f"Rig(fs={p.fs:g}, f0={p.f0:g}, x0={p.x0:g}, m_h={p.m_h:g}, "
                 f"oversampling={p.oversampling}, noise={self.noise}, shaker={self.shaker})")
 
+
+
+# ---- the experiment's controller settings on the rig -------------------------------------
+RIG_HARMONICS = 4
+"""Harmonics of f0 the experiment measures and H controls (spec §13.8)."""
+
+RIG_SETTINGS: dict[str, dict[str, Any]] = {
+    "A1": {"mu": 0.05},
+    "A2": {"mu": 0.05, "u_g": 40.0},
+    "H": {"mu": 0.5, "n_controlled": RIG_HARMONICS, "rel_step": 0.02, "min_step": 0.005,
+          "block_time": 0.1},
+    "INV": {"mu": 0.05},
+}
+"""The experiment's controller options in rig units (spec §13.7).
+
+FxLMS: the paper's normalised step 0.05.  A2: generator drive ``U_g`` = 40 V; its real gain
+and delay ``G z^-D`` come from the path identified on the rig (the converter/filter chain
+puts ``D`` at 2 samples).  H: K = 4 harmonics on 0.1 s blocks with ``alpha`` = 0.5: on the
+rig every Gauss-Newton step uses the error harmonics of one block, whose sensor-noise error
+is ``sigma_e sqrt(2 / B)``; about 3.3 mV rms at the ADC gives -57 dB re the off 150 Hz line
+for a 20 ms block, the level at which H stopped with ``alpha`` = 1, and ``B`` = 0.1 s with
+``alpha`` = 0.5 (averaging the noise over about three steps) lowers that by 11.8 dB.
+INV: the rig amplifier's gain and the stack's voltage limit are the inverse's ``amp_gain``
+and ``u_limit``."""
+
+
+def rig_options(name: str, params: RigParams) -> dict[str, Any]:
+    """The controller options of the experiment for ``name`` on a rig with ``params``."""
+    from piezoavc.actuator import (
+        PAPER_COEFFICIENTS,
+        PAPER_GEOMETRY,
+        StackActuator,
+        paper_hysteresis,
+    )
+    from piezoavc.materials import PZT5H
+
+    key = name.upper().rstrip("E")
+    require(key in RIG_SETTINGS, "controller", name, "'A1', 'A2', 'H' or 'INV'")
+    opts = dict(RIG_SETTINGS[key])
+    if key in ("A2", "INV"):
+        hyst = paper_hysteresis(PAPER_COEFFICIENTS.beta, kappa=params.kappa,
+                                interpolation="linear")
+        opts["stack"] = StackActuator(PAPER_GEOMETRY, PZT5H, PAPER_COEFFICIENTS, hyst)
+    if key == "INV":
+        opts.update(amp_gain=params.g_amp, u_limit=params.u_max_stack)
+    return opts
+
+
+def rig_scenario(params: RigParams, *, seconds: float = 12.0, settle: float = 0.2,
+                 measure: float = 1.0):
+    """The experiment's scenario on a rig: its f0 and fs, four harmonics (spec §13.8)."""
+    from piezoavc.simulation.scenario import Scenario
+
+    return Scenario(f0=params.f0, fs=params.fs, n_harmonics=min(RIG_HARMONICS, int(math.ceil(
+        params.fs / 2 / params.f0)) - 1), seconds=seconds, settle=settle, measure=measure)
+
+
+def rig_controller(name: str, rig: Rig, *, seed: int = 0, latency: int = 0,
+                   scenario=None, **options: Any):
+    """The experiment's controller ``name`` for ``rig`` from the registry (streaming use).
+
+    The secondary path is identified on the rig through the loop-plant protocol; a
+    backend's command ``latency`` (samples) is added to the path model (the controllers'
+    ``latency`` option; H's Jacobian identification absorbs it).
+    """
+    from piezoavc.control.base import get_controller
+    from piezoavc.simulation.runner import make_design
+
+    sc = scenario if scenario is not None else rig_scenario(rig.params)
+    key = name.upper().rstrip("E")
+    opts = rig_options(key, rig.params)
+    opts.update(options)
+    design = make_design(rig, sc, seed=seed)
+    if key != "H":
+        opts["latency"] = int(latency)
+    return get_controller(key)(design, **opts)

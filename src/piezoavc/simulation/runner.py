@@ -1,18 +1,28 @@
-"""Closed-loop runner: controller + plant + disturbance, with divergence detection.
+"""The one closed loop: any controller on any loop plant, with divergence detection.
 
-:func:`run_closed_loop` runs ``n`` samples of a :class:`ClosedLoop` either with the compiled
-whole-run kernel (``compiled=True``) or sample by sample through the controllers' streaming
-``step`` and :meth:`Plant.step` (``compiled=False``); both call the same compiled per-sample
-functions and give identical signals.  Chunked runs equal one-shot runs.
+:class:`ClosedLoop` runs a controller against a loop plant (the protocol of
+:class:`~piezoavc.simulation.plant.DisturbedPlant`: the paper plant, the virtual
+:class:`~piezoavc.simulation.rig.Rig`, a hardware adapter).  On the paper plant with A1, A2
+or H it uses the compiled whole-run kernels; otherwise, or with ``compiled=False``, it steps
+sample by sample through the same compiled per-sample functions (identical signals).
 
-:func:`simulate` is the standard experiment of issue 4: adapt for ``seconds``, freeze, settle,
-measure the exactly periodic steady state (primary), and take the band levels of the last
-second of the adaptation (secondary).
+:func:`simulate` is the measurement protocol every command uses (docs §10.5, §13.8):
+
+1. build the controller from a :class:`~piezoavc.control.base.Design` (operating point +
+   the secondary path identified through the plant protocol);
+2. adapt for ``scenario.seconds``; the last ``scenario.taper`` seconds lower the step
+   geometrically to 1 % (so the frozen weights do not depend on the freeze instant);
+3. secondary measurement: band levels over ``scenario.band`` seconds before the taper;
+4. freeze, settle ``scenario.settle`` s, measure ``scenario.measure`` s (primary, whole
+   periods, exact bins or least-squares lines);
+5. control off: the same plant, reset, with ``u = 0``.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -21,15 +31,12 @@ from piezoavc.control import _kernels as K
 from piezoavc.control.fxlms import FxLMS
 from piezoavc.control.harmonic import HarmonicController
 from piezoavc.errors import DivergenceError, ParameterError, require
-from piezoavc.simulation.harmonics import (
-    band_amplitudes,
-    check_integer_periods,
-    harmonic_amplitudes,
-)
-from piezoavc.simulation.plant import Plant, base_motion, initial_history
+from piezoavc.simulation.harmonics import band_amplitudes, harmonic_amplitudes
+from piezoavc.simulation.plant import DisturbedPlant, Plant
 from piezoavc.simulation.result import SimulationResult
+from piezoavc.simulation.scenario import Scenario
 
-__all__ = ["ClosedLoop", "simulate"]
+__all__ = ["ClosedLoop", "TAPER_FLOOR", "TAPER_STEPS", "simulate"]
 
 _CAUSES = {
     K.ST_VOLTAGE: "command beyond the actuator voltage range",
@@ -37,47 +44,65 @@ _CAUSES = {
     K.ST_NONFINITE: "non-finite command or error",
 }
 
+TAPER_STEPS = 10
+"""Chunks of the step-size taper."""
+TAPER_FLOOR = 0.01
+"""Step scale reached at the end of the taper."""
+
 
 class ClosedLoop:
-    """A plant, a controller and the base disturbance ``x_b = X0 sin(w0 n T)``, as a stream.
+    """A controller on a loop plant, as a stream.
 
     Parameters
     ----------
     plant
-        :class:`~piezoavc.simulation.plant.Plant` (reset on :meth:`reset`).
+        A loop plant (reset on :meth:`reset`).
     controller
-        A streaming controller (:class:`FxLMS` or :class:`HarmonicController`).
-    f0, x0
-        Disturbance frequency (Hz) and base displacement amplitude (m).
+        A streaming controller (``step(x, e_prev) -> u``, ``reset``, ``freeze``, ``fs``).
     divergence_db
-        Stop when the error energy of a window exceeds that of the first window (the control-off
-        level, since control starts from zero) by this many dB.
+        Stop when the error energy of a window exceeds that of the first window (the
+        control-off level, since control starts from zero) by this many dB.
     window
-        Window of the energy monitor, samples.
+        Window of the energy monitor, s.
+
+    Raises
+    ------
+    ParameterError
+        If the controller was built for another sampling rate than the plant's.
     """
 
-    def __init__(self, plant: Plant, controller, *, f0: float = 150.0, x0: float = 1e-6,
-                 divergence_db: float = 20.0, window: int = 250) -> None:
-        require(isinstance(controller, (FxLMS, HarmonicController)), "controller",
-                type(controller).__name__, "an FxLMS or HarmonicController")
+    def __init__(self, plant, controller, *, divergence_db: float = 20.0,
+                 window: float = 0.1) -> None:
+        fs_c = getattr(controller, "fs", None)
+        if fs_c is not None and abs(float(fs_c) - plant.fs) > 1e-9 * plant.fs:
+            raise ParameterError(f"controller.fs={float(fs_c):g} is invalid: the plant runs at "
+                                 f"fs={plant.fs:g} Hz; allowed a controller built for "
+                                 f"{plant.fs:g} Hz")
         self.plant = plant
         self.controller = controller
-        self.f0 = float(f0)
-        self.x0 = float(x0)
-        self.mp = np.array([plant.u_max, float(window), 10.0 ** (divergence_db / 10.0)])
+        n_win = max(1, int(round(window * plant.fs)))
+        self.mp = np.array([plant.u_max, float(n_win), 10.0 ** (divergence_db / 10.0)])
         self.reset()
 
     def reset(self) -> None:
-        """Plant demagnetised and at rest, controller initial, sample counter 0."""
+        """Plant at rest, controller initial, sample counter 0."""
         self.plant.reset()
-        self.plant.set_history(*initial_history(f0=self.f0, fs=self.plant.fs, x0=self.x0))
         self.controller.reset()
         self.mon = np.zeros(K.MON_SIZE)
         self.lstate = np.zeros(1)
         self.n = 0
 
+    @property
+    def compiled_capable(self) -> bool:
+        """True if the compiled whole-run kernels serve this plant and controller."""
+        return (type(self.plant) is DisturbedPlant
+                and type(self.controller) in (FxLMS, HarmonicController))
+
     def run(self, n_samples: int, *, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Advance ``n_samples``; returns ``(u, e)`` in V and m/s^2.
+        """Advance ``n_samples``; returns ``(u, e)`` (command and error units of the plant).
+
+        ``e[k]`` is the error the command ``u[k]`` produced (the controller adapts with it at
+        ``k + 1``).
 
         Raises
         ------
@@ -86,125 +111,131 @@ class ClosedLoop:
             signals up to the stop.
         """
         n = int(n_samples)
-        xb, ab = base_motion(n, f0=self.f0, fs=self.plant.fs, x0=self.x0, start=self.n)
+        x = self.plant.reference(n)
         u = np.zeros(n)
         e = np.zeros(n)
-        k = 0
-        status = K.ST_DONE
-        while k < n:
-            if compiled:
-                status, k = self._compiled(xb, ab, u, e, k)
-            else:
-                status, k = self._streaming(xb, ab, u, e, k)
-            if status == K.ST_ROOM:
-                self._grow()
-                continue
-            break
-        if status not in (K.ST_DONE, K.ST_ROOM):
-            stop = k
+        if compiled and self.compiled_capable:
+            status, k = self._compiled(x, u, e)
+        else:
+            status, k = self._streaming(x, u, e)
+        if status != K.ST_DONE:
             sample = self.n + (k - 1 if status == K.ST_ENERGY else k)
-            self.n += stop
+            self.n += k
             exc = DivergenceError(
                 f"diverged at sample {sample} (t = {sample / self.plant.fs:.4f} s): "
-                f"{_CAUSES[status]} (|u| limit {self.mp[0]:g} V, energy threshold "
+                f"{_CAUSES[status]} (|u| limit {self.mp[0]:g}, energy threshold "
                 f"{10 * math.log10(self.mp[2]):g} dB)", sample=sample, cause=_CAUSES[status])
-            exc.u, exc.e = u[:stop], e[:stop]  # type: ignore[attr-defined]
+            exc.u, exc.e = u[:k], e[:k]  # type: ignore[attr-defined]
             raise exc
         self.n += n
         return u, e
 
-    def _grow(self) -> None:
-        p = self.plant
-        if not K.plant_room(p.X, p.M):
-            p.grow()
+    def _compiled(self, ab, u, e):
+        dp: DisturbedPlant = self.plant
+        xb, _ = dp.base(u.size)
         c = self.controller
-        if isinstance(c, FxLMS) and c.generator is not None and not K.plant_room(c.gX, c.gM):
-            c._grow_generator()
-
-    def _compiled(self, xb, ab, u, e, k):
-        c = self.controller
-        if isinstance(c, FxLMS):
-            st, k = K.fx_loop(*self.plant.kernel_args, *c.kernel_args, self.mon, self.mp, xb,
-                              ab, u, e, self.lstate, k)
-        else:
-            st, k = K.h_loop(*self.plant.kernel_args, *c.kernel_args, self.mon, self.mp, xb, u,
-                             e, self.lstate, k)
+        k = 0
+        while True:
+            p = dp.plant
+            if isinstance(c, FxLMS):
+                st, k = K.fx_loop(*p.kernel_args, *c.kernel_args, self.mon, self.mp, xb, ab, u,
+                                  e, self.lstate, k)
+            else:
+                st, k = K.h_loop(*p.kernel_args, *c.kernel_args, self.mon, self.mp, xb, u, e,
+                                 self.lstate, k)
+            if int(st) != K.ST_ROOM:
+                break
+            if not K.plant_room(p.X, p.M):
+                p.grow()
+            if isinstance(c, FxLMS) and c.generator is not None and not K.plant_room(c.gX,
+                                                                                      c.gM):
+                c._grow_generator()
+        dp.n += int(k)
         return int(st), int(k)
 
-    def _streaming(self, xb, ab, u, e, k):
-        c, p = self.controller, self.plant
-        gen = isinstance(c, FxLMS) and c.generator is not None
-        while k < xb.size:
-            if not K.plant_room(p.X, p.M) or (gen and not K.plant_room(c.gX, c.gM)):
-                return K.ST_ROOM, k
-            uk = c.step(ab[k], self.lstate[0])
-            if not math.isfinite(uk) or abs(uk) > self.mp[0]:
-                return int(K.monitor(self.mon, self.mp, uk, 0.0)), k
-            ek = p.step(uk, xb[k])
-            code = int(K.monitor(self.mon, self.mp, uk, ek))
+    def _streaming(self, x, u, e):
+        step, pstep = self.controller.step, self.plant.step
+        mon, mp, monitor = self.mon, self.mp, K.monitor
+        u_max = mp[0]
+        e_prev = self.lstate[0]
+        for k in range(x.size):
+            uk = step(x[k], e_prev)
+            if not math.isfinite(uk) or abs(uk) > u_max:
+                self.lstate[0] = e_prev
+                return int(monitor(mon, mp, uk, 0.0)), k
+            ek = pstep(uk)
+            code = int(monitor(mon, mp, uk, ek))
             u[k], e[k] = uk, ek
-            self.lstate[0] = ek
-            k += 1
+            e_prev = ek
             if code != K.ST_DONE:
-                return code, k
-        return K.ST_DONE, k
+                self.lstate[0] = e_prev
+                return code, k + 1
+        self.lstate[0] = e_prev
+        return K.ST_DONE, x.size
 
 
-def make_plant(*, interpolation: str = "linear", linear: bool = False, config=None,
-               fs: float = 2500.0) -> Plant:
-    """The control plant: the paper's stack, or the stack of a loaded configuration."""
-    if config is not None:
-        act = config.build_actuator()
-        if interpolation != act.hysteresis.interpolation:
-            pass  # the configuration decides the Preisach mode
-        return Plant(act, fs=fs, linear=linear)
-    return Plant.paper(interpolation=interpolation, linear=linear, fs=fs)  # type: ignore[arg-type]
+def paper_plant(scenario: Scenario, *, interpolation: str = "linear",
+                linear: bool = False, actuator=None) -> DisturbedPlant:
+    """The paper's plant (or ``actuator``'s) with the scenario's disturbance."""
+    p = (Plant(actuator, fs=scenario.fs, linear=linear) if actuator is not None
+         else Plant.paper(interpolation=interpolation, linear=linear,  # type: ignore[arg-type]
+                          fs=scenario.fs))
+    return DisturbedPlant(p, f0=scenario.f0, x0=scenario.x0)
+
+
+def make_design(plant, scenario: Scenario, *, seed: int = 0, path=None):
+    """The :class:`~piezoavc.control.base.Design` of a run: scenario + identification."""
+    from piezoavc.control.base import Design
+    from piezoavc.control.secondary_path import identify_path
+
+    ref = plant.copy()
+    ref.reset()
+    x = ref.reference(scenario.n_measure)
+    x_amp = float(harmonic_amplitudes(x, scenario.fs, scenario.f0, 1)[0])
+    ident = functools.partial(identify_path, plant, f0=scenario.f0,
+                              n_harmonics=scenario.n_harmonics)
+    return Design(f0=scenario.f0, fs=scenario.fs, n_harmonics=scenario.n_harmonics,
+                  reference_amplitude=x_amp, identify=ident, path=path, seed=seed)
+
+
+_SCENARIO_KEYS = ("f0", "x0", "n_harmonics", "seconds", "taper", "settle", "measure", "band")
 
 
 def simulate(
     controller: str | Any = "A1",
-    plant: Plant | None = None,
+    plant=None,
+    scenario: Scenario | None = None,
     *,
-    seconds: float = 6.0,
-    settle: float = 0.2,
-    measure: float = 1.0,
-    f0: float = 150.0,
-    x0: float = 1e-6,
-    n_report: int = 5,
     compiled: bool = True,
     divergence_db: float = 20.0,
     seed: int = 0,
+    path=None,
     **options: Any,
 ) -> SimulationResult:
-    """Adapt ``seconds``, freeze, settle ``settle`` s, measure ``measure`` s (issue 4).
+    """Adapt, taper, freeze, settle, measure; and the control-off run (module docstring).
 
     Parameters
     ----------
     controller
-        A registry name (``"A1"``, ``"A2"``, ``"H"``; built with ``options`` and ``seed``) or
-        a controller object.
+        A registry name (``"A1"``, ``"A2"``, ``"H"``, ``"INV"``; built from the design with
+        ``options``) or a controller object.
     plant
-        The plant (default: the paper's continuous plant).
-    seconds, settle, measure
-        Adaptation, frozen settling and frozen measurement durations, s; ``measure`` and the
-        last second of the adaptation must hold integer numbers of periods.
-    n_report
-        Number of harmonics measured.
-    f0, x0
-        Disturbance frequency (Hz) and base displacement amplitude (m).
+        A loop plant (default: the paper's continuous plant at ``scenario.fs``); a bare
+        :class:`~piezoavc.simulation.plant.Plant` gets the scenario's base disturbance.
+    scenario
+        The operating point (default :class:`Scenario` at the plant's rate).  Scenario fields
+        (``f0``, ``x0``, ``seconds``, ``n_harmonics`` ...) may also be given as keywords.
     compiled
-        Use the compiled loop (True) or the streaming Python loop (identical results).
+        Use the compiled loop where it applies (identical results).
     divergence_db
-        Error-energy growth (dB over the first 0.1 s window) reported as divergence.
+        Error-energy growth over the first 0.1 s window reported as divergence, dB.
     seed
-        Seed of the secondary-path identification (A1).
+        Seed of the secondary-path identification.
+    path
+        A :class:`~piezoavc.control.path.PathModel` to build from instead of identifying.
     **options
-        Passed to the controller factory (``mu``, ``n_taps``, ``variant``, ...).
-
-    Returns
-    -------
-    SimulationResult
-        Primary levels (frozen, exact bins) and secondary band levels (last second adapting).
+        Controller options (``mu``, ``n_taps``, ``variant`` ...); unknown ones raise
+        ``TypeError``.
 
     Raises
     ------
@@ -214,63 +245,116 @@ def simulate(
     from piezoavc import __version__
     from piezoavc.control.base import get_controller
 
+    sc_over = {k: options.pop(k) for k in list(options) if k in _SCENARIO_KEYS}
+    if scenario is None:
+        fs = plant.fs if plant is not None else 2500.0
+        scenario = Scenario(fs=fs, **sc_over)
+    elif sc_over:
+        scenario = scenario.replace(**sc_over)
     if plant is None:
-        plant = Plant.paper()
-    fs = plant.fs
-    require(seconds >= 1.0, "seconds", seconds, ">= 1 s (the band measurement needs 1 s)")
-    n_adapt = int(round(seconds * fs))
-    n_settle = int(round(settle * fs))
-    n_meas = int(round(measure * fs))
-    n_band = int(round(fs))
-    check_integer_periods(n_meas, f0, fs)
-    check_integer_periods(n_band, f0, fs)
+        plant = paper_plant(scenario)
+    elif isinstance(plant, Plant):
+        plant = DisturbedPlant(plant, f0=scenario.f0, x0=scenario.x0)
+    require(abs(plant.fs - scenario.fs) <= 1e-9 * scenario.fs, "scenario.fs", scenario.fs,
+            f"the plant's rate {plant.fs:g} Hz")
+    if isinstance(plant, DisturbedPlant) and (plant.f0 != scenario.f0
+                                              or plant.x0 != scenario.x0):
+        f_ref = None if plant.f_ref == plant.f0 else plant.f_ref
+        plant = DisturbedPlant(plant.plant, f0=scenario.f0, x0=scenario.x0, f_ref=f_ref)
+    t0 = time.perf_counter()
+    plant.reset()
     if isinstance(controller, str):
-        ctrl = get_controller(controller)(plant, seed=seed, f0=f0, x0=x0, **options)
+        design = make_design(plant, scenario, seed=seed, path=path)
+        ctrl = get_controller(controller)(design, **options)
     else:
         if options:
             raise ParameterError(f"options {sorted(options)} are invalid with a controller "
                                  "object: allowed none")
         ctrl = controller
-    loop = ClosedLoop(plant, ctrl, f0=f0, x0=x0, divergence_db=divergence_db)
-    u1, e1 = loop.run(n_adapt, compiled=compiled)
+    loop = ClosedLoop(plant, ctrl, divergence_db=divergence_db)
+    sc = scenario
+    n_taper = sc.n_taper if hasattr(ctrl, "set_step_scale") else 0
+    n_main = sc.n_adapt - n_taper
+    u_parts, e_parts = [], []
+    u1, e1 = loop.run(n_main, compiled=compiled)
+    u_parts.append(u1)
+    e_parts.append(e1)
+    if n_taper:
+        edges = np.linspace(0, n_taper, TAPER_STEPS + 1).round().astype(int)
+        for j in range(TAPER_STEPS):
+            ctrl.set_step_scale(TAPER_FLOOR ** ((j + 1) / TAPER_STEPS))
+            uj, ej = loop.run(int(edges[j + 1] - edges[j]), compiled=compiled)
+            u_parts.append(uj)
+            e_parts.append(ej)
+        ctrl.set_step_scale(1.0)
     ctrl.freeze()
-    u2, e2 = loop.run(n_settle + n_meas, compiled=compiled)
-    u = np.concatenate([u1, u2])
-    e = np.concatenate([e1, e2])
-    # control off: the same plant with u = 0
+    n_set, n_meas, n_band = sc.n_settle, sc.n_measure, sc.n_band
+    u2, e2 = loop.run(n_set + n_meas, compiled=compiled)
+    u_parts.append(u2)
+    e_parts.append(e2)
+    u = np.concatenate(u_parts)
+    e = np.concatenate(e_parts)
+    wall = time.perf_counter() - t0
     off = plant.copy()
     off.reset()
-    off.set_history(*initial_history(f0=f0, fs=fs, x0=x0))
-    xb, _ = base_motion(u.size, f0=f0, fs=fs, x0=x0)
-    e_off = off.run(np.zeros(u.size), xb)
+    e_off = off.run(np.zeros(u.size))
     meas = e[-n_meas:]
-    period = n_meas // check_integer_periods(n_meas, f0, fs)
-    period = int(round(fs / math.gcd(int(round(fs)), int(round(f0))))) if fs == round(fs) and \
-        f0 == round(f0) else period
-    resid = float(np.max(np.abs(meas[period:] - meas[:-period]))) if meas.size > period else 0.0
-    info: dict[str, Any] = {"interpolation": plant.interpolation, "linear": plant.linear,
-                            "seconds": seconds, "seed": seed, "version": __version__,
-                            "compiled": compiled, "x0": x0}
-    info.update({k: v for k, v in options.items()})
-    if isinstance(ctrl, FxLMS):
+    n_rep = sc.n_harmonics
+    warnings: list[str] = []
+    info: dict[str, Any] = {"scenario": sc.to_dict(), "seed": seed, "version": __version__,
+                            "compiled": compiled and loop.compiled_capable,
+                            "plant": repr(plant), "wall_s": wall,
+                            "u_rms_frozen": float(np.sqrt(np.mean(u[-n_meas:] ** 2)))}
+    info.update({k: v for k, v in options.items() if _plain(v)})
+    cinfo = getattr(ctrl, "info", {})
+    for k, v in cinfo.items():
+        if k == "secondary_path":
+            from piezoavc.control.secondary_path import path_report
+
+            info["secondary_path"] = path_report(v)
+            info["secondary_path_fit_percent"] = v.info.get("fit_percent")
+            info["_secondary_path"] = v
+        elif _plain(v):
+            info[k] = v
+    if hasattr(ctrl, "params") and hasattr(ctrl.params, "mu"):
         info["mu"] = ctrl.params.mu
-        info.update({k: v for k, v in ctrl.info.items() if k != "secondary_path"})
-        if "secondary_path" in ctrl.info:
-            info["secondary_path"] = ctrl.info["secondary_path"].report()
-            info["_secondary_path"] = ctrl.info["secondary_path"]
-    res = SimulationResult(
-        controller=getattr(ctrl, "name", "?"), fs=fs, f0=f0, e=e, u=u, n_adapt=n_adapt,
-        n_settle=n_settle, n_measure=n_meas,
-        off_amplitude=harmonic_amplitudes(e_off[-n_meas:], fs, f0, n_report),
-        amplitude=harmonic_amplitudes(meas, fs, f0, n_report),
-        band_amplitude=band_amplitudes(e1[-n_band:], fs, f0, n_report),
-        periodic_residual=resid,
-        weights=ctrl.weights if isinstance(ctrl, FxLMS) else None,
-        gains=ctrl.gains if isinstance(ctrl, HarmonicController) else None,
-        phi=ctrl.phi_magnitude() if isinstance(ctrl, HarmonicController) else None,
-        e_off=e_off, info=info)
     if isinstance(ctrl, HarmonicController):
         info["mu"] = ctrl.params.alpha
         info["n_identifications"] = ctrl.n_identifications
         info["n_updates"] = ctrl.n_updates
-    return res
+        info["block_samples"] = ctrl.B
+        if ctrl.n_updates == 0:
+            warnings.append(
+                f"H made no Gauss-Newton update in {sc.seconds:g} s (one Jacobian "
+                f"identification takes {ctrl.identification_time:.3g} s at block "
+                f"{ctrl.B} samples): its levels are the control-off levels")
+    per = _period(sc.f0, sc.fs)
+    resid = (float(np.max(np.abs(meas[per:] - meas[:-per]))) if 0 < per < meas.size
+             else float("nan"))
+    n_band_end = n_main
+    band_seg = e[max(0, n_band_end - n_band): n_band_end]
+    return SimulationResult(
+        controller=getattr(ctrl, "name", "?"), fs=sc.fs, f0=sc.f0, e=e, u=u,
+        n_adapt=sc.n_adapt, n_settle=n_set, n_measure=n_meas,
+        off_amplitude=harmonic_amplitudes(e_off[-n_meas:], sc.fs, sc.f0, n_rep),
+        amplitude=harmonic_amplitudes(meas, sc.fs, sc.f0, n_rep),
+        band_amplitude=band_amplitudes(band_seg, sc.fs, sc.f0, n_rep,
+                                       half_width=min(25.0, sc.f0 / 6)),
+        periodic_residual=resid,
+        weights=ctrl.weights if hasattr(ctrl, "weights") else None,
+        gains=ctrl.gains if isinstance(ctrl, HarmonicController) else None,
+        phi=ctrl.phi_magnitude() if isinstance(ctrl, HarmonicController) else None,
+        e_off=e_off, info=info, scenario=sc, warnings=warnings)
+
+
+def _period(f0: float, fs: float, limit: int = 100_000) -> int:
+    """Samples of the shortest whole-period block, 0 if none up to ``limit``."""
+    for b in range(1, limit + 1):
+        per = b * f0 / fs
+        if abs(per - round(per)) < 1e-9 and round(per) >= 1:
+            return b
+    return 0
+
+
+def _plain(v: Any) -> bool:
+    return isinstance(v, (str, int, float, bool, type(None)))

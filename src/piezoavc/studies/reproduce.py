@@ -39,18 +39,37 @@ STAIRCASE_H = {"rel_step": 0.05, "min_step": 2.0, "mu": 0.5}
 Jacobian there) and a damped Gauss-Newton step (the undamped step leaves the voltage range)."""
 
 
+PAPER_SETTINGS: dict[str, dict[str, Any]] = {"A1": {"mu": 0.05}, "A2": {"mu": 0.05},
+                                             "H": {"n_controlled": 3}}
+"""The paper's controller settings (spec §10.5): normalised step 0.05 for A1/A2 (faster
+than the package's rate-invariant default, ``tau`` = 16 ms at 2.5 kHz), three harmonics for
+H.  A2's harmonic generator is the plant's own stack model (the paper's assumption of an
+exact model)."""
+
+
+def paper_scenario(seconds: float):
+    """The paper's operating point (spec §10.5): 150 Hz, 2.5 kHz, X0 = 1 um."""
+    from piezoavc.simulation.scenario import Scenario
+
+    return Scenario(f0=150.0, fs=2500.0, x0=1e-6, n_harmonics=5, seconds=seconds)
+
+
 def _run_all(interpolation: str, seconds: float, seed: int, mu: dict[str, float | None]):
     from piezoavc.simulation.plant import Plant
     from piezoavc.simulation.runner import simulate
 
     plant = Plant.paper(interpolation=interpolation)  # type: ignore[arg-type]
+    sc = paper_scenario(seconds)
     out = {}
     for name in ("A1", "A2", "H"):
-        kw: dict[str, Any] = dict(STAIRCASE_H) if (name == "H" and interpolation == "none") \
-            else {}
+        kw: dict[str, Any] = dict(PAPER_SETTINGS[name])
+        if name == "H" and interpolation == "none":
+            kw.update(STAIRCASE_H)
+        if name == "A2":
+            kw["stack"] = plant.actuator
         if mu.get(name) is not None:
             kw["mu"] = mu[name]
-        out[name] = simulate(name, plant, seconds=seconds, seed=seed, **kw)
+        out[name] = simulate(name, plant, sc, seed=seed, **kw)
     return plant, out
 
 
@@ -124,7 +143,9 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
     data: dict[str, Any] = {"reference": REFERENCE}
     data.update(_block(cont))
     data["staircase"] = _block(stair)
-    a2_short = simulate("A2", Plant.paper(), seconds=6.0, seed=seed)
+    plant = Plant.paper()
+    a2_short = simulate("A2", plant, paper_scenario(6.0), seed=seed, stack=plant.actuator,
+                        **PAPER_SETTINGS["A2"])
     data["settings"] = {"seconds": seconds, "seed": seed, "f0_hz": 150.0, "fs_hz": 2500.0,
                         "x0_m": 1e-6, "n_w": 128, "n_h": 100, "a2_variant": "delayed (A2-d)",
                         "mu": {k: v.info.get("mu") for k, v in cont.items()},

@@ -1,7 +1,8 @@
-"""``piezoavc simulate``: one closed-loop run of A1, A2 or H, written to an output folder."""
+"""``piezoavc simulate``: one closed-loop run (paper plant or rig), written to a folder."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -13,46 +14,70 @@ __all__ = ["run_simulation"]
 
 def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
                    seconds: float = 6.0, config: Any = None, seed: int = 0,
-                   figures: bool = True) -> dict[str, Any]:
-    """Run ``controller`` on the plant (paper stack or ``config``) and write the results.
+                   figures: bool = True, f0: float | None = None, fs: float | None = None,
+                   plant: str = "paper", rig_file: str | Path | None = None
+                   ) -> dict[str, Any]:
+    """Run ``controller`` on the paper plant or the rig and write the results.
 
     Parameters
     ----------
     controller
-        ``"A1"``, ``"A2"`` or ``"H"``.
+        A registered controller (``"A1"``, ``"A2"``, ``"H"``, ``"INV"``).
     out
         Output directory: ``result.json``, ``levels.csv``, figures, ``summary.md`` (staged;
         nothing is written if the run fails or diverges).
     mu
-        Step size as the README defines it: the normalised FxLMS step ``mu_bar`` for A1/A2
-        (default 0.05), the Gauss-Newton step factor for H (default 1).
+        Step size: the normalised FxLMS step ``mu_bar`` for A1/A2/INV (default: from a 50 ms
+        convergence time constant and the identified path), the Gauss-Newton factor for H.
     seconds
         Adaptation time before freezing, s.
     config
-        A loaded :class:`~piezoavc.config.PiezoavcConfig` (its stack and Preisach model,
-        including ``interpolation``), or None for the paper's continuous plant.
+        A loaded :class:`~piezoavc.config.PiezoavcConfig` (paper plant: its stack and
+        Preisach model), or None for the paper's continuous plant.
     seed
-        Seed of the secondary-path identification noise (A1).
+        Seed of the identification (and of the rig's noise).
     figures
         Write the PNG figures.
+    f0, fs
+        Operating point, Hz (default 150 / 2500; on the rig the rig's own).
+    plant
+        ``"paper"`` or ``"rig"`` (the same closed loop and protocol on both).
+    rig_file
+        Rig TOML over the preset (``plant="rig"``).
 
     Raises
     ------
     DivergenceError
         If the run diverges (the CLI turns it into exit code 3).
     """
+    from dataclasses import replace
+
     from piezoavc.control.base import get_controller
-    from piezoavc.simulation.plant import Plant
-    from piezoavc.simulation.runner import simulate
+    from piezoavc.simulation.runner import paper_plant, simulate
+    from piezoavc.simulation.scenario import Scenario
 
     get_controller(controller)  # validates the name
-    require(seconds >= 1.0, "seconds", seconds, ">= 1 s")
+    require(plant in ("paper", "rig"), "plant", plant, "'paper' or 'rig'")
     if mu is not None:
         require(mu > 0, "mu", mu, "> 0")
-    plant = Plant(config.build_actuator()) if config is not None else Plant.paper()
-    kw = {} if mu is None else {"mu": mu}
-    res = simulate(controller, plant, seconds=seconds, seed=seed, **kw)
+    kw: dict[str, Any] = {} if mu is None else {"mu": mu}
+    if plant == "rig":
+        from piezoavc.simulation.rig import Rig, RigParams, rig_options, rig_scenario
+
+        params = RigParams.from_toml(rig_file)
+        changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
+        params = replace(params, **changes) if changes else params
+        sc = rig_scenario(params, seconds=seconds)
+        loop_plant = Rig(params, seed=seed)
+        kw = {**rig_options(controller, params), **kw}
+    else:
+        sc = Scenario(f0=150.0 if f0 is None else f0, fs=2500.0 if fs is None else fs,
+                      seconds=seconds)
+        loop_plant = paper_plant(sc, actuator=config.build_actuator() if config is not None
+                                 else None)
+    res = simulate(controller, loop_plant, sc, seed=seed, **kw)
     data = res.to_dict()
+    unit = "ADC V" if plant == "rig" else "m/s^2"
     with staged_output(out) as tmp:
         write_json(tmp / "result.json", data)
         lines = ["harmonic,frequency_hz,off_db,level_db,band_level_db"]
@@ -67,15 +92,24 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
 
             figs = save_control_figures({res.controller: res}, tmp)
         lv, bl = res.level_db, res.band_level_db
-        (tmp / "summary.md").write_text("\n".join([
+        tot = 20 * math.log10(res.off_rms / res.error_rms)
+        text = [
             f"# piezoavc simulate --controller {controller}", "",
-            f"Plant: {res.info['interpolation']} Preisach; adaptation {seconds:g} s, "
-            f"mu = {res.info.get('mu')}; then frozen, 0.2 s settle, 1 s measured.", "",
-            "Levels dB re the control-off fundamental "
-            f"({res.reference:.6g} m/s^2): primary = frozen weights (exact bins), "
-            "secondary = band +-25 Hz over the last adapting second.", "",
+            f"Plant: {'the virtual rig' if plant == 'rig' else 'the paper stack'} "
+            f"({res.info['plant']}); f0 = {sc.f0:g} Hz, fs = {sc.fs:g} Hz; adaptation "
+            f"{sc.seconds:g} s (step tapered over the last {sc.taper:g} s), mu = "
+            f"{res.info.get('mu')}; then frozen, {sc.settle:g} s settle, "
+            f"{res.n_measure / sc.fs:.4g} s measured.", "",
+            f"Levels dB re the control-off fundamental ({res.reference:.6g} {unit}): primary "
+            "= frozen weights, secondary = band over the last adapting second before the "
+            "taper.", "",
             "| harmonic | primary | secondary |", "|---|---|---|",
-            *[f"| {k} | {lv[k]:.1f} | {bl[k]:.1f} |" for k in lv], "",
-            f"Attenuation at f0: {res.attenuation_db:.1f} dB.", "",
-            "Figures: " + ", ".join(figs), ""]))
+            *[f"| {sc.label(int(k))} | {lv[k]:.1f} | {bl[k]:.1f} |" for k in lv], "",
+            f"Attenuation at {sc.f0:g} Hz: {res.attenuation_db:.1f} dB; total error rms "
+            f"{res.error_rms:.4g} {unit} (control off {res.off_rms:.4g}): {tot:.1f} dB.", ""]
+        if res.error_rms > res.off_rms:
+            text += ["The controller **raises** the total vibration above control-off.", ""]
+        text += [f"**Warning:** {w}" for w in res.warnings]
+        text += ["", "Figures: " + ", ".join(figs), ""]
+        (tmp / "summary.md").write_text("\n".join(text))
     return data

@@ -8,19 +8,12 @@ attenuation at each harmonic, the convergence time and a status.  Any exception 
 cause) or ``status = "error"`` (with the exception's type and message).
 
 Reference-frequency mismatch (``run.f_ref_offset``)
-    In :class:`~piezoavc.simulation.runner.ClosedLoop` the reference of A1/A2 *is* the base
-    acceleration, so it always has the disturbance frequency.  The study needs a reference at
-    ``f_ref = f0 (1 + offset)`` while the disturbance stays at ``f0``.  This is done from
-    outside the simulation layer: the controller is built for ``f_ref`` and wrapped in
-    :class:`OffsetReferenceFxLMS`, whose streaming :meth:`~OffsetReferenceFxLMS.step` ignores
-    the reference it is given and feeds its own ``a_r(n)``, the backward second difference of
-    ``X0 sin(2 pi f_ref n / fs)`` (the same construction as
-    :func:`~piezoavc.simulation.plant.base_motion`).  The streaming loop
-    (``compiled=False``) is used, which the simulation layer tests equal to the compiled one.
+    The plant's reference is at ``f_ref = f0 (1 + offset)`` while the disturbance stays at
+    ``f0`` (:class:`~piezoavc.simulation.plant.DisturbedPlant` with ``f_ref``) and the
+    controller is designed for ``f_ref``.
     Controller ``H`` takes no reference signal (its time base is its own oscillator, as with a
-    tachometer): it is built for ``f_ref`` with the continuous-phase oscillator
-    (``HarmonicParams(oscillator="continuous")``: no block of reasonable length holds whole
-    periods of a frequency <= 1 % off 150 Hz at 2.5 kHz), so the disturbance turns slowly
+    tachometer): it is built for ``f_ref`` with the continuous-phase oscillator, so the
+    disturbance turns slowly
     against its harmonic basis at ``f0 - f_ref``.  Measured: H does not survive that (frozen
     attenuation < 0 dB, or divergence beyond the 100 V range after its first Jacobian
     identification, for every offset in the study): the central difference of two blocks
@@ -44,53 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from piezoavc.control.fxlms import FxLMS
 from piezoavc.errors import DivergenceError
 
-__all__ = ["OffsetReferenceFxLMS", "convergence_time", "execute_run"]
-
-
-class OffsetReferenceFxLMS(FxLMS):
-    """An FxLMS controller whose reference has its own frequency ``f_ref`` (streaming only).
-
-    Build with :meth:`wrap` from a controller made by the registry; use it only with the
-    streaming loop (``simulate(..., compiled=False)``): the compiled loop would bypass
-    :meth:`step`.
-    """
-
-    _CHUNK = 4096
-
-    @classmethod
-    def wrap(cls, ctrl: FxLMS, *, f_ref: float, fs: float, x0: float) -> OffsetReferenceFxLMS:
-        """A copy of ``ctrl`` (same weights, filters, generator) with reference ``f_ref`` Hz."""
-        obj = cls.__new__(cls)
-        obj.__dict__.update(ctrl.__dict__)
-        obj.f_ref, obj.ref_fs, obj.ref_x0 = float(f_ref), float(fs), float(x0)
-        obj.reset()
-        return obj
-
-    def reset(self) -> None:
-        """Initial weights and history; the reference oscillator back to sample 0."""
-        super().reset()
-        self._k = 0
-        self._ref = np.zeros(0)
-        self._ref_start = 0
-
-    def reference(self, k: int) -> float:
-        """``a_r(k)`` (m/s^2): reference acceleration at sample ``k``."""
-        if not self._ref_start <= k < self._ref_start + self._ref.size:
-            from piezoavc.simulation.plant import base_motion
-
-            _, self._ref = base_motion(self._CHUNK, f0=self.f_ref, fs=self.ref_fs,
-                                       x0=self.ref_x0, start=k)
-            self._ref_start = k
-        return float(self._ref[k - self._ref_start])
-
-    def step(self, x: float, e_prev: float = 0.0) -> float:
-        """Adapt with ``e_prev``; the given ``x`` is replaced by the own reference sample."""
-        xr = self.reference(self._k)
-        self._k += 1
-        return super().step(xr, e_prev)
+__all__ = ["convergence_time", "execute_run"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -192,7 +141,7 @@ def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
         vals = dict(ctx.get("run", {}))
         vals.update({k[4:]: v for k, v in params.items() if k.startswith("run.")})
         rp = RunParams.model_validate(vals)
-        n_rep = rp.n_report
+        n_rep = rp.n_report or n_rep
         over = dict(ctx.get("config", {}))
         over.update({k[7:]: v for k, v in params.items() if k.startswith("config.")})
         plant = _plant(ctx.get("preset"), ctx.get("config_file"),
@@ -204,7 +153,8 @@ def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
         with threadpool_limits(limits=1):
             res = _simulate(rp, plant, seed)
         row.update(_metrics(res, n_rep))
-        row["status"], row["error"] = "ok", ""
+        row["status"] = "warning" if res.warnings else "ok"
+        row["error"] = ""
     except DivergenceError as exc:
         row.update(_nan_metrics(n_rep))
         row["status"] = "diverged"
@@ -222,24 +172,22 @@ def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
 
 def _simulate(rp, plant, seed: int):
     from piezoavc.control.base import get_controller
-    from piezoavc.simulation.runner import simulate
+    from piezoavc.simulation.plant import DisturbedPlant
+    from piezoavc.simulation.runner import make_design, simulate
+    from piezoavc.simulation.scenario import Scenario
 
     kw = rp.simulate_kwargs()
-    if rp.f_ref_offset == 0.0:
-        return simulate(plant=plant, seed=seed, **kw)
     name = kw.pop("controller")
-    f0, x0 = kw["f0"], kw["x0"]
-    f_ref = f0 * (1.0 + rp.f_ref_offset)
-    sim_keys = {"seconds", "settle", "measure", "f0", "x0", "n_report", "divergence_db"}
-    sim_kw = {k: v for k, v in kw.items() if k in sim_keys}
-    opts = {k: v for k, v in kw.items() if k not in sim_keys and k != "compiled"}
-    if name == "H":
-        ctrl = get_controller(name)(plant, seed=seed, f0=f_ref, oscillator="continuous", **opts)
-        res = simulate(ctrl, plant, seed=seed, **sim_kw)
-    else:
-        ctrl = get_controller(name)(plant, seed=seed, f0=f_ref, x0=x0, **opts)
-        wrapped = OffsetReferenceFxLMS.wrap(ctrl, f_ref=f_ref, fs=plant.fs, x0=x0)
-        res = simulate(wrapped, plant, seed=seed, compiled=False, **sim_kw)
+    sc = Scenario(fs=plant.fs, **{k: kw.pop(k) for k in ("f0", "x0", "n_harmonics", "seconds", "settle",
+                                            "measure") if k in kw})
+    loop_kw = {k: kw.pop(k) for k in ("divergence_db", "compiled") if k in kw}
+    if rp.f_ref_offset == 0.0:
+        return simulate(name, plant, sc, seed=seed, **loop_kw, **kw)
+    f_ref = sc.f0 * (1.0 + rp.f_ref_offset)
+    dp = DisturbedPlant(plant, f0=sc.f0, x0=sc.x0, f_ref=f_ref)
+    design = make_design(dp, sc.replace(f0=f_ref), seed=seed)
+    ctrl = get_controller(name)(design, **kw)
+    res = simulate(ctrl, dp, sc, seed=seed, **loop_kw)
     res.info["f_ref"] = f_ref
     return res
 
@@ -247,10 +195,14 @@ def _simulate(rp, plant, seed: int):
 def _metrics(res, n_rep: int) -> dict[str, Any]:
     lv, bl = res.level_db, res.band_level_db
     out: dict[str, Any] = {"attenuation_db": float(res.attenuation_db)}
+    nan = float("nan")
     for k in range(1, n_rep + 1):
-        out[f"atten_h{k}_db"] = -float(lv[str(k)])
+        out[f"atten_h{k}_db"] = -float(lv.get(str(k), nan))
     for k in range(1, n_rep + 1):
-        out[f"band_atten_h{k}_db"] = -float(bl[str(k)])
+        out[f"band_atten_h{k}_db"] = -float(bl.get(str(k), nan))
+    out["error_rms"] = res.error_rms
+    out["off_rms"] = res.off_rms
+    out["warnings"] = "; ".join(res.warnings)
     out["convergence_time_s"] = convergence_time(res.e[: res.n_adapt], res.e_off[: res.n_adapt],
                                                  fs=res.fs, f0=res.f0)
     out["periodic_residual"] = float(res.periodic_residual)
@@ -262,5 +214,6 @@ def _nan_metrics(n_rep: int) -> dict[str, Any]:
     out: dict[str, Any] = {"attenuation_db": nan}
     out.update({f"atten_h{k}_db": nan for k in range(1, n_rep + 1)})
     out.update({f"band_atten_h{k}_db": nan for k in range(1, n_rep + 1)})
-    out.update({"convergence_time_s": nan, "periodic_residual": nan})
+    out.update({"convergence_time_s": nan, "periodic_residual": nan, "error_rms": nan,
+                "off_rms": nan, "warnings": ""})
     return out

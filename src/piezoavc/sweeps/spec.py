@@ -73,7 +73,7 @@ class RunParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
-    controller: Literal["A1", "A2", "H"] = "A1"
+    controller: Literal["A1", "A2", "H", "INV"] = "A1"
     seconds: float = Field(6.0, ge=1.0, description="adaptation time, s")
     settle: float = Field(0.2, ge=0.0, description="frozen settling, s")
     measure: float = Field(1.0, gt=0.0, description="frozen measurement, s")
@@ -81,7 +81,8 @@ class RunParams(BaseModel):
     x0: float = Field(1e-6, gt=0.0, le=1e-4, description="base displacement amplitude, m")
     fs: float = Field(2500.0, gt=0.0, description="sampling rate, Hz")
     linear: bool = Field(False, description="hysteresis off (linear stack law)")
-    n_report: int = Field(5, ge=1, le=20, description="harmonics measured")
+    n_report: int | None = Field(None, ge=1, le=20, description="harmonics measured "
+                                 "(default: up to 5 below fs/2)")
     divergence_db: float = Field(20.0, gt=0.0, description="divergence threshold, dB")
     compiled: bool = True
     f_ref_offset: float = Field(0.0, ge=-0.2, le=0.2, description="reference frequency offset")
@@ -92,7 +93,7 @@ class RunParams(BaseModel):
     identification: Literal["ls", "lms", "linear"] | None = None
     variant: Literal["delayed", "literal"] | None = None
     u_g: float | None = Field(None, gt=0.0, description="generator voltage amplitude (A2), V")
-    n_harmonics: int | None = Field(None, ge=1, description="controlled harmonics (H)")
+    n_controlled: int | None = Field(None, ge=1, description="controlled harmonics (H)")
     n_error: int | None = Field(None, ge=1, description="observed harmonics (H)")
     rel_step: float | None = Field(None, gt=0.0)
     min_step: float | None = Field(None, gt=0.0)
@@ -101,7 +102,10 @@ class RunParams(BaseModel):
     def simulate_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`~piezoavc.simulation.runner.simulate` (no plant)."""
         skip = {"fs", "linear", "f_ref_offset"}
-        return {k: v for k, v in self.model_dump().items() if k not in skip and v is not None}
+        d = {k: v for k, v in self.model_dump().items() if k not in skip and v is not None}
+        if "n_report" in d:
+            d["n_harmonics"] = d.pop("n_report")
+        return d
 
 
 RUN_FIELDS = tuple(RunParams.model_fields)
@@ -119,7 +123,8 @@ class SweepTable(_Strict):
     seed: int = Field(0, ge=0)
     preset: str | None = "paper"
     config_file: str | None = None
-    study: Literal["step-size", "frequency-mismatch", "amplitude"] | None = None
+    study: Literal["step-size", "frequency-mismatch", "amplitude",
+                   "operating-envelope"] | None = None
 
 
 @dataclass(frozen=True)

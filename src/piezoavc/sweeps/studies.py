@@ -13,6 +13,10 @@ study folder resumes and reports like any sweep) plus its figures (:func:`study_
     meaningful one here: frozen weights driven at ``f_ref`` do not cancel a line at ``f0``.
 ``amplitude``
     Base displacement amplitude X0 = 0.25 ... 2 um, A1, A2, H.
+``operating-envelope``
+    f0 in {60, 100, 150, 250, 400} Hz x fs in {1, 2.5, 5, 10} kHz where f0 <= fs/6, A1, A2
+    and H with their default options, 20 s adaptation, frozen measurement: the defaults must
+    work away from the paper's operating point (:func:`envelope_checks`).
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["STUDY_SPECS", "study_outputs", "study_text"]
+__all__ = ["STUDY_SPECS", "envelope_checks", "envelope_markdown", "study_outputs",
+           "study_text"]
 
 STUDY_SPECS: dict[str, str] = {
     "step-size": """\
@@ -69,6 +74,37 @@ seconds = 6.0
 run.controller = ["A1", "A2", "H"]
 run.x0 = [0.25e-6, 0.5e-6, 0.75e-6, 1.0e-6, 1.25e-6, 1.5e-6, 1.75e-6, 2.0e-6]
 """,
+    "operating-envelope": """\
+[sweep]
+name = "operating-envelope"
+study = "operating-envelope"
+description = "A1, A2, H with default options across f0 x fs (f0 <= fs/6)."
+seed = 20261215
+
+[run]
+seconds = 20.0
+n_report = 3
+
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.fs = [1000.0]
+run.f0 = [60.0, 100.0, 150.0]
+
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.fs = [2500.0]
+run.f0 = [60.0, 100.0, 150.0, 250.0, 400.0]
+
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.fs = [5000.0]
+run.f0 = [60.0, 100.0, 150.0, 250.0, 400.0]
+
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.fs = [10000.0]
+run.f0 = [60.0, 100.0, 150.0, 250.0, 400.0]
+""",
 }
 
 
@@ -100,6 +136,63 @@ def study_outputs(name: str, table: Any, out: str | Path) -> list[str]:
         figs = P.save_mismatch_figures(table, fig_dir)
     elif name == "amplitude":
         figs = P.save_amplitude_figures(table, fig_dir)
+    elif name == "operating-envelope":
+        checks = envelope_checks(table)
+        checks.to_csv(Path(out) / "envelope.csv", index=False)
+        (Path(out) / "envelope.md").write_text(envelope_markdown(checks))
+        figs = P.save_envelope_figures(checks, fig_dir)
     else:
         figs = []
     return [f"figures/{f}" for f in figs]
+
+
+ENVELOPE_TARGETS = {"A1_f0_db": 20.0, "H_db": 40.0}
+"""Operating-envelope targets: A1 >= 20 dB at f0; H >= 40 dB under the off f0 at f0..3f0;
+A2 below A1 at 2f0 and 3f0."""
+
+
+def envelope_checks(table: Any):
+    """One row per (f0, fs) cell: the levels, the A2-A1 margins and pass/fail (pandas).
+
+    Columns: ``f0``, ``fs``, ``A1_f0_db`` (A1's attenuation at f0), ``A2_margin_2_db`` /
+    ``A2_margin_3_db`` (A2's 2f0/3f0 level below A1's, dB), ``H_min_db`` (H's smallest
+    distance below the off f0 over f0..3f0), the runs' statuses, and ``ok``.
+    """
+    import numpy as np
+    import pandas as pd
+
+    rows = []
+    for (f0, fs), g in table.groupby(["run.f0", "run.fs"]):
+        by = {r["run.controller"]: r for _, r in g.iterrows()}
+
+        def val(c, col, by=by):
+            r = by.get(c)
+            return float(r[col]) if r is not None and r["status"] == "ok" else np.nan
+
+        a1 = [val("A1", f"atten_h{k}_db") for k in (1, 2, 3)]
+        a2 = [val("A2", f"atten_h{k}_db") for k in (1, 2, 3)]
+        h = [val("H", f"atten_h{k}_db") for k in (1, 2, 3)]
+        row = {"f0": float(f0), "fs": float(fs), "A1_f0_db": a1[0], "A2_f0_db": a2[0],
+               "A2_margin_2_db": a2[1] - a1[1], "A2_margin_3_db": a2[2] - a1[2],
+               "H_min_db": float(np.min(h)) if np.all(np.isfinite(h)) else np.nan,
+               "status": ", ".join(f"{c}:{by[c]['status']}" for c in sorted(by))}
+        row["ok"] = bool(all(by[c]["status"] == "ok" for c in by)
+                         and row["A1_f0_db"] >= ENVELOPE_TARGETS["A1_f0_db"]
+                         and row["A2_margin_2_db"] > 0 and row["A2_margin_3_db"] > 0
+                         and row["H_min_db"] >= ENVELOPE_TARGETS["H_db"])
+        rows.append(row)
+    return pd.DataFrame(rows).sort_values(["fs", "f0"]).reset_index(drop=True)
+
+
+def envelope_markdown(checks: Any) -> str:
+    """The envelope table as Markdown, with the count of cells that pass."""
+    lines = ["# Operating envelope (A1, A2, H with default options)", "",
+             f"{int(checks['ok'].sum())} of {len(checks)} cells pass: A1 >= 20 dB at f0, "
+             "A2 below A1 at 2f0 and 3f0, H >= 40 dB under the control-off f0 at f0..3f0.", "",
+             "| fs (Hz) | f0 (Hz) | A1 at f0 (dB) | A2 margin 2f0 / 3f0 (dB) | H min (dB) | "
+             "status | pass |", "|---|---|---|---|---|---|---|"]
+    for _, r in checks.iterrows():
+        lines.append(f"| {r['fs']:g} | {r['f0']:g} | {r['A1_f0_db']:.1f} | "
+                     f"{r['A2_margin_2_db']:.1f} / {r['A2_margin_3_db']:.1f} | "
+                     f"{r['H_min_db']:.1f} | {r['status']} | {'yes' if r['ok'] else 'NO'} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,159 @@
+"""Secondary-path models: what a user can measure of the path command -> error.
+
+A controller is built from a :class:`PathModel` (an identified FIR at a sampling rate) and the
+operating point, never from a simulator's internals.  The model answers the questions the
+controllers ask of it:
+
+* the FIR itself (A1's filtered reference ``r = H_hat * x``, spec §10.3);
+* its frequency response at the harmonics of ``f0`` (step sizes that do not depend on the
+  rate, :func:`normalised_step`);
+* a real gain and a whole-sample delay ``G z^-D`` that match it at the harmonics
+  (A2's real-gain adaptation, eq. 39, the A2-d variant of spec §10.4).
+
+Units: the FIR maps the controller's command unit to the error unit (V -> m/s^2 on the paper
+plant, DAC V -> ADC V on the rig).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from piezoavc.errors import ParameterError, require, require_positive
+
+__all__ = ["PathModel", "normalised_step"]
+
+
+@dataclass(frozen=True, eq=False)
+class PathModel:
+    """A secondary-path FIR ``H_hat`` identified at sampling rate ``fs``.
+
+    Parameters
+    ----------
+    h
+        FIR taps, error unit per command unit, shape (n_taps,).  Tap ``k`` is the error
+        ``k`` samples after the command (the controllers' convention: the error produced by
+        ``u(n)`` is measured at ``n``, so a path with direct feedthrough has ``h[0] != 0``).
+    fs
+        Sampling rate the taps belong to, Hz.
+    info
+        Provenance (identification settings, fit report).
+    """
+
+    h: np.ndarray
+    fs: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        h = np.ascontiguousarray(np.asarray(self.h, dtype=float).ravel())
+        require(h.size >= 1 and bool(np.all(np.isfinite(h))) and bool(np.any(h != 0)), "h",
+                f"{h.size} taps", "a non-empty, finite, non-zero FIR")
+        h.setflags(write=False)
+        object.__setattr__(self, "h", h)
+        object.__setattr__(self, "fs", require_positive("fs", self.fs))
+
+    @classmethod
+    def from_fir(cls, h, fs: float, **info: Any) -> PathModel:
+        """A path model from FIR taps (error unit per command unit) at ``fs`` Hz."""
+        return cls(np.asarray(h, dtype=float), fs, dict(info))
+
+    @property
+    def n_taps(self) -> int:
+        """Number of taps."""
+        return int(self.h.size)
+
+    def response(self, f) -> np.ndarray:
+        """Complex frequency response ``H_hat(e^{j 2 pi f / fs})`` at ``f`` (Hz)."""
+        f = np.atleast_1d(np.asarray(f, dtype=float))
+        k = np.arange(self.h.size)
+        return np.exp(-2j * math.pi * np.outer(f, k) / self.fs) @ self.h
+
+    def peak_gain(self, n_grid: int = 4096) -> float:
+        """``max_f |H_hat(f)|`` over ``0 .. fs/2`` (from a zero-padded FFT)."""
+        n = max(int(n_grid), 2 * self.h.size)
+        return float(np.max(np.abs(np.fft.rfft(self.h, n))))
+
+    def gain_delay(self, f0: float, n_harmonics: int = 1) -> tuple[float, int]:
+        """Real gain ``G`` and delay ``D`` (samples) with ``G z^-D`` closest to the path.
+
+        The pair minimises the phase misfit ``sum_k |H_k|^2 |wrap(arg H_k - arg G +
+        k w0 T D)|^2`` over the harmonics ``k = 1..n_harmonics`` below Nyquist, over
+        ``D = 0 .. n_taps - 1`` and the sign of ``G``; ``|G| = |H_hat(f0)|``.  Several
+        harmonics make the delay unique (one harmonic fixes it only modulo a period).
+
+        Returns
+        -------
+        G : float
+            Error unit per command unit (signed).
+        D : int
+            Delay, samples.
+        """
+        f0 = require_positive("f0", f0)
+        ks = np.arange(1, max(1, int(n_harmonics)) + 1)
+        ks = ks[ks * f0 < self.fs / 2]
+        require(ks.size >= 1, "f0", f0, f"< fs/2 = {self.fs / 2:g} Hz")
+        H = self.response(ks * f0)
+        w0T = 2 * math.pi * f0 / self.fs
+        D = np.arange(self.h.size)[:, None]
+        best = (math.inf, 0, 1.0)
+        for sign in (1.0, -1.0):
+            ph = np.angle(H)[None, :] - (0.0 if sign > 0 else math.pi) + ks[None, :] * w0T * D
+            mis = np.sum(np.abs(H) ** 2 * np.angle(np.exp(1j * ph)) ** 2, axis=1)
+            i = int(np.argmin(mis))
+            if mis[i] < best[0] - 1e-12:
+                best = (float(mis[i]), i, sign)
+        return best[2] * float(abs(H[0])), int(best[1])
+
+    def check_rate(self, fs: float, *, what: str = "controller") -> None:
+        """ParameterError unless ``fs`` equals this model's rate."""
+        if abs(float(fs) - self.fs) > 1e-9 * self.fs:
+            raise ParameterError(f"fs={float(fs):g} is invalid: the {what} was built for a "
+                                 f"path identified at fs={self.fs:g} Hz; allowed {self.fs:g}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data export."""
+        return {"h": self.h.tolist(), "fs": self.fs,
+                "info": {k: v for k, v in self.info.items()
+                         if isinstance(v, (int, float, str, bool, list))}}
+
+
+def normalised_step(path: PathModel, f0: float, *, fs: float, time_constant: float,
+                    margin: float = 0.5) -> tuple[float, dict[str, float]]:
+    """The normalised FxLMS step ``mu_bar`` for a convergence time constant (rate-invariant).
+
+    Notes
+    -----
+    With ``mu = mu_bar / |r|^2`` (``|r|^2`` over the ``n_W`` window) and a sinusoidal
+    reference at ``f0``, averaging the update over a period gives, for the complex gain ``W``
+    of the filter at ``f0``, ``Delta W = -mu_bar E / (2 R)`` per sample with ``R = H_hat X``
+    the filtered-reference phasor.  The error phasor ``E = D + H X W`` then obeys
+    ``E(n+1) = (1 - mu_bar H / (2 H_hat)) E(n)``: with an exact model the error decays with
+    the time constant ``tau = 2 / (mu_bar fs)`` seconds, so ``mu_bar = 2 / (tau fs)`` keeps the
+    convergence *time* constant when the rate changes (docs §10.3).
+
+    That average hides the per-sample loop: the update at sample ``n`` changes the command at
+    ``n + 1`` by about ``mu_bar e / |R|``, which reaches the error through the whole path,
+    up to ``max_f |H_hat|``.  For a path with direct feedthrough (the paper plant's second
+    difference, peak ``4 |d delta/du| fs^2`` against ``w0^2 |d delta/du|`` at f0) that
+    instantaneous loop gain grows like ``mu_bar / (w0 T)^2`` and the loop diverges at low
+    ``f0 / fs`` whatever the time constant.  The step is therefore also capped at
+    ``margin |H_hat(f0)| / max_f |H_hat|``.
+
+    Returns
+    -------
+    mu_bar : float
+        The normalised step (-).
+    info : dict
+        ``mu_time`` (from the time constant), ``mu_cap`` (the stability cap) and the
+        resulting time constant ``tau_s``.
+    """
+    require_positive("time_constant", time_constant)
+    require(0 < margin <= 2, "margin", margin, "0 < margin <= 2")
+    mu_time = 2.0 / (time_constant * fs)
+    h0 = float(abs(path.response(f0)[0]))
+    mu_cap = margin * h0 / path.peak_gain()
+    mu = min(mu_time, mu_cap)
+    return mu, {"mu_time": mu_time, "mu_cap": mu_cap, "tau_s": 2.0 / (mu * fs)}
