@@ -18,9 +18,16 @@ def test_harmonic_amplitudes_recover_known_lines_on_exact_bins(rng):
     np.testing.assert_allclose(db(h, h[0])[1], 20 * np.log10(0.1), rtol=1e-10)
 
 
-def test_harmonic_amplitudes_reject_a_record_without_whole_periods():
+def test_harmonic_amplitudes_fit_lines_on_a_record_without_whole_periods(rng):
+    # 137 Hz at 2.5 kHz: no short block holds whole periods; least-squares lines instead
+    fs, f0 = 2500.0, 137.0
+    t = np.arange(2517) / fs
+    amps = np.array([1.0, 0.05, 0.2])
+    x = 0.3 + sum(a * np.sin(2 * np.pi * (k + 1) * f0 * t + rng.uniform(-3, 3))
+                  for k, a in enumerate(amps))
+    np.testing.assert_allclose(harmonic_amplitudes(x, fs, f0, 3), amps, rtol=1e-9)
     with pytest.raises(ValueError, match="n_samples"):
-        harmonic_amplitudes(np.ones(2517), 2500.0, 150.0)
+        harmonic_amplitudes(np.ones(10), 2500.0, 137.0)  # less than one period
 
 
 def test_loop_area_of_an_ellipse():

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from piezoavc.control.harmonic import HarmonicController, HarmonicParams
-from piezoavc.simulation.plant import Plant
+from piezoavc.simulation.plant import DisturbedPlant, Plant
 from piezoavc.simulation.runner import ClosedLoop
 
 
 @pytest.fixture(scope="module")
 def plant():
-    return Plant.paper()
+    return DisturbedPlant(Plant.paper(), f0=150.0, x0=1e-6)
 
 
 def _run(plant, n, compiled=True, **kw):

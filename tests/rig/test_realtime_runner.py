@@ -9,7 +9,6 @@ import pytest
 
 from piezoavc.realtime import RealtimeRunner, VirtualRigBackend, compensate_latency
 from piezoavc.simulation.rig import Rig
-from piezoavc.studies.experiment import make_rig_controller, run_on_rig
 
 
 class Const:
@@ -31,10 +30,15 @@ class Const:
 
 
 def test_block1_latency0_runner_equals_direct_loop():
-    ctrl_a = make_rig_controller("A2", seed=0)
-    ctrl_b = make_rig_controller("A2", seed=0)
+    from piezoavc.simulation.rig import rig_controller
+    from piezoavc.simulation.runner import ClosedLoop
+
+    ctrl_a = rig_controller("A2", Rig(seed=0), seed=0)
+    ctrl_b = rig_controller("A2", Rig(seed=0), seed=0)
     n = 600
-    u_ref, e_ref, _, _ = run_on_rig(Rig(seed=4), ctrl_a, n)
+    u_ref, e_ref = ClosedLoop(Rig(seed=4), ctrl_a).run(n)
+    # the runner logs the error the controller adapted with: e[k] is the one u[k-1] made
+    e_ref = np.r_[0.0, e_ref[:-1]]
     be = VirtualRigBackend(Rig(seed=4), block=1, latency=0)
     log = RealtimeRunner(be, ctrl_b, handle_signals=False, ramp=0.0004).run(n / 2500)
     assert np.array_equal(log.u[:n], u_ref)
@@ -134,8 +138,12 @@ def test_a_copy_of_a_controller_has_the_originals_kernel_signature(name):
 
     from numba import typeof
 
-    h = np.r_[0.0, 2.7, np.zeros(8)]
-    ctrl = make_rig_controller(name, h_hat=h)
+    from piezoavc.control.base import Design, get_controller
+    from piezoavc.control.path import PathModel
+
+    path = PathModel.from_fir(np.r_[0.0, 2.7, np.zeros(8)], 2500.0)
+    ctrl = get_controller(name)(Design(f0=150.0, fs=2500.0, n_harmonics=4, path=path),
+                                **({} if name == "H" else {"mu": 0.05}))
     twin = copy.deepcopy(ctrl)
     assert [typeof(a) for a in ctrl.kernel_args] == [typeof(a) for a in twin.kernel_args]
 

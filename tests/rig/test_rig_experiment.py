@@ -7,31 +7,34 @@ import pytest
 
 from piezoavc.control.fxlms import FxLMS
 from piezoavc.control.harmonic import HarmonicController
-from piezoavc.simulation.rig import RigParams
-from piezoavc.studies.experiment import (
-    identify_rig_path,
-    make_rig_controller,
-    run_experiment,
-    target_checks,
-)
+from piezoavc.control.path import PathModel
+from piezoavc.control.secondary_path import identify_path
+from piezoavc.simulation.rig import Rig, RigParams, rig_controller
+from piezoavc.studies.experiment import run_experiment, target_checks
 
 
-def test_controllers_are_the_simulation_classes():
-    h = np.r_[0.0, 2.7, np.zeros(98)]
-    assert type(make_rig_controller("A1e", h_hat=h)) is FxLMS
-    a2 = make_rig_controller("A2e")
+def test_rig_controllers_are_the_registry_classes_built_from_the_identified_path():
+    rig = Rig(seed=0)
+    assert type(rig_controller("A1e", rig)) is FxLMS
+    a2 = rig_controller("A2e", rig)
     assert type(a2) is FxLMS and a2.generator is not None
-    assert a2.h[-1] == pytest.approx(RigParams().rig_gain)
-    assert type(make_rig_controller("H")) is HarmonicController
-    d = RigParams().chain_delay_samples
-    assert make_rig_controller("A2", latency=20).h.size == 20 + d + 1
+    # G z^-D read off the path identified on the rig: D is the chain's delay, G its gain at
+    # f0 (the identified 1.4 V/V is below the linear-theory 2.69 V/V of RigParams.rig_gain)
+    p = RigParams()
+    assert a2.info["delay_samples"] == p.chain_delay_samples
+    path = identify_path(rig, seed=0)
+    assert a2.h[-1] == pytest.approx(abs(path.response(p.f0)[0]), rel=1e-12)
+    assert 0.3 * p.rig_gain < a2.h[-1] < 1.5 * p.rig_gain
+    assert type(rig_controller("H", rig)) is HarmonicController
+    lat = rig_controller("A2", rig, latency=20)
+    assert lat.h.size == 20 + p.chain_delay_samples + 1
     with pytest.raises(ValueError, match="controller"):
-        make_rig_controller("B7")
+        rig_controller("B7", rig)
 
 
 def test_identification_on_the_rig_recovers_a_linear_fir_roughly():
-    est = identify_rig_path(n_samples=6000, seed=3)
-    assert est.h.size == 100
+    est = identify_path(Rig(seed=3), n_samples=6000, seed=3, f0=150.0)
+    assert isinstance(est, PathModel) and est.h.size == 100 and est.fs == 2500.0
     assert 0.5 < est.info["magnitude"][0] < 10.0  # V/V at 150 Hz, order of G = 2.69
     assert est.info["residual_db"] < -1.0  # a poor linear fit, as the spec notes (-4.3 dB)
 
@@ -40,11 +43,11 @@ def test_identification_on_the_rig_recovers_a_linear_fir_roughly():
 def test_a1e_and_a2e_attenuate_the_disturbance_line_on_a_short_run(tmp_path):
     r1 = run_experiment("A1e", seed=0, seconds=3.0)
     r2 = run_experiment("A2e", seed=0, seconds=3.0)
-    assert r1.attenuation_db[0] > 10.0
-    assert r2.attenuation_db[0] > 10.0
+    assert r1.harmonic_attenuation_db[0] > 10.0
+    assert r2.harmonic_attenuation_db[0] > 10.0
     d = r2.to_dict()
     json.dumps(d)
-    assert set(d["attenuation_db"]) == {"1", "2", "3", "4"}
+    assert set(d["level_db"]) == {"1", "2", "3", "4"}
 
 
 def test_inverse_preisach_strategy_on_the_rig():
@@ -52,10 +55,9 @@ def test_inverse_preisach_strategy_on_the_rig():
 
     r = run_experiment("INV", seed=0, seconds=2.0)
     assert r.controller == "INV"
-    assert r.attenuation_db[0] > 10.0
-    assert "h_hat_fit_percent" in r.info  # identified through the inverse
-    h = np.r_[0.0, 2.7, np.zeros(98)]
-    assert type(make_rig_controller("INV", h_hat=h)) is InversePreisachFxLMS
+    assert r.harmonic_attenuation_db[0] > 10.0
+    assert "secondary_path_fit_percent" in r.info  # identified through the inverse
+    assert type(rig_controller("INV", Rig(seed=0))) is InversePreisachFxLMS
 
 
 @pytest.mark.slow
@@ -66,11 +68,9 @@ def test_experiment_targets_on_frozen_weights_over_two_seeds():
     # H better than A2e at every harmonic.
     seeds = (0, 1)
     p = RigParams()
-    h_hat = identify_rig_path(p, seed=0).h
     att = {}
     for name in ("A1e", "A2e", "H"):
-        kw = {"h_hat": h_hat} if name == "A1e" else {}
-        att[name] = np.mean([run_experiment(name, p, seed=s, **kw).attenuation_db
+        att[name] = np.mean([run_experiment(name, p, seed=s).harmonic_attenuation_db
                              for s in seeds], axis=0)
     checks = target_checks(_summary(att["A1e"], att["A2e"], att["H"]))
     assert len(checks) == 6 and all(checks.values()), (checks, att)
@@ -86,9 +86,9 @@ def test_target_checks_pass_and_fail_on_the_numbers():
     assert all(good.values()) and len(good) == 6
     bad = target_checks(_summary([24, 7, 1, -5], [40, 5, 5, 10], [39, 20, 20, 20]))
     assert not bad["A1e >= 25 dB at 150 Hz"]
-    assert not bad["A1e changes 300-600 Hz by -6...+4 dB"]  # 7 dB down, 5 dB up
+    assert not bad["A1e changes 300 Hz-600 Hz by -6...+4 dB"]  # 7 dB down, 5 dB up
     assert not bad["A2e - A1e >= 3 dB at 300 Hz"]
-    assert not bad["A2e - A1e >= 6 dB at 450 and 600 Hz"]
+    assert not bad["A2e - A1e >= 6 dB at 450 Hz, 600 Hz"]
     assert not bad["H beats A2e at every harmonic"]
     assert bad["A2e >= 25 dB at 150 Hz"]
 
@@ -111,3 +111,20 @@ def test_reproduce_experiment_cli_writes_every_output(tmp_path):
     assert all(set(v["attenuation_db"]) == {"1", "2", "3", "4"} for v in d.values())
     md = (out / "summary.md").read_text()
     assert "| A1e |" in md and ("PASS" in md or "FAIL" in md) and "4th-order" in md
+
+
+@pytest.mark.slow
+def test_reproduce_experiment_at_another_f0_labels_everything_with_it(tmp_path):
+    from typer.testing import CliRunner
+
+    from piezoavc.cli import app
+
+    out = tmp_path / "exp120"
+    r = CliRunner().invoke(app, ["reproduce", "experiment", "--out", str(out), "--seeds", "1",
+                                 "--seconds", "3", "--f0", "120"])
+    assert r.exit_code == 0, r.output
+    md = (out / "summary.md").read_text()
+    assert "| 120 Hz | 240 Hz | 360 Hz | 480 Hz |" in md
+    assert "150 Hz" not in md and "300 Hz" not in md
+    assert (out / "attenuation.csv").read_text().splitlines()[0].endswith("120Hz,240Hz,360Hz,"
+                                                                          "480Hz")

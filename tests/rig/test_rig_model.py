@@ -116,10 +116,10 @@ def test_chain_delay_predicts_the_identified_path_phase():
     # The A2-d delay comes from the chain (ZOH, latency, filter group delays); the path
     # identified on the rig must lag like it (within the filters' 6 deg non-linear phase
     # and the plant's own phase, < 30 deg) at every controlled harmonic.
-    from piezoavc.studies.experiment import identify_rig_path
+    from piezoavc.control.secondary_path import identify_path
 
     p = RigParams()
-    est = identify_rig_path(p, n_samples=10_000)
+    est = identify_path(Rig(p), n_samples=10_000, f0=F0)
     taps = p.chain_delay * p.fs - 1.0
     f = F0 * np.arange(1, 5)
     predicted = -360.0 * f / FS * taps

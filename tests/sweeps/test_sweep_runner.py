@@ -9,7 +9,7 @@ import pytest
 
 from piezoavc.errors import ParameterError
 from piezoavc.sweeps.runner import run_sweep
-from piezoavc.sweeps.scenario import OffsetReferenceFxLMS, convergence_time
+from piezoavc.sweeps.scenario import convergence_time
 
 TINY = """
 [sweep]
@@ -89,20 +89,20 @@ def test_convergence_time_of_a_level_step():
 
 
 def test_offset_reference_zero_equals_plain_simulation():
-    from piezoavc.control.base import get_controller
-    from piezoavc.simulation.plant import Plant, base_motion
+    from piezoavc.simulation.plant import DisturbedPlant, Plant, base_motion
     from piezoavc.simulation.runner import simulate
 
     plant = Plant.paper()
-    ref = simulate("A2", plant.copy(), seconds=1.0)
-    ctrl = get_controller("A2")(plant, f0=150.0, x0=1e-6)
-    wrapped = OffsetReferenceFxLMS.wrap(ctrl, f_ref=150.0, fs=plant.fs, x0=1e-6)
-    got = simulate(wrapped, plant.copy(), seconds=1.0, compiled=False)
+    ref = simulate("A2", plant.copy(), seconds=2.0, taper=0.5)
+    same = DisturbedPlant(plant.copy(), f0=150.0, x0=1e-6, f_ref=150.0)
+    got = simulate("A2", same, seconds=2.0, taper=0.5, compiled=False)
     np.testing.assert_array_equal(got.e, ref.e)
-    # the own reference is base_motion at f_ref, any chunk boundary
-    w = OffsetReferenceFxLMS.wrap(ctrl, f_ref=151.5, fs=2500.0, x0=1e-6)
+    # the reference of an offset plant is base_motion at f_ref, from the current sample on
+    off = DisturbedPlant(plant.copy(), f0=150.0, x0=1e-6, f_ref=151.5)
     _, a = base_motion(5000, f0=151.5, fs=2500.0, x0=1e-6)
-    assert [w.reference(k) for k in (0, 4095, 4096, 4999)] == [a[0], a[4095], a[4096], a[4999]]
+    np.testing.assert_array_equal(off.reference(5000), a)
+    off.run(np.zeros(4096))
+    np.testing.assert_array_equal(off.reference(10), a[4096:4106])
     assert not math.isnan(got.attenuation_db)
 
 

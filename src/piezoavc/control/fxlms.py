@@ -104,7 +104,7 @@ class FxLMS(ArrayStateMixin):
                  generator=None, generator_gain: float = 0.0, generator_scale: float = 1.0,
                  name: str = "fxlms", info: dict | None = None,
                  fs: float | None = None) -> None:
-        h = np.ascontiguousarray(np.asarray(h, dtype=float).ravel())
+        h = np.array(h, dtype=float).ravel()  # an own writable copy (one numba signature)
         require(h.size >= 1 and bool(np.all(np.isfinite(h))), "h", f"{h.size} taps",
                 "a non-empty finite FIR")
         self.h = h

@@ -84,6 +84,9 @@ class PathModel:
         ``D = 0 .. n_taps - 1`` and the sign of ``G``; ``|G| = |H_hat(f0)|``.  Several
         harmonics make the delay unique (one harmonic fixes it only modulo a period).
 
+        Delays that fit equally well (``D`` and ``D + m fs / gcd(f0, fs)`` give the same phase
+        at every harmonic) are resolved to the smallest.
+
         Returns
         -------
         G : float
@@ -102,8 +105,8 @@ class PathModel:
         for sign in (1.0, -1.0):
             ph = np.angle(H)[None, :] - (0.0 if sign > 0 else math.pi) + ks[None, :] * w0T * D
             mis = np.sum(np.abs(H) ** 2 * np.angle(np.exp(1j * ph)) ** 2, axis=1)
-            i = int(np.argmin(mis))
-            if mis[i] < best[0] - 1e-12:
+            i = int(np.flatnonzero(mis <= mis.min() + 1e-9 * (1.0 + mis.min()))[0])
+            if not math.isfinite(best[0]) or mis[i] < best[0] - 1e-9 * (1.0 + best[0]):
                 best = (float(mis[i]), i, sign)
         return best[2] * float(abs(H[0])), int(best[1])
 

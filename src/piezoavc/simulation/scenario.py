@@ -39,11 +39,13 @@ class Scenario:
     taper
         Length of the step-size taper at the end of the adaptation, s: the adaptive
         controllers' step falls geometrically to ``1 %`` over it, so the frozen weights are an
-        average and not the instant's (0 switches the taper off).
+        average and not the instant's (0 switches the taper off; default ``min(1 s,
+        seconds / 4)``).
     settle, measure
         Frozen settling and frozen measurement times, s.
     band
-        Length of the secondary (band, still adapting) measurement before the taper, s.
+        Length of the secondary (band, still adapting) measurement before the taper, s
+        (default ``min(1 s, seconds / 2)``).
     """
 
     f0: float = 150.0
@@ -51,10 +53,10 @@ class Scenario:
     x0: float = 1e-6
     n_harmonics: int | None = None
     seconds: float = 6.0
-    taper: float = 1.0
+    taper: float | None = None
     settle: float = 0.2
     measure: float = 1.0
-    band: float = 1.0
+    band: float | None = None
 
     def __post_init__(self) -> None:
         f0 = require_positive("scenario.f0", self.f0)
@@ -69,6 +71,11 @@ class Scenario:
         require(n * f0 < fs / 2, "scenario.f0", f0,
                 f"n_harmonics * f0 < fs / 2 = {fs / 2:g} Hz (f0 < {fs / 2 / n:g} Hz for "
                 f"{n} harmonics at fs = {fs:g} Hz)")
+        sec = require_positive("scenario.seconds", self.seconds)
+        if self.taper is None:
+            object.__setattr__(self, "taper", min(1.0, sec / 4))
+        if self.band is None:
+            object.__setattr__(self, "band", min(1.0, sec / 2))
         for name in ("seconds", "measure", "band"):
             require_positive(f"scenario.{name}", getattr(self, name))
         for name in ("taper", "settle"):

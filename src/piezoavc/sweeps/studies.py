@@ -55,6 +55,7 @@ seed = 20261213
 
 [run]
 seconds = 6.0
+n_report = 3
 
 [grid]
 run.controller = ["A1", "A2", "H"]
