@@ -1,0 +1,250 @@
+"""Plain-numpy reference controllers A1, A2 and H, written from the textbook equations.
+
+These are the slow, readable twins of the compiled controllers (stumpy/filterpy style
+cross-implementation oracles).  They use nothing from :mod:`piezoavc.control`: every vector
+is an explicit numpy array, every update the equation it implements, and the schedules are
+written as plain state machines.  The only package object they may touch is a
+:class:`~piezoavc.simulation.plant.Plant` (the harmonic generator of A2 *is* a plant, not
+controller code), driven through its public ``step``.
+
+Conventions (the controller protocol of :mod:`piezoavc.control.base`): ``step(x, e_prev)``
+first adapts with the error ``e_prev`` (m/s^2) that the previous command produced, then takes
+the new reference sample ``x`` (m/s^2) and returns the command ``u`` (V).
+
+FxLMS (spec §10.2-10.4, paper eqs. 35-39)
+    reference history ``x_vec(n) = [x(n), x(n-1), ...]``, filtered reference
+    ``r(n) = sum_i h_i x(n-i)`` (``h`` the secondary-path FIR, ``n_h`` taps), filtered-reference
+    vector ``r_vec(n) = [r(n), ..., r(n-n_w+1)]``, command ``u(n) = w . x_vec(n)[:n_w]`` and
+    update ``w <- (1 - mu gamma) w - mu e(n) r_vec(n)`` with the normalised step
+    ``mu = mu_bar / (|r_vec|^2 + eps)``.  The update is made only once ``r_vec`` is full of
+    samples that were each filtered over a full window, i.e. after ``n_w + n_h - 1``
+    reference samples.  A2 is the same filter with the reference replaced by the harmonic
+    generator's output and ``h = [0, G]`` (the real gain with one sample of delay, eq. 39).
+
+H (spec §10.1, paper eqs. 29-34)
+    ``u(n) = sum_k a_k cos(k w0 T t) + b_k sin(k w0 T t)`` with ``t = n mod B`` (block
+    oscillator: tables over one block of ``B`` samples holding whole periods) or ``t = n``
+    (continuous oscillator).  Blocks alternate settle / measure; a measurement block gives the
+    real harmonic error vector ``eps = [mean(e), (2/B) sum e cos(m w0 T t), (2/B) sum e
+    sin(m w0 T t), ...]`` (m = 1..N).  Schedule: identify the Jacobian by central differences
+    (``theta +- delta_i`` for parameter ``i``, one settle and one measurement block each,
+    ``delta = max(rel_step |Gamma_k|, min_step)``), then Gauss-Newton steps
+    ``theta <- theta - alpha (J^T W J + reg tr(J^T W J)/n_p I)^-1 J^T W eps``,
+    ``W = diag(1, 1/2, ..., 1/2)``, one per settle+measure pair, and after
+    ``reidentify_every`` steps identify again around the new ``theta``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class NumpyFxLMS:
+    """Textbook normalised FxLMS with leakage (A1; A2 with a ``generator``).
+
+    Parameters
+    ----------
+    h
+        Secondary-path FIR, (m/s^2)/V, shape (n_h,).
+    n_taps
+        Control filter length ``n_w``.
+    mu
+        Normalised step ``mu_bar`` (or the raw step with ``normalised=False``).
+    leak
+        Leakage ``gamma`` (-).
+    normalised
+        Normalise the step by the filtered-reference energy.
+    eps
+        Regulariser of the normalisation, (m/s^2)^2.
+    generator, generator_gain, generator_scale
+        A2's harmonic generator (a plant with ``step(u, xb)``), driven by
+        ``generator_gain * x`` (V); its acceleration times ``generator_scale`` is the
+        reference entering the filter.
+    """
+
+    def __init__(self, h, *, n_taps, mu, leak=0.0, normalised=True, eps=1e-12,
+                 generator=None, generator_gain=0.0, generator_scale=1.0):
+        self.h = np.asarray(h, dtype=float).copy()
+        self.n_w = int(n_taps)
+        self.mu_bar = float(mu)
+        self.leak = float(leak)
+        self.normalised = bool(normalised)
+        self.eps = float(eps)
+        self.generator = generator
+        self.g_gain = float(generator_gain)
+        self.g_scale = float(generator_scale)
+        self.adapting = True
+        self.reset()
+
+    def reset(self):
+        """Zero weights and histories (the generator is reset by its owner)."""
+        self.w = np.zeros(self.n_w)
+        self.x_hist = np.zeros(max(self.n_w, self.h.size))  # x(n), x(n-1), ...
+        self.r_hist = np.zeros(self.n_w)  # r(n), r(n-1), ...
+        self.n_in = 0
+
+    def freeze(self):
+        """Stop adapting (weights kept)."""
+        self.adapting = False
+
+    def step(self, x, e_prev):
+        """Adapt with ``e_prev`` (m/s^2), take ``x`` (m/s^2), return ``u`` (V)."""
+        if self.adapting and self.n_in >= self.n_w + self.h.size - 1:
+            r = self.r_hist
+            mu = self.mu_bar / (np.dot(r, r) + self.eps) if self.normalised else self.mu_bar
+            self.w = (1.0 - mu * self.leak) * self.w - (mu * e_prev) * r
+        if self.generator is not None:
+            x = self.g_scale * self.generator.step(self.g_gain * x, 0.0)
+        self.x_hist = np.concatenate(([x], self.x_hist[:-1]))
+        r_new = np.dot(self.h, self.x_hist[: self.h.size])
+        self.r_hist = np.concatenate(([r_new], self.r_hist[:-1]))
+        self.n_in += 1
+        return float(np.dot(self.w, self.x_hist[: self.n_w]))
+
+
+class NumpyHarmonic:
+    """Textbook block harmonic controller with a Gauss-Newton step (controller H).
+
+    Parameters
+    ----------
+    f0, fs
+        Disturbance frequency and sampling rate, Hz.
+    block
+        Samples per block ``B``.
+    n_harmonics, n_error
+        ``K`` controlled and ``N`` demodulated harmonics.
+    alpha, rel_step, min_step, reg, reidentify_every
+        Step factor (-), perturbation rule (-, V), relative Tikhonov regulariser (-) and the
+        number of Gauss-Newton steps between identifications (0: identify once).
+    oscillator
+        ``"block"`` (phase ``n mod B``) or ``"continuous"`` (phase ``n``).
+    """
+
+    def __init__(self, *, f0, fs, block, n_harmonics, n_error, alpha=1.0, rel_step=0.01,
+                 min_step=0.5, reg=1e-9, reidentify_every=10, oscillator="block"):
+        self.w0T = 2.0 * math.pi * f0 / fs
+        self.B = int(block)
+        self.K = int(n_harmonics)
+        self.N = int(n_error)
+        self.alpha = float(alpha)
+        self.rel_step = float(rel_step)
+        self.min_step = float(min_step)
+        self.reg = float(reg)
+        self.M = int(reidentify_every)
+        self.continuous = oscillator == "continuous"
+        self.W = np.diag(np.concatenate([[1.0], np.full(2 * self.N, 0.5)]))
+        self.reset()
+
+    # --------------------------------------------------------------- schedule
+    def reset(self):
+        """Zero gains, identification first."""
+        self.theta = np.zeros(2 * self.K)
+        self.J = np.zeros((2 * self.N + 1, 2 * self.K))
+        self.n = 0
+        self.block_e = []
+        self.adapting = True
+        self._start_identification()
+
+    def _start_identification(self):
+        mags = np.hypot(self.theta[0::2], self.theta[1::2])
+        self.delta = np.repeat(np.maximum(self.rel_step * mags, self.min_step), 2)
+        self.phase = "identify"
+        self.sub = 0  # perturbation 2 i (+) and 2 i + 1 (-) of parameter i
+        self._apply()
+
+    def _apply(self):
+        self.theta_app = self.theta.copy()
+        if self.adapting and self.phase == "identify":
+            i, sign = divmod(self.sub, 2)
+            self.theta_app[i] += self.delta[i] if sign == 0 else -self.delta[i]
+
+    def _eps(self, e, t):
+        """Real harmonic vector of the measured block ``e`` at phases ``t`` (samples)."""
+        m = np.arange(1, self.N + 1)[:, None]
+        c = np.cos(m * self.w0T * t[None, :])
+        s = np.sin(m * self.w0T * t[None, :])
+        out = np.empty(2 * self.N + 1)
+        out[0] = np.mean(e)
+        out[1::2] = (2.0 / self.B) * (c @ e)
+        out[2::2] = (2.0 / self.B) * (s @ e)
+        return out
+
+    def _measured(self, eps):
+        if not self.adapting:
+            return
+        if self.phase == "identify":
+            i, sign = divmod(self.sub, 2)
+            if sign == 0:
+                self.eps_plus = eps
+            else:
+                self.J[:, i] = (self.eps_plus - eps) / (2.0 * self.delta[i])
+            self.sub += 1
+            if self.sub == 4 * self.K:
+                self.phase = "iterate"
+                self.iterations = 0
+        else:
+            A = self.J.T @ self.W @ self.J
+            g = self.J.T @ self.W @ eps
+            A = A + self.reg * np.trace(A) / A.shape[0] * np.eye(A.shape[0])
+            self.theta = self.theta - self.alpha * np.linalg.solve(A, g)
+            self.iterations += 1
+            if self.M > 0 and self.iterations >= self.M:
+                self._start_identification()
+                return
+        self._apply()
+
+    # --------------------------------------------------------------- protocol
+    def freeze(self):
+        """Stop adapting; keep and apply ``theta``."""
+        self.adapting = False
+        self.theta_app = self.theta.copy()
+
+    def step(self, x, e_prev):
+        """Take the error ``e_prev`` (m/s^2) of the previous command, return ``u`` (V)."""
+        if self.n > 0:
+            m = self.n - 1  # the sample e_prev belongs to
+            blk, j = divmod(m, self.B)
+            if blk % 2 == 1:  # a measurement block
+                self.block_e.append(e_prev)
+                if j == self.B - 1:
+                    t = np.arange(m - self.B + 1, m + 1, dtype=float)
+                    if not self.continuous:
+                        t = t % self.B
+                    self._measured(self._eps(np.array(self.block_e), t))
+                    self.block_e = []
+        t = self.n if self.continuous else self.n % self.B
+        k = np.arange(1, self.K + 1)
+        u = (np.dot(self.theta_app[0::2], np.cos(k * self.w0T * t))
+             + np.dot(self.theta_app[1::2], np.sin(k * self.w0T * t)))
+        self.n += 1
+        return float(u)
+
+
+def run_closed_loop(controller, plant, xb, ab, e_prev=0.0):
+    """Drive ``controller`` and ``plant`` sample by sample.
+
+    Parameters
+    ----------
+    controller
+        Anything with ``step(x, e_prev) -> u``.
+    plant
+        A plant with ``step(u, xb) -> e`` (its state and history already set).
+    xb, ab
+        Base displacement (m) and its acceleration (m/s^2), the reference.
+    e_prev
+        Error of the sample before the first, m/s^2.
+
+    Returns
+    -------
+    u, e, e_last
+        Commands (V), errors (m/s^2) and the last error (to continue the loop).
+    """
+    n = len(xb)
+    u = np.empty(n)
+    e = np.empty(n)
+    for k in range(n):
+        u[k] = controller.step(ab[k], e_prev)
+        e[k] = e_prev = plant.step(u[k], xb[k])
+    return u, e, e_prev
