@@ -1,16 +1,195 @@
-"""Layering: the core numerics never pull in plotting, the CLI framework or dask."""
+"""Layering: a lower layer never imports a higher one; the core never pulls in the edges.
 
+Oracle: the import statements themselves.  Every module under ``src/piezoavc`` is parsed with
+:mod:`ast` and every ``import`` / ``from ... import`` anywhere in it (module level, inside
+functions, under ``if TYPE_CHECKING``) and every ``importlib.import_module("piezoavc...")``
+with a literal name is resolved to the module it names.  An import from a package of a
+*higher* layer than the importer's is a violation.
+
+Layers, lowest first (``../shared/STYLE.md``; the brief of issue 10):
+
+0. ``materials``, ``errors``, ``_numba`` and the root ``piezoavc/__init__`` (version only)
+1. ``hysteresis``, ``actuator`` (pure numerics)
+2. ``identification``, ``control``
+3. ``simulation``
+4. ``analysis``, ``realtime``.  ``realtime`` is placed here from the code: it wraps the
+   simulated rig as a backend (imports ``simulation``) and is driven by ``cli`` / ``studies``;
+   it needs none of the edges, and keeping it below them stops a real-time loop from pulling
+   in plotting, the config loader or the CLI framework.
+5. ``plotting``, ``config``, ``sweeps``, ``studies``, ``report`` (the edges)
+6. ``cli``, ``__main__``: nothing but the entry point imports the CLI.
+
+Imports within one layer are allowed.  :data:`KNOWN_VIOLATIONS` lists the violations the code
+has today (each an ``(importer, imported)`` module pair, with why it is there); the test passes
+with them and fails on any new one, and on any listed pair that no longer occurs (so the list
+shrinks as they are removed).
+"""
+
+from __future__ import annotations
+
+import ast
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+PACKAGE = "piezoavc"
+
+LAYERS: tuple[frozenset[str], ...] = (
+    frozenset({"", "materials", "errors", "_numba"}),  # "" = the root package piezoavc
+    frozenset({"hysteresis", "actuator"}),
+    frozenset({"identification", "control"}),
+    frozenset({"simulation"}),
+    frozenset({"analysis", "realtime"}),
+    frozenset({"plotting", "config", "sweeps", "studies", "report"}),
+    frozenset({"cli", "__main__"}),
+)
+
+KNOWN_VIOLATIONS: frozenset[tuple[str, str]] = frozenset({
+    # control -> simulation: InversePreisach builds its default model as Plant.paper()
+    # (function-local); issue 10 builds controllers from measured models, never from Plant.
+    ("piezoavc.control.inverse", "piezoavc.simulation.plant"),
+    # simulation -> config (edge): the rig reads its TOML presets through the config loader
+    # (function-local); issue 10 puts the rig into the one configuration schema.
+    ("piezoavc.simulation.rig", "piezoavc.config.loader"),
+    # simulation / identification -> plotting (edge): the result objects' .plot() forwards
+    # to plotting (function-local, the STYLE's "results -> plot functions" pattern).  Either
+    # move .plot to a plotting-side function or make this an explicit allowed exception.
+    ("piezoavc.simulation.result", "piezoavc.plotting.control"),
+    ("piezoavc.identification.result", "piezoavc.plotting.identification"),
+})
+
+HEAVY = ("matplotlib", "dask", "typer", "click")
+
+
+def _rank(module: str) -> int:
+    """Layer index of a ``piezoavc...`` module (by its first sub-package)."""
+    parts = module.split(".")
+    top = parts[1] if len(parts) > 1 else ""
+    for i, layer in enumerate(LAYERS):
+        if top in layer:
+            return i
+    raise AssertionError(f"{module}: package {top!r} has no layer in LAYERS; place it")
+
+
+def _modules() -> dict[str, Path]:
+    """Module name -> file for every module of the package."""
+    out = {}
+    for f in sorted((SRC / PACKAGE).rglob("*.py")):
+        parts = list(f.relative_to(SRC).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = f
+    return out
+
+
+MODULES = _modules()
+
+
+def _resolve(name: str) -> str:
+    """The longest known module that ``name`` names (``pkg.mod.attr`` -> ``pkg.mod``)."""
+    parts = name.split(".")
+    while parts and ".".join(parts) not in MODULES:
+        parts.pop()
+    return ".".join(parts) or name
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    """Every ``piezoavc`` module ``module`` imports, anywhere in its source."""
+    is_pkg = path.name == "__init__.py"
+    here = module.split(".") if is_pkg else module.split(".")[:-1]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here[: len(here) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            # "from pkg import sub" imports pkg.sub when it is a module, else names in pkg
+            names = [f"{mod}.{a.name}" for a in node.names] or [mod]
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+              and node.func.attr == "import_module" and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+            names = [node.args[0].value]
+        for n in names:
+            if n == PACKAGE or n.startswith(PACKAGE + "."):
+                found.add(_resolve(n))
+    return found
+
+
+def _violations() -> set[tuple[str, str]]:
+    bad = set()
+    for module, path in MODULES.items():
+        for target in _imports(module, path):
+            if _rank(target) > _rank(module):
+                bad.add((module, target))
+    return bad
+
+
+def test_the_parser_sees_local_relative_and_from_imports(tmp_path):
+    # the oracle's oracle: a module with every import form the package could use
+    src = tmp_path / "m.py"
+    src.write_text(
+        "import piezoavc.control.fxlms\n"
+        "from piezoavc.simulation import plant\n"
+        "from piezoavc import __version__\n"
+        "def f():\n"
+        "    from ..plotting.control import plot_error_spectrum\n"
+        "    import importlib; importlib.import_module('piezoavc.config.loader')\n")
+    got = _imports("piezoavc.hysteresis.m", src)
+    assert got == {"piezoavc.control.fxlms", "piezoavc.simulation.plant", "piezoavc",
+                   "piezoavc.plotting.control", "piezoavc.config.loader"}
+
+
+def test_every_package_has_a_layer():
+    for module in MODULES:
+        _rank(module)
+
+
+def test_no_lower_layer_imports_a_higher_one():
+    found = _violations()
+    new = sorted(found - KNOWN_VIOLATIONS)
+    assert not new, "new layer violations (importer, imported): " + ", ".join(map(str, new))
+
+
+def test_known_violations_still_exist():
+    gone = sorted(KNOWN_VIOLATIONS - _violations())
+    assert not gone, f"remove these fixed entries from KNOWN_VIOLATIONS: {gone}"
+
+
+def _heavy_after_import(modules: list[str]) -> dict[str, list[str]]:
+    """In a fresh interpreter, import ``modules`` in turn: heavy modules each one pulled in."""
+    code = (
+        "import sys, importlib, json\n"
+        f"heavy = {HEAVY!r}\n"
+        "out = {}\n"
+        f"for m in {modules!r}:\n"
+        "    before = {h for h in heavy if h in sys.modules}\n"
+        "    importlib.import_module(m)\n"
+        "    new = sorted(h for h in heavy if h in sys.modules and h not in before)\n"
+        "    if new:\n"
+        "        out[m] = new\n"
+        "print(json.dumps(out))\n")
+    import json
+
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    return json.loads(res.stdout)
 
 
 @pytest.mark.parametrize("module", ["piezoavc.hysteresis", "piezoavc.actuator",
                                     "piezoavc.materials", "piezoavc.analysis"])
 def test_core_modules_do_not_import_edges(module):
-    code = (f"import sys, {module}; "
-            "bad = [m for m in ('matplotlib', 'dask', 'typer', 'click') if m in sys.modules]; "
-            "print(','.join(bad))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+    assert _heavy_after_import([module]) == {}
+
+
+def test_no_module_below_the_edges_imports_plotting_dask_or_the_cli_framework():
+    edge = _rank("piezoavc.plotting")
+    core = [m for m in MODULES if _rank(m) < edge]
+    assert _heavy_after_import(core) == {}
