@@ -40,6 +40,7 @@ import numpy as np
 
 from piezoavc.errors import ParameterError, require
 from piezoavc.hysteresis import _kernels
+from piezoavc.hysteresis import kernels as _public
 from piezoavc.hysteresis.weights import (
     Normalisation,
     everett_exact,
@@ -183,11 +184,23 @@ class PreisachModel:
         self._inv_delta = (self.n - 1) / (self._e_max - self._e_min)
         self._initial_state: NamedState = initial_state
         self._neutral = self._neutral_cells()
-        self._cap = 4 * self.n + 8 + _kernels.BLOCK
-        self._x = np.zeros(self._cap)
-        self._s = np.zeros(self._cap)
-        self._meta = np.zeros(_kernels.META_SIZE)
+        self._params, _ = _public.params_of(self)
+        self._set_storage(np.zeros(_kernels.META_SIZE + 2 * (4 * self.n + 8 + _kernels.BLOCK)))
         self.reset(initial_state)
+
+    def _set_storage(self, state: np.ndarray) -> None:
+        """Hold the state in one array ``[meta | x | S]``; ``_meta``, ``_x``, ``_s`` view it.
+
+        The layout is that of :func:`piezoavc.hysteresis.kernels.preisach_step`, which
+        :meth:`step` calls on the array directly.
+        """
+        m = _kernels.META_SIZE
+        cap = (state.size - m) // 2
+        self._state = state
+        self._cap = cap
+        self._meta = state[:m]
+        self._x = state[m:m + cap]
+        self._s = state[m + cap:m + 2 * cap]
 
     def _neutral_cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """Anti-diagonal cells whose demagnetised value is 0 (spec §8.3), for the kernel.
@@ -481,7 +494,7 @@ class PreisachModel:
         """An independent copy (same table, same current state)."""
         new = PreisachModel.__new__(PreisachModel)
         new.__dict__.update(self.__dict__)
-        new._x, new._s, new._meta = self._x.copy(), self._s.copy(), self._meta.copy()
+        new._set_storage(self._state.copy())
         if self.parameters is not None:
             new.parameters = dict(self.parameters)
         return new
@@ -489,12 +502,8 @@ class PreisachModel:
     def _ensure_capacity(self, size: int) -> None:
         if size <= self._cap:
             return
-        cap = max(size, 2 * self._cap)
-        for name in ("_x", "_s"):
-            grown = np.zeros(cap)
-            grown[: self._cap] = getattr(self, name)
-            setattr(self, name, grown)
-        self._cap = cap
+        old = self._cap
+        self._set_storage(_public.grow(self._state, max(size, 2 * old)))
 
     # ------------------------------------------------------------------ evaluation
     def _check_input(self, e: np.ndarray | float, name: str, clip: bool, ndim: int) -> np.ndarray:
@@ -546,7 +555,17 @@ class PreisachModel:
         return self._run_unchecked(self._check_input(E, "E", clip, 1))
 
     def step(self, e: float, *, clip: bool = False) -> float:
-        """Polarization (C/m^2) after one field sample ``e`` (V/m)."""
+        """Polarization (C/m^2) after one field sample ``e`` (V/m).
+
+        A Python or numpy float (or int) inside ``[e_min, e_max]`` goes straight to the
+        compiled per-sample kernel (:func:`piezoavc.hysteresis.kernels.preisach_step`, about
+        a microsecond per call); anything else takes the checked path of :meth:`run`.
+        Either way the result equals :meth:`run` bit for bit.
+        """
+        if isinstance(e, (float, int)) and self._e_min <= e <= self._e_max:  # NaN: False
+            p = _public.preisach_step(self._params, self._table, self._state, float(e))
+            if p == p:  # NaN only when the memory is full: grow below
+                return p
         arr = self._check_input(np.array([e], dtype=float) if np.ndim(e) == 0 else e, "e",
                                 clip, 1)
         require(arr.size == 1, "e", f"{arr.size} samples", "a single sample")
