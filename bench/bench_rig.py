@@ -1,20 +1,97 @@
 """Rig speed and accuracy: wall time per simulated second (one core) and OS vs 4x OS levels.
 
+Also the issue-10 figure: the rig kernel now (compiled without reference counting, the shaker
+force shared by RK4 stages 2 and 3) against the kernel before issue 10 (read from git) and
+against today's body compiled with reference counting, interleaved in one run, with the
+outputs compared bit for bit (target: >= 1.2x the kernel before issue 10, same accuracy).
+
 Prints figures and ratios; never fails.  Usage: ``PYTHONPATH=src python bench/bench_rig.py``.
 """
 
+import importlib.util
+import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+from numba import njit
 
+from piezoavc.simulation import _rig_kernels as RK
 from piezoavc.simulation.harmonics import harmonic_amplitudes
 from piezoavc.simulation.rig import Rig, RigParams
 
 FS, F0 = 2500.0, 150.0
+BEFORE = "20ab59a"  # the commit issue 10 started from
 
 
 def levels(e):
     return 20 * np.log10(harmonic_amplitudes(e[-2500:], FS, F0, 4))
+
+
+def _kernel_before():
+    """The rig kernel module as it was before issue 10 (from git), or None."""
+    try:
+        src = subprocess.run(["git", "show", f"{BEFORE}:src/piezoavc/simulation/_rig_kernels.py"],
+                             cwd=Path(__file__).resolve().parent, capture_output=True,
+                             text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    path = Path(tempfile.mkdtemp()) / "rig_kernels_before.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location("rig_kernels_before", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def speed_vs_before(seconds: float = 4.0, repeats: int = 7) -> None:
+    """Whole-run rig kernel now vs before issue 10, and vs a refcounted build of today's body.
+
+    Interleaved best-of-``repeats`` at the default OS = 64, noise on, the same command; the
+    outputs are compared bit for bit.
+    """
+    n = int(seconds * FS)
+    u = 0.15 * np.sin(2 * np.pi * F0 * np.arange(n) / FS + 1.0)
+    refcounted_core = njit(RK._rig_core.py_func)  # today's body with reference counting
+
+    def refcounted(*args):
+        r_y, r_z = args[19], args[20]
+        scratch = [np.empty(r_y.size) for _ in range(5)] + [np.empty(r_z.size)]
+        return refcounted_core(*args, *scratch)
+
+    kernels = {"now (no refcount)": RK.rig_run, "today's body, refcounted": refcounted}
+    before = _kernel_before()
+    if before is not None:
+        kernels[f"before issue 10 ({BEFORE})"] = before.rig_run
+
+    def run(kernel):
+        r = Rig()
+        noise = r._noise_block(n)
+        e, v = np.empty(n), np.empty(n)
+        t = time.perf_counter()
+        st, k = kernel(r.pf, r.ip, r._dr, r._aa, *r._pargs, r.px, r.pS, r.pmeta, r.pbuf, r.y,
+                       r.z, r.s, u, e, v, noise, 0)
+        dt = time.perf_counter() - t
+        assert st == RK.ST_DONE and k == n  # 4096 extrema of room: never full here
+        return dt, e
+
+    outs = {name: run(kern)[1] for name, kern in kernels.items()}  # compile
+    best = dict.fromkeys(kernels, np.inf)
+    for _ in range(repeats):
+        for name, kern in kernels.items():
+            best[name] = min(best[name], run(kern)[0])
+    now = best["now (no refcount)"]
+    print(f"rig kernel, OS=64, noise on, {seconds:g} s simulated, best of {repeats}:")
+    for name, dt in best.items():
+        same = np.array_equal(outs[name], outs["now (no refcount)"])
+        print(f"  {name:30s} {dt / seconds:.4f} s per simulated s ({seconds / dt:5.1f}x real "
+              f"time), now {dt / now:.2f}x faster, output identical: {same}")
+    if before is None:
+        print(f"  (git show {BEFORE} unavailable: no before-issue-10 figure)")
+    else:
+        print(f"  target: now >= 1.2x the kernel before issue 10 at the same accuracy: "
+              f"{best[f'before issue 10 ({BEFORE})'] / now:.2f}x")
 
 
 def main(seconds: float = 4.0) -> None:
@@ -46,4 +123,5 @@ def main(seconds: float = 4.0) -> None:
 
 
 if __name__ == "__main__":
+    speed_vs_before()
     main()

@@ -36,6 +36,7 @@ import math
 import numpy as np
 from numba import njit
 
+from piezoavc._numba import NO_REFCOUNT
 from piezoavc.hysteresis._kernels import M_L, preisach_step
 
 # ---- parameter vector layout (float64[P_SIZE]) ------------------------------------------------
@@ -80,14 +81,23 @@ def _quantise(v, lsb, vmax):
 
 
 @njit(cache=True, inline="always")
-def _deriv(p, aa, t, y, dy, f_act, ks, na):
-    """Right-hand side at time ``t`` (s); ``f_act = k_s delta_free + F_pre (k_s/k_s0 - 1)``.
+def _shaker_force(p, t):
+    """Shaker force at time ``t`` (s), N."""
+    return p[P_FSH] * math.sin(p[P_W0] * t)
+
+
+@njit(cache=True, inline="always")
+def _deriv(p, aa, fsh, y, dy, f_act, ks, na):
+    """Right-hand side; ``fsh`` the shaker force (N) at the stage time.
+
+    ``f_act = k_s delta_free + F_pre (k_s/k_s0 - 1)``; stages 2 and 3 of RK4 share their
+    time, so the caller evaluates :func:`_shaker_force` three times per substep, not four
+    (the same values: the output is unchanged bit for bit).
 
     ``aa`` is the anti-alias filter ``[A_a | B_a | C_a]`` (n_a rows): ``y_a' = A_a y_a +
     B_a G_c S_a (a_p + n_a)``.
     """
     xb, vb, xh, vh, xp, vp = y[0], y[1], y[2], y[3], y[4], y[5]
-    fsh = p[P_FSH] * math.sin(p[P_W0] * t)
     # loose Hertzian seat (smooth positive part) + retainer
     q = p[P_Q0] + xb - xh
     qd = vb - vh
@@ -184,6 +194,27 @@ def rig_run(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm
     Returns ``(status, k)``: ``ST_DONE`` with ``k = len(u)``, or ``ST_ROOM`` with the first
     unprocessed sample when the Preisach memory needs more room.
     """
+    ny = y.shape[0]
+    nd = z.shape[0]
+    work = np.empty(5 * ny + nd)  # the one allocation: RK4 stages and the drive-chain update
+    return _rig_core(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px,
+                     pS, pmeta, pbuf, y, z, s, u, e_out, v_out, noise, k0, work[:ny],
+                     work[ny:2 * ny], work[2 * ny:3 * ny], work[3 * ny:4 * ny],
+                     work[4 * ny:5 * ny], work[5 * ny:])
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _rig_core(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
+              pmeta, pbuf, y, z, s, u, e_out, v_out, noise, k0, k1, k2, k3, k4, yt, zt):
+    """The body of :func:`rig_run`, compiled without reference counting.
+
+    ``k1`` .. ``k4``, ``yt`` (float64[len(y)]) and ``zt`` (float64[len(z)]) are scratch
+    arrays owned by the caller; the kernel allocates nothing.  Without reference counting
+    the array arguments of the inlined per-substep helpers (the stack law, the Preisach
+    step, the right-hand side, four times per substep) cost no atomic increments, which
+    is most of the gain; the arithmetic and its order are unchanged, so the output is the
+    same bit for bit (tested against a build with reference counting).
+    """
     os_ = ip[I_OS]
     tau = ip[I_TAU]
     dt = p[P_DT]
@@ -194,12 +225,6 @@ def rig_run(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm
     nd = z.shape[0]
     n_a = aa.shape[0]
     c_mid, c_v = nd + 1, nd + 2
-    k1 = np.empty(ny)
-    k2 = np.empty(ny)
-    k3 = np.empty(ny)
-    k4 = np.empty(ny)
-    yt = np.empty(ny)
-    zt = np.empty(nd)
     vmax = p[P_VMAX]
     dmid = p[P_DMID]
     for k in range(k0, u.shape[0]):
@@ -218,16 +243,17 @@ def rig_run(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm
             f_act, ks = _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
                                pmeta, pbuf, vmid)
             t = t0 + j * dt
-            _deriv(p, aa, t, y, k1, f_act, ks, na)
+            f_mid = _shaker_force(p, t + 0.5 * dt)  # stages 2 and 3 share their time
+            _deriv(p, aa, _shaker_force(p, t), y, k1, f_act, ks, na)
             for i in range(ny):
                 yt[i] = y[i] + 0.5 * dt * k1[i]
-            _deriv(p, aa, t + 0.5 * dt, yt, k2, f_act, ks, na)
+            _deriv(p, aa, f_mid, yt, k2, f_act, ks, na)
             for i in range(ny):
                 yt[i] = y[i] + 0.5 * dt * k2[i]
-            _deriv(p, aa, t + 0.5 * dt, yt, k3, f_act, ks, na)
+            _deriv(p, aa, f_mid, yt, k3, f_act, ks, na)
             for i in range(ny):
                 yt[i] = y[i] + dt * k3[i]
-            _deriv(p, aa, t + dt, yt, k4, f_act, ks, na)
+            _deriv(p, aa, _shaker_force(p, t + dt), yt, k4, f_act, ks, na)
             for i in range(ny):
                 y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             for i in range(nd):
