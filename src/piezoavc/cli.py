@@ -184,8 +184,8 @@ app.add_typer(identify_app, name="identify")
 
 @measure_app.command("synth")
 def measure_synth(
-    out: Path = typer.Option(..., "--out", "-o", help="Output .csv/.npz/.mat file.",
-                             dir_okay=False),
+    out: Path = typer.Option(..., "--out", "-o", help="Output file (.csv/.txt/.npz/.mat/"
+                             ".tdms/.wav), or a folder with --layout all."),
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     noise: float = typer.Option(0.0, "--noise", help="Relative RMS sensor noise (0.01 = 1 %)."),
@@ -197,21 +197,39 @@ def measure_synth(
     n_cycles: int = typer.Option(8, "--cycles", help="Cycles, including the soft start."),
     forc: bool = typer.Option(False, "--forc", help="A FORC excitation instead of a sine."),
     seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+    kind: str = typer.Option("stack", "--kind", help="stack (Sawyer-Tower + vibrometer), vx "
+                             "(voltage + displacement only) or preisach (P-E only)."),
+    layout: str | None = typer.Option(None, "--layout", help="File layout: csv, csv-units, "
+                                      "csv-eu, txt, rigol, tektronix, npz, mat, mat73, tdms, "
+                                      "wav, or all (default: by the suffix of --out)."),
 ) -> None:
-    """Simulate the configured stack on a bench (Sawyer-Tower + vibrometer) and write the data."""
+    """Simulate the configured stack on a bench and write the data (any supported layout)."""
     from piezoavc.studies.identify import run_measure_synth
 
-    path = run_measure_synth(_load(preset, file), out=out, noise=noise, offset=offset,
-                             adc_bits=adc_bits, amplitude=amplitude, frequency=frequency,
-                             samples_per_cycle=samples_per_cycle, n_cycles=n_cycles, forc=forc,
-                             seed=seed)
-    typer.echo(f"wrote {path}")
+    paths = run_measure_synth(_load(preset, file), out=out, noise=noise, offset=offset,
+                              adc_bits=adc_bits, amplitude=amplitude, frequency=frequency,
+                              samples_per_cycle=samples_per_cycle, n_cycles=n_cycles, forc=forc,
+                              seed=seed, kind=kind, layout=layout)
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
 
 
-_DATA_ARG = typer.Argument(..., help="Measurement (.csv/.npz/.mat, SI columns).", dir_okay=False)
+_DATA_ARG = typer.Argument(..., help="Measurement: .csv/.txt/.dat (delimiter, decimal comma, "
+                           "units in headers, Rigol/Tektronix exports), .npz, .mat (v7.3 needs "
+                           "the 'lab' extra), .tdms ('lab' extra), .wav.", dir_okay=False)
 _OUT_DIR = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False)
 _C0_OPTION = typer.Option(None, "--series-capacitance",
-                          help="Sawyer-Tower capacitor, F (if not in the file).")
+                          help="Sawyer-Tower capacitor, F. Scalars (this, electrode_area, "
+                          "frequency) may come from the data file, the --description file or "
+                          "an option; where two give one they must agree, else the command "
+                          "fails naming both: nothing silently overrides.")
+_COLUMN_OPTION = typer.Option(None, "--column", help='Map a measurement column to the file\'s '
+                              'column, e.g. --column time="Time (s)" (repeatable).')
+_UNIT_OPTION = typer.Option(None, "--unit", help="Unit of a column, e.g. --unit time=ms or a "
+                            "sensor calibration --unit displacement='10 um/V' (repeatable); "
+                            "wins over the unit in the file's header.")
+_DESC_OPTION = typer.Option(None, "--description", help="TOML measurement description: "
+                            "[columns], [units], [scalars], [csv], [wav] (see README).",
+                            dir_okay=False)
 _THRESHOLD = typer.Option(0.05, "--threshold", help="NRMSE above which the fit fails.")
 
 
@@ -225,13 +243,17 @@ def identify_preisach(
     kappa: float = typer.Option(1.0, "--kappa", help="Amplitude factor held fixed."),
     threshold: float = _THRESHOLD,
     series_capacitance: float | None = _C0_OPTION,
+    column: list[str] | None = _COLUMN_OPTION,
+    unit: list[str] | None = _UNIT_OPTION,
+    description: Path | None = _DESC_OPTION,
 ) -> None:
-    """Fit P_max, chi, E0, c (eqs. 15-16) to the P-E loop by Levenberg-Marquardt."""
+    """Fit P_max, chi, E0, c (eqs. 15-16) to the P-E loop (or a V-x record's) by LM."""
     from piezoavc.studies.identify import run_identify_preisach
 
     fit = run_identify_preisach(_load(preset, file), data, out=out, frequency=frequency,
                                 kappa=kappa, threshold=threshold,
-                                series_capacitance=series_capacitance)
+                                series_capacitance=series_capacitance, columns=column,
+                                units=unit, description=description)
     typer.echo(f"{fit.message}; wrote {out}/model.json")
 
 
@@ -245,33 +267,42 @@ def identify_forc(
                                            help="Regularisation weight (default: automatic)."),
     threshold: float = _THRESHOLD,
     series_capacitance: float | None = _C0_OPTION,
+    column: list[str] | None = _COLUMN_OPTION,
+    unit: list[str] | None = _UNIT_OPTION,
+    description: Path | None = _DESC_OPTION,
 ) -> None:
-    """Everett table from first-order reversal curves (Mayergoyz) -> Preisach model."""
+    """Everett table from any record with first-order reversal curves -> Preisach model."""
     from piezoavc.studies.identify import run_identify_forc
 
     fit = run_identify_forc(_load(preset, file), data, out=out, smoothing=smoothing,
-                            threshold=threshold, series_capacitance=series_capacitance)
+                            threshold=threshold, series_capacitance=series_capacitance,
+                            columns=column, units=unit, description=description)
     typer.echo(f"{fit.message}; wrote {out}/model.json")
 
 
 @identify_app.command("stack")
 def identify_stack(
     data: Path = _DATA_ARG,
-    preisach: Path = typer.Option(..., "--preisach", help="Preisach model.json.",
-                                  dir_okay=False),
+    preisach: Path | None = typer.Option(None, "--preisach", help="Preisach model.json "
+                                         "(required with a charge channel; optional for a "
+                                         "V-x record).", dir_okay=False),
     out: Path = _OUT_DIR,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     frequency: float | None = typer.Option(None, "--frequency", help="Hz (default: detected)."),
     threshold: float = _THRESHOLD,
     series_capacitance: float | None = _C0_OPTION,
+    column: list[str] | None = _COLUMN_OPTION,
+    unit: list[str] | None = _UNIT_OPTION,
+    description: Path | None = _DESC_OPTION,
 ) -> None:
-    """Fit d311..d333, g331, g333, beta (eqs. 8, 13, 14) to displacement and polarization."""
+    """Stack model: d311..d333, g331, g333, beta (eqs. 8, 13, 14), or from a V-x record."""
     from piezoavc.studies.identify import run_identify_stack
 
     fit = run_identify_stack(_load(preset, file), data, preisach=preisach, out=out,
                              frequency=frequency, threshold=threshold,
-                             series_capacitance=series_capacitance)
+                             series_capacitance=series_capacitance, columns=column,
+                             units=unit, description=description)
     typer.echo(f"{fit.message}; wrote {out}/model.json")
 
 

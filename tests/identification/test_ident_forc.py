@@ -38,10 +38,16 @@ def test_forc_one_percent_noise_with_gcv_smoothing():
     assert _unseen(truth, fr.model) <= 0.03
 
 
-def test_forc_programme_shape_and_wrong_record():
+def test_forc_programme_shape_and_record_without_reversal_curves():
     E, ai, bj = forc_excitation(-1.0, 1.0, 5)
     assert E.min() == -1.0 and E.max() == 1.0
-    s = synthesize_forc(paper_hysteresis(), n=11)
-    m = s.measurement()
-    with pytest.raises(ParameterError, match="column 'time' has .* samples: allowed"):
-        fit_forc(m, n=12)
+    # another grid than the programme's: the record path fits it (issue 12)
+    truth = paper_hysteresis()
+    fr = fit_forc(synthesize_forc(truth, n=11).measurement(), n=12)
+    assert fr.success and fr.fixed["method"] == "least squares on the record"
+    # a sine record has a single reversal curve: rejected, naming the column
+    from piezoavc.identification import synthesize
+
+    m = synthesize(truth, polarization_sensor="direct").measurement()
+    with pytest.raises(ParameterError, match="column 'field' has 1 first-order reversal"):
+        fit_forc(m)

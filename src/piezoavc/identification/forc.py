@@ -30,7 +30,8 @@ from piezoavc.errors import ParameterError, require
 from piezoavc.identification.measurements import Measurement
 from piezoavc.identification.result import FitResult, nrmse
 
-__all__ = ["everett_from_forc", "fit_forc", "forc_excitation", "synthesize_forc"]
+__all__ = ["everett_from_forc", "fit_forc", "fit_forc_record", "forc_excitation",
+           "synthesize_forc"]
 
 
 def forc_excitation(e_min: float, e_max: float, n: int) -> tuple[np.ndarray, np.ndarray,
@@ -172,12 +173,12 @@ def fit_forc(
     m = measurement
     require(m.polarization is not None, "polarization", None,
             "a measurement with a polarization or sawyer_tower_voltage column")
-    src = m.metadata.get("source", "<measurement>")
     E_unit, ai, bj = forc_excitation(-1.0, 1.0, n)
-    if m.n_samples != E_unit.size:
-        raise ParameterError(f"{src}: column 'time' has {m.n_samples} samples: allowed "
-                             f"{E_unit.size} (the FORC programme of n={n} nodes, "
-                             "forc_excitation)")
+    if m.n_samples != E_unit.size or not _is_programme(np.asarray(m.field), E_unit):
+        # any other record with reversal curves: least squares on every sample
+        return fit_forc_record(m, n=n, e_max=e_max, smoothing=smoothing,
+                               nrmse_threshold=nrmse_threshold)
+    src = m.metadata.get("source", "<measurement>")
     E = np.asarray(m.field, float)
     if e_max is None:
         e_max = float(E_unit @ E / (E_unit @ E_unit))
@@ -222,6 +223,117 @@ def fit_forc(
                  "field_deviation": dev, "non_monotone_energy": negative},
         notes=("F(alpha, beta) = (f_alpha - f_alpha_beta) / 2 on the grid nodes (Mayergoyz); "
                "F(a, a) = 0 (continuous model, linear interpolation).",),
+        elapsed=_time.perf_counter() - t0, version=__version__, _model=model)
+
+
+def _is_programme(E: np.ndarray, E_unit: np.ndarray) -> bool:
+    e = float(E_unit @ E / (E_unit @ E_unit))
+    return e > 0 and nrmse(E, e * E_unit) <= 0.05
+
+
+MIN_REVERSAL_CURVES = 3
+"""A FORC record needs at least this many first-order reversal curves."""
+
+
+def fit_forc_record(
+    measurement: Any,
+    *,
+    n: int = 51,
+    e_max: float | None = None,
+    smoothing: float | None = None,
+    nrmse_threshold: float = 0.05,
+    output: str = "polarization",
+    signal: np.ndarray | None = None,
+) -> FitResult:
+    """Everett table from any record containing first-order reversal curves.
+
+    The reversal points are detected (:func:`~piezoavc.identification.record_fit.
+    detect_reversals`; the curves are counted and their reversal fields reported), and the
+    table is fitted to every sample by regularised least squares
+    (:func:`~piezoavc.identification.record_fit.fit_everett_record`): the model's own
+    bilinear interpolation takes each sample where it lies, so any sampling rate, irregular
+    times, noise and partial programmes are handled alike, and regions of the triangle no
+    curve visits are filled by the smoother.
+
+    Parameters
+    ----------
+    measurement
+        A :class:`~piezoavc.identification.measurements.Measurement` (``uniform=False``
+        allowed) with ``field`` and ``polarization`` (or pass ``signal``).
+    n
+        Grid nodes of the identified model.
+    e_max
+        Grid half-range, V/m (default: ``max |E|`` of the record).
+    smoothing
+        Regularisation weight (None: GCV).
+    nrmse_threshold
+        The model must reproduce the record within this NRMSE.
+    output, signal
+        The fitted output's name and values (default: the polarization; a V-x record
+        passes its polarization equivalent, :mod:`piezoavc.identification.vx`).
+
+    Raises
+    ------
+    ParameterError
+        Fewer than :data:`MIN_REVERSAL_CURVES` reversal curves (naming the file and column).
+    """
+    from piezoavc.identification.record_fit import detect_reversals, fit_everett_record
+
+    t0 = _time.perf_counter()
+    m = measurement
+    src = m.metadata.get("source", "<measurement>")
+    E = np.asarray(m.field, float)
+    P = np.asarray(signal if signal is not None else m.polarization, float)
+    rev = detect_reversals(E)
+    alphas = np.sort(rev["alpha"][rev["forc"]])
+    band = 0.01 * float(np.ptp(E))
+    # curves that reverse at the same field (the cycles of a sine) count once
+    n_forc = int(alphas.size and 1 + np.sum(np.diff(alphas) > band))
+    if n_forc < MIN_REVERSAL_CURVES:
+        raise ParameterError(
+            f"{src}: column 'field' has {n_forc} first-order reversal curve(s) (rises from "
+            f"the record's minimum followed by a fall): allowed at least {MIN_REVERSAL_CURVES}; "
+            "a sine record has one: use 'identify preisach' for it, or record a FORC "
+            "programme (measure synth --forc)")
+    if e_max is None:
+        e_max = float(max(-E.min(), E.max()))
+    require(e_max > 0, "e_max", e_max, "> 0 (V/m)")
+    model, info = fit_everett_record(E, P, e_min=-e_max, e_max=e_max, n=int(n),
+                                     smoothing=smoothing)
+    mm = model.copy()
+    mm.reset()
+    Pm = mm.run(np.clip(E, -e_max, e_max))
+    Pm = Pm - Pm.mean()
+    Pd = P - P.mean()
+    err = nrmse(Pm, Pd)
+    nodes = np.linspace(-e_max, e_max, int(n))
+    delta = nodes[1] - nodes[0]
+    covered = float(np.mean([np.any(np.abs(alphas - a) <= delta) for a in nodes[1:]]))
+    success = err <= nrmse_threshold
+    msg = (f"Everett table from {n_forc} reversal curves ({E.size} samples, least squares); "
+           f"NRMSE {err:.3%}" if success else
+           f"the FORC model does not reproduce the data: NRMSE {err:.2%} > threshold "
+           f"{nrmse_threshold:.2%}")
+    scale = float(np.std(P)) or 1.0
+    return FitResult(
+        kind="forc", success=success, message=msg, parameters={}, standard_errors={},
+        correlations=np.zeros((0, 0)), sensitivity={}, identifiable={},
+        fixed={"n": int(n), "e_min": -e_max, "e_max": e_max, "interpolation": "linear",
+               "smoothing": info["lambda"], "method": "least squares on the record",
+               "output": output},
+        residual_rms=float(np.sqrt(np.mean((Pm - Pd) ** 2))), nrmse=err,
+        threshold=nrmse_threshold, converged=True, n_evaluations=1,
+        signals={"field": E, "polarization": Pd, "model": Pm, "residual": Pm - Pd,
+                 "time": np.asarray(m.time, float)},
+        metrics={"smoothing_lambda": info["lambda"], "effective_parameters": info["dof"],
+                 "gcv_nrmse": info["gcv_rms"] / scale, "reversal_curves": float(n_forc),
+                 "alpha_node_coverage": covered},
+        notes=(f"{n_forc} first-order reversal curves detected (reversal fields "
+               f"{alphas.min():.4g}..{alphas.max():.4g} V/m; {covered:.0%} of the alpha nodes "
+               "within one node step of one).",
+               "F(alpha, beta) fitted to every sample (the model's bilinear interpolation "
+               "places each); second-difference smoothing, weight by GCV; gcv_nrmse is the "
+               "cross-validation estimate of the held-out error."),
         elapsed=_time.perf_counter() - t0, version=__version__, _model=model)
 
 

@@ -16,10 +16,11 @@ column / variable             unit    meaning
                                       ``displacement``; integrated with drift removal)
 ============================  ======  =====================================================
 
-Scalars (CSV ``# name = value`` comment lines, NPZ/MAT scalar variables, or keyword
-arguments, which win): ``series_capacitance`` (F), ``electrode_area`` (m^2),
-``frequency`` (Hz, skips period detection).  Geometry (``n``, ``h``, ``S``, field sign)
-comes from the preset or the user's configuration as a
+Scalars (CSV ``# name = value`` comment lines, NPZ/MAT scalar variables, TDMS properties,
+a TOML description, or keyword arguments; where two give one they must agree,
+:data:`~piezoavc.identification.readers.SCALAR_RULE`): ``series_capacitance`` (F),
+``electrode_area`` (m^2), ``frequency`` (Hz, skips period detection).  Geometry (``n``,
+``h``, ``S``, field sign) comes from the preset or the user's configuration as a
 :class:`~piezoavc.actuator.StackGeometry`.
 
 Sawyer-Tower (spec §6), generalised to ``n`` layers electrically in parallel and the field
@@ -164,6 +165,7 @@ class Measurement:
         frequency: float | None = None,
         require: Iterable[str] = (),
         source: str = "<columns>",
+        uniform: bool = True,
     ) -> Measurement:
         """Validate raw columns (and scalars) and convert them to a :class:`Measurement`.
 
@@ -175,12 +177,16 @@ class Measurement:
         geometry
             Stack geometry (layer thickness, layer count, electrode area, field sign).
         series_capacitance, electrode_area, frequency
-            Override the scalars of the file: F, m^2, Hz.
+            Scalars F, m^2, Hz; one given here and among ``columns`` must agree
+            (:data:`~piezoavc.identification.readers.SCALAR_RULE`).
         require
             Quantities the caller needs: any of ``"polarization"``, ``"displacement"``
             (satisfied by ``velocity``).
         source
             Name of the file, for messages.
+        uniform
+            Require uniform sampling (steps within 1 % of the median); ``False`` for
+            records resampled later (FORC from any record).
 
         Raises
         ------
@@ -190,16 +196,21 @@ class Measurement:
             clipped signals, missing Sawyer-Tower constants.
         """
         cols, scalars, ignored = _split_columns(columns, source)
+        from piezoavc.identification.readers import merge_scalar
+
         for k, v in (("series_capacitance", series_capacitance),
                      ("electrode_area", electrode_area), ("frequency", frequency)):
             if v is not None:
-                scalars[k] = v
+                try:
+                    scalars[k] = merge_scalar(k, scalars.get(k), f"file {source}", v, "argument")
+                except ParameterError as exc:
+                    raise ParameterError(f"{source}: {exc}") from None
         _check_scalars(scalars, source)
         need = set(require)
         _check_required(cols, need, ignored, source)
         n = _check_lengths(cols, source)
         _check_finite(cols, source)
-        _check_time(cols["time"], source)
+        _check_time(cols["time"], source, uniform=uniform)
         for name in _SIGNALS:
             if name in cols:
                 _check_clipping(name, cols[name], source)
@@ -310,7 +321,7 @@ def _split_columns(columns: Mapping[str, Any], source: str
                     f"allowed {', '.join(COLUMNS)}")
             ignored.add(name)
             continue
-        arr = np.squeeze(arr)
+        arr = np.squeeze(arr) if arr.size != 1 else arr.reshape(1)
         if arr.ndim != 1:
             raise ParameterError(f"{source}: column {name!r} has shape {np.shape(value)}: "
                                  "allowed a 1-D vector")
@@ -372,7 +383,7 @@ def _check_finite(cols: Mapping[str, np.ndarray], source: str) -> None:
                                  "repair those rows")
 
 
-def _check_time(t: np.ndarray, source: str) -> None:
+def _check_time(t: np.ndarray, source: str, *, uniform: bool = True) -> None:
     dt = np.diff(t)
     dup = np.flatnonzero(dt == 0)
     if dup.size:
@@ -386,7 +397,7 @@ def _check_time(t: np.ndarray, source: str) -> None:
         raise ParameterError(f"{source}: column 'time' is not monotone: time[{i + 1}]="
                              f"{t[i + 1]:.9g} s < time[{i}]={t[i]:.9g} s: allowed strictly "
                              "increasing times")
-    if dt.size:
+    if dt.size and uniform:
         med = float(np.median(dt))
         dev = float(np.max(np.abs(dt - med)))
         if dev > 0.01 * med:
@@ -419,79 +430,8 @@ def _check_clipping(name: str, x: np.ndarray, source: str) -> None:
 
 
 # ------------------------------------------------------------------------------------------
-# File formats
+# File formats (readers in :mod:`piezoavc.identification.readers`)
 # ------------------------------------------------------------------------------------------
-def _read_csv(path: Path) -> dict[str, Any]:
-    text = path.read_text(encoding="utf-8").splitlines()
-    meta: dict[str, Any] = {}
-    body: list[str] = []
-    for line in text:
-        s = line.strip()
-        if not s:
-            continue
-        if s.startswith("#"):
-            kv = s.lstrip("#").split("=", 1)
-            if len(kv) == 2 and kv[0].strip() and " " not in kv[0].strip():
-                try:
-                    meta[kv[0].strip()] = float(kv[1].split()[0])
-                except (ValueError, IndexError):
-                    pass
-            continue
-        body.append(s)
-    if not body:
-        raise ParameterError(f"{path}: no header row: allowed a CSV with a header row naming "
-                             f"the columns ({', '.join(COLUMNS)})")
-    delim = "," if "," in body[0] else None
-    header = [h.strip().strip('"') for h in body[0].split(delim)]
-    for h in header:
-        try:
-            float(h)
-        except ValueError:
-            continue
-        raise ParameterError(f"{path}: the first row is numeric: allowed a header row naming "
-                             f"the columns ({', '.join(COLUMNS)})")
-    rows: list[list[float]] = []
-    for k, line in enumerate(body[1:], start=1):
-        parts = [p.strip() for p in line.split(delim)]
-        if len(parts) != len(header):
-            raise ParameterError(f"{path}: data row {k} has {len(parts)} fields: allowed "
-                                 f"{len(header)} (one per header column)")
-        vals = []
-        for name, p in zip(header, parts, strict=True):
-            try:
-                vals.append(float(p) if p not in ("", "nan", "NaN") else math.nan)
-            except ValueError:
-                raise ParameterError(f"{path}: column {name!r} row {k} = {p!r} is not a "
-                                     "number: allowed numbers") from None
-        rows.append(vals)
-    data = np.array(rows, dtype=float).reshape(-1, len(header))
-    out: dict[str, Any] = {h: data[:, i] for i, h in enumerate(header)}
-    out.update(meta)
-    return out
-
-
-def _read_any(path: Path) -> dict[str, Any]:
-    suffix = path.suffix.lower()
-    if not path.is_file():
-        raise ParameterError(f"path={str(path)!r} is invalid: allowed an existing .csv, .npz or "
-                             ".mat file")
-    if suffix in (".csv", ".txt"):
-        return _read_csv(path)
-    if suffix == ".npz":
-        with np.load(path, allow_pickle=False) as f:
-            return {k: np.array(f[k]) for k in f.files}
-    if suffix == ".mat":
-        from scipy.io import loadmat
-
-        try:
-            return dict(loadmat(path, squeeze_me=True))
-        except (ValueError, NotImplementedError) as exc:
-            raise ParameterError(f"{path}: not a readable MATLAB file ({exc}); allowed "
-                                 "MATLAB v4-v7.2 .mat files") from None
-    raise ParameterError(f"path={str(path)!r} has suffix {suffix!r}: allowed .csv, .txt, .npz "
-                         "or .mat")
-
-
 def load_measurement(
     path: str | Path,
     *,
@@ -500,21 +440,63 @@ def load_measurement(
     electrode_area: float | None = None,
     frequency: float | None = None,
     require: Iterable[str] = (),
+    options: Any = None,
+    description: str | Path | None = None,
+    uniform: bool = True,
 ) -> Measurement:
-    """Read and validate a CSV, NPZ or MATLAB ``.mat`` measurement (columns: module table).
+    """Read any supported lab layout and validate it (columns: module table).
 
     Parameters
     ----------
     path
-        ``.csv``/``.txt`` (header row, optional ``# name = value`` lines), ``.npz`` or
-        ``.mat`` (one variable per column).
-    geometry, series_capacitance, electrode_area, frequency, require
-        See :meth:`Measurement.from_columns`.
+        ``.csv``/``.txt``/``.dat`` (detected delimiter, decimal mark, metadata rows, units;
+        Rigol and Tektronix exports), ``.npz``, ``.mat`` (v7.3 through h5py), ``.tdms``
+        (npTDMS) or ``.wav`` (see :mod:`piezoavc.identification.readers`).
+    geometry, series_capacitance, electrode_area, frequency, require, uniform
+        See :meth:`Measurement.from_columns`; a scalar given here and in the file must
+        agree (:data:`~piezoavc.identification.readers.SCALAR_RULE`).
+    options
+        :class:`~piezoavc.identification.readers.ImportOptions` (column mapping, units,
+        CSV/WAV settings).
+    description
+        A TOML measurement description (:func:`~piezoavc.identification.readers.
+        load_description`), merged with ``options`` (the two must not contradict).
+
+    Raises
+    ------
+    ParameterError
+        Every message starts with the file's name.
     """
+    from piezoavc.identification.readers import (
+        ImportOptions,
+        load_description,
+        map_columns,
+        read_table,
+    )
+
     path = Path(path)
-    return Measurement.from_columns(
-        _read_any(path), geometry=geometry, series_capacitance=series_capacitance,
-        electrode_area=electrode_area, frequency=frequency, require=require, source=str(path))
+    opts = options if options is not None else ImportOptions()
+    given = {k: v for k, v in (("series_capacitance", series_capacitance),
+                                ("electrode_area", electrode_area),
+                                ("frequency", frequency)) if v is not None}
+    if given:
+        opts = ImportOptions(scalars=given, scalar_origin={k: "option" for k in given}
+                             ).merged(opts)
+    try:
+        if description is not None:
+            opts = opts.merged(load_description(description))
+        table = read_table(path, opts)
+        cols, scalars = map_columns(table, opts)
+    except ParameterError as exc:
+        msg = str(exc)
+        raise ParameterError(msg if msg.startswith(str(path)) or description is not None
+                             and msg.startswith(str(description)) else f"{path}: {msg}"
+                             ) from None
+    cols.update(scalars)
+    m = Measurement.from_columns(cols, geometry=geometry, require=require, source=str(path),
+                                 uniform=uniform)
+    m.metadata["layout"] = table.layout
+    return m
 
 
 def write_measurement(

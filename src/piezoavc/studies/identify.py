@@ -10,11 +10,60 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from piezoavc.errors import ParameterError
 from piezoavc.studies._output import staged_output, write_json
 
-__all__ = ["run_identify_forc", "run_identify_preisach", "run_identify_stack",
-           "run_measure_synth"]
+__all__ = ["import_options", "load_record", "run_identify_forc", "run_identify_preisach",
+           "run_identify_stack", "run_measure_synth"]
+
+
+def import_options(columns: list[str] | None = None, units: list[str] | None = None) -> Any:
+    """:class:`~piezoavc.identification.readers.ImportOptions` from ``NAME=VALUE`` strings.
+
+    ``columns``: ``time="Time (s)"``; ``units``: ``displacement="10 um/V"``.
+    """
+    from piezoavc.identification.readers import ImportOptions
+
+    def pairs(items: list[str] | None, what: str) -> dict[str, str]:
+        out: dict[str, str] = {}
+        for item in items or []:
+            name, sep, value = str(item).partition("=")
+            name, value = name.strip(), value.strip().strip('"').strip("'")
+            if not sep or not name or not value:
+                raise ParameterError(f"--{what} {item!r} is invalid: allowed NAME=VALUE, e.g. "
+                                     + ('time="Time (s)"' if what == "column"
+                                        else 'displacement="10 um/V"'))
+            if name in out:
+                raise ParameterError(f"--{what} {name} is given twice: allowed once")
+            out[name] = value
+        return out
+
+    return ImportOptions(columns=pairs(columns, "column"), units=pairs(units, "unit"))
+
+
+def load_record(config: Any, data: Path, *, require: list[str], columns: list[str] | None = None,
+                units: list[str] | None = None, description: Path | None = None,
+                series_capacitance: float | None = None, uniform: bool = True) -> Any:
+    """Load and validate ``data`` with the configuration's geometry, then check plausibility.
+
+    The Sawyer-Tower capacitor is checked against the stack's capacitance
+    (:func:`~piezoavc.identification.plausibility.check_sawyer_tower`) and the measured
+    polarization against the material's saturation.
+    """
+    from piezoavc.identification.measurements import load_measurement
+    from piezoavc.identification.plausibility import check_polarization, check_sawyer_tower
+
+    meas = load_measurement(data, geometry=config.build_geometry(), require=require,
+                            series_capacitance=series_capacitance,
+                            options=import_options(columns, units), description=description,
+                            uniform=uniform)
+    check_sawyer_tower(meas, config.build_material().eps33_T)
+    if meas.polarization is not None:
+        check_polarization(meas.polarization, what="the measured polarization",
+                           source=str(data))
+    return meas
 
 
 def run_measure_synth(
@@ -32,32 +81,69 @@ def run_measure_synth(
     n_transient: int = 2,
     forc: bool = False,
     seed: int = 0,
-) -> Path:
-    """Write a synthetic measurement of the configured actuator to ``out`` (.csv/.npz/.mat).
+    layout: str | None = None,
+) -> list[Path]:
+    """Write a synthetic measurement of the configured actuator; returns the files written.
 
-    ``kind="stack"``: the full actuator (Sawyer-Tower + vibrometer columns); ``"preisach"``:
-    the Preisach model alone.  ``forc=True`` writes a FORC excitation response instead
-    (:func:`piezoavc.identification.forc.forc_excitation`).
+    ``kind="stack"``: the full actuator (Sawyer-Tower + vibrometer columns); ``"vx"``: a
+    voltage-displacement record (no charge channel); ``"preisach"``: the Preisach model
+    alone.  ``forc=True`` writes a FORC excitation response instead
+    (:func:`piezoavc.identification.forc.forc_excitation`; with ``kind="vx"`` the stack's
+    displacement).  ``layout`` (default: by the suffix of ``out``) is one of
+    :data:`piezoavc.identification.layouts.LAYOUTS`, or ``"all"``: then ``out`` is a folder
+    that receives one file per layout.  Scope and WAV layouts get a description file
+    ``<file>.toml`` (pass it with ``--description``).
     """
+    from piezoavc.identification.layouts import LAYOUTS, write_layout
     from piezoavc.identification.synthetic import synthesize
 
+    if kind not in ("stack", "preisach", "vx"):
+        raise ParameterError(f"kind={kind!r} is invalid: allowed 'stack', 'vx' or 'preisach'")
     act = config.build_actuator()
-    model = act if kind == "stack" else act.hysteresis
-    if kind not in ("stack", "preisach"):
-        raise ParameterError(f"kind={kind!r} is invalid: allowed 'stack' or 'preisach'")
     out = Path(out)
+    if layout is None:
+        by_suffix = {".csv": "csv", ".txt": "txt", ".npz": "npz", ".mat": "mat",
+                     ".tdms": "tdms", ".wav": "wav"}
+        layout = by_suffix.get(out.suffix.lower())
+        if layout is None:
+            raise ParameterError(f"out={str(out)!r} has suffix {out.suffix!r}: allowed "
+                                 f"{', '.join(sorted(by_suffix))}, or give --layout")
+    if layout != "all" and layout not in LAYOUTS:
+        raise ParameterError(f"layout={layout!r} is invalid: allowed {', '.join(LAYOUTS)} or "
+                             "'all'")
     if forc:
         from piezoavc.identification.forc import synthesize_forc
 
         s = synthesize_forc(act.hysteresis, geometry=act.geometry, noise=noise, seed=seed)
+        cols, meta = dict(s.columns), dict(s.metadata)
+        if kind == "vx":  # the stack's displacement under the same programme
+            from piezoavc.identification.synthetic import SensorModel
+
+            E = s.truth["field"]
+            d = np.asarray(act.copy().simulate(act.geometry.voltage(E)).displacement)
+            cols.pop("polarization")
+            cols["displacement"] = SensorModel(noise=noise).apply(
+                d, np.random.default_rng(seed + 1))
     else:
+        model = act.hysteresis if kind == "preisach" else act
         s = synthesize(model, amplitude=amplitude, frequency=frequency,
                        samples_per_cycle=samples_per_cycle, n_cycles=n_cycles,
                        n_transient=n_transient, geometry=act.geometry, noise=noise,
                        offset=offset, adc_bits=adc_bits, seed=seed,
-                       motion_sensor="velocity" if kind == "stack" else "none")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return s.write(str(out))
+                       polarization_sensor="direct" if kind == "vx" else "sawyer_tower",
+                       motion_sensor={"stack": "velocity", "vx": "displacement",
+                                      "preisach": "none"}[kind])
+        cols, meta = dict(s.columns), dict(s.metadata)
+        if kind == "vx":
+            cols.pop("polarization")
+    written: list[Path] = []
+    targets = ([(out / f"record.{name}{suffix}", name) for name, suffix in LAYOUTS.items()]
+               if layout == "all" else [(out, layout)])
+    for path, name in targets:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        f, desc = write_layout(path, cols, name, metadata=meta)
+        written += [f] + ([desc] if desc is not None else [])
+    return written
 
 
 def _write_fit(tmp: Path, fit: Any, model: Any, *, kind: str, period: float | None,
@@ -87,6 +173,35 @@ def _grid(config: Any, E: Any) -> dict[str, Any]:
     return {"e_min": -e, "e_max": e, "n": p.n}
 
 
+def _has_output(meas: Any, data: Path) -> str:
+    """``"polarization"`` (P-E record) or ``"displacement"`` (V-x record)."""
+    if meas.polarization is not None:
+        return "polarization"
+    if meas.displacement is not None or meas.velocity is not None:
+        return "displacement"
+    raise ParameterError(f"{data}: missing column 'polarization' or 'sawyer_tower_voltage' "
+                         "(P-E record) or 'displacement' or 'velocity' (V-x record): allowed "
+                         "columns time, voltage or field, and one of those (SI units, or map "
+                         "them with --column / --unit)")
+
+
+def _beta(config: Any) -> float:
+    """The configured polarization rate beta (F/m), held by V-x fits."""
+    return float(config.build_actuator().coefficients.beta)
+
+
+def _check_fitted(fit: Any, data: Path) -> None:
+    from piezoavc.identification.plausibility import check_polarization
+
+    if fit.success and fit.model is not None:
+        model = fit.model.hysteresis if fit.kind == "stack" else fit.model
+        E = np.linspace(model.e_min, model.e_max, 201)
+        m = model.copy()
+        m.reset()
+        check_polarization(m.run(np.concatenate([E[::-1], E])), what="the fitted model's "
+                           "loop (at full range)", source=str(data))
+
+
 def run_identify_preisach(
     config: Any,
     data: Path,
@@ -96,26 +211,38 @@ def run_identify_preisach(
     kappa: float = 1.0,
     threshold: float = 0.05,
     series_capacitance: float | None = None,
+    columns: list[str] | None = None,
+    units: list[str] | None = None,
+    description: Path | None = None,
 ) -> Any:
-    """Parametric Preisach fit of the P-E loop in ``data``; writes into ``out``.
+    """Parametric Preisach fit of the P-E loop, or of a V-x record's equivalent; into ``out``.
 
     The grid and normalisation come from the configuration (``[preisach]``), the geometry
-    from ``[stack]``.  Returns the :class:`~piezoavc.identification.result.FitResult`.
+    from ``[stack]``.  A record without a charge channel is fitted through its polarization
+    equivalent (:func:`~piezoavc.identification.vx.fit_preisach_vx`, ``beta`` held at the
+    configured value).  Returns the :class:`~piezoavc.identification.result.FitResult`.
     """
     from piezoavc.identification.fit import fit_preisach
-    from piezoavc.identification.measurements import average_cycles, load_measurement
+    from piezoavc.identification.measurements import average_cycles
 
-    geom = config.build_geometry()
-    meas = load_measurement(data, geometry=geom, require=["polarization"],
-                            series_capacitance=series_capacitance)
+    meas = load_record(config, data, require=[], columns=columns, units=units,
+                       description=description, series_capacitance=series_capacitance)
+    kind = _has_output(meas, data)
     cyc = average_cycles(meas, frequency=frequency)
-    fit = fit_preisach(cyc, normalisation=config.preisach.normalisation, kappa=kappa,
-                       interpolation="linear", nrmse_threshold=threshold,
-                       **_grid(config, cyc.field))
+    opts = dict(normalisation=config.preisach.normalisation, kappa=kappa,
+                interpolation="linear", nrmse_threshold=threshold, **_grid(config, cyc.field))
+    if kind == "polarization":
+        fit = fit_preisach(cyc, **opts)
+    else:
+        from piezoavc.identification.vx import fit_preisach_vx
+
+        fit = fit_preisach_vx(cyc, geometry=config.build_geometry(),
+                              material=config.build_material(), beta=_beta(config), **opts)
     fit.raise_if_failed()
+    _check_fitted(fit, data)
     with staged_output(out) as tmp:
         _write_fit(tmp, fit, fit.model, kind="preisach", period=cyc.period,
-                   extra={"data": str(data), "cycles": cyc.to_dict()})
+                   extra={"data": str(data), "channel": kind, "cycles": cyc.to_dict()})
     return fit
 
 
@@ -127,18 +254,45 @@ def run_identify_forc(
     smoothing: float | None = None,
     threshold: float = 0.05,
     series_capacitance: float | None = None,
+    columns: list[str] | None = None,
+    units: list[str] | None = None,
+    description: Path | None = None,
 ) -> Any:
-    """Everett table from FORC data (:mod:`piezoavc.identification.forc`); writes into ``out``."""
-    from piezoavc.identification.forc import fit_forc
-    from piezoavc.identification.measurements import load_measurement
+    """Everett table from a record with reversal curves (:mod:`.forc`); writes into ``out``.
 
-    geom = config.build_geometry()
-    meas = load_measurement(data, geometry=geom, require=["polarization"],
-                            series_capacitance=series_capacitance)
-    fit = fit_forc(meas, n=config.preisach.n, smoothing=smoothing, nrmse_threshold=threshold)
+    Any sampling (also irregular); a V-x record is fitted through its polarization
+    equivalent (``beta`` held, :mod:`piezoavc.identification.vx`).
+    """
+    from piezoavc.identification.forc import fit_forc, fit_forc_record
+
+    meas = load_record(config, data, require=[], columns=columns, units=units,
+                       description=description, series_capacitance=series_capacitance,
+                       uniform=False)
+    kind = _has_output(meas, data)
+    if kind == "polarization":
+        fit = fit_forc(meas, n=config.preisach.n, smoothing=smoothing,
+                       nrmse_threshold=threshold)
+    else:
+        from piezoavc.identification.vx import (
+            VX_NOTE,
+            _displacement_record,
+            polarization_equivalent,
+        )
+
+        b = _beta(config)
+        y = polarization_equivalent(_displacement_record(meas), geometry=meas.geometry,
+                                    material=config.build_material(), beta=b)
+        fit = fit_forc_record(meas, n=config.preisach.n, smoothing=smoothing,
+                              nrmse_threshold=threshold, output="polarization equivalent",
+                              signal=y)
+        import dataclasses
+
+        fit = dataclasses.replace(fit, notes=(VX_NOTE.format(beta=b), *fit.notes))
     fit.raise_if_failed()
+    _check_fitted(fit, data)
     with staged_output(out) as tmp:
-        _write_fit(tmp, fit, fit.model, kind="forc", period=None, extra={"data": str(data)})
+        _write_fit(tmp, fit, fit.model, kind="forc", period=None,
+                   extra={"data": str(data), "channel": kind})
     return fit
 
 
@@ -146,32 +300,62 @@ def run_identify_stack(
     config: Any,
     data: Path,
     *,
-    preisach: Path,
+    preisach: Path | None,
     out: Path,
     frequency: float | None = None,
     threshold: float = 0.05,
     series_capacitance: float | None = None,
     correct_preisach: bool = True,
+    columns: list[str] | None = None,
+    units: list[str] | None = None,
+    description: Path | None = None,
 ) -> Any:
-    """Ferro-electro-elastic coefficient fit (:func:`.stack_fit.fit_stack`); writes into ``out``."""
+    """Stack model: coefficient fit (:func:`.stack_fit.fit_stack`) or V-x fit; into ``out``.
+
+    With a charge channel, ``preisach`` (a Preisach/FORC model file) is required and the
+    coefficients of eqs. (8), (13), (14) are fitted.  A V-x record (no charge channel) gives
+    :func:`~piezoavc.identification.vx.fit_stack_vx`: the Everett table fitted to the record
+    (or ``preisach`` rescaled), ``beta`` held at the configured value, ``d = g = 0``.
+    """
     from piezoavc.hysteresis import PreisachModel
-    from piezoavc.identification.measurements import average_cycles, load_measurement
+    from piezoavc.identification.measurements import average_cycles
     from piezoavc.identification.modelfile import load_model
     from piezoavc.identification.stack_fit import fit_stack
 
-    pre = load_model(preisach)
-    if not isinstance(pre, PreisachModel):
-        raise ParameterError(f"preisach={str(preisach)!r} is invalid: allowed a Preisach or "
-                             "FORC model file (kind 'preisach' or 'forc')")
+    pre = None
+    if preisach is not None:
+        pre = load_model(preisach)
+        if not isinstance(pre, PreisachModel):
+            raise ParameterError(f"preisach={str(preisach)!r} is invalid: allowed a Preisach or "
+                                 "FORC model file (kind 'preisach' or 'forc')")
     geom = config.build_geometry()
-    meas = load_measurement(data, geometry=geom, require=["polarization", "displacement"],
-                            series_capacitance=series_capacitance)
-    cyc = average_cycles(meas, frequency=frequency)
-    fit = fit_stack(cyc, pre, geometry=geom, material=config.build_material(),
-                    nrmse_threshold=threshold, correct_preisach=correct_preisach)
+    meas = load_record(config, data, require=["displacement"], columns=columns, units=units,
+                       description=description, series_capacitance=series_capacitance)
+    kind = _has_output(meas, data)
+    period = None
+    extra: dict[str, Any] = {"data": str(data), "channel": kind}
+    if kind == "polarization":
+        if pre is None:
+            raise ParameterError(f"{data}: a record with a charge channel needs --preisach "
+                                 "MODEL.json (identify preisach or forc first)")
+        cyc = average_cycles(meas, frequency=frequency)
+        fit = fit_stack(cyc, pre, geometry=geom, material=config.build_material(),
+                        nrmse_threshold=threshold, correct_preisach=correct_preisach)
+        period = cyc.period
+        extra["cycles"] = cyc.to_dict()
+    else:
+        from piezoavc.identification.vx import fit_stack_vx
+
+        p = config.preisach
+        fit = fit_stack_vx(meas, geometry=geom, material=config.build_material(),
+                           beta=_beta(config), preisach=pre, e_min=p.e_min, e_max=p.e_max,
+                           n=p.n, nrmse_threshold=threshold)
+        period = float(meas.time[-1] - meas.time[0]) * meas.n_samples / max(
+            meas.n_samples - 1, 1)
+    if preisach is not None:
+        extra["preisach_model"] = str(preisach)
     fit.raise_if_failed()
+    _check_fitted(fit, data)
     with staged_output(out) as tmp:
-        _write_fit(tmp, fit, fit.model, kind="stack", period=cyc.period,
-                   extra={"data": str(data), "preisach_model": str(preisach),
-                          "cycles": cyc.to_dict()})
+        _write_fit(tmp, fit, fit.model, kind="stack", period=period, extra=extra)
     return fit
