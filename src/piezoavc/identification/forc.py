@@ -63,8 +63,13 @@ def forc_excitation(e_min: float, e_max: float, n: int) -> tuple[np.ndarray, np.
     return np.concatenate(E), np.concatenate(ai), np.concatenate(bj)
 
 
-def _second_difference_operator(n: int) -> Any:
-    """Sparse second differences along alpha and beta over the unknowns i > j (F(a,a)=0)."""
+def _second_difference_operator(n: int, directions: tuple[tuple[int, int], ...] = ((1, 0), (0, 1))
+                                ) -> Any:
+    """Sparse second differences along ``directions`` over the unknowns i > j (F(a,a)=0).
+
+    Default: along alpha and beta; ``((1, 1), (1, -1))`` is along ``E_i = (alpha + beta)/2``
+    and ``E_c = (alpha - beta)/2`` (spec §8.2).
+    """
     from scipy import sparse
 
     index = -np.ones((n, n), dtype=np.int64)
@@ -74,7 +79,7 @@ def _second_difference_operator(n: int) -> Any:
     r = 0
     for i in range(n):
         for j in range(i):
-            for di, dj in ((1, 0), (0, 1)):
+            for di, dj in directions:
                 pts = [(i - di, j - dj), (i, j), (i + di, j + dj)]
                 if not all(0 <= a < n and 0 <= b < n and a >= b for a, b in pts):
                     continue

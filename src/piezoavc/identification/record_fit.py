@@ -117,6 +117,8 @@ def fit_everett_record(
     smoothing: float | None = None,
     remove_offset: bool = True,
     max_samples: int = 6000,
+    penalty: tuple[tuple[int, int], ...] = ((1, 0), (0, 1)),
+    prior: np.ndarray | None = None,
 ) -> tuple[Any, dict[str, float]]:
     """Fit the Everett table of a linear-mode :class:`~piezoavc.hysteresis.PreisachModel`.
 
@@ -138,6 +140,12 @@ def fit_everett_record(
     max_samples
         Longer records are fitted on an evenly strided subset of this many samples for
         the normal equations (the model still runs on every sample); 0: all.
+    penalty
+        Directions (grid steps in ``(alpha, beta)``) of the penalised second differences;
+        default along ``alpha`` and ``beta``.
+    prior
+        An Everett table (n, n), C/m^2, the smoother pulls towards (``||D2 (f - f0)||^2``);
+        None: towards planes.
 
     Returns
     -------
@@ -154,6 +162,9 @@ def fit_everett_record(
             f"the shape of the field {E.shape}")
     require(n >= 3, "n", n, ">= 3")
     A = design_matrix(E, e_min, e_max, n)
+    ii, jj = np.tril_indices(n, k=-1)
+    f0 = np.zeros(ii.size) if prior is None else np.asarray(prior, float)[ii, jj]
+    y = y - A @ f0  # the smoother pulls towards the prior table (0: towards planes)
     sel = slice(None)
     if max_samples and E.size > max_samples:
         sel = np.unique(np.linspace(0, E.size - 1, max_samples).astype(np.int64))
@@ -163,7 +174,7 @@ def fit_everett_record(
         As, ys = As - a_mean, ys - y_mean
     from scipy.linalg import cholesky, eigh, solve_triangular
 
-    D, _ = _second_difference_operator(n)
+    D, _ = _second_difference_operator(n, penalty)
     R = (D.T @ D).toarray()
     scale = float(np.mean(np.sum(As**2, axis=0))) or 1.0
     # min ||As f - y||^2 + lam f^T Rs f; with Rs = L L^T and g = L^T f this is ridge
@@ -206,8 +217,7 @@ def fit_everett_record(
     gsol = W @ (U @ (c / (lam_b + lam))) if dual else U @ (c / (lam_b + lam))
     f = solve_triangular(Lc.T, gsol, lower=False)
     table = np.zeros((n, n))
-    ii, jj = np.tril_indices(n, k=-1)
-    table[ii, jj] = f
+    table[ii, jj] = f + f0
     if not np.all(np.isfinite(table)):
         raise ParameterError("the Everett fit is singular: allowed a record that moves the "
                              "field over the grid")

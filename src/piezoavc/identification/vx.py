@@ -31,7 +31,9 @@ Two fits:
   of ``P_eq`` (:func:`~piezoavc.identification.fit.fit_preisach`), with standard errors.
 * :func:`fit_stack_vx`: a stack model for control: the Everett table fitted to the whole
   record (:func:`~piezoavc.identification.record_fit.fit_everett_record`; soft-start cycles
-  and any minor loops inform the inside of the triangle) or a given Preisach model
+  and any minor loops inform the inside of the triangle; the smoother pulls towards the
+  parametric surface fitted to the same record, which fills what the record does not
+  visit) or a given Preisach model
   rescaled, inside a :class:`~piezoavc.actuator.StackActuator` with ``d = g = 0`` and
   ``alpha`` by eq. (14).  ``d``, ``g`` stay 0: a free Everett table absorbs their
   even-harmonic signature, so V-x data cannot separate them from ``P_pres``; with a charge
@@ -200,11 +202,25 @@ def fit_stack_vx(
         if outside:
             notes.append(f"{outside} field samples outside [{e_min:.6g}, {e_max:.6g}] V/m "
                          "clipped to the grid")
+        from piezoavc.identification.fit import fit_preisach
+
+        # prior: the parametric surface (eqs. 15-16) fitted to the same record; the table's
+        # smoother pulls towards it where the record says little (inside the triangle)
+        prior = None
+        try:
+            pf = fit_preisach((np.clip(E, e_min, e_max), y), e_min=e_min, e_max=e_max, n=n,
+                              periodic=False, nrmse_threshold=1.0)
+            if pf.success:
+                prior = pf.model.everett_table
+        except ParameterError:
+            pass
         hyst, info = fit_everett_record(E, y, e_min=e_min, e_max=e_max, n=n,
-                                        smoothing=smoothing)
+                                        smoothing=smoothing, prior=prior)
         notes.append(f"Everett table ({n} x {n} nodes) fitted to all {E.size} samples by "
                      f"regularised least squares (lambda {info['lambda']:.3g} by GCV, "
-                     f"{info['dof']:.1f} effective parameters).")
+                     f"{info['dof']:.1f} effective parameters), smoothed towards "
+                     + ("the parametric surface of eqs. (15)-(16) fitted to the same record."
+                        if prior is not None else "planes (the parametric prior failed)."))
     else:
         from piezoavc.identification.fit import simulate_periodic
         from piezoavc.identification.stack_fit import corrected_preisach
