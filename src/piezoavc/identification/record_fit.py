@@ -60,20 +60,22 @@ def design_matrix(E: np.ndarray, e_min: float, e_max: float, n: int) -> np.ndarr
     return A
 
 
-def detect_reversals(E: np.ndarray, *, tol: float = 0.01) -> dict[str, np.ndarray]:
+def detect_reversals(E: np.ndarray, *, tol: float = 0.01, saturation_tol: float = 0.05
+                     ) -> dict[str, np.ndarray]:
     """Reversal points of a record: turning points of ``E`` that move by more than ``tol``.
 
     A first-order reversal curve starts at a maximum reached from (near) negative
     saturation.  Noise smaller than ``tol`` times the field range is not a reversal
     (hysteresis-style dead band: a turning point counts once the input has come back by
-    that much).
+    that much).  A maximum starts a first-order curve when the minimum before it lies within
+    ``saturation_tol`` times the range of the record's minimum.
 
     Returns
     -------
     dict
         ``max_index``, ``min_index`` (sample indices of the maxima and minima),
-        ``alpha`` (field at the maxima, V/m), ``forc`` (bool per maximum: the preceding
-        minimum lies within ``tol`` of the record's minimum, i.e. a first-order curve).
+        ``alpha`` (field at the maxima, V/m), ``forc`` (bool per maximum: a first-order
+        curve).
     """
     E = np.asarray(E, float)
     span = float(np.ptp(E)) or 1.0
@@ -103,7 +105,7 @@ def detect_reversals(E: np.ndarray, *, tol: float = 0.01) -> dict[str, np.ndarra
     forc = np.zeros(mx.size, bool)
     for i, k in enumerate(mx):
         prev = mn[mn < k]
-        forc[i] = prev.size > 0 and E[prev[-1]] <= e_lo + band
+        forc[i] = prev.size > 0 and E[prev[-1]] <= e_lo + saturation_tol * span
     return {"max_index": mx, "min_index": mn, "alpha": E[mx], "forc": forc}
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 import piezoavc.plotting  # noqa: F401  (selects the Agg backend)
 
-__all__ = ["plot_fit", "save_fit_figures"]
+__all__ = ["plot_fit", "plot_forc_diagram", "save_fit_figures"]
 
 
 def plot_fit(result: Any, ax: Any = None) -> Any:
@@ -25,12 +25,55 @@ def plot_fit(result: Any, ax: Any = None) -> Any:
         ax.set_ylabel("displacement (µm, mean removed)")
     else:
         ax.plot(s["field"] * 1e-5, s["polarization"] * 1e3, ".", ms=3, label="measured")
-        ax.plot(s["field"] * 1e-5, s["model"] * 1e3, "-", label=f"{result.kind} model")
-        ax.set_ylabel("polarization (10$^{-3}$ C/m$^2$, mean removed)")
+        closed = result.kind == "preisach"  # one period: close the loop
+        fx = np.append(s["field"], s["field"][:1]) if closed else s["field"]
+        fy = np.append(s["model"], s["model"][:1]) if closed else s["model"]
+        ax.plot(fx * 1e-5, fy * 1e3, "-", label=f"{result.kind} model")
+        if result.fixed.get("channel") == "displacement" or "equivalent" in str(
+                result.fixed.get("output", "")):
+            ax.set_ylabel(r"polarization equivalent $\beta\delta/(n h d_{33})$ "
+                          "(10$^{-3}$ C/m$^2$)")
+        else:
+            ax.set_ylabel("polarization (10$^{-3}$ C/m$^2$, mean removed)")
     ax.set_xlabel("field $E_3$ (10$^5$ V/m)")
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(f"{result.kind} fit: NRMSE {result.nrmse:.2%}")
+    return ax
+
+
+def plot_forc_diagram(model: Any, ax: Any = None) -> Any:
+    """FORC diagram: the Preisach density over ``(E_c, E_i)`` (spec §8.1-8.2).
+
+    The density ``mu(alpha, beta)`` (C/m^2 per (V/m)^2) is the mixed second difference of
+    the Everett table over the cell area (``mu = (1/2) d^2 f / d alpha d beta``, spec §8.1),
+    drawn in the field's usual axes: coercive field ``E_c = (alpha - beta)/2`` horizontally,
+    interaction (bias) field ``E_i = (alpha + beta)/2`` vertically.
+    """
+    import matplotlib.tri as mtri
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.5, 4.5))
+    F = np.tril(model.everett_table, -1)
+    nodes = model.nodes
+    d = float(nodes[1] - nodes[0])
+    # cell (i, j) between nodes i-1..i (alpha) and j..j+1 (beta): mixed difference of F
+    mu = (F[1:, :-1] - F[:-1, :-1] - F[1:, 1:] + F[:-1, 1:]) / d**2
+    ac = 0.5 * (nodes[1:] + nodes[:-1])
+    bc = 0.5 * (nodes[:-1] + nodes[1:])
+    ii, jj = np.tril_indices(mu.shape[0], k=-1)
+    a, b = ac[ii], bc[jj]
+    ec, ei = 0.5 * (a - b) * 1e-6, 0.5 * (a + b) * 1e-6  # kV/mm
+    z = mu[ii, jj]
+    lim = float(np.max(np.abs(z))) or 1.0
+    tri = mtri.Triangulation(ec, ei)
+    cs = ax.tricontourf(tri, z, levels=np.linspace(-lim, lim, 25), cmap="RdBu_r")
+    ax.tricontour(tri, z, levels=[0.0], colors="k", linewidths=0.4)
+    plt.colorbar(cs, ax=ax, label=r"Preisach density $\mu$ (C m$^{-2}$ / (V/m)$^2$)")
+    ax.set_xlabel(r"coercive field $E_c = (\alpha-\beta)/2$ (kV/mm)")
+    ax.set_ylabel(r"interaction field $E_i = (\alpha+\beta)/2$ (kV/mm)")
+    ax.set_xlim(0, None)
+    ax.set_title("FORC diagram")
     return ax
 
 
@@ -71,6 +114,11 @@ def save_fit_figures(result: Any, out: str | Path, *, period: float | None = Non
         ax.set_title("Displacement vs time (Fig 8 comparison)")
         _save(fig, out / "displacement_time.png")
         names.append("displacement_time.png")
+    if result.kind == "forc" and result.success:
+        fig, ax = plt.subplots(figsize=(5.5, 4.5))
+        plot_forc_diagram(result.model, ax=ax)
+        _save(fig, out / "forc_diagram.png")
+        names.append("forc_diagram.png")
     fig, ax = plt.subplots(figsize=(6.5, 3.5))
     if result.kind == "stack":
         ax.plot(t * t_scale, s["residual"] * 1e9, label="nonlinear")
