@@ -94,5 +94,5 @@ def test_report_of_simulate_and_generic_folders(tmp_path):
 
 def test_markdown_subset_escapes_and_renders_tables():
     out = markdown_to_html("# H\n\ntext `code` **b** <i>\n\n- one\n- two\n")
-    assert "<h2>H</h2>" in out and "<code>code</code>" in out and "<b>b</b>" in out
+    assert "<h2>H</h2>" in out and "<code>code</code>" in out and "<strong>b</strong>" in out
     assert "&lt;i&gt;" in out and out.count("<li>") == 2

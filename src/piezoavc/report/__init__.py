@@ -2,17 +2,21 @@
 
 The report is built from what the studies write, without re-running anything:
 
-- the folder's kind, recognised by its files (``sweep.json`` -> sweep, ``table1.json`` ->
-  reproduce, ``result.json`` + ``levels.csv`` -> simulate, ``model.json`` /
-  ``fit_report.json`` -> identify, ``summary.json`` + ``pe_loop.png`` -> actuator; anything
-  else is reported as a generic run folder);
-- its Markdown summaries (``summary.md``, ``fit_report.md``, ...) rendered to HTML;
-- every figure (PNG, JPEG, SVG in the folder and one level of subfolders) embedded as base64
-  ``data:`` URIs;
+- the folder's kind, recognised by its files (``sweep.json`` -> sweep, ``experiment.json``
+  -> experiment, ``table1.json`` -> reproduce, ``result.json`` + ``levels.csv`` -> simulate,
+  ``model.json`` / ``fit_report.json`` -> identify, ``summary.json`` + a ``pe_loop`` figure ->
+  actuator, ``run.json`` + ``blocks.csv`` -> realtime; anything else is reported as a generic
+  run folder);
+- its Markdown summaries (``summary.md``, ``fit_report.md``, ...) rendered to HTML by
+  markdown-it-py (:mod:`piezoavc.report.markdown`);
+- the report's own figures of the folder's numbers, for every kind
+  (:mod:`piezoavc.report.figures`), and every figure the command wrote (PNG, JPEG, SVG in the
+  folder and one level of subfolders), all embedded as base64 ``data:`` URIs;
 - CSV tables (the sweep's ``results.csv`` in full up to 500 rows, others as a preview) and
   JSON files (pretty-printed, folded).
 
-No external resources: inline CSS, no scripts, no links to the network.
+No external resources: inline CSS, no scripts, nothing loaded from the network (a browser test
+opens the page headless and checks that no request leaves it: ``tests/report``).
 """
 
 from __future__ import annotations
@@ -20,103 +24,59 @@ from __future__ import annotations
 import base64
 import csv
 import html
-import io
 import json
-import re
+import logging
 import time
 from pathlib import Path
 
 from piezoavc.errors import ParameterError
+from piezoavc.report.markdown import FIGURE_TYPES as _FIG_EXT
+from piezoavc.report.markdown import markdown_to_html
 
-__all__ = ["detect_kind", "render_report", "write_report"]
+__all__ = ["detect_kind", "markdown_to_html", "render_report", "write_report"]
 
-_FIG_EXT = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg",
-            ".svg": "image/svg+xml"}
+log = logging.getLogger(__name__)
 _SKIP_DIRS = {"runs", "__pycache__"}
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;
 margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
 h1{border-bottom:2px solid #345;padding-bottom:.2em}h2{border-bottom:1px solid #ccc;margin-top:2em}
 table{border-collapse:collapse;margin:.6em 0;font-size:.85em}
-th,td{border:1px solid #ccc;padding:.2em .5em;text-align:right}th{background:#eef2f6}
+th,td{border:1px solid #ccc;padding:.2em .5em;text-align:right}th{background:#eef2f6;
+text-align:center}
 td.t{text-align:left}figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:.85em;color:#555}pre{background:#f6f8fa;padding:.6em;overflow:auto;
 font-size:.8em;max-height:30em}code{background:#f3f3f3;padding:0 .2em}
 .meta{color:#666;font-size:.9em}.bad{color:#a00}.scroll{overflow:auto;max-height:40em}
+blockquote{border-left:3px solid #ccd;margin:.6em 0;padding:0 1em;color:#444}
+pre code{background:none;padding:0}.missing{color:#a00;font-style:italic}
+thead th{background:#eef2f6}
 """
 
 
 def detect_kind(folder: Path) -> str:
-    """``"sweep"``, ``"reproduce"``, ``"simulate"``, ``"identify"``, ``"actuator"`` or ``"run"``."""
-    f = {p.name for p in folder.iterdir()}
+    """Kind of a run folder, from the files its command writes.
+
+    One of ``"sweep"``, ``"experiment"``, ``"reproduce"``, ``"simulate"``, ``"identify"``,
+    ``"actuator"``, ``"realtime"`` or ``"run"`` (anything else).
+    """
+    f = {p.name for p in Path(folder).iterdir()}
+    stems = {p.stem for p in Path(folder).iterdir() if p.suffix.lower() in (*_FIG_EXT, ".pdf")}
     if "sweep.json" in f:
         return "sweep"
+    if "experiment.json" in f:
+        return "experiment"
     if "table1.json" in f:
         return "reproduce"
     if "result.json" in f and "levels.csv" in f:
         return "simulate"
     if "model.json" in f or "fit_report.json" in f:
         return "identify"
-    if "summary.json" in f and "pe_loop.png" in f:
+    if "summary.json" in f and "pe_loop" in stems:
         return "actuator"
+    if "run.json" in f and "blocks.csv" in f:
+        return "realtime"
     return "run"
-
-
-# -- tiny Markdown subset -----------------------------------------------------------------------
-def _inline(text: str) -> str:
-    out = html.escape(text)
-    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
-    out = re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
-    return out
-
-
-def markdown_to_html(md: str) -> str:
-    """Headings, paragraphs, ``-`` lists, pipe tables, inline code and bold (escaped)."""
-    lines = md.splitlines()
-    out: list[str] = []
-    i = 0
-    while i < len(lines):
-        line = lines[i].rstrip()
-        if not line.strip():
-            i += 1
-            continue
-        m = re.match(r"^(#{1,6})\s+(.*)$", line)
-        if m:
-            level = min(6, len(m.group(1)) + 1)  # the page has its own <h1>
-            out.append(f"<h{level}>{_inline(m.group(2))}</h{level}>")
-            i += 1
-            continue
-        if line.lstrip().startswith("|"):
-            rows = []
-            while i < len(lines) and lines[i].lstrip().startswith("|"):
-                cells = [c.strip() for c in lines[i].strip().strip("|").split("|")]
-                if not all(re.fullmatch(r":?-{2,}:?", c) for c in cells if c):
-                    rows.append(cells)
-                i += 1
-            if rows:
-                head, *body = rows
-                out.append("<table><tr>" + "".join(f"<th>{_inline(c)}</th>" for c in head)
-                           + "</tr>" + "".join("<tr>" + "".join(
-                               f"<td class='t'>{_inline(c)}</td>" for c in r) + "</tr>"
-                               for r in body) + "</table>")
-            continue
-        if re.match(r"^\s*[-*]\s+", line):
-            items = []
-            while i < len(lines) and re.match(r"^\s*[-*]\s+", lines[i]):
-                items.append(re.sub(r"^\s*[-*]\s+", "", lines[i]))
-                i += 1
-            out.append("<ul>" + "".join(f"<li>{_inline(t)}</li>" for t in items) + "</ul>")
-            continue
-        para = []
-        while i < len(lines) and lines[i].strip() and not re.match(r"^(#|\s*\||\s*[-*]\s)",
-                                                                  lines[i]):
-            para.append(lines[i].strip())
-            i += 1
-        if not para:  # a line the loops above did not take
-            para.append(line)
-            i += 1
-        out.append(f"<p>{_inline(' '.join(para))}</p>")
-    return "\n".join(out)
 
 
 # -- pieces -------------------------------------------------------------------------------------
@@ -136,10 +96,13 @@ def _figure_html(path: Path, folder: Path) -> str:
             f"<figcaption>{rel}</figcaption></figure>")
 
 
-def _fmt_cell(v: str) -> str:
+def _fmt_cell(v: str, max_chars: int = 60) -> str:
     try:
         x = float(v)
     except ValueError:
+        if len(v) > max_chars:  # long text (error messages): shortened, in full on hover
+            return (f"<td class='t' title='{html.escape(v)}'>"
+                    f"{html.escape(v[:max_chars - 1])}…</td>")
         return f"<td class='t'>{html.escape(v)}</td>"
     if v.strip().lower() in ("nan", ""):
         return "<td>-</td>"
@@ -210,9 +173,16 @@ def _sweep_section(folder: Path) -> str:
     return "\n".join(parts)
 
 
+def _drawn_html(title: str, png: bytes) -> str:
+    data = base64.b64encode(png).decode("ascii")
+    return (f"<figure><img alt='{html.escape(title)}' src='data:image/png;base64,{data}'>"
+            f"<figcaption>{html.escape(title)} (drawn by the report)</figcaption></figure>")
+
+
 def render_report(folder: str | Path) -> str:
-    """The HTML text of the report of ``folder``."""
+    """The HTML text of the report of ``folder`` (see the module docstring for its parts)."""
     from piezoavc import __version__
+    from piezoavc.report.figures import report_figures
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -229,10 +199,12 @@ def render_report(folder: str | Path) -> str:
         body.append("<h2>Sweep</h2>" + _sweep_section(folder))
     for md in mds:
         body.append(f"<h2>{html.escape(md.name)}</h2>")
-        body.append(markdown_to_html(md.read_text("utf-8", errors="replace")))
+        body.append(markdown_to_html(md.read_text("utf-8", errors="replace"), folder=folder))
+    drawn = report_figures(folder, kind)
     figs = _figures(folder)
-    if figs:
+    if drawn or figs:
         body.append("<h2>Figures</h2>")
+        body += [_drawn_html(t, png) for t, png in drawn]
         body += [_figure_html(p, folder) for p in figs]
     csvs = [p for p in sorted(folder.glob("*.csv")) if not (kind == "sweep" and
                                                              p.name == "results.csv")]
@@ -244,6 +216,8 @@ def render_report(folder: str | Path) -> str:
     if jsons:
         body.append("<h2>Data files</h2>")
         body += [_json_html(p) for p in jsons]
+    log.info("report of %s: kind %s, %d figure(s) drawn, %d embedded", folder, kind,
+             len(drawn), len(figs))
     others = [p.name for p in sorted(folder.iterdir()) if p.is_file() and p.suffix.lower()
               not in {".md", ".csv", ".json", ".html", *_FIG_EXT} and not p.name.startswith(".")]
     if others:
@@ -258,6 +232,6 @@ def write_report(folder: str | Path, *, output: str | Path | None = None) -> Pat
     """Write the report of ``folder`` to ``output`` (default ``folder/report.html``)."""
     text = render_report(folder)
     path = Path(output) if output is not None else Path(folder) / "report.html"
-    buf = io.StringIO(text)
-    path.write_text(buf.getvalue(), encoding="utf-8")
+    path.write_text(text, encoding="utf-8")
+    log.info("wrote %s (%d kB)", path, len(text) // 1024)
     return path

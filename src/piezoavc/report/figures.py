@@ -1,0 +1,327 @@
+"""Figures the report draws from a run folder's data, one set per folder kind.
+
+The studies write their own figures; these are the report's summary views, drawn from the
+numbers the folder already holds (nothing is re-run), so that every kind of folder has a
+figure — including those whose command writes none (real-time runs, generic folders):
+
+========== ==========================================================================
+kind       figures
+========== ==========================================================================
+sweep      attenuation of harmonics 1-3 and convergence time vs each numeric swept
+           parameter, one line per controller (``results.csv``, ``sweep.json``)
+experiment attenuation per harmonic and controller, with the seed range
+           (``attenuation.csv``)
+reproduce  level per harmonic, algorithm and plant (``table1.csv``)
+simulate   frozen-weight level per harmonic (``levels.csv``)
+identify   fitted parameters with their standard errors (``fit_report.json``)
+actuator   harmonic content of the displacement (``summary.json``) when present
+realtime   error and command vs time (``signals.npz``) and controller time per block
+           (``blocks.csv``)
+run        the numeric columns of each CSV file against its first column
+========== ==========================================================================
+
+Each function returns ``[(title, png_bytes), ...]``; figures are made through
+:mod:`piezoavc.plotting.style` (no backend selected, no pyplot).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+__all__ = ["report_figures"]
+
+log = logging.getLogger(__name__)
+
+Figure = tuple[str, bytes]
+
+
+def _png(fig: Any) -> bytes:
+    import matplotlib as mpl
+
+    from piezoavc.plotting.style import DPI, RC
+
+    buf = io.BytesIO()
+    with mpl.rc_context(RC):
+        fig.tight_layout()
+        fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": "piezoavc report"})
+    return buf.getvalue()
+
+
+def _float(v: Any) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _harmonic_columns(columns: list[str], prefix: str) -> list[str]:
+    return sorted((c for c in columns if c.startswith(prefix) and c.endswith("_db")
+                   and c[len(prefix):-3].isdigit()), key=lambda c: int(c[len(prefix):-3]))
+
+
+# -- per kind -----------------------------------------------------------------------------------
+def _sweep(folder: Path) -> list[Figure]:
+    from piezoavc.plotting.style import label, new_figure
+
+    res = folder / "results.csv"
+    if not res.is_file():
+        return []
+    rows = _read_csv(res)
+    if not rows:
+        return []
+    man = json.loads((folder / "sweep.json").read_text("utf-8"))
+    swept = [s for s in man.get("swept", []) if s in rows[0]]
+    numeric = [s for s in swept if all(not math.isnan(_float(r[s])) for r in rows)]
+    group_col = "run.controller" if "run.controller" in rows[0] else None
+    harm = _harmonic_columns(list(rows[0]), "atten_h")[:3]
+    out: list[Figure] = []
+    for x_col in numeric or ["index"]:
+        others = [s for s in swept if s != x_col]
+        groups: dict[str, list[dict[str, str]]] = {}
+        for r in rows:
+            key = ", ".join(f"{s.split('.')[-1]}={r[s]}" for s in others) if others else "runs"
+            if group_col and group_col in others and len(others) == 1:
+                key = r[group_col]
+            groups.setdefault(key, []).append(r)
+        n_panels = len(harm) + (1 if "convergence_time_s" in rows[0] else 0)
+        if n_panels == 0:
+            continue
+        ncols = min(2, n_panels)
+        nrows = -(-n_panels // ncols)
+        fig, grid = new_figure(nrows, ncols, figsize=(4.2 * ncols, 3.0 * nrows), squeeze=False)
+        axes = [list(grid.ravel()[:n_panels])]
+        for extra in grid.ravel()[n_panels:]:
+            extra.set_visible(False)
+        for key, sub in sorted(groups.items()):
+            sub = sorted(sub, key=lambda r: _float(r[x_col]))
+            x = [_float(r[x_col]) for r in sub]
+            ok = [r.get("status", "ok") == "ok" for r in sub]
+            cols = [*harm, *(["convergence_time_s"] if n_panels > len(harm) else [])]
+            for ax, col in zip(axes[0], cols, strict=True):
+                xs = [xi for xi, o in zip(x, ok, strict=True) if o]
+                ys = [_float(r[col]) for r, o in zip(sub, ok, strict=True) if o]
+                (line,) = ax.plot(xs, ys, "o-", ms=3.5, label=key)
+                bad = [xi for xi, o in zip(x, ok, strict=True) if not o]
+                if bad:
+                    ax.plot(bad, [0.0] * len(bad), "x", color=line.get_color(), ms=7)
+        positive = numeric and all(_float(r[x_col]) > 0 for r in rows)
+        for ax, col in zip(axes[0], [*harm, "convergence_time_s"], strict=False):
+            if col.startswith("atten_h"):
+                ax.set_title(f"harmonic {col[7:-3]}, frozen weights")
+                ax.set_ylabel(label("attenuation", "dB"))
+            else:
+                ax.set_title("convergence time")
+                ax.set_ylabel(label("time", "time_s"))
+            ax.set_xlabel(x_col)
+            if positive and max(_float(r[x_col]) for r in rows) / min(
+                    _float(r[x_col]) for r in rows) > 20:
+                ax.set_xscale("log")
+        axes[0][0].legend(fontsize=7)
+        fig.suptitle(f"Sweep {man.get('name')}: attenuation vs {x_col}", fontsize=9.5)
+        out.append((f"attenuation of harmonics 1-{len(harm)} and convergence time vs {x_col}, "
+                    "one line per group of the other swept parameters; crosses at 0: runs "
+                    "that diverged or failed", _png(fig)))
+    return out
+
+
+def _bars(ax: Any, groups: list[str], series: dict[str, list[float]],
+          errs: dict[str, list[tuple[float, float]]] | None = None) -> None:
+    n = max(1, len(series))
+    width = 0.8 / n
+    for j, (name, vals) in enumerate(series.items()):
+        xs = [i - 0.4 + width * (j + 0.5) for i in range(len(groups))]
+        yerr = None
+        if errs and name in errs:
+            lo = [max(0.0, v - a) for v, (a, _) in zip(vals, errs[name], strict=True)]
+            hi = [max(0.0, b - v) for v, (_, b) in zip(vals, errs[name], strict=True)]
+            yerr = [lo, hi]
+        ax.bar(xs, vals, width, label=name, yerr=yerr, capsize=2)
+    ax.set_xticks(range(len(groups)), groups)
+    ax.axhline(0.0, color="0.3", lw=0.6)
+    ax.legend(fontsize=7)
+
+
+def _experiment(folder: Path) -> list[Figure]:
+    from piezoavc.plotting.style import label, new_figure
+
+    p = folder / "attenuation.csv"
+    rows = _read_csv(p) if p.is_file() else []
+    if not rows:
+        return []
+    freqs = [c for c in rows[0] if c not in ("controller", "quantity")]
+    table: dict[str, dict[str, list[float]]] = {}
+    for r in rows:
+        table.setdefault(r["controller"], {})[r["quantity"]] = [_float(r[c]) for c in freqs]
+    series = {c: q["attenuation_db"] for c, q in table.items() if "attenuation_db" in q}
+    errs = {c: list(zip(q["min"], q["max"], strict=True)) for c, q in table.items()
+            if "min" in q and "max" in q and "attenuation_db" in q}
+    fig, ax = new_figure(figsize=(7.0, 3.6))
+    _bars(ax, [f.replace("Hz", " Hz") for f in freqs], series, errs)
+    n = max(1, len(series))
+    for j, c in enumerate(series):
+        paper = table[c].get("paper")
+        if paper:
+            xs = [i - 0.4 + 0.8 / n * (j + 0.5) for i in range(len(freqs))]
+            ax.plot(xs, paper, "_", color="k", ms=14, mew=2,
+                    label="paper" if not any(table[c2].get("paper") for c2 in
+                                             list(series)[:j]) else None)
+    ax.legend(fontsize=7)
+    ax.set_ylabel(label("attenuation, frozen weights", "dB"))
+    ax.set_title("Rig experiment: attenuation per harmonic")
+    return [("attenuation per harmonic: bars the mean over seeds, whiskers the seed range, "
+             "black ticks the paper's values (positive = reduction)", _png(fig))]
+
+
+def _simulate(folder: Path) -> list[Figure]:
+    from piezoavc.plotting.style import label, new_figure
+
+    p = folder / "levels.csv"
+    rows = _read_csv(p) if p.is_file() else []
+    if not rows:
+        return []
+    groups = [f"{_float(r['frequency_hz']):g} Hz" for r in rows]
+    series = {name: [_float(r[col]) for r in rows] for name, col in
+              (("control off", "off_db"), ("frozen weights", "level_db"),
+               ("band, adapting", "band_level_db")) if col in rows[0]}
+    fig, ax = new_figure(figsize=(6.5, 3.2))
+    _bars(ax, groups, series)
+    ax.set_ylabel(label("level", "level"))
+    ax.set_title("closed-loop levels per harmonic")
+    return [("levels per harmonic", _png(fig))]
+
+
+def _reproduce(folder: Path) -> list[Figure]:
+    from piezoavc.plotting.style import label, new_figure
+
+    p = folder / "table1.csv"
+    rows = _read_csv(p) if p.is_file() else []
+    if not rows:
+        return []
+    harm = [c for c in rows[0] if c.startswith("h") and c.endswith("_db")]
+    plants = sorted({r["plant"] for r in rows})
+    fig, axes = new_figure(1, len(plants), figsize=(4.6 * len(plants), 3.4), squeeze=False)
+    for ax, plant in zip(axes[0], plants, strict=True):
+        sub = [r for r in rows if r["plant"] == plant and r["measurement"] == "primary"]
+        _bars(ax, [f"{150 * int(c[1:-3])} Hz" for c in harm],
+              {r["algorithm"]: [_float(r[c]) for c in harm] for r in sub})
+        ax.set_title(f"{plant} plant, frozen weights")
+        ax.set_ylabel(label("level", "level"))
+    return [("Table 1 levels", _png(fig))]
+
+
+def _identify(folder: Path) -> list[Figure]:
+    from piezoavc.plotting.style import new_figure
+
+    p = folder / "fit_report.json"
+    if not p.is_file():
+        return []
+    rep = json.loads(p.read_text("utf-8"))
+    params = rep.get("parameters") or rep.get("params") or {}
+    errs = rep.get("standard_errors") or rep.get("stderr") or {}
+    names = [k for k, v in params.items() if isinstance(v, int | float) and v != 0]
+    if not names:
+        return []
+    rel = [abs(_float(errs.get(k, math.nan)) / _float(params[k])) * 100 for k in names]
+    fig, ax = new_figure(figsize=(6.0, 0.35 * len(names) + 1.4))
+    ax.barh(range(len(names)), [0 if math.isnan(r) else r for r in rel], color="C0")
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel("relative standard error (%)")
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_title(f"{rep.get('kind', 'fit')}: parameter uncertainty (0: held fixed)")
+    return [("parameter uncertainty", _png(fig))]
+
+
+def _realtime(folder: Path) -> list[Figure]:
+    import numpy as np
+
+    from piezoavc.plotting.style import label, new_figure
+
+    out: list[Figure] = []
+    info = json.loads((folder / "run.json").read_text("utf-8"))
+    fs = _float(info.get("fs") or info.get("info", {}).get("fs") or 2500.0)
+    sig = folder / "signals.npz"
+    if sig.is_file():
+        with np.load(sig) as z:
+            e, u = np.asarray(z["e"], float), np.asarray(z["u"], float)
+        t = np.arange(e.size) / fs
+        fig, axes = new_figure(2, 1, figsize=(7.0, 4.2), sharex=True)
+        axes[0].plot(t, e, lw=0.4)
+        axes[0].set_ylabel(label("error e", "adc"))
+        axes[1].plot(t, u, lw=0.4, color="C1")
+        axes[1].set_ylabel(label("command u", "dac"))
+        axes[1].set_xlabel(label("time", "time_s"))
+        sub = info.get("info", {})
+        axes[0].set_title(f"real-time run: {sub.get('controller', '')}, stopped: "
+                          f"{info.get('stop_reason', '')}")
+        out.append(("error and command", _png(fig)))
+    blk = folder / "blocks.csv"
+    if blk.is_file():
+        rows = _read_csv(blk)
+        ct = [1e6 * _float(r.get("controller_s")) for r in rows]
+        if ct:
+            fig, ax = new_figure(figsize=(7.0, 2.8))
+            ax.plot(range(len(ct)), ct, lw=0.5)
+            ax.set_xlabel("block")
+            ax.set_ylabel(label("controller time", "µs"))
+            ax.set_yscale("log")
+            ax.set_title("controller time per block")
+            out.append(("controller time per block", _png(fig)))
+    return out
+
+
+def _generic(folder: Path) -> list[Figure]:
+    from piezoavc.plotting.style import new_figure
+
+    out: list[Figure] = []
+    for p in sorted(folder.glob("*.csv"))[:4]:
+        rows = _read_csv(p)
+        if len(rows) < 2:
+            continue
+        cols = list(rows[0])
+        num = [c for c in cols if all(not math.isnan(_float(r[c])) for r in rows)]
+        if len(num) < 2:
+            continue
+        x_col, ys = num[0], num[1:7]
+        fig, ax = new_figure(figsize=(6.5, 3.2))
+        x = [_float(r[x_col]) for r in rows]
+        for c in ys:
+            ax.plot(x, [_float(r[c]) for r in rows], lw=0.8, label=c)
+        ax.set_xlabel(x_col)
+        ax.legend(fontsize=7)
+        ax.set_title(p.name)
+        out.append((p.name, _png(fig)))
+    return out
+
+
+_BY_KIND = {"sweep": _sweep, "experiment": _experiment, "simulate": _simulate,
+            "reproduce": _reproduce, "identify": _identify, "realtime": _realtime,
+            "run": _generic, "actuator": _generic}
+
+
+def report_figures(folder: str | Path, kind: str) -> list[Figure]:
+    """The report's own figures of ``folder`` (a run folder of ``kind``), as PNG bytes.
+
+    A folder whose data cannot be read gives no figure and a logged warning, never an error:
+    the rest of the report is still worth having.
+    """
+    fn = _BY_KIND.get(kind)
+    if fn is None:
+        return []
+    try:
+        figs = fn(Path(folder))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        log.warning("report figures of %s (%s) skipped: %s", folder, kind, exc)
+        return []
+    log.info("report: %d figure(s) drawn for the %s folder %s", len(figs), kind, folder)
+    return figs
