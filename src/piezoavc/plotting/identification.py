@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib.pyplot as plt
 import numpy as np
 
-import piezoavc.plotting  # noqa: F401  (selects the Agg backend)
+from piezoavc.plotting.style import label, new_figure, save, subplots
 
 __all__ = ["plot_fit", "save_fit_figures"]
 
@@ -16,28 +15,26 @@ __all__ = ["plot_fit", "save_fit_figures"]
 def plot_fit(result: Any, ax: Any = None) -> Any:
     """Measured vs model P-E loop of a Preisach/FORC fit, or displacement-field for a stack fit."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(5.5, 4.2))
+        _, ax = subplots(figsize=(5.5, 4.2))
     s = result.signals
     if result.kind == "stack":
         ax.plot(s["field"] * 1e-5, s["displacement"] * 1e6, ".", ms=3, label="measured")
         ax.plot(s["field"] * 1e-5, s["model"] * 1e6, "-", label="nonlinear model")
         ax.plot(s["field"] * 1e-5, s["linear"] * 1e6, "--", label="linear model (eq. 11)")
-        ax.set_ylabel("displacement (µm, mean removed)")
+        ax.set_ylabel(label("displacement, mean removed", "displacement_um"))
     else:
         ax.plot(s["field"] * 1e-5, s["polarization"] * 1e3, ".", ms=3, label="measured")
         ax.plot(s["field"] * 1e-5, s["model"] * 1e3, "-", label=f"{result.kind} model")
-        ax.set_ylabel("polarization (10$^{-3}$ C/m$^2$, mean removed)")
-    ax.set_xlabel("field $E_3$ (10$^5$ V/m)")
+        ax.set_ylabel(label("polarization, mean removed", "polarization"))
+    ax.set_xlabel(label("field $E_3$", "field"))
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(f"{result.kind} fit: NRMSE {result.nrmse:.2%}")
     return ax
 
 
-def _save(fig: Any, path: Path) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _save(fig: Any, path: Path) -> str:
+    return save(fig, path)
 
 
 def save_fit_figures(result: Any, out: str | Path, *, period: float | None = None) -> list[str]:
@@ -52,37 +49,34 @@ def save_fit_figures(result: Any, out: str | Path, *, period: float | None = Non
     s = result.signals
     m = s["field"].size
     t = np.arange(m) * (period / m if period else 1.0)
-    t_label = "time (ms)" if period else "sample"
+    t_label = label("time", "time_ms") if period else "sample"
     t_scale = 1e3 if period else 1.0
-    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    fig, ax = new_figure(figsize=(5.5, 4.2))
     plot_fit(result, ax=ax)
     name = "displacement_field.png" if result.kind == "stack" else "pe_loop.png"
-    _save(fig, out / name)
-    names.append(name)
+    names.append(_save(fig, out / name))
     if result.kind == "stack":
-        fig, ax = plt.subplots(figsize=(6.5, 4.0))
+        fig, ax = new_figure(figsize=(6.5, 4.0))
         ax.plot(t * t_scale, s["displacement"] * 1e6, ".", ms=3, label="measured")
         ax.plot(t * t_scale, s["model"] * 1e6, "-", label="nonlinear model")
         ax.plot(t * t_scale, s["linear"] * 1e6, "--", label="linear model (eq. 11)")
         ax.set_xlabel(t_label)
-        ax.set_ylabel("displacement (µm, mean removed)")
+        ax.set_ylabel(label("displacement, mean removed", "displacement_um"))
         ax.grid(alpha=0.3)
         ax.legend()
         ax.set_title("Displacement vs time (Fig 8 comparison)")
-        _save(fig, out / "displacement_time.png")
-        names.append("displacement_time.png")
-    fig, ax = plt.subplots(figsize=(6.5, 3.5))
+        names.append(_save(fig, out / "displacement_time.png"))
+    fig, ax = new_figure(figsize=(6.5, 3.5))
     if result.kind == "stack":
         ax.plot(t * t_scale, s["residual"] * 1e9, label="nonlinear")
         ax.plot(t * t_scale, (s["linear"] - s["displacement"]) * 1e9, "--", label="linear")
-        ax.set_ylabel("model - measured (nm)")
+        ax.set_ylabel(label("model − measured", "displacement_nm"))
         ax.legend()
     else:
         ax.plot(t * t_scale, s["residual"] * 1e3)
-        ax.set_ylabel("model - measured (10$^{-3}$ C/m$^2$)")
+        ax.set_ylabel(label("model − measured", "polarization"))
     ax.set_xlabel(t_label)
     ax.grid(alpha=0.3)
     ax.set_title("Residuals")
-    _save(fig, out / "residuals.png")
-    names.append("residuals.png")
+    names.append(_save(fig, out / "residuals.png"))
     return names

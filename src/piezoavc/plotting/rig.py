@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from piezoavc.plotting.style import label, new_figure, subplots
 
 __all__ = ["plot_experiment", "plot_run_log"]
 
@@ -25,9 +23,11 @@ def plot_experiment(runs: Mapping[str, object], *, fs: float = 2500.0, f0: float
     """Error spectra control off / on (frozen), one panel per controller (Fig 17), dBV at ADC.
 
     ``runs`` maps a controller name to an :class:`~piezoavc.studies.experiment.ExperimentRun`.
+    Returns a pyplot-free :class:`matplotlib.figure.Figure` (write it with
+    :func:`piezoavc.plotting.style.save` or ``fig.savefig``).
     """
     n = len(runs)
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.6 * n), sharex=True, squeeze=False)
+    fig, axes = new_figure(n, 1, figsize=(7, 2.6 * n), sharex=True, squeeze=False)
     for ax, (name, r) in zip(axes[:, 0], runs.items(), strict=True):
         f, off = _spec_dbv(r.e_off, fs)
         _, on = _spec_dbv(r.e_on, fs)
@@ -36,12 +36,12 @@ def plot_experiment(runs: Mapping[str, object], *, fs: float = 2500.0, f0: float
         att = r.attenuation_db
         ax.set_title(f"{name}: attenuation " + ", ".join(
             f"{int(f0 * (k + 1))} Hz {a:.1f} dB" for k, a in enumerate(att)), fontsize=9)
-        ax.set_ylabel("dBV (ADC)")
+        ax.set_ylabel(label("level", "dbv"))
         ax.set_xlim(0, fmax)
         ax.set_ylim(-130, 0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
-    axes[-1, 0].set_xlabel("frequency (Hz)")
+    axes[-1, 0].set_xlabel(label("frequency", "frequency"))
     fig.tight_layout()
     return fig
 
@@ -49,12 +49,12 @@ def plot_experiment(runs: Mapping[str, object], *, fs: float = 2500.0, f0: float
 def plot_run_log(log, ax=None):
     """Error and command of a real-time run against time."""
     if ax is None:
-        _, ax = plt.subplots(figsize=(7, 3))
+        _, ax = subplots(figsize=(7, 3))
     fs = float(log.info.get("fs", 2500.0))
     t = np.arange(log.e.size) / fs
-    ax.plot(t, log.e, lw=0.5, label="e (ADC V)")
-    ax.plot(t, log.u, lw=0.5, label="u (DAC V)")
-    ax.set_xlabel("time (s)")
+    ax.plot(t, log.e, lw=0.5, label="e (V at the ADC)")
+    ax.plot(t, log.u, lw=0.5, label="u (V at the DAC)")
+    ax.set_xlabel(label("time", "time_s"))
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return ax

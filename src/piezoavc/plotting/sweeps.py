@@ -1,8 +1,10 @@
 """Figures of sweeps: the built-in studies and a generic one-parameter view.
 
 Every function takes the tidy results table of :func:`piezoavc.sweeps.runner.write_tables`
-(a pandas DataFrame) and writes PNG files; rows with a status other than ``"ok"`` are drawn
-as crosses at the bottom of the attenuation axes (diverged / failed), never silently dropped.
+(a pandas DataFrame) and writes figure files (PNG unless
+:func:`piezoavc.plotting.style.figure_format` says otherwise); rows with a status other than
+``"ok"`` are drawn as crosses at the bottom of the attenuation axes (diverged / failed), never
+silently dropped.
 """
 
 from __future__ import annotations
@@ -10,10 +12,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib.pyplot as plt
 import numpy as np
 
-import piezoavc.plotting  # noqa: F401  (selects the Agg backend)
+from piezoavc.plotting.style import label, new_figure, save
 
 __all__ = ["save_amplitude_figures", "save_mismatch_figures", "save_step_size_figures",
            "save_sweep_overview"]
@@ -22,10 +23,7 @@ _COLORS = {"A1": "C0", "A2": "C1", "H": "C2"}
 
 
 def _save(fig, path: Path) -> str:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path.name
+    return save(fig, path)
 
 
 def _by_controller(df: Any):
@@ -49,7 +47,7 @@ def _failed_marks(ax, x, ok, y_bottom: float, color: str) -> None:
 def save_step_size_figures(df: Any, out: Path) -> list[str]:
     """``step_size.png``: convergence time and final attenuation vs mu, a column per controller."""
     groups = list(_by_controller(df))
-    fig, axes = plt.subplots(2, len(groups), figsize=(4.2 * len(groups), 6.4), squeeze=False)
+    fig, axes = new_figure(2, len(groups), figsize=(4.2 * len(groups), 6.4), squeeze=False)
     for j, (name, sub) in enumerate(groups):
         sub = sub.sort_values("run.mu")
         x = sub["run.mu"].to_numpy(float)
@@ -57,7 +55,7 @@ def save_step_size_figures(df: Any, out: Path) -> list[str]:
         c = _COLORS.get(name, "C3")
         ax = axes[0, j]
         ax.semilogx(x[ok], sub["convergence_time_s"].to_numpy(float)[ok], "o-", color=c)
-        ax.set_ylabel("convergence time (s)")
+        ax.set_ylabel(label("convergence time", "time_s"))
         ax.set_title(f"{name}: " + ("Gauss-Newton factor alpha" if name == "H"
                                      else "normalised step mu_bar"))
         ax.grid(alpha=0.3, which="both")
@@ -67,7 +65,7 @@ def save_step_size_figures(df: Any, out: Path) -> list[str]:
                         alpha=1.0 if k == 1 else 0.6, label=f"harmonic {k}")
         _failed_marks(ax, x, ok, 0.0, "k")
         ax.set_xlabel("mu")
-        ax.set_ylabel("attenuation, frozen (dB re off f0)")
+        ax.set_ylabel(label("attenuation, frozen", "level"))
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
     fig.suptitle("Step size: convergence time and final attenuation")
@@ -76,7 +74,7 @@ def save_step_size_figures(df: Any, out: Path) -> list[str]:
 
 def save_mismatch_figures(df: Any, out: Path) -> list[str]:
     """``frequency_mismatch.png``: attenuation vs reference offset (adapting band and frozen)."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    fig, axes = new_figure(1, 2, figsize=(10, 4.2))
     for name, sub in _by_controller(df):
         sub = sub.sort_values("run.f_ref_offset")
         x = 100 * sub["run.f_ref_offset"].to_numpy(float)
@@ -89,8 +87,8 @@ def save_mismatch_figures(df: Any, out: Path) -> list[str]:
     axes[0].set_title("adapting: band +-25 Hz around f0, last second")
     axes[1].set_title("frozen weights, exact bin at f0")
     for ax in axes:
-        ax.set_xlabel("reference offset (f_ref - f0) / f0 (%)")
-        ax.set_ylabel("attenuation of f0 (dB re off)")
+        ax.set_xlabel(label("reference offset (f_ref − f0)/f0", "%"))
+        ax.set_ylabel(label("attenuation of f0", "level"))
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle("Frequency mismatch between reference and disturbance")
@@ -99,7 +97,7 @@ def save_mismatch_figures(df: Any, out: Path) -> list[str]:
 
 def save_amplitude_figures(df: Any, out: Path) -> list[str]:
     """``amplitude.png``: attenuation of harmonics 1-3 and convergence time vs X0 (um)."""
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    fig, axes = new_figure(1, 3, figsize=(13, 4.2))
     for name, sub in _by_controller(df):
         sub = sub.sort_values("run.x0")
         x = 1e6 * sub["run.x0"].to_numpy(float)
@@ -116,10 +114,10 @@ def save_amplitude_figures(df: Any, out: Path) -> list[str]:
     axes[1].set_title("harmonics 2 and 3")
     axes[2].set_title("convergence time")
     for ax in axes[:2]:
-        ax.set_ylabel("attenuation, frozen (dB re off f0)")
-    axes[2].set_ylabel("s")
+        ax.set_ylabel(label("attenuation, frozen", "level"))
+    axes[2].set_ylabel(label("convergence time", "time_s"))
     for ax in axes:
-        ax.set_xlabel("base amplitude X0 (um)")
+        ax.set_xlabel(label("base amplitude X0", "amplitude_um"))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Disturbance amplitude")
@@ -132,14 +130,14 @@ def save_sweep_overview(df: Any, out: Path, *, swept: list[str]) -> list[str]:
            and np.issubdtype(df[c].dtype, np.number)]
     if not num:
         return []
-    fig, axes = plt.subplots(1, len(num), figsize=(4.5 * len(num), 3.8), squeeze=False)
+    fig, axes = new_figure(1, len(num), figsize=(4.5 * len(num), 3.8), squeeze=False)
     for ax, c in zip(axes[0], num, strict=True):
         for name, sub in _by_controller(df):
             ok = (sub["status"] == "ok").to_numpy()
             ax.plot(sub[c].to_numpy(float)[ok], sub["atten_h1_db"].to_numpy(float)[ok], "o",
                     color=_COLORS.get(name, "C3"), label=name, alpha=0.7)
         ax.set_xlabel(c)
-        ax.set_ylabel("attenuation of f0 (dB)")
+        ax.set_ylabel(label("attenuation of f0", "level"))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return [_save(fig, out / "overview.png")]

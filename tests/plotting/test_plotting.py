@@ -1,0 +1,150 @@
+"""Plotting leaves the backend to the user, uses one style, and writes PNG, SVG or PDF."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import piezoavc
+from piezoavc.plotting import style
+
+SRC = Path(piezoavc.__file__).resolve().parents[1]
+PLOTTING = SRC / "piezoavc" / "plotting"
+MODULES = ["piezoavc.plotting", "piezoavc.plotting.actuator", "piezoavc.plotting.control",
+           "piezoavc.plotting.identification", "piezoavc.plotting.rig",
+           "piezoavc.plotting.sweeps", "piezoavc.report", "piezoavc.report.figures"]
+
+
+def _run(code: str, **env: str) -> str:
+    full = {**os.environ, "PYTHONPATH": str(SRC), **env}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=full, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.strip()
+
+
+@pytest.mark.parametrize("backend", ["svg", "pdf", "module://matplotlib_inline.backend_inline"])
+def test_importing_plotting_keeps_the_users_backend(backend):
+    pytest.importorskip("matplotlib_inline")
+    code = ("import matplotlib; b0 = matplotlib.get_backend(); "
+            + "; ".join(f"import {m}" for m in MODULES)
+            + "; import matplotlib.pyplot as plt; print(b0, '|', matplotlib.get_backend())")
+    before, after = (s.strip() for s in _run(code, MPLBACKEND=backend).split("|"))
+    assert after == before
+    assert backend.split("//")[-1] in after
+
+
+def test_the_cli_selects_agg_for_itself():
+    code = ("import os, sys; from unittest import mock; from piezoavc import cli; "
+            "sys.argv = ['piezoavc', '--version']\n"
+            "try:\n    cli.main()\nexcept SystemExit:\n    pass\n"
+            "print(os.environ['MPLBACKEND'])")
+    assert _run(code, MPLBACKEND="svg").splitlines()[-1] == "Agg"
+
+
+def test_no_module_selects_a_backend_or_its_own_dpi():
+    for path in [*PLOTTING.glob("*.py"), *(SRC / "piezoavc" / "report").glob("*.py")]:
+        text = path.read_text(encoding="utf-8")
+        assert "matplotlib.use(" not in text, path.name
+        if path.name != "style.py":
+            assert not re.search(r"dpi\s*=\s*\d", text), f"{path.name} sets its own dpi"
+            assert "savefig(" not in text or path.name == "figures.py", path.name
+
+
+def test_one_unit_notation_in_axis_labels():
+    # the notation of style.UNITS: Unicode units; never "m/s^2", "(um)" or mathtext units
+    bad = re.compile(r"m/s\^2|\(um\)|\bum\)|\$\^\{?-?\d|C/m\$\^2")
+    for path in PLOTTING.glob("*.py"):
+        for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if "set_xlabel" in line or "set_ylabel" in line or "label=" in line:
+                assert not bad.search(line), f"{path.name}:{i}: {line.strip()}"
+    assert style.label("displacement", "displacement_um") == "displacement (µm)"
+    assert style.label("a", "acceleration") == "a (m/s²)"
+
+
+@pytest.mark.parametrize("fmt, magic", [("png", b"\x89PNG"), ("svg", b"<?xml"),
+                                        ("pdf", b"%PDF")])
+def test_save_writes_the_format_with_its_suffix(tmp_path, fmt, magic):
+    fig, ax = style.new_figure(figsize=(4.0, 3.0))
+    ax.plot([0, 1], [1, 0])
+    with style.figure_format(fmt):
+        name = style.save(fig, tmp_path / "f.png")
+    assert name == f"f.{fmt}"
+    data = (tmp_path / name).read_bytes()
+    assert data.startswith(magic)
+    if fmt == "png":
+        import matplotlib.image as mpimg
+
+        h, w = mpimg.imread(tmp_path / name).shape[:2]
+        assert (w, h) == (4 * style.DPI, 3 * style.DPI)
+    assert style.current_format() == "png"  # the context restores the default
+
+
+def test_bad_format_names_the_parameter():
+    with pytest.raises(ValueError, match="figure_format='gif' is invalid"):
+        with style.figure_format("gif"):
+            pass
+
+
+def test_file_figures_never_touch_pyplot(tmp_path):
+    code = ("import sys; from piezoavc.plotting import style; "
+            "fig, ax = style.new_figure(); ax.plot([1, 2]); "
+            f"style.save(fig, {str(tmp_path / 'a.png')!r}); "
+            "print('matplotlib.pyplot' in sys.modules)")
+    assert _run(code) == "False"
+
+
+def test_cli_figure_format_svg_writes_svg(tmp_path):
+    from typer.testing import CliRunner
+
+    from piezoavc.cli import app
+
+    out = tmp_path / "act"
+    r = CliRunner().invoke(app, ["--figure-format", "svg", "actuator", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    svgs = sorted(p.name for p in out.glob("*.svg"))
+    assert svgs == ["displacement_loop.svg", "displacement_time.svg", "pe_loop.svg"]
+    assert not list(out.glob("*.png"))
+    assert (out / "pe_loop.svg").read_text().lstrip().startswith("<?xml")
+    r = CliRunner().invoke(app, ["--figure-format", "gif", "actuator", "--out", str(out)])
+    assert r.exit_code == 2
+    # the report recognises the folder and embeds the SVG figures
+    from piezoavc.report import detect_kind, render_report
+
+    assert detect_kind(out) == "actuator"
+    assert render_report(out).count("data:image/svg+xml;base64,") == 3
+
+
+@pytest.mark.slow
+def test_result_plot_in_a_jupyter_kernel_keeps_the_inline_backend():
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    cells = [
+        "import matplotlib\nb0 = matplotlib.get_backend()\nprint('before', b0)",
+        "from piezoavc.identification import average_cycles, fit_preisach, synthesize\n"
+        "from piezoavc.actuator import StackActuator\n"
+        "fit = fit_preisach(average_cycles(synthesize(StackActuator.paper(), noise=0.01,"
+        " seed=1).measurement()))\n"
+        "ax = fit.plot()\n"
+        "print('figure', type(ax.figure).__name__)\n"
+        "print('after', matplotlib.get_backend())",
+    ]
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(c) for c in cells])
+    env_pp = os.environ.get("PYTHONPATH", "")
+    os.environ["PYTHONPATH"] = str(SRC) + (os.pathsep + env_pp if env_pp else "")
+    try:
+        nbclient.NotebookClient(nb, timeout=300, kernel_name="python3").execute()
+    finally:
+        os.environ["PYTHONPATH"] = env_pp
+    text = "".join(o.get("text", "") for c in nb.cells for o in c.outputs)
+    before = re.search(r"before (\S+)", text).group(1)
+    assert "inline" in before
+    assert f"after {before}" in text
+    assert "figure Figure" in text
+    assert any("image/png" in o.get("data", {}) for o in nb.cells[1].outputs)
