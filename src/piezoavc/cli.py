@@ -32,6 +32,7 @@ never pulls matplotlib in at import time.
 
 from __future__ import annotations
 
+import enum
 import os
 from pathlib import Path
 from typing import Any
@@ -69,15 +70,23 @@ app = typer.Typer(
     cls=_BoundaryGroup,
     help="Hysteretic piezo-stack actuators: Preisach model, stack model and studies.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain click help: rich mode ate "[rig]" and showed "<bool>" flags
 )
 
 config_app = typer.Typer(
     help="Show and validate configurations (TOML, SI units).",
     no_args_is_help=True,
+    rich_markup_mode=None,
 )
 app.add_typer(config_app, name="config")
+
+
+class _FigureFormat(enum.StrEnum):
+    png = "png"
+    svg = "svg"
+    pdf = "pdf"
 
 
 def _version_callback(value: bool) -> None:
@@ -88,6 +97,7 @@ def _version_callback(value: bool) -> None:
 
 @app.callback()
 def _root(
+    ctx: typer.Context,
     version: bool = typer.Option(
         False,
         "--version",
@@ -95,8 +105,20 @@ def _root(
         is_eager=True,
         help="Print the version and exit.",
     ),
+    verbose: int = typer.Option(0, "--verbose", "-v", count=True, show_default=False,
+                                help="More log output on stderr: -v info, -vv debug."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Log errors only."),
+    figure_format: _FigureFormat = typer.Option(
+        "png", "--figure-format", help="File format of the figures a command writes."),
 ) -> None:
     """Hysteretic piezo-stack actuators: Preisach model, stack model and studies."""
+    from piezoavc._log import configure_cli_logging
+
+    configure_cli_logging(verbose, quiet)
+    if figure_format.value != "png":
+        from piezoavc.plotting.style import figure_format as _figure_format
+
+        ctx.with_resource(_figure_format(figure_format.value))
 
 
 # Shared options -----------------------------------------------------------------------------
@@ -175,9 +197,10 @@ def actuator(
 
 # measure / identify (issue 3; numerics in piezoavc.studies.identify, imported lazily) ---------
 measure_app = typer.Typer(help="Synthetic bench measurements (SI columns).",
-                          no_args_is_help=True)
+                          no_args_is_help=True, rich_markup_mode=None)
 identify_app = typer.Typer(help="Identify models from measurements; writes model.json, a fit "
-                           "report and figures into --out.", no_args_is_help=True)
+                           "report and figures into --out.", no_args_is_help=True,
+                           rich_markup_mode=None)
 app.add_typer(measure_app, name="measure")
 app.add_typer(identify_app, name="identify")
 
@@ -276,7 +299,12 @@ def identify_stack(
 
 
 def main() -> None:
-    """Entry point of the ``piezoavc`` console script and ``python -m piezoavc``."""
+    """Entry point of the ``piezoavc`` console script and ``python -m piezoavc``.
+
+    The command writes figures to files and never shows them: it selects matplotlib's Agg
+    backend for its own process (the library never selects one).
+    """
+    os.environ["MPLBACKEND"] = "Agg"
     app(prog_name="piezoavc")
 
 
@@ -284,7 +312,8 @@ def main() -> None:
 EXIT_DIVERGED = 3
 """Exit code when an adaptive run diverged (the message names the sample and the cause)."""
 
-reproduce_app = typer.Typer(help="Reproduce the paper's results.", no_args_is_help=True)
+reproduce_app = typer.Typer(help="Reproduce the paper's results.", no_args_is_help=True,
+                            rich_markup_mode=None)
 app.add_typer(reproduce_app, name="reproduce")
 
 

@@ -28,6 +28,7 @@ their means removed (a Sawyer-Tower capacitor's initial charge is unknown).
 
 from __future__ import annotations
 
+import logging
 import math
 import time as _time
 from typing import Any, Literal
@@ -39,6 +40,8 @@ from piezoavc import __version__
 from piezoavc.errors import ParameterError, require
 from piezoavc.identification.measurements import CycleAverage
 from piezoavc.identification.result import FitResult, jacobian_statistics, nrmse
+
+log = logging.getLogger(__name__)
 
 __all__ = ["PREISACH_PARAMETERS", "fit_preisach", "preisach_start_values", "simulate_periodic"]
 
@@ -236,6 +239,7 @@ def fit_preisach(
     p_start = dict(start) if start is not None else preisach_start_values(E, P, fixed,
                                                                           periodic=periodic)
     x0 = _to_x(p_start)
+    log.debug("Preisach fit: %d samples, start %s, fixed %s", E.size, p_start, fixed)
     res = least_squares(resid, x0, method="lm", diff_step=1e-7, max_nfev=max_nfev,
                         xtol=1e-10, ftol=1e-12, gtol=1e-10)
     params = _from_x(res.x)
@@ -267,6 +271,10 @@ def fit_preisach(
     else:
         message = f"converged ({res.message}); NRMSE {err:.3%}"
     model = _build(params, fixed) if success else None
+    (log.info if success else log.warning)("Preisach fit %s after %d evaluations", message,
+                                           n_eval[0])
+    for note in notes:
+        log.info("Preisach fit: %s", note)
     return FitResult(
         kind="preisach", success=success, message=message, parameters=params,
         standard_errors=se, correlations=st["corr"], sensitivity=sens, identifiable=ident,
