@@ -246,6 +246,42 @@ class Measurement:
                 out[name] = v
         return {k: np.array(v) for k, v in out.items()}
 
+    def _provenance(self) -> dict[str, Any]:
+        g = self.geometry
+        attrs: dict[str, Any] = {"kind": "measurement",
+                                 "source": str(self.metadata.get("source", "")),
+                                 "n_layers": int(g.n_layers),
+                                 "layer_thickness_m": float(g.layer_thickness),
+                                 "electrode_area_m2": float(g.electrode_area),
+                                 "field_sign": float(g.field_sign)}
+        for k in SCALARS:
+            if k in self.metadata:
+                attrs[k] = float(self.metadata[k])
+        return attrs
+
+    def to_dataframe(self) -> Any:
+        """The signals as a pandas DataFrame indexed by ``time`` (s), SI units.
+
+        ``df.attrs["units"]`` maps each column to its unit; the geometry, the scalars and
+        the source file are in ``df.attrs`` too (:mod:`piezoavc.export`).
+        """
+        from piezoavc.export import dataframe
+
+        return dataframe(self.to_columns(), COLUMNS, index="time", attrs=self._provenance())
+
+    def to_xarray(self) -> Any:
+        """The signals as an xarray Dataset over ``time`` with ``units`` on every variable.
+
+        Write it with :func:`piezoavc.export.write_netcdf` (or :func:`write_measurement` to a
+        ``.nc`` path); :func:`load_measurement` reads it back.
+        """
+        from piezoavc.export import dataset
+
+        cols = self.to_columns()
+        t = cols.pop("time")
+        return dataset({k: (("time",), v) for k, v in cols.items()}, {"time": (("time",), t)},
+                       COLUMNS, attrs=self._provenance())
+
 
 def sawyer_tower_polarization(
     u0: np.ndarray,
@@ -488,8 +524,16 @@ def _read_any(path: Path) -> dict[str, Any]:
         except (ValueError, NotImplementedError) as exc:
             raise ParameterError(f"{path}: not a readable MATLAB file ({exc}); allowed "
                                  "MATLAB v4-v7.2 .mat files") from None
-    raise ParameterError(f"path={str(path)!r} has suffix {suffix!r}: allowed .csv, .txt, .npz "
-                         "or .mat")
+    if suffix == ".nc":
+        from piezoavc.export import read_netcdf
+
+        ds = read_netcdf(path)
+        out: dict[str, Any] = {k: np.asarray(ds[k].values, dtype=float)
+                               for k in (*ds.coords, *ds.data_vars)}
+        out.update({k: float(ds.attrs[k]) for k in SCALARS if k in ds.attrs})
+        return out
+    raise ParameterError(f"path={str(path)!r} has suffix {suffix!r}: allowed .csv, .txt, .npz, "
+                         ".mat or .nc")
 
 
 def load_measurement(
@@ -501,13 +545,13 @@ def load_measurement(
     frequency: float | None = None,
     require: Iterable[str] = (),
 ) -> Measurement:
-    """Read and validate a CSV, NPZ or MATLAB ``.mat`` measurement (columns: module table).
+    """Read and validate a CSV, NPZ, MATLAB ``.mat`` or NetCDF measurement (module table).
 
     Parameters
     ----------
     path
-        ``.csv``/``.txt`` (header row, optional ``# name = value`` lines), ``.npz`` or
-        ``.mat`` (one variable per column).
+        ``.csv``/``.txt`` (header row, optional ``# name = value`` lines), ``.npz``,
+        ``.mat`` (one variable per column) or ``.nc`` (variables over ``time``; needs xarray).
     geometry, series_capacitance, electrode_area, frequency, require
         See :meth:`Measurement.from_columns`.
     """
@@ -524,9 +568,11 @@ def write_measurement(
     metadata: Mapping[str, float] | None = None,
     header: str = "",
 ) -> Path:
-    """Write columns (SI units) to ``.csv``, ``.npz`` or ``.mat``; returns the path.
+    """Write columns (SI units) to ``.csv``, ``.npz``, ``.mat`` or ``.nc``; returns the path.
 
-    CSV files get ``# name = value`` lines for the scalar ``metadata`` and a header row.
+    CSV files get ``# name = value`` lines for the scalar ``metadata`` and a header row;
+    NetCDF files (``.nc``, needs xarray) a ``units`` attribute per variable and the scalars
+    and header as global attributes.
     """
     path = Path(path)
     cols = {k: np.asarray(v, float) for k, v in columns.items()}
@@ -549,9 +595,17 @@ def write_measurement(
         from scipy.io import savemat
 
         savemat(tmp, {**cols, **{k: float(v) for k, v in meta.items()}})
+    elif suffix == ".nc":
+        from piezoavc.export import dataset, write_netcdf
+
+        t = cols.pop("time")
+        ds = dataset({k: (("time",), v) for k, v in cols.items()}, {"time": (("time",), t)},
+                     COLUMNS, attrs={"kind": "measurement", "header": header,
+                                     **{k: float(v) for k, v in meta.items()}})
+        write_netcdf(ds, tmp)
     else:
-        raise ParameterError(f"path={str(path)!r} has suffix {suffix!r}: allowed .csv, .npz "
-                             "or .mat")
+        raise ParameterError(f"path={str(path)!r} has suffix {suffix!r}: allowed .csv, .npz, "
+                             ".mat or .nc")
     tmp.replace(path)
     return path
 
@@ -653,6 +707,37 @@ class CycleAverage:
     def time(self) -> np.ndarray:
         """Phase times of the averaged period, s."""
         return np.arange(self.samples_per_cycle) * self.period / self.samples_per_cycle
+
+    def _columns(self) -> dict[str, np.ndarray]:
+        cols = {"phase_time": self.time, "field": self.field}
+        for name in ("polarization", "displacement"):
+            v = getattr(self, name)
+            if v is not None:
+                cols[name] = np.asarray(v)
+        return cols
+
+    def _attrs(self) -> dict[str, Any]:
+        return {"kind": "cycle_average", "source": self.source, "period_s": self.period,
+                "samples_per_cycle": self.samples_per_cycle, "n_cycles": self.n_cycles,
+                "stable_cycles": list(self.stable_cycles),
+                **{f"noise_{k}": float(v) for k, v in self.noise_estimate.items()}}
+
+    def to_dataframe(self) -> Any:
+        """The averaged period as a DataFrame indexed by ``phase_time`` (s), SI units."""
+        from piezoavc.export import dataframe
+
+        return dataframe(self._columns(), {**COLUMNS, "phase_time": "s"}, index="phase_time",
+                         attrs=self._attrs())
+
+    def to_xarray(self) -> Any:
+        """The averaged period as an xarray Dataset over ``phase_time`` (s), with units."""
+        from piezoavc.export import dataset
+
+        cols = self._columns()
+        t = cols.pop("phase_time")
+        return dataset({k: (("phase_time",), v) for k, v in cols.items()},
+                       {"phase_time": (("phase_time",), t)}, {**COLUMNS, "phase_time": "s"},
+                       attrs=self._attrs())
 
     def to_dict(self) -> dict[str, Any]:
         """Plain summary (no arrays)."""

@@ -10,13 +10,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from piezoavc.errors import ParameterError
 
-__all__ = ["FitError", "FitResult", "jacobian_statistics", "nrmse"]
+__all__ = ["PARAMETER_UNITS", "FitError", "FitResult", "jacobian_statistics", "nrmse"]
+
+PARAMETER_UNITS: dict[str, str] = {
+    "p_max": "C/m^2", "chi": "F/m", "e0": "V/m", "c": "1",
+    "d311": "N/C", "d312": "N/C", "d313": "N/C", "d333": "N/C", "g331": "1", "g333": "1",
+    "beta": "F/m", "a333": "m/V", "alpha31": "N/C", "alpha33": "N/C",
+    "preisach_scale": "1", "preisach_linear": "F/m",
+}
+"""SI units of the identified parameters (docs §7, §8.2)."""
 
 
 class FitError(ParameterError):
@@ -255,6 +263,79 @@ class FitResult:
             lines += ["", "Notes:", ""] + [f"- {n}" for n in self.notes]
         lines += ["", f"piezoavc {self.version}"]
         return "\n".join(lines) + "\n"
+
+    def _signal_units(self) -> dict[str, str]:
+        fitted = "m" if self.kind == "stack" else "C/m^2"  # displacement or polarization
+        return {"field": "V/m", "polarization": "C/m^2", "polarization_model": "C/m^2",
+                "displacement": "m", "model": fitted, "linear": fitted, "residual": fitted}
+
+    def _attrs(self) -> dict[str, Any]:
+        return {"kind": self.kind, "success": bool(self.success), "message": self.message,
+                "nrmse": float(self.nrmse), "residual_rms": float(self.residual_rms),
+                "converged": bool(self.converged), "n_evaluations": int(self.n_evaluations),
+                "fixed": {k: (v if isinstance(v, int | float | str | bool) else repr(v))
+                          for k, v in self.fixed.items()},
+                "piezoavc_version": self.version}
+
+    def to_dataframe(self, what: Literal["parameters", "signals"] = "parameters") -> Any:
+        """The fit as a pandas DataFrame.
+
+        Parameters
+        ----------
+        what
+            ``"parameters"``: one row per fitted parameter (index ``parameter``) with
+            ``value``, ``standard_error`` (same SI unit as the value, ``unit`` column),
+            ``relative_standard_error``, ``sensitivity`` and ``identifiable``.
+            ``"signals"``: one row per sample of :attr:`signals` (inputs, data, model,
+            residuals), SI units in ``df.attrs["units"]``.
+        """
+        from piezoavc.export import dataframe
+
+        if what == "parameters":
+            names = list(self.parameters)
+            val = np.array([self.parameters[k] for k in names], dtype=float)
+            se = np.array([self.standard_errors.get(k, math.nan) for k in names], dtype=float)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rel = np.abs(se / val)
+            cols = {"parameter": names, "value": val, "standard_error": se,
+                    "relative_standard_error": rel,
+                    "sensitivity": [self.sensitivity.get(k, math.nan) for k in names],
+                    "identifiable": [bool(self.identifiable.get(k, False)) for k in names],
+                    "unit": [PARAMETER_UNITS.get(k, "") for k in names]}
+            return dataframe(cols, {}, index="parameter", attrs=self._attrs())
+        if what == "signals":
+            return dataframe(dict(self.signals), self._signal_units(), attrs=self._attrs())
+        raise ParameterError(f"what={what!r} is invalid: allowed 'parameters' or 'signals'")
+
+    def to_xarray(self) -> Any:
+        """The fit as an xarray Dataset: signals over ``sample``, parameters over ``parameter``.
+
+        Parameter variables: ``value``, ``standard_error``, ``sensitivity``,
+        ``identifiable`` (0/1), ``unit``; the correlation matrix over
+        (``parameter``, ``parameter_2``); units and the fit's provenance as attributes.
+        """
+        from piezoavc.export import dataset
+
+        names = list(self.parameters)
+        n = len(next(iter(self.signals.values()))) if self.signals else 0
+        data = {k: (("sample",), v) for k, v in self.signals.items()}
+        data["value"] = (("parameter",), [self.parameters[k] for k in names])
+        data["standard_error"] = (("parameter",),
+                                  [self.standard_errors.get(k, math.nan) for k in names])
+        data["sensitivity"] = (("parameter",),
+                               [self.sensitivity.get(k, math.nan) for k in names])
+        data["identifiable"] = (("parameter",),
+                                [int(self.identifiable.get(k, False)) for k in names])
+        data["unit"] = (("parameter",), [PARAMETER_UNITS.get(k, "") for k in names])
+        corr = np.asarray(self.correlations, dtype=float)
+        if corr.shape == (len(names), len(names)):
+            data["correlation"] = (("parameter", "parameter_2"), corr)
+        coords = {"parameter": (("parameter",), names), "sample": (("sample",), np.arange(n))}
+        if "correlation" in data:
+            coords["parameter_2"] = (("parameter_2",), names)
+        attrs = self._attrs()
+        attrs["fixed"] = repr(attrs["fixed"])
+        return dataset(data, coords, {**self._signal_units(), "correlation": "1"}, attrs=attrs)
 
     def plot(self, ax: Any = None) -> Any:
         """Measured vs model loop (forwards to :mod:`piezoavc.plotting.identification`)."""
