@@ -95,11 +95,12 @@ def _build(params: dict[str, float], fixed: dict[str, Any]) -> Any:
 
 
 def preisach_start_values(E: np.ndarray, P: np.ndarray, fixed: dict[str, Any],
-                          *, periodic: bool = True) -> dict[str, float]:
+                          *, periodic: bool = True, evaluate: Any = None) -> dict[str, float]:
     """Automatic start values: the best of a 3 x 3 grid over ``E_0`` and ``c_w``.
 
     The grid is centred on the loop's coercive field; each point gets the amplitude solved
-    by linear least squares at a flat Lorentzian (``w = 10 E_max``).
+    by linear least squares at a flat Lorentzian (``w = 10 E_max``).  ``evaluate(params)``
+    (optional) returns the model output up to a constant (the fast path of the fit).
     """
     Pc = P - P.mean()
     crossings = np.flatnonzero(np.signbit(Pc[:-1]) != np.signbit(Pc[1:]))
@@ -115,7 +116,8 @@ def preisach_start_values(E: np.ndarray, P: np.ndarray, fixed: dict[str, Any],
             chi0 = 2 * p0 / (math.pi * width)
             trial = {"p_max": p0, "chi": chi0, "e0": e0, "c": c}
             try:
-                y = simulate_periodic(_build(trial, fixed), E, periodic=periodic)
+                y = (evaluate(trial) if evaluate is not None
+                     else simulate_periodic(_build(trial, fixed), E, periodic=periodic))
             except ParameterError:
                 continue
             y = y - y.mean()
@@ -149,6 +151,7 @@ def fit_preisach(
     remove_offset: bool = True,
     nrmse_threshold: float = 0.05,
     max_nfev: int = 600,
+    evaluation: Literal["record", "table"] = "record",
 ) -> FitResult:
     """Fit ``P_max, chi, E_0, c_w`` of eqs. (15)-(16) to a P-E loop by Levenberg-Marquardt.
 
@@ -175,6 +178,11 @@ def fit_preisach(
         A fit whose NRMSE exceeds this is reported as failed.
     max_nfev
         Budget of model evaluations.
+    evaluation
+        ``"record"`` (default for periodic, mean-removed, linear-mode fits): evaluate only
+        the Everett values the loop reads (:mod:`~piezoavc.identification.fast_eval`,
+        O(samples x n) instead of O(n^2) per evaluation, equal to rounding); ``"table"``:
+        rebuild the whole weight and Everett tables per evaluation (the oracle).
 
     Returns
     -------
@@ -221,10 +229,33 @@ def fit_preisach(
     scale = float(np.std(P))
     require(scale > 0, "polarization", "a constant", "a varying polarization")
     n_eval = [0]
+    evaluate = None
+    if evaluation == "record" and periodic and remove_offset and interpolation == "linear":
+        # cost of the data, not of the grid (fast_eval): the Everett values the loop reads
+        from piezoavc.hysteresis.weights import grid_nodes
+        from piezoavc.identification.fast_eval import ParametricEverett, RecordOperator
+
+        op = RecordOperator(E, fixed["e_min"], fixed["e_max"], fixed["n"])
+        pe = ParametricEverett(op.node_i, op.node_j,
+                               grid_nodes(fixed["e_min"], fixed["e_max"], fixed["n"]))
+
+        def evaluate(params: dict[str, float]) -> np.ndarray:
+            from piezoavc.hysteresis.weights import _check_surface
+
+            _check_surface(params["p_max"], params["chi"], params["e0"], params["c"],
+                           fixed["kappa"])
+            return op.output(pe(**params, normalisation=fixed["normalisation"],
+                                kappa=fixed["kappa"]))
+
+        fixed["evaluation"] = (f"{op.n_nodes} Everett values read of "
+                               f"{fixed['n'] * (fixed['n'] - 1) // 2}")
 
     def predict(x: np.ndarray) -> np.ndarray:
         n_eval[0] += 1
-        y = simulate_periodic(_build(_from_x(x), fixed), E, periodic=periodic)
+        if evaluate is not None:
+            y = evaluate(_from_x(x))
+        else:
+            y = simulate_periodic(_build(_from_x(x), fixed), E, periodic=periodic)
         return y - y.mean() if remove_offset else y
 
     def resid(x: np.ndarray) -> np.ndarray:
@@ -233,8 +264,8 @@ def fit_preisach(
         except (ParameterError, FloatingPointError, OverflowError):
             return np.full(E.size, 1e3)
 
-    p_start = dict(start) if start is not None else preisach_start_values(E, P, fixed,
-                                                                          periodic=periodic)
+    p_start = dict(start) if start is not None else preisach_start_values(
+        E, P, fixed, periodic=periodic, evaluate=evaluate)
     x0 = _to_x(p_start)
     res = least_squares(resid, x0, method="lm", diff_step=1e-7, max_nfev=max_nfev,
                         xtol=1e-10, ftol=1e-12, gtol=1e-10)
