@@ -154,3 +154,20 @@ def test_cli_series_capacitance_conflict_and_implausible(tmp_path, record):
     assert res.exit_code == 2, res.output
     assert "series_capacitance=1" in res.output and "stack capacitance" in res.output
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_measure_synth_writes_every_layout_and_each_loads_the_same(tmp_path):
+    r = CliRunner()
+    res = r.invoke(app, ["measure", "synth", "--kind", "vx", "--noise", "0.01", "--cycles", "3",
+                         "--layout", "all", "--out", str(tmp_path / "L")])
+    assert res.exit_code == 0, res.output
+    ref = load_measurement(tmp_path / "L" / "record.csv.csv", require=["displacement"])
+    assert ref.polarization is None and ref.displacement is not None
+    for layout, suffix in LAYOUTS.items():
+        p = tmp_path / "L" / f"record.{layout}{suffix}"
+        desc = p.with_name(p.name + ".toml")
+        m = load_measurement(p, description=desc if desc.exists() else None)
+        tol = 1e-8 if layout == "wav" else 1e-13
+        for name in ("time", "field", "displacement"):
+            a, b = getattr(m, name), getattr(ref, name)
+            assert np.max(np.abs(a - b)) <= tol * np.ptp(b), (layout, name)

@@ -182,6 +182,11 @@ def test_cli_v_x_record_gives_a_stack_model_for_control(tmp_path, rng):
     # the parametric fit of the same record, and FORC's refusal of a sine record
     res = r.invoke(app, ["identify", "preisach", str(data), "--out", str(tmp_path / "P")])
     assert res.exit_code == 0, res.output
+    # the parametric model as the hysteresis of the V-x stack (rescaled to the record)
+    res = r.invoke(app, ["identify", "stack", str(data), "--preisach",
+                         str(tmp_path / "P" / "model.json"), "--out", str(tmp_path / "S2")])
+    assert res.exit_code == 0, res.output
+    assert isinstance(load_model(tmp_path / "S2" / "model.json"), StackActuator)
     res = r.invoke(app, ["identify", "forc", str(data), "--out", str(tmp_path / "F")])
     assert res.exit_code == 2 and "first-order reversal curve" in res.output
     assert not (tmp_path / "F").exists()
