@@ -45,7 +45,8 @@ def import_options(columns: list[str] | None = None, units: list[str] | None = N
 
 def load_record(config: Any, data: Path, *, require: list[str], columns: list[str] | None = None,
                 units: list[str] | None = None, description: Path | None = None,
-                series_capacitance: float | None = None, uniform: bool = True) -> Any:
+                series_capacitance: float | None = None, frequency: float | None = None,
+                uniform: bool = True) -> Any:
     """Load and validate ``data`` with the configuration's geometry, then check plausibility.
 
     The Sawyer-Tower capacitor is checked against the stack's capacitance
@@ -56,7 +57,7 @@ def load_record(config: Any, data: Path, *, require: list[str], columns: list[st
     from piezoavc.identification.plausibility import check_polarization, check_sawyer_tower
 
     meas = load_measurement(data, geometry=config.build_geometry(), require=require,
-                            series_capacitance=series_capacitance,
+                            series_capacitance=series_capacitance, frequency=frequency,
                             options=import_options(columns, units), description=description,
                             uniform=uniform)
     check_sawyer_tower(meas, config.build_material().eps33_T)
@@ -225,10 +226,12 @@ def run_identify_preisach(
     from piezoavc.identification.fit import fit_preisach
     from piezoavc.identification.measurements import average_cycles
 
+    # --frequency is a scalar like the others: it must agree with a file's value
     meas = load_record(config, data, require=[], columns=columns, units=units,
-                       description=description, series_capacitance=series_capacitance)
+                       description=description, series_capacitance=series_capacitance,
+                       frequency=frequency)
     kind = _has_output(meas, data)
-    cyc = average_cycles(meas, frequency=frequency)
+    cyc = average_cycles(meas)
     opts = dict(normalisation=config.preisach.normalisation, kappa=kappa,
                 interpolation="linear", nrmse_threshold=threshold, **_grid(config, cyc.field))
     if kind == "polarization":
@@ -330,7 +333,8 @@ def run_identify_stack(
                                  "FORC model file (kind 'preisach' or 'forc')")
     geom = config.build_geometry()
     meas = load_record(config, data, require=["displacement"], columns=columns, units=units,
-                       description=description, series_capacitance=series_capacitance)
+                       description=description, series_capacitance=series_capacitance,
+                       frequency=frequency)
     kind = _has_output(meas, data)
     period = None
     extra: dict[str, Any] = {"data": str(data), "channel": kind}
@@ -338,7 +342,7 @@ def run_identify_stack(
         if pre is None:
             raise ParameterError(f"{data}: a record with a charge channel needs --preisach "
                                  "MODEL.json (identify preisach or forc first)")
-        cyc = average_cycles(meas, frequency=frequency)
+        cyc = average_cycles(meas)
         fit = fit_stack(cyc, pre, geometry=geom, material=config.build_material(),
                         nrmse_threshold=threshold, correct_preisach=correct_preisach)
         period = cyc.period
