@@ -227,8 +227,8 @@ _COLUMN_OPTION = typer.Option(None, "--column", help='Map a measurement column t
 _UNIT_OPTION = typer.Option(None, "--unit", help="Unit of a column, e.g. --unit time=ms or a "
                             "sensor calibration --unit displacement='10 um/V' (repeatable); "
                             "wins over the unit in the file's header.")
-_DESC_OPTION = typer.Option(None, "--description", help="TOML measurement description: "
-                            "[columns], [units], [scalars], [csv], [wav] (see README).",
+_DESC_OPTION = typer.Option(None, "--description", help="TOML measurement description with "
+                            "tables columns, units, scalars, csv, wav (see README).",
                             dir_okay=False)
 _THRESHOLD = typer.Option(0.05, "--threshold", help="NRMSE above which the fit fails.")
 

@@ -171,3 +171,26 @@ def test_cli_measure_synth_writes_every_layout_and_each_loads_the_same(tmp_path)
         for name in ("time", "field", "displacement"):
             a, b = getattr(m, name), getattr(ref, name)
             assert np.max(np.abs(a - b)) <= tol * np.ptp(b), (layout, name)
+
+
+def test_description_errors_name_the_file_and_key(tmp_path, record):
+    p, _ = write_layout(tmp_path / "d.csv", record.columns, "csv", metadata=record.metadata)
+    bad = {"unknown.toml": ("[colums]\ntime = 'x'\n", r"unknown.toml: section 'colums' is not"),
+           "key.toml": ("[units]\nvoltge = 'mV'\n", r"key.toml: units.voltge is not recognised"),
+           "type.toml": ("[scalars]\nfrequency = 'fast'\n", r"type.toml: scalars.frequency="),
+           "nottoml.toml": ("[columns\n", r"nottoml.toml: not a TOML description")}
+    for name, (text, match) in bad.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(ParameterError, match=match):
+            load_measurement(p, description=tmp_path / name)
+
+
+def test_header_unit_of_the_wrong_kind_is_named(tmp_path):
+    t = np.arange(100) / 9000
+    lines = ["time (s),voltage [m],polarization"] + [
+        f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), np.sin(t * 900).tolist(),
+                                                 np.cos(t * 900).tolist(), strict=True)]
+    (tmp_path / "u.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ParameterError, match=r"u.csv: column 'voltage' is in 'm' \(from the "
+                                             r"file\): allowed a unit of V"):
+        load_measurement(tmp_path / "u.csv")
