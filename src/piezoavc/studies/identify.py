@@ -192,8 +192,12 @@ def _beta(config: Any) -> float:
 
 
 def _check_fitted(fit: Any, data: Path) -> None:
+    """Fail (naming the file) when the fit failed or its loop is implausible."""
     from piezoavc.identification.plausibility import check_polarization
+    from piezoavc.identification.result import FitError
 
+    if not fit.success:
+        raise FitError(f"{data}: {fit.kind} fit failed: {fit.message}")
     if fit.success and fit.model is not None:
         model = fit.model.hysteresis if fit.kind == "stack" else fit.model
         E = np.linspace(model.e_min, model.e_max, 201)
@@ -241,7 +245,6 @@ def run_identify_preisach(
 
         fit = fit_preisach_vx(cyc, geometry=config.build_geometry(),
                               material=config.build_material(), beta=_beta(config), **opts)
-    fit.raise_if_failed()
     _check_fitted(fit, data)
     with staged_output(out) as tmp:
         _write_fit(tmp, fit, fit.model, kind="preisach", period=cyc.period,
@@ -291,7 +294,6 @@ def run_identify_forc(
         import dataclasses
 
         fit = dataclasses.replace(fit, notes=(VX_NOTE.format(beta=b), *fit.notes))
-    fit.raise_if_failed()
     _check_fitted(fit, data)
     with staged_output(out) as tmp:
         _write_fit(tmp, fit, fit.model, kind="forc", period=None,
@@ -358,7 +360,6 @@ def run_identify_stack(
             meas.n_samples - 1, 1)
     if preisach is not None:
         extra["preisach_model"] = str(preisach)
-    fit.raise_if_failed()
     _check_fitted(fit, data)
     with staged_output(out) as tmp:
         _write_fit(tmp, fit, fit.model, kind="stack", period=period, extra=extra)
