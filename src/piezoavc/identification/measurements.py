@@ -692,7 +692,10 @@ def average_cycles(
     t = m.time - m.time[0]
     dt = float(np.median(np.diff(t)))
     f = frequency if frequency is not None else m.metadata.get("frequency")
-    period = 1.0 / float(f) if f else detect_period(m.time, m.field)
+    try:
+        period = 1.0 / float(f) if f else detect_period(m.time, m.field)
+    except ParameterError as exc:
+        raise ParameterError(f"{src}: {exc}") from None
     spc_float = period / dt
     if spc_float < MIN_SAMPLES_PER_CYCLE - 1e-9:
         raise ParameterError(
