@@ -190,3 +190,24 @@ def test_cli_v_x_record_gives_a_stack_model_for_control(tmp_path, rng):
     res = r.invoke(app, ["identify", "forc", str(data), "--out", str(tmp_path / "F")])
     assert res.exit_code == 2 and "first-order reversal curve" in res.output
     assert not (tmp_path / "F").exists()
+
+
+def test_vibrometer_velocity_record(rng):
+    # a laser vibrometer instead of a displacement sensor: integrated, drift removed
+    hyst, act = _own_class_truth()
+    from piezoavc.identification import synthesize
+
+    s = synthesize(act, noise=0.01, offset=0.02, n_cycles=6, motion_sensor="velocity",
+                   polarization_sensor="direct", seed=int(rng.integers(1 << 30)))
+    cols = {k: v for k, v in s.columns.items() if k != "polarization"}
+    m = Measurement.from_columns(cols, geometry=G)
+    fit = fit_stack_vx(m, material=PZT5H, beta=BETA, n=26, e_min=-E_MAX, e_max=E_MAX)
+    assert fit.success, fit.message
+    x = s.truth["displacement"]
+    pred = np.asarray(fit.model.copy().simulate(G.voltage(s.truth["field"])).displacement)
+    assert nrmse(pred - pred.mean(), x - x.mean()) <= 0.03
+    # the parametric fit through the cycle average (spectral integration)
+    pf = fit_preisach_vx(average_cycles(m), geometry=G, material=PZT5H, beta=BETA, kappa=1.8,
+                         e_min=-E_MAX, e_max=E_MAX, n=41)
+    assert pf.success
+    assert abs(pf.parameters["e0"] - hyst.parameters["e0"]) <= 3 * pf.standard_errors["e0"]

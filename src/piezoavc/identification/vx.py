@@ -128,15 +128,35 @@ def fit_preisach_vx(data: Any, *, geometry: StackGeometry = PAPER_GEOMETRY,
 
 
 def _displacement_record(m: Any) -> np.ndarray:
+    """The record's displacement (m); a velocity is integrated with its offset removed.
+
+    A vibrometer's DC offset integrates to a ramp.  The true velocity has zero mean over
+    whole steady excitation periods, so the offset is the velocity's mean over the last
+    whole periods (period from the file's ``frequency`` or detected from the field).
+    """
     if m.displacement is not None:
         return np.asarray(m.displacement, float)
-    if m.velocity is not None:  # integrate; a linear trend (DC velocity offset) removed
+    if m.velocity is not None:
         from scipy.integrate import cumulative_trapezoid
 
-        x = cumulative_trapezoid(m.velocity, m.time, initial=0.0)
-        t = m.time - m.time[0]
-        coef = np.polyfit(t, x, 1)
-        return x - np.polyval(coef, t)
+        from piezoavc.identification.measurements import detect_period
+
+        t = np.asarray(m.time, float)
+        v = np.asarray(m.velocity, float)
+        f = m.metadata.get("frequency")
+        try:
+            period = 1.0 / float(f) if f else detect_period(t, np.asarray(m.field, float))
+        except ParameterError:
+            period = 0.0
+        n_per = int((t[-1] - t[0]) / period) if period > 0 else 0
+        if n_per >= 1:
+            k = max(1, n_per // 2)  # the later half: past the soft start
+            sel = t >= t[-1] - k * period
+            ts, vs = t[sel], v[sel]
+            v0 = float(np.trapezoid(vs, ts) / (ts[-1] - ts[0]))
+        else:
+            v0 = float(np.mean(v))
+        return cumulative_trapezoid(v - v0, t, initial=0.0)
     raise ParameterError(f"{m.metadata.get('source', '<measurement>')}: missing column "
                          "'displacement' or 'velocity': allowed a V-x record")
 
