@@ -154,3 +154,43 @@ def test_cli_series_capacitance_conflict_and_implausible(tmp_path, record):
     assert res.exit_code == 2, res.output
     assert "series_capacitance=1" in res.output and "stack capacitance" in res.output
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_measure_synth_writes_every_layout_and_each_loads_the_same(tmp_path):
+    r = CliRunner()
+    res = r.invoke(app, ["measure", "synth", "--kind", "vx", "--noise", "0.01", "--cycles", "3",
+                         "--layout", "all", "--out", str(tmp_path / "L")])
+    assert res.exit_code == 0, res.output
+    ref = load_measurement(tmp_path / "L" / "record.csv.csv", require=["displacement"])
+    assert ref.polarization is None and ref.displacement is not None
+    for layout, suffix in LAYOUTS.items():
+        p = tmp_path / "L" / f"record.{layout}{suffix}"
+        desc = p.with_name(p.name + ".toml")
+        m = load_measurement(p, description=desc if desc.exists() else None)
+        tol = 1e-8 if layout == "wav" else 1e-13
+        for name in ("time", "field", "displacement"):
+            a, b = getattr(m, name), getattr(ref, name)
+            assert np.max(np.abs(a - b)) <= tol * np.ptp(b), (layout, name)
+
+
+def test_description_errors_name_the_file_and_key(tmp_path, record):
+    p, _ = write_layout(tmp_path / "d.csv", record.columns, "csv", metadata=record.metadata)
+    bad = {"unknown.toml": ("[colums]\ntime = 'x'\n", r"unknown.toml: section 'colums' is not"),
+           "key.toml": ("[units]\nvoltge = 'mV'\n", r"key.toml: units.voltge is not recognised"),
+           "type.toml": ("[scalars]\nfrequency = 'fast'\n", r"type.toml: scalars.frequency="),
+           "nottoml.toml": ("[columns\n", r"nottoml.toml: not a TOML description")}
+    for name, (text, match) in bad.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(ParameterError, match=match):
+            load_measurement(p, description=tmp_path / name)
+
+
+def test_header_unit_of_the_wrong_kind_is_named(tmp_path):
+    t = np.arange(100) / 9000
+    lines = ["time (s),voltage [m],polarization"] + [
+        f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), np.sin(t * 900).tolist(),
+                                                 np.cos(t * 900).tolist(), strict=True)]
+    (tmp_path / "u.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ParameterError, match=r"u.csv: column 'voltage' is in 'm' \(from the "
+                                             r"file\): allowed a unit of V"):
+        load_measurement(tmp_path / "u.csv")
