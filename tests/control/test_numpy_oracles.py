@@ -28,7 +28,7 @@ from numpy_reference import NumpyFxLMS, NumpyHarmonic, run_closed_loop
 
 from piezoavc.control.fxlms import FxLMS, FxLMSParams
 from piezoavc.control.harmonic import HarmonicController, HarmonicParams
-from piezoavc.simulation.plant import Plant, base_motion, initial_history
+from piezoavc.simulation.plant import DisturbedPlant, Plant, base_motion, initial_history
 from piezoavc.simulation.runner import ClosedLoop
 
 RTOL = 1e-9
@@ -50,7 +50,7 @@ def oracle_plant(f0, fs):
 
 def compare(ctrl, oracle, *, f0, fs, n_adapt, n_frozen):
     """Run the compiled loop and the oracle loop: adapt ``n_adapt``, freeze, ``n_frozen``."""
-    loop = ClosedLoop(Plant.paper(fs=fs), ctrl, f0=f0, x0=X0)
+    loop = ClosedLoop(DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0), ctrl)
     u1, e1 = loop.run(n_adapt, compiled=True)
     ctrl.freeze()
     u2, e2 = loop.run(n_frozen, compiled=True)

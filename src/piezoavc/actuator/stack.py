@@ -649,6 +649,7 @@ def paper_hysteresis(
     *,
     kappa: float | Literal["match"] = "match",
     interpolation: str = "linear",
+    table: Literal["auto", "weights", "exact"] = "auto",
 ) -> HysteresisModel:
     """The paper's Preisach model (:data:`PAPER_PREISACH`) with the amplitude rule of spec §8.4.
 
@@ -662,6 +663,13 @@ def paper_hysteresis(
         paper's values taken literally under N-infinite).
     interpolation
         Passed to ``PreisachModel.from_parameters``.
+    table
+        Everett table: ``"exact"`` (the exact integral of the continuous surface over the
+        grid, docs §8.3b: the converged continuous operator; its 2f0/3f0 displacement levels
+        at 100 V, 150 Hz move by < 0.01 dB from 51 to 801 nodes), ``"weights"`` (the paper's
+        discrete 51 x 51 cell weights, 2.7 / 1.8 dB below the converged levels) or ``"auto"``
+        (default: exact for the continuous mode, the paper's cell weights for the relay
+        staircase ``interpolation="none"``).
 
     Returns
     -------
@@ -675,17 +683,28 @@ def paper_hysteresis(
     """
     from piezoavc.hysteresis import PreisachModel
 
+    tab = resolve_table(table, interpolation)
     if kappa == "match":
         unit = PreisachModel.from_parameters(
-            **PAPER_PREISACH, kappa=1.0, interpolation=interpolation
+            **PAPER_PREISACH, kappa=1.0, interpolation=interpolation, table=tab
         )
         k = matched_kappa(unit.saturation_polarization, beta, float(PAPER_PREISACH["e_max"]))
     else:
         k = require_positive("kappa", kappa)
     model: HysteresisModel = PreisachModel.from_parameters(
-        **PAPER_PREISACH, kappa=k, interpolation=interpolation
+        **PAPER_PREISACH, kappa=k, interpolation=interpolation, table=tab
     )
     return model
+
+
+def resolve_table(table: str, interpolation: str) -> Literal["weights", "exact"]:
+    """``"auto"`` -> ``"exact"`` for the continuous mode, ``"weights"`` for the staircase."""
+    if table not in ("auto", "weights", "exact"):
+        raise ParameterError(f"table={table!r} is invalid: allowed 'auto', 'weights' or "
+                             "'exact'")
+    if table == "auto":
+        return "weights" if interpolation == "none" else "exact"
+    return table  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------------------------

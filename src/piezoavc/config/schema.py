@@ -364,6 +364,20 @@ class PreisachSection(_Section):
         ),
     )
 
+    table: Literal["auto", "weights", "exact"] = _field(
+        "auto",
+        unit="-", allowed="one of 'auto', 'weights', 'exact'",
+        description=(
+            "Everett table: 'exact' integral of the continuous surface (converged), 'weights' "
+            "the paper's discrete cell weights; 'auto': exact for 'linear', weights for 'none'."
+        ),
+        default_source=(
+            "docs §8.3b: exact Everett integral for the continuous operator (2f0/3f0 within "
+            "0.01 dB of an 801-node grid); the paper's cell weights for the staircase",
+            "DERIVED",
+        ),
+    )
+
     @model_validator(mode="after")
     def _range(self) -> PreisachSection:
         if not self.e_min < self.e_max:
@@ -426,6 +440,8 @@ class PreisachSection(_Section):
             "n": self.n,
             "normalisation": self.normalisation,
             "interpolation": self.interpolation,
+            "table": (("weights" if self.interpolation == "none" else "exact")
+                      if self.table == "auto" else self.table),
         }
 
 

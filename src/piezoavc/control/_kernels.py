@@ -184,7 +184,11 @@ FP_EPS = 3
 FP_GSCALE = 4
 FP_GU = 5
 FP_ADAPT = 6
-FP_SIZE = 7
+FP_NSEC = 7  # biquad sections of the generator-output low-pass (0: none)
+FP_SOS = 8  # their coefficients b0, b1, b2, a1, a2 (a0 = 1), FP_MAXSEC sections
+FP_MAXSEC = 8
+FP_SIZE = FP_SOS + 5 * FP_MAXSEC
+ST_SIZE = 4 + 2 * FP_MAXSEC  # FxLMS scalar state: pos, |r|^2, count, rpos, biquad states
 
 
 @njit(cache=True, inline="always", **_NORC)
@@ -225,6 +229,14 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     if ip[2] != 0:
         xr = fp[FP_GSCALE] * plant_step(gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
                                         fp[FP_GU] * x, 0.0)
+        # optional low-pass of the generator output (transposed direct form II biquads)
+        for sec in range(int(fp[FP_NSEC])):
+            c0 = FP_SOS + 5 * sec
+            z0 = 4 + 2 * sec
+            y = fp[c0] * xr + st[z0]
+            st[z0] = fp[c0 + 1] * xr - fp[c0 + 3] * y + st[z0 + 1]
+            st[z0 + 1] = fp[c0 + 2] * xr - fp[c0 + 4] * y
+            xr = y
     else:
         xr = x
     pos -= 1

@@ -91,6 +91,9 @@ class FxLMS(ArrayStateMixin):
         ``generator_scale * generator.step(generator_gain * x)``.
     generator_gain, generator_scale
         V per (m/s^2) of reference, and the rescaling of the generator's acceleration (-).
+    generator_sos
+        Optional low-pass of the generator output, second-order sections ``(n, 6)`` in
+        scipy's ``sos`` layout (``a0 = 1``), at most 8 sections.
     name
         Registry name (``"A1"``, ``"A2"``).
     fs
@@ -102,6 +105,7 @@ class FxLMS(ArrayStateMixin):
 
     def __init__(self, h: np.ndarray, params: FxLMSParams = FxLMSParams(), *,
                  generator=None, generator_gain: float = 0.0, generator_scale: float = 1.0,
+                 generator_sos: np.ndarray | None = None,
                  name: str = "fxlms", info: dict | None = None,
                  fs: float | None = None) -> None:
         h = np.array(h, dtype=float).ravel()  # an own writable copy (one numba signature)
@@ -122,6 +126,14 @@ class FxLMS(ArrayStateMixin):
         self.fp[K.FP_GSCALE] = generator_scale
         self.fp[K.FP_GU] = generator_gain
         self.fp[K.FP_ADAPT] = 1.0
+        if generator_sos is not None:
+            sos = np.asarray(generator_sos, dtype=float).reshape(-1, 6)
+            require(1 <= sos.shape[0] <= K.FP_MAXSEC and bool(np.all(sos[:, 3] == 1.0)),
+                    "generator_sos", f"{sos.shape[0]} sections",
+                    f"1 ... {K.FP_MAXSEC} second-order sections with a0 = 1")
+            self.fp[K.FP_NSEC] = sos.shape[0]
+            for i, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+                self.fp[K.FP_SOS + 5 * i: K.FP_SOS + 5 * i + 5] = (b0, b1, b2, a1, a2)
         self.ip = np.array([p.n_taps, h.size, 1 if generator is not None else 0], dtype=np.int64)
         self.reset()
 
@@ -132,7 +144,7 @@ class FxLMS(ArrayStateMixin):
         self.w = np.zeros(n_w)
         self.xbuf = np.zeros(2 * n_x)
         self.rbuf = np.zeros(2 * n_w)
-        self.st = np.zeros(4)
+        self.st = np.zeros(K.ST_SIZE)
         if self.generator is not None:
             self.generator.reset()
             g = self.generator
@@ -182,6 +194,11 @@ class FxLMS(ArrayStateMixin):
     def weights(self) -> np.ndarray:
         """Current weights ``w`` (V/(m/s^2)), a copy."""
         return self.w.copy()
+
+    @property
+    def live_weights(self) -> np.ndarray:
+        """The weight array itself (the runner averages it before freezing)."""
+        return self.w
 
     def __repr__(self) -> str:
         return (f"FxLMS(name={self.name!r}, n_taps={self.params.n_taps}, n_h={self.h.size}, "
@@ -250,7 +267,7 @@ def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
                  name="A1", info=info, fs=design.fs)
 
 
-def harmonic_generator(stack, *, fs: float, f0: float, u_g: float):
+def harmonic_generator(stack, *, fs: float, f0: float, u_g: float, n_harmonics: int = 1):
     """A2's harmonic generator: a free-stack model and the scale of its output (spec §10.4).
 
     The generator is the stack *model* (a :class:`~piezoavc.actuator.StackActuator`, e.g. one
@@ -261,8 +278,9 @@ def harmonic_generator(stack, *, fs: float, f0: float, u_g: float):
 
     Returns
     -------
-    (generator, A_g)
-        The model (demagnetised) and its fundamental amplitude, m/s^2.
+    (generator, A)
+        The model (demagnetised) and the amplitudes of its harmonics ``1..n_harmonics``,
+        m/s^2 (``A[0]`` the fundamental).
     """
     from piezoavc.simulation.harmonics import harmonic_amplitudes
     from piezoavc.simulation.plant import Plant
@@ -272,17 +290,58 @@ def harmonic_generator(stack, *, fs: float, f0: float, u_g: float):
     n = whole_periods(1.0, f0, fs)
     t = np.arange(2 * n) / fs
     a = gen.copy().run(u_g * np.sin(2 * math.pi * f0 * t))
-    amp = float(harmonic_amplitudes(a[-n:], fs, f0, 1)[0])
-    require(amp > 0 and math.isfinite(amp), "u_g", u_g, "a drive that moves the generator")
-    return gen, amp
+    amps = harmonic_amplitudes(a[-n:], fs, f0, n_harmonics)
+    require(amps[0] > 0 and math.isfinite(amps[0]), "u_g", u_g,
+            "a drive that moves the generator")
+    return gen, amps
+
+
+def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
+                     equalise: bool = True, max_boost_db: float = 40.0) -> np.ndarray | None:
+    """Second-order sections that shape A2's generator output (spec §10.4; docs §10.4).
+
+    ``equalise``: one peaking section per harmonic ``k = 2..K`` (RBJ cookbook, ``Q = 2k``)
+    that raises line ``k`` of the filtered reference ``r = H_hat x_h`` to the level of the
+    fundamental, ``g_k = A_1 |H_hat(f0)| / (A_k |H_hat(k f0)|)`` (at most ``max_boost_db``).
+    With a normalised step every line adapts at a rate proportional to its share of
+    ``|r|^2``; the generator's 2f0 is about 30 dB below its fundamental, so unequalised the
+    2f0 mode is tens of times slower than f0.  ``lowpass``: a 4th-order Butterworth at
+    ``(K + 1/2) f0`` (at most 0.45 fs) removes the generator's broadband content.  The
+    controller's own filter absorbs the sections' gain and phase at the harmonics.
+    """
+    from scipy.signal import butter
+
+    sos = []
+    K = len(amps)
+    if equalise and K > 1:
+        H = np.abs(path.response(f0 * np.arange(1, K + 1)))
+        for k in range(2, K + 1):
+            a_k = float(amps[k - 1])
+            if not (math.isfinite(a_k) and k * f0 < 0.45 * fs):
+                continue
+            ratio = amps[0] * H[0] / max(a_k * H[k - 1], 1e-300)
+            g_db = float(np.clip(20 * math.log10(ratio), 0.0, max_boost_db))
+            if g_db < 0.5:
+                continue
+            A = 10 ** (g_db / 40)
+            w = 2 * math.pi * k * f0 / fs
+            alpha = math.sin(w) / (2 * 2 * k)
+            b = np.array([1 + alpha * A, -2 * math.cos(w), 1 - alpha * A])
+            a = np.array([1 + alpha / A, -2 * math.cos(w), 1 - alpha / A])
+            sos.append(np.r_[b / a[0], 1.0, a[1:] / a[0]])
+    if lowpass:
+        f_c = min((K + 0.5) * f0, 0.45 * fs)
+        sos.extend(butter(4, f_c, fs=fs, output="sos"))
+    return np.array(sos) if sos else None
 
 
 @register("A2")
 def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
             margin: float = 1.0, n_taps: int = 128, leak: float = 0.0,
-            normalised: bool = True, variant: Literal["delayed", "literal"] = "delayed",
+            normalised: bool = True, variant: Literal["fir", "delayed", "literal"] = "fir",
             u_g: float = 36.0, stack=None, gain: float | None = None,
-            delay: int | None = None, n_h: int = 100, latency: int = 0) -> FxLMS:
+            delay: int | None = None, n_h: int = 100, latency: int = 0,
+            lowpass: bool | None = None, equalise: bool | None = None) -> FxLMS:
     """A2: harmonic-generator reference, real gain ``G`` (eq. 39), spec §10.4.
 
     Parameters
@@ -292,8 +351,17 @@ def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
     mu, time_constant, margin, n_taps, leak, normalised
         As for A1 (the default step uses the identified path).
     variant
-        ``"delayed"`` (A2-d, default): the real gain with the path's delay, ``G z^-D``;
-        ``"literal"``: ``G`` as printed (diverges, kept to show it).
+        ``"fir"`` (default): the generator's output filtered by the identified FIR, as A1
+        filters its reference.  ``"delayed"`` (A2-d, the paper's point): the real gain with
+        the path's delay, ``G z^-D`` (eq. 39).  ``"literal"``: ``G`` as printed (diverges,
+        kept to show it).  Why not A2-d by default: the generator's output is not a few
+        lines but carries broadband content (its slope changes at the Everett grid nodes,
+        amplified by the second difference ``fs^2``), and ``G z^-D`` matches the path only
+        near the harmonics; where the phase misfit passes 90 deg (above ``fs/4`` for a
+        one-sample error in ``D``) that content adapts the wrong way.  Measured: A2-d with
+        the default step diverges at fs = 5 kHz (f0 = 60, 100 Hz) and 10 kHz (60-150 Hz),
+        where the small-signal path's hysteresis lag puts ``D`` one sample late; the FIR
+        model follows the path over the whole band (docs §10.4).
     u_g
         Generator drive amplitude, V.
     stack
@@ -306,23 +374,38 @@ def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
         Taps of the identified path the gain and delay are read from.
     latency
         A backend's command latency, samples (added to the path model).
+    lowpass, equalise
+        Shape the generator output (:func:`reference_filter`); default: both on for
+        ``variant="fir"``, off for the paper's A2-d.  The controller's filter compensates any
+        fixed linear filter on its reference at the harmonics.  The low-pass removes the
+        generator's broadband content, whose energy through the path's high-frequency gain
+        would otherwise dominate the normalisation ``|r|^2`` (at fs = 10 kHz, f0 = 100 Hz the
+        f0 line then does not adapt); the equaliser gives every harmonic the same rate.
     """
-    require(variant in ("delayed", "literal"), "variant", variant, "'delayed' or 'literal'")
+    require(variant in ("fir", "delayed", "literal"), "variant", variant,
+            "'fir', 'delayed' or 'literal'")
     path = with_latency(design.secondary_path(n_taps=n_h), latency)
     G, D = path.gain_delay(design.f0, design.n_harmonics)
     G = G if gain is None else float(gain)
     D = D if delay is None else int(delay)
     require(D >= 0, "delay", D, "an integer >= 0")
-    h = np.r_[np.zeros(D), G] if variant == "delayed" else np.array([G])
+    h = {"fir": path.h, "delayed": np.r_[np.zeros(D), G], "literal": np.array([G])}[variant]
     mu_bar, info = _step(design, path, mu, time_constant, margin)
     if stack is None:
         from piezoavc.actuator import StackActuator
 
         stack = StackActuator.paper()
-    gen, amp = harmonic_generator(stack, fs=design.fs, f0=design.f0, u_g=u_g)
+    gen, amps = harmonic_generator(stack, fs=design.fs, f0=design.f0, u_g=u_g,
+                                   n_harmonics=design.n_harmonics)
+    amp = float(amps[0])
     x_amp = float(design.reference_amplitude)
     require(x_amp > 0, "design.reference_amplitude", x_amp, "> 0")
     info.update({"G": G, "delay_samples": D, "variant": variant, "u_g": u_g})
+    fir = variant == "fir"
+    sos = reference_filter(amps, path, f0=design.f0, fs=design.fs,
+                           lowpass=fir if lowpass is None else lowpass,
+                           equalise=fir if equalise is None else equalise)
+    info["reference_sections"] = 0 if sos is None else int(sos.shape[0])
     return FxLMS(h, FxLMSParams(n_taps=n_taps, mu=mu_bar, leak=leak, normalised=normalised),
                  generator=gen, generator_gain=u_g / x_amp, generator_scale=x_amp / amp,
-                 name="A2", info=info, fs=design.fs)
+                 generator_sos=sos, name="A2", info=info, fs=design.fs)

@@ -276,7 +276,11 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
     design
         :class:`~piezoavc.control.base.Design` (``f0``, ``fs``, ``n_harmonics``).
     mu
-        Gauss-Newton step factor ``alpha`` (default 1).
+        Gauss-Newton step factor ``alpha`` (default 0.5).  The first Jacobian is identified
+        at zero command on the demagnetised stack, where the converged continuous Preisach
+        operator has its small-signal (Rayleigh) gain; the full step ``alpha = 1`` from it
+        overshoots past the 100 V range on the paper plant (measured: diverges at 0.6 s),
+        ``alpha = 0.5`` reaches -250 dB in the same time.
     n_controlled
         ``K``, controlled harmonics (default: the scenario's ``n_harmonics``, i.e. every
         harmonic the scenario measures).
@@ -303,6 +307,6 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
     if oscillator == "block":
         block = None
     return HarmonicController(HarmonicParams(
-        n_harmonics=k, n_error=n, alpha=1.0 if mu is None else mu, rel_step=rel_step,
+        n_harmonics=k, n_error=n, alpha=0.5 if mu is None else mu, rel_step=rel_step,
         min_step=min_step, reg=reg, reidentify_every=reidentify_every, f0=f0, fs=fs,
         block=block, oscillator=oscillator))

@@ -266,6 +266,11 @@ class InversePreisachFxLMS:
         """The linear FxLMS weights (a copy)."""
         return self.linear.weights
 
+    @property
+    def live_weights(self) -> np.ndarray:
+        """The linear FxLMS weight array itself (the runner averages it before freezing)."""
+        return self.linear.w
+
     def __repr__(self) -> str:
         return f"InversePreisachFxLMS(name={self.name!r}, linear={self.linear!r})"
 

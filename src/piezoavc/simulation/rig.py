@@ -748,7 +748,7 @@ RIG_HARMONICS = 4
 
 RIG_SETTINGS: dict[str, dict[str, Any]] = {
     "A1": {"mu": 0.05},
-    "A2": {"mu": 0.05, "u_g": 40.0},
+    "A2": {"mu": 0.05, "u_g": 40.0, "variant": "delayed"},
     "H": {"mu": 0.5, "n_controlled": RIG_HARMONICS, "rel_step": 0.02, "min_step": 0.005,
           "block_time": 0.1},
     "INV": {"mu": 0.05},

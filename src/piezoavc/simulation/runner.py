@@ -10,9 +10,12 @@ sample by sample through the same compiled per-sample functions (identical signa
 
 1. build the controller from a :class:`~piezoavc.control.base.Design` (operating point +
    the secondary path identified through the plant protocol);
-2. adapt for ``scenario.seconds``; the last ``scenario.taper`` seconds lower the step
-   geometrically to 1 % (so the frozen weights do not depend on the freeze instant);
-3. secondary measurement: band levels over ``scenario.band`` seconds before the taper;
+2. adapt for ``scenario.seconds``; the FIR weights are finally averaged over the whole
+   periods of f0 in ``scenario.average`` seconds (0.1 s), so the frozen weights do not
+   depend on the freeze instant (the periodic jitter of the weights cancels; the spread of
+   the frozen f0 level over 20 consecutive instants is measured in the tests); an optional
+   ``scenario.taper`` lowers the step geometrically to 1 % before that;
+3. secondary measurement: band levels over ``scenario.band`` seconds before the average;
 4. freeze, settle ``scenario.settle`` s, measure ``scenario.measure`` s (primary, whole
    periods, exact bins or least-squares lines);
 5. control off: the same plant, reset, with ``u = 0``.
@@ -198,7 +201,8 @@ def make_design(plant, scenario: Scenario, *, seed: int = 0, path=None):
                   reference_amplitude=x_amp, identify=ident, path=path, seed=seed)
 
 
-_SCENARIO_KEYS = ("f0", "x0", "n_harmonics", "seconds", "taper", "settle", "measure", "band")
+_SCENARIO_KEYS = ("f0", "x0", "n_harmonics", "seconds", "taper", "settle", "measure", "band",
+                  "average")
 
 
 def simulate(
@@ -274,7 +278,10 @@ def simulate(
     loop = ClosedLoop(plant, ctrl, divergence_db=divergence_db)
     sc = scenario
     n_taper = sc.n_taper if hasattr(ctrl, "set_step_scale") else 0
-    n_main = sc.n_adapt - n_taper
+    if getattr(ctrl, "live_weights", None) is not None and sc.n_average:
+        n_taper = max(0, n_taper - sc.n_average)  # the average closes the taper
+    n_main = sc.n_adapt - n_taper - (sc.n_average if getattr(ctrl, "live_weights", None)
+                                     is not None else 0)
     u_parts, e_parts = [], []
     u1, e1 = loop.run(n_main, compiled=compiled)
     u_parts.append(u1)
@@ -287,6 +294,17 @@ def simulate(
             u_parts.append(uj)
             e_parts.append(ej)
         ctrl.set_step_scale(1.0)
+    live = getattr(ctrl, "live_weights", None)
+    if live is not None and sc.n_average:
+        # Polyak average over whole periods of f0: the periodic weight jitter of the last
+        # adapting samples cancels, so the frozen level does not depend on the instant
+        acc = np.zeros_like(live)
+        for _ in range(sc.n_average):
+            ua, ea = loop.run(1, compiled=compiled)
+            u_parts.append(ua)
+            e_parts.append(ea)
+            acc += live
+        live[:] = acc / sc.n_average
     ctrl.freeze()
     n_set, n_meas, n_band = sc.n_settle, sc.n_measure, sc.n_band
     u2, e2 = loop.run(n_set + n_meas, compiled=compiled)

@@ -39,13 +39,19 @@ class Scenario:
     taper
         Length of the step-size taper at the end of the adaptation, s: the adaptive
         controllers' step falls geometrically to ``1 %`` over it, so the frozen weights are an
-        average and not the instant's (0 switches the taper off; default ``min(1 s,
-        seconds / 4)``).
+        average and not the instant's (default 0: off; the weight average below removes the
+        instant's jitter exactly in a periodic steady state, which a taper, making the
+        weights non-stationary, does not: at the paper's point the frozen f0 level of A1
+        spreads 25 dB over 20 consecutive freeze instants with neither, 5.3 dB with a 1 s
+        taper and the average, 0.00 dB with the average alone).
     settle, measure
         Frozen settling and frozen measurement times, s.
     band
         Length of the secondary (band, still adapting) measurement before the taper, s
         (default ``min(1 s, seconds / 2)``).
+    average
+        The FIR controllers' weights are averaged over the whole periods of f0 nearest this
+        time at the end of the taper, s (0: no average).
     """
 
     f0: float = 150.0
@@ -53,10 +59,11 @@ class Scenario:
     x0: float = 1e-6
     n_harmonics: int | None = None
     seconds: float = 6.0
-    taper: float | None = None
+    taper: float = 0.0
     settle: float = 0.2
     measure: float = 1.0
     band: float | None = None
+    average: float = 0.1
 
     def __post_init__(self) -> None:
         f0 = require_positive("scenario.f0", self.f0)
@@ -72,17 +79,16 @@ class Scenario:
                 f"n_harmonics * f0 < fs / 2 = {fs / 2:g} Hz (f0 < {fs / 2 / n:g} Hz for "
                 f"{n} harmonics at fs = {fs:g} Hz)")
         sec = require_positive("scenario.seconds", self.seconds)
-        if self.taper is None:
-            object.__setattr__(self, "taper", min(1.0, sec / 4))
         if self.band is None:
             object.__setattr__(self, "band", min(1.0, sec / 2))
         for name in ("seconds", "measure", "band"):
             require_positive(f"scenario.{name}", getattr(self, name))
-        for name in ("taper", "settle"):
+        for name in ("taper", "settle", "average"):
             v = float(getattr(self, name))
             require(math.isfinite(v) and v >= 0, f"scenario.{name}", v, "a finite number >= 0")
-        require(self.taper + self.band <= self.seconds, "scenario.seconds", self.seconds,
-                f">= taper + band = {self.taper + self.band:g} s")
+        require(self.taper + self.band + self.average <= self.seconds, "scenario.seconds",
+                self.seconds, f">= taper + band + average = "
+                f"{self.taper + self.band + self.average:g} s")
         require(self.measure * f0 >= 1.0, "scenario.measure", self.measure,
                 f">= one period 1/f0 = {1 / f0:g} s")
 
@@ -110,6 +116,11 @@ class Scenario:
     def n_measure(self) -> int:
         """Frozen measurement samples: the whole periods of ``f0`` nearest ``measure``."""
         return whole_periods(self.measure, self.f0, self.fs)
+
+    @property
+    def n_average(self) -> int:
+        """Weight-average samples: whole periods nearest ``average`` (0 if ``average`` = 0)."""
+        return whole_periods(self.average, self.f0, self.fs) if self.average > 0 else 0
 
     @property
     def n_band(self) -> int:
