@@ -134,6 +134,17 @@ def test_docs_build_without_warnings(built_docs):
 
 
 @pytest.mark.slow
+def test_docs_load_nothing_from_the_network(built_docs):
+    # equations render offline: MathJax is served from _static, no script from a CDN
+    for page in ("rig.html", "preisach.html", "control.html"):
+        html = (built_docs / page).read_text(encoding="utf-8")
+        srcs = re.findall(r"<script[^>]*src=\"([^\"]+)\"", html)
+        assert any("mathjax" in s for s in srcs), srcs
+        assert not [s for s in srcs if s.startswith(("http:", "https:", "//"))], srcs
+    assert (built_docs / "_static" / "mathjax" / "tex-chtml.js").is_file()
+
+
+@pytest.mark.slow
 def test_every_public_function_and_class_is_in_the_api_reference(built_docs):
     from sphinx.util.inventory import InventoryFile
 
