@@ -45,11 +45,18 @@ def folders(tmp_path_factory) -> dict[str, Path]:
     run_experiment_study(out=base / "experiment", seeds=(0,), seconds=1.0,
                          controllers=("A1e", "A2e"))
     run_simulation("A2", out=base / "simulate", seconds=1.0)
-    r = CliRunner().invoke(app, ["run", "--controller", "A1", "--seconds", "0.5",
-                                 "--out", str(base / "realtime")])
-    assert r.exit_code == 0, r.output
+    cli = CliRunner()
+    for args in (["run", "--controller", "A1", "--seconds", "0.5", "--out",
+                  str(base / "realtime")],
+                 ["actuator", "--out", str(base / "actuator")],
+                 ["measure", "synth", "--out", str(base / "bench.csv")],
+                 ["identify", "preisach", str(base / "bench.csv"), "--out",
+                  str(base / "identify")]):
+        r = cli.invoke(app, args)
+        assert r.exit_code == 0, (args, r.output)
     return {"sweep": base / "sweep", "experiment": base / "experiment",
-            "simulate": base / "simulate", "realtime": base / "realtime"}
+            "simulate": base / "simulate", "realtime": base / "realtime",
+            "actuator": base / "actuator", "identify": base / "identify"}
 
 
 def _png_is_a_picture(path: Path) -> tuple[int, int]:
@@ -83,7 +90,8 @@ def test_the_checks_catch_a_broken_page(browser, tmp_path):
     assert any("boom" in m["message"] for m in page.console)
 
 
-@pytest.mark.parametrize("kind", ["sweep", "experiment", "simulate", "realtime"])
+@pytest.mark.parametrize("kind", ["sweep", "experiment", "simulate", "realtime", "actuator",
+                                  "identify"])
 def test_report_in_headless_chromium(browser, folders, kind, tmp_path):
     folder = folders[kind]
     assert detect_kind(folder) == kind
@@ -98,8 +106,9 @@ def test_report_in_headless_chromium(browser, folders, kind, tmp_path):
         assert img["error"] is None and img["complete"], img
         assert img["width"] > 100 and img["height"] > 100, img
     captions = [e.text for e in page.driver.find_elements("css selector", "figcaption")]
-    assert any("(drawn by the report)" in c for c in captions), captions
     assert len(captions) == len(page.images)
+    if kind != "actuator":  # the actuator study's own figures are the whole story
+        assert any("(drawn by the report)" in c for c in captions), captions
     assert "Figures" in page.text
     shot = page.screenshot(tmp_path / f"report_{kind}.png")
     w, h = _png_is_a_picture(shot)

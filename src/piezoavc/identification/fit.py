@@ -213,7 +213,7 @@ def fit_preisach(
                              "interpolation": interpolation, "table": "weights"}
     notes: list[str] = [
         f"kappa held at {kappa:g}: (p_max, chi, kappa) -> (s p_max, s chi, kappa/s) leaves the "
-        "model unchanged, so only kappa*p_max and kappa*chi are identified.",
+        "model unchanged, so only kappa·p_max and kappa·chi are identified.",
     ]
     outside = int(np.sum((E < e_min) | (E > e_max)))
     if outside:

@@ -17,14 +17,22 @@ def plot_fit(result: Any, ax: Any = None) -> Any:
     if ax is None:
         _, ax = subplots(figsize=(5.5, 4.2))
     s = result.signals
+
+    def closed(a):  # one period: join its end to its start so the loop has no gap
+        a = np.asarray(a)
+        return np.append(a, a[:1]) if result.kind != "forc" else a
+
     if result.kind == "stack":
         ax.plot(s["field"] * 1e-5, s["displacement"] * 1e6, ".", ms=3, label="measured")
-        ax.plot(s["field"] * 1e-5, s["model"] * 1e6, "-", label="nonlinear model")
-        ax.plot(s["field"] * 1e-5, s["linear"] * 1e6, "--", label="linear model (eq. 11)")
+        ax.plot(closed(s["field"]) * 1e-5, closed(s["model"]) * 1e6, "-",
+                label="nonlinear model")
+        ax.plot(closed(s["field"]) * 1e-5, closed(s["linear"]) * 1e6, "--",
+                label="linear model (eq. 11)")
         ax.set_ylabel(label("displacement, mean removed", "displacement_um"))
     else:
         ax.plot(s["field"] * 1e-5, s["polarization"] * 1e3, ".", ms=3, label="measured")
-        ax.plot(s["field"] * 1e-5, s["model"] * 1e3, "-", label=f"{result.kind} model")
+        ax.plot(closed(s["field"]) * 1e-5, closed(s["model"]) * 1e3, "-",
+                label=f"{result.kind} model")
         ax.set_ylabel(label("polarization, mean removed", "polarization"))
     ax.set_xlabel(label("field $E_3$", "field"))
     ax.grid(alpha=0.3)
