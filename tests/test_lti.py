@@ -17,6 +17,10 @@ from piezoavc.lti import is_lti, to_fir
 FS = 2500.0
 DT = 1 / FS
 
+# a delayed FIR has a zero leading numerator coefficient, which scipy flags when it builds
+# the transfer function; the taps are exact all the same (tested)
+pytestmark = pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")
+
 
 @pytest.fixture
 def taps(rng):
@@ -108,6 +112,7 @@ def test_continuous_systems_are_discretised_like_each_library_does():
 
 
 def test_truncation_is_reported(caplog):
+    caplog.set_level("WARNING", logger="piezoavc")
     b, a = signal.butter(2, 10, fs=FS)  # a slow pole: 100 taps hold little of it
     to_fir(signal.dlti(b, a, dt=DT), n_taps=100)
     assert "beyond n_taps=100" in caplog.text

@@ -43,7 +43,6 @@ def configure_cli_logging(verbose: int = 0, quiet: bool = False) -> logging.Logg
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
     logger.addHandler(handler)
     logger.setLevel(level_for(verbose, quiet))
-    logger.propagate = False
     return logger
 
 

@@ -119,6 +119,7 @@ def test_every_folder_kind_gets_a_drawn_figure(tmp_path, kind, make):
 
 
 def test_unreadable_data_gives_no_figure_not_an_error(tmp_path, caplog):
+    caplog.set_level("WARNING", logger="piezoavc")  # whatever an earlier CLI test set
     folder = tmp_path / "bad"
     _realtime(folder)
     (folder / "signals.npz").write_bytes(b"not a zip")
