@@ -122,6 +122,7 @@ def test_cli_figure_format_svg_writes_svg(tmp_path):
 
 @pytest.mark.slow
 def test_result_plot_in_a_jupyter_kernel_keeps_the_inline_backend():
+    """FitResult.plot() and SimulationResult.plot() in a real ipykernel (nbclient)."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     pytest.importorskip("ipykernel")
@@ -134,6 +135,11 @@ def test_result_plot_in_a_jupyter_kernel_keeps_the_inline_backend():
         "ax = fit.plot()\n"
         "print('figure', type(ax.figure).__name__)\n"
         "print('after', matplotlib.get_backend())",
+        "from piezoavc.simulation.plant import Plant\n"
+        "from piezoavc.simulation.runner import simulate\n"
+        "ax2 = simulate('A1', Plant.paper(), seconds=1.0).plot()\n"
+        "print('sim figure', type(ax2.figure).__name__)\n"
+        "print('still', matplotlib.get_backend())",
     ]
     nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(c) for c in cells])
     env_pp = os.environ.get("PYTHONPATH", "")
@@ -147,4 +153,10 @@ def test_result_plot_in_a_jupyter_kernel_keeps_the_inline_backend():
     assert "inline" in before
     assert f"after {before}" in text
     assert "figure Figure" in text
-    assert any("image/png" in o.get("data", {}) for o in nb.cells[1].outputs)
+    kinds = [[sorted(o.get("data", {})) or o.get("output_type") for o in c.outputs]
+             for c in nb.cells]
+    # each cell's figure is displayed inline (a second plot in a later cell too: an rc
+    # context around pyplot once detached the inline display after the first cell)
+    assert any("image/png" in o.get("data", {}) for o in nb.cells[1].outputs), kinds
+    assert "sim figure Figure" in text and f"still {before}" in text
+    assert any("image/png" in o.get("data", {}) for o in nb.cells[2].outputs), kinds

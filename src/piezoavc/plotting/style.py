@@ -139,12 +139,20 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] =
 
 def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] = (6.5, 4.0),
              **kw: Any) -> tuple[Any, Any]:
-    """An interactive figure from pyplot (shown by the user's backend), in the house style."""
-    import matplotlib as mpl
-    import matplotlib.pyplot as plt
+    """An interactive figure from pyplot (shown by the user's backend), in the house style.
 
-    with mpl.rc_context(RC):
-        return plt.subplots(nrows, ncols, figsize=figsize, dpi=DPI, **kw)
+    The style is applied to the axes directly, not through :func:`matplotlib.rc_context`:
+    leaving an rc context restores ``rcParams["backend"]`` too, and when pyplot resolved the
+    backend inside it, that undid the resolution and detached Jupyter's inline display
+    (found by the nbclient test: the next cells showed no figure).
+    """
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(nrows, ncols, figsize=figsize, dpi=DPI, **kw)
+    for ax in np.atleast_1d(axes).ravel():
+        ax.grid(True, alpha=RC["grid.alpha"])
+    return fig, axes
 
 
 def save(fig: Any, path: str | Path, *, fmt: str | None = None, tight: bool = True) -> str:
