@@ -19,7 +19,7 @@ Glossary (SI units everywhere)::
 
 References: "docs" are the model pages in this repository's ``docs/`` folder (the
 paper's equations reconstructed, with the source and confidence of every constant), cited as
-"docs §N" (tags written "spec §N" use the same numbers); "paper" is Pasco & Berry, J. Sound
+"docs §N" (tags written "docs §N" use the same numbers); "paper" is Pasco & Berry, J. Sound
 Vib. (2005), whose equation numbers are cited as "eq. N".
 """
 

@@ -1,7 +1,7 @@
 """Piezoelectric material constants (Voigt notation, SI units).
 
 The only material of the paper is PZT-5H (eqs. 17-19).  Derived matrices follow
-spec §5: ``c = s^-1``, ``e = d c`` and the clamped permittivity
+docs §5: ``c = s^-1``, ``e = d c`` and the clamped permittivity
 ``eps_S = eps_T - d c d^T``.
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 from piezoavc.errors import ParameterError
 
 EPSILON_0 = 8.854e-12
-"""Vacuum permittivity in F/m, the value the paper uses (spec §1)."""
+"""Vacuum permittivity in F/m, the value the paper uses (docs §1)."""
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -81,7 +81,7 @@ class PiezoMaterial:
         d = self.strain_constants_d
         return _frozen(self.permittivity_T - d @ self.stiffness_E @ d.T)
 
-    # Convenience scalars used by the stack model (spec §4.2 notation).
+    # Convenience scalars used by the stack model (docs §4.2 notation).
     @property
     def c11(self) -> float:
         """``c^E_11`` in Pa."""
@@ -124,7 +124,7 @@ class PiezoMaterial:
 
     @property
     def eps33_S(self) -> float:
-        """Clamped ``eps^S_33`` in F/m (used in the e-form model, spec §5.3)."""
+        """Clamped ``eps^S_33`` in F/m (used in the e-form model, docs §5.3)."""
         return float(self.permittivity_S[2, 2])
 
     @property
@@ -152,7 +152,7 @@ def _pzt5h() -> PiezoMaterial:
         compliance_E=s * 1e-12,
         strain_constants_d=d * 1e-12,
         permittivity_T=eps,
-        source="paper eqs. (17)-(19) [PAPER]; spec §5.1",
+        source="paper eqs. (17)-(19) [PAPER]; docs §5.1",
     )
 
 

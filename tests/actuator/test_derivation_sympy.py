@@ -1,7 +1,7 @@
-"""Symbolic re-derivation of eqs. (8)-(10) from the 3-D law, eq. (4) (spec §4.1-4.3).
+"""Symbolic re-derivation of eqs. (8)-(10) from the 3-D law, eq. (4) (docs §4.1-4.3).
 
-The oracle is built here from scratch: full Voigt tensors with the symmetry of spec §3.5, the
-stack assumptions of spec §4.1, ``sigma1 = 0`` solved for ``gamma1``.  The code's closed form
+The oracle is built here from scratch: full Voigt tensors with the symmetry of docs §3.5, the
+stack assumptions of docs §4.1, ``sigma1 = 0`` solved for ``gamma1``.  The code's closed form
 (:func:`eq10_constants`, called on sympy symbols) must agree identically; the numerical
 functions must agree with the lambdified derivation to ~1e-12.
 """
@@ -53,7 +53,7 @@ def _derive():
         [S["e31"], S["e31"], S["e33"], Z, Z, Z],
     ])
     eps = sp.diag(S["eps11"], S["eps11"], S["eps33"])
-    # k = 3 components of the new tensors (spec §3.5)
+    # k = 3 components of the new tensors (docs §3.5)
     d3 = sp.Matrix([
         [S["d311"], S["d312"], S["d313"], Z, Z, Z],
         [S["d312"], S["d311"], S["d313"], Z, Z, Z],
@@ -69,7 +69,7 @@ def _derive():
     ])
     a3 = sp.diag(S["a311"], S["a311"], S["a333"])
     alpha3 = sp.Matrix([S["alpha31"], S["alpha31"], S["alpha33"], Z, Z, Z])
-    # stack assumptions (spec §4.1, eq. 6)
+    # stack assumptions (docs §4.1, eq. 6)
     gamma = sp.Matrix([g1, g1, g3, Z, Z, Z])
     E = sp.Matrix([Z, Z, E3])
     Ptv = sp.Matrix([Z, Z, Pt])
@@ -102,7 +102,7 @@ def _is_zero(expr) -> bool:
 
 
 def test_assumptions_are_consistent():
-    """sigma1 = sigma2, sigma4..6 = 0 and P1 = P2 = 0 follow from spec §4.1 (eq. 8, last line)."""
+    """sigma1 = sigma2, sigma4..6 = 0 and P1 = P2 = 0 follow from docs §4.1 (eq. 8, last line)."""
     _, _, _, sigma, P = DERIVED
     assert _is_zero(sigma[0] - sigma[1])
     assert all(sigma[i] == 0 for i in (3, 4, 5))

@@ -98,7 +98,7 @@ def eq4_full(gamma1, gamma3, E3, Pt, material=PZT5H, coef=PAPER_COEFFICIENTS):
     c = material.stiffness_E
     e = material.stress_constants_e
     eps = material.permittivity_S
-    # d_3ab: transversely isotropic stiffness-like matrix (spec §3.5); shear entries do not
+    # d_3ab: transversely isotropic stiffness-like matrix (docs §3.5); shear entries do not
     # enter because the shear strains vanish, give them arbitrary values.
     d3 = np.zeros((6, 6))
     d3[0, 0] = d3[1, 1] = k.d311
@@ -145,7 +145,7 @@ def test_linear_limit_constants_spec_4_4():
     # Free stack: gamma3 = -C_sE/C_sg E3, P3 = (C_Pg gamma3 + C_PE E3)/B must be eps^T_33 E3.
     eps_free = k.C_Pg * (-k.C_sE / k.C_sg) / k.B + k.C_PE / k.B
     assert eps_free == pytest.approx(m.eps33_T, rel=1e-10)
-    # ...which the OCR's "-2 e31^2" would miss (3304 eps0, spec §4.3).
+    # ...which the OCR's "-2 e31^2" would miss (3304 eps0, docs §4.3).
     eps_ocr = eps_free - 4 * m.e31**2 / k.B
     assert eps_ocr / EPSILON_0 == pytest.approx(3304, rel=1e-3)
 

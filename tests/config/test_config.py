@@ -49,7 +49,7 @@ def write(tmp_path: Path, text: str, name: str = "user.toml") -> Path:
 # The preset holds the spec's values
 # --------------------------------------------------------------------------------------------
 SPEC_VALUES = {
-    # spec §5.1 (paper eqs. 17-19)
+    # docs §5.1 (paper eqs. 17-19)
     "material.name": "PZT-5H",
     "material.s11_E": 16.5e-12,
     "material.s12_E": -4.78e-12,
@@ -62,12 +62,12 @@ SPEC_VALUES = {
     "material.d15": 741e-12,
     "material.eps11_T": 3130 * 8.854e-12,
     "material.eps33_T": 3400 * 8.854e-12,
-    # spec §6, §12.3
+    # docs §6, §12.3
     "stack.n_layers": 50,
     "stack.layer_thickness": 0.4e-3,
     "stack.electrode_area": 1e-4,
     "stack.field_sign": -1,
-    # spec §8.1-8.4
+    # docs §8.1-8.4
     "preisach.p_max": 0.063,
     "preisach.chi": 1.558e-8,
     "preisach.e0": 2.877e4,
@@ -78,7 +78,7 @@ SPEC_VALUES = {
     "preisach.normalisation": "infinite",
     "preisach.kappa": "match",
     "preisach.interpolation": "linear",
-    # spec §7
+    # docs §7
     "coefficients.d311": -4.96e12,
     "coefficients.d312": -3.82e12,
     "coefficients.d313": -3.82e12,
@@ -170,7 +170,7 @@ def test_material_builder_reproduces_pzt5h(paper: PiezoavcConfig) -> None:
     np.testing.assert_allclose(m.compliance_E, PZT5H.compliance_E, rtol=1e-14, atol=0)
     np.testing.assert_allclose(m.strain_constants_d, PZT5H.strain_constants_d, rtol=1e-14, atol=0)
     np.testing.assert_allclose(m.permittivity_T, PZT5H.permittivity_T, rtol=1e-14, atol=0)
-    # spec §5.3: eps^S_33 = 1.26928e-8 F/m
+    # docs §5.3: eps^S_33 = 1.26928e-8 F/m
     assert m.eps33_S == pytest.approx(1.26928e-8, rel=1e-5)
 
 
@@ -352,12 +352,12 @@ def test_match_kappa_needs_beta(paper: PiezoavcConfig) -> None:
 
 
 def test_kappa_match_meets_its_definition(paper: PiezoavcConfig) -> None:
-    """kappa='match' means P_pres at positive saturation equals beta * e_max (spec §8.4)."""
+    """kappa='match' means P_pres at positive saturation equals beta * e_max (docs §8.4)."""
     pytest.importorskip("piezoavc.hysteresis")
     model = paper.build_hysteresis()
     beta, e_max = paper.coefficients.beta, paper.preisach.e_max
     assert model.saturation_polarization == pytest.approx(beta * e_max, rel=1e-12)
-    assert 1.5 < paper.resolved_kappa() < 2.5  # spec §8.4: about 2.08 on the 51-grid
+    assert 1.5 < paper.resolved_kappa() < 2.5  # docs §8.4: about 2.08 on the 51-grid
 
 
 def test_build_actuator_equals_paper_actuator(paper: PiezoavcConfig) -> None:
@@ -371,7 +371,7 @@ def test_build_actuator_equals_paper_actuator(paper: PiezoavcConfig) -> None:
     b = ref.simulate(u).displacement
     # Same model up to the last bits of the material constants (16.5e-12 vs 16.5 * 1e-12).
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
-    # spec §4.4: about n d33 U = 2.965 um peak at 100 V
+    # docs §4.4: about n d33 U = 2.965 um peak at 100 V
     assert np.max(np.abs(a)) == pytest.approx(2.965e-6, rel=0.05)
 
 

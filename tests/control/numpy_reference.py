@@ -11,7 +11,7 @@ Conventions (the controller protocol of :mod:`piezoavc.control.base`): ``step(x,
 first adapts with the error ``e_prev`` (m/s^2) that the previous command produced, then takes
 the new reference sample ``x`` (m/s^2) and returns the command ``u`` (V).
 
-FxLMS (spec §10.2-10.4, paper eqs. 35-39)
+FxLMS (docs §10.2-10.4, paper eqs. 35-39)
     reference history ``x_vec(n) = [x(n), x(n-1), ...]``, filtered reference
     ``r(n) = sum_i h_i x(n-i)`` (``h`` the secondary-path FIR, ``n_h`` taps), filtered-reference
     vector ``r_vec(n) = [r(n), ..., r(n-n_w+1)]``, command ``u(n) = w . x_vec(n)[:n_w]`` and
@@ -21,7 +21,7 @@ FxLMS (spec §10.2-10.4, paper eqs. 35-39)
     reference samples.  A2 is the same filter with the reference replaced by the harmonic
     generator's output and ``h = [0, G]`` (the real gain with one sample of delay, eq. 39).
 
-H (spec §10.1, paper eqs. 29-34)
+H (docs §10.1, paper eqs. 29-34)
     ``u(n) = sum_k a_k cos(k w0 T t) + b_k sin(k w0 T t)`` with ``t = n mod B`` (block
     oscillator: tables over one block of ``B`` samples holding whole periods) or ``t = n``
     (continuous oscillator).  Blocks alternate settle / measure; a measurement block gives the

@@ -103,7 +103,7 @@ def test_a1_compiled_loop_equals_numpy_fxlms(case, rng):
 
 # ------------------------------------------------------------------------------ A2
 def a2_constants(plant, f0, u_g=36.0):
-    """``(h, gain, scale)`` of A2 (spec §10.4): ``h = [0, G]`` with the real gain
+    """``(h, gain, scale)`` of A2 (docs §10.4): ``h = [0, G]`` with the real gain
     ``G = w0^2 |d delta/du|`` and one sample of delay, the generator drive ``u_g a_b /
     (w0^2 X0)`` (V) and the rescaling of its acceleration to the amplitude of ``a_b``."""
     w0 = 2 * math.pi * f0

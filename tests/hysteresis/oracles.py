@@ -97,7 +97,7 @@ def linear_everett(table: np.ndarray, nodes: np.ndarray):
 
 
 def demag_histories(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The two decaying-AC histories whose mean is the demagnetised state (spec §8.3).
+    """The two decaying-AC histories whose mean is the demagnetised state (docs §8.3).
 
     B: +a1, -a1, +a2, -a2, ..., 0 puts the anti-diagonal cells at -1; A (its mirror,
     starting from positive saturation) puts them at +1.  Amplitudes are all |node|.

@@ -70,7 +70,7 @@ def held_out_error(truth, model):
 
 
 def test_design_matrix_is_the_model_linear_in_its_table(rng):
-    # oracle: superposition; A @ f equals running the model of table f (spec §8.3b)
+    # oracle: superposition; A @ f equals running the model of table f (docs §8.3b)
     E = 2.4e5 * np.sin(np.linspace(0, 9 * np.pi, 300)) * np.linspace(0.1, 1, 300)
     A = design_matrix(E, -E_MAX, E_MAX, 9)
     ii, jj = np.tril_indices(9, -1)

@@ -35,7 +35,7 @@ def test_formats_round_trip(tmp_path, synth, suffix):
 
 
 def test_sawyer_tower_conversion_recovers_polarization():
-    # oracle: the synthetic capacitor voltage is built from the clean P (spec §6)
+    # oracle: the synthetic capacitor voltage is built from the clean P (docs §6)
     s = synthesize(paper_hysteresis(), noise=0.0, n_cycles=3, seed=0)
     m = s.measurement()
     np.testing.assert_allclose(m.field, s.truth["field"], rtol=1e-9, atol=1e-6)

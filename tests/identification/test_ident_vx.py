@@ -162,7 +162,7 @@ def test_own_model_class_parameters_within_3_standard_errors_over_12_seeds():
             worst = max(worst, z)
             assert z <= 3.0, (seed, k, fit.parameters[k], truth[k], fit.standard_errors[k])
     # the surface's shape and its amplitude are claimed (p_max is the weak one under
-    # N-infinite, spec §8.4)
+    # N-infinite, docs §8.4)
     assert {"chi", "e0", "c"} <= claimed, claimed
 
 

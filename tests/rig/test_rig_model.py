@@ -1,4 +1,4 @@
-"""Virtual rig (spec §13): parameters, equilibrium, streaming == whole run, spectrum, accuracy."""
+"""Virtual rig (docs §13): parameters, equilibrium, streaming == whole run, spectrum, accuracy."""
 
 import math
 
@@ -24,7 +24,7 @@ def test_derived_parameters_match_spec_table():
     assert p.seat_stiffness0 == pytest.approx(4.34e7, rel=0.01)
     assert p.c_e == pytest.approx(3.18, rel=1e-3)
     assert p.rig_gain == pytest.approx(2.686, rel=1e-3)
-    assert p.seat_deflection == pytest.approx(p.q0, rel=0.05)  # q0/q_a ~ 1 (spec §13.5)
+    assert p.seat_deflection == pytest.approx(p.q0, rel=0.05)  # q0/q_a ~ 1 (docs §13.5)
     assert Rig(p).k_s0 == pytest.approx(2.415e8, rel=1e-3)
 
 
@@ -144,13 +144,13 @@ def test_reference_is_the_shaker_drive():
 
 
 def test_control_off_spectrum_matches_fig16_shape():
-    # Read values (dB re 150 Hz): 450 Hz about -15 (paper text); 300/600 Hz from spec §13.7.1.
+    # Read values (dB re 150 Hz): 450 Hz about -15 (paper text); 300/600 Hz from docs §13.7.1.
     e = Rig(seed=0).run(np.zeros(5000))
     lv = _levels(e)
     rel = lv - lv[0]
     for k, ref in CONTROL_OFF_READ_DB.items():
         assert abs(rel[int(k) - 1] - ref) <= 5.0, (k, rel)
-    assert -9.0 < lv[0] < -4.0  # 0.47 V peak at the ADC (spec §13.3)
+    assert -9.0 < lv[0] < -4.0  # 0.47 V peak at the ADC (docs §13.3)
 
 
 @pytest.mark.slow

@@ -24,7 +24,7 @@ def test_actuator_study_writes_figures_signals_and_summary(study):
     summary = json.loads((out / "summary.json").read_text())
     assert summary == json.loads(json.dumps(res.summary))
     data = np.genfromtxt(out / "signals.csv", delimiter=",", names=True)
-    # the CSV holds the simulation: the linear stroke is n d33 U (spec §4.4)
+    # the CSV holds the simulation: the linear stroke is n d33 U (docs §4.4)
     assert 0.5 * np.ptp(data["displacement_linear_m"]) == pytest.approx(50 * 593e-12 * 100,
                                                                         rel=1e-9)
 
@@ -32,7 +32,7 @@ def test_actuator_study_writes_figures_signals_and_summary(study):
 def test_actuator_study_numbers_follow_the_models(study):
     _, res = study
     s = res.summary
-    # +-100 V nonlinear stroke within 10 % of 3 um (spec §8.4)
+    # +-100 V nonlinear stroke within 10 % of 3 um (docs §8.4)
     assert s["stroke_m"]["nonlinear"] == pytest.approx(3e-6, rel=0.10)
     # the linear model has no harmonics; the nonlinear one has odd and even ones
     lin = s["displacement_harmonics"]["linear"]["relative_db"]

@@ -1,7 +1,7 @@
 """Nonlinear (Huang-Tiersten / Pasco) and linear constitutive model of a multilayer stack.
 
-The 3-D law of spec §3.3 (paper eq. 4) is reduced to a stack actuator under the assumptions
-of spec §4.1 (uniaxial stress, field and irreversible polarisation along axis 3, no shear,
+The 3-D law of docs §3.3 (paper eq. 4) is reduced to a stack actuator under the assumptions
+of docs §4.1 (uniaxial stress, field and irreversible polarisation along axis 3, no shear,
 ``gamma1 = gamma2``).  Solving ``sigma1 = 0`` for the lateral strain gives eq. (9); substituting
 it gives eq. (8) with the constants of eq. (10).  For ``P_tilde = 0`` this reduces to the
 linear model of eq. (11).  The irreversible polarisation comes from a Preisach operator through
@@ -10,7 +10,7 @@ eq. (13), ``P_tilde = P_pres(E3) - beta * E3``.
 Layers: this module imports only :mod:`piezoavc.materials` and :mod:`piezoavc.errors` at import
 time; :mod:`piezoavc.hysteresis` is imported lazily by :func:`paper_hysteresis`.
 
-Notation (spec §1, §4.2): ``A = d311 + d312``, ``B = c11 + c12``; the constant written
+Notation (docs §1, §4.2): ``A = d311 + d312``, ``B = c11 + c12``; the constant written
 ``A_{sigma gamma}`` in the paper is ``A_sg`` here, ``A_{sigma E}`` is ``A_sE``, ``A_sigma`` is
 ``A_s``, ``A_{P gamma}`` is ``A_Pg``, ``A_{PE}`` is ``A_PE`` and ``A_P`` is ``A_P``.
 """
@@ -61,21 +61,21 @@ _RANGE_RTOL = 1e-9
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class StackGeometry:
-    """Geometry and electrical convention of a multilayer stack (spec §0, §4.1, §6).
+    """Geometry and electrical convention of a multilayer stack (docs §0, §4.1, §6).
 
     Parameters
     ----------
     n_layers
         Number of active layers ``n`` (-), an integer >= 1.  Paper: 50.
     layer_thickness
-        Layer thickness ``h`` in m, > 0.  Default 0.4e-3 m (spec §6: the paper prints 0.2 mm,
+        Layer thickness ``h`` in m, > 0.  Default 0.4e-3 m (docs §6: the paper prints 0.2 mm,
         but +-100 V <-> +-2.5e5 V/m and the 2 cm height imply 0.4 mm).
     electrode_area
-        Electrode (active) area ``S`` in m^2, > 0.  Default 1e-4 m^2 (spec §6; it only enters
+        Electrode (active) area ``S`` in m^2, > 0.  Default 1e-4 m^2 (docs §6; it only enters
         the charge and force, not the free displacement).
     field_sign
         ``E3 = field_sign * U / h``; -1 (default) is the paper's convention ``U = -h E3``
-        (spec §0), under which a positive voltage contracts a stack with ``d33 > 0``.
+        (docs §0), under which a positive voltage contracts a stack with ``d33 > 0``.
 
     Notes
     -----
@@ -133,7 +133,7 @@ class StackGeometry:
 
 
 PAPER_GEOMETRY = StackGeometry()
-"""The paper's BM532 stack: 50 layers of 0.4 mm, 1 cm^2, ``E3 = -U/h`` (spec §0, §6)."""
+"""The paper's BM532 stack: 50 layers of 0.4 mm, 1 cm^2, ``E3 = -U/h`` (docs §0, §6)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -141,9 +141,9 @@ PAPER_GEOMETRY = StackGeometry()
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class FerroCoefficients:
-    """Ferro-electro-elastic coefficients of the Pasco law (eq. 4; spec §3.5, §7).
+    """Ferro-electro-elastic coefficients of the Pasco law (eq. 4; docs §3.5, §7).
 
-    Only the ``k = 3`` components survive in a stack (spec §3.5).  ``d_3ab`` has the
+    Only the ``k = 3`` components survive in a stack (docs §3.5).  ``d_3ab`` has the
     transversely isotropic form of a stiffness matrix, ``g_3ia`` the form of an ``e`` matrix,
     ``a_3ij`` of a permittivity and ``alpha_3a`` of a stress vector.
 
@@ -159,7 +159,7 @@ class FerroCoefficients:
         Linear polarisation rate removed from the Preisach output (eq. 13), F/m, > 0.
     a333
         Dielectric correction ``a_333`` in m/V (``P_3`` contains ``a_333 P_tilde E_3``).
-        Not identified in the paper; default 0 (spec §7, §12.6).
+        Not identified in the paper; default 0 (docs §7, §12.6).
     alpha31, alpha33
         Stress-polarisation couplings ``alpha_3a`` in N/C; ``sigma_a`` contains
         ``-alpha_3a P_tilde``.  ``None`` (default) means "follow eq. (14)":
@@ -224,7 +224,7 @@ PAPER_COEFFICIENTS = FerroCoefficients(
     g333=1.13,
     beta=2.94e-8,
 )
-"""Identified values of the paper (spec §7, exponents decoded); ``alpha`` follows eq. (14)."""
+"""Identified values of the paper (docs §7, exponents decoded); ``alpha`` follows eq. (14)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -260,7 +260,7 @@ def eq10_constants(
     alpha31: Any,
     alpha33: Any,
 ) -> dict[str, Any]:
-    """The constants of eq. (10) (spec §4.3 table), with ``+2 e31^2`` in ``C_PE``.
+    """The constants of eq. (10) (docs §4.3 table), with ``+2 e31^2`` in ``C_PE``.
 
     Uses only ``+``, ``-`` and ``*``, so it works on floats, numpy arrays or sympy symbols
     (the symbolic test of the derivation calls it on symbols).
@@ -272,7 +272,7 @@ def eq10_constants(
     e31, e33
         Piezoelectric stress constants, C/m^2.
     eps33
-        Clamped permittivity ``eps^S_33``, F/m (eq. 1 is an e-form; spec §5.3).
+        Clamped permittivity ``eps^S_33``, F/m (eq. 1 is an e-form; docs §5.3).
     d311, d312, d313, d333, g331, g333, a333, alpha31, alpha33
         Ferro-electro-elastic coefficients (see :class:`FerroCoefficients`).
 
@@ -289,7 +289,7 @@ def eq10_constants(
     -----
     ``C_PE = (c11 + c12) eps33 + 2 e31^2``: the OCR of the paper prints ``-2 e31^2``; the plus
     sign is what eq. (4) yields and what makes the free-stack permittivity equal
-    ``eps^T_33`` (spec §4.3).  The Maxwell-type relations ``*_Pg = -*_sE`` hold.
+    ``eps^T_33`` (docs §4.3).  The Maxwell-type relations ``*_Pg = -*_sE`` hold.
     """
     A = d311 + d312
     B = c11 + c12
@@ -320,7 +320,7 @@ def eq10_constants(
 
 @dataclass(frozen=True)
 class StackConstants:
-    """Reduced stack constants of eqs. (8)-(10) (spec §4.2-4.3).
+    """Reduced stack constants of eqs. (8)-(10) (docs §4.2-4.3).
 
     Build with :meth:`from_model`.  The 18 constants of eq. (10) are the fields ``A`` ...
     ``B_P`` (see :func:`eq10_constants` for the expressions and units).  The fields ``c13``
@@ -378,7 +378,7 @@ class StackConstants:
         Parameters
         ----------
         material
-            Linear constants; ``c^E``, ``e`` and the clamped ``eps^S_33`` are used (spec §5.3).
+            Linear constants; ``c^E``, ``e`` and the clamped ``eps^S_33`` are used (docs §5.3).
         coefficients
             Ferro-electro-elastic coefficients; ``alpha = None`` resolves through eq. (14).
         """
@@ -416,7 +416,7 @@ class StackConstants:
         return {name: getattr(self, name) for name in _EQ10_NAMES}
 
     def axial_modulus(self, P_tilde: ArrayLike) -> FloatArray:
-        """``Y(P_tilde) = d sigma3 / d gamma3`` in Pa (eq. 8; spec §13.2).
+        """``Y(P_tilde) = d sigma3 / d gamma3`` in Pa (eq. 8; docs §13.2).
 
         ``Y = (A_sg P^2 + B_sg P + C_sg) / (A P + B)``; ``Y(0) = 1 / s33``.
         """
@@ -472,7 +472,7 @@ def strain_nonlinear(
         gamma3 = [sigma3 (A P + B) - (A_sE P^2 + B_sE P + C_sE) E3 - A_s P^2 - B_s P]
                  / (A_sg P^2 + B_sg P + C_sg)
 
-    which for ``sigma3 = 0`` is spec §4.5 (the factor ``A P + B`` cancels).  The lateral
+    which for ``sigma3 = 0`` is docs §4.5 (the factor ``A P + B`` cancels).  The lateral
     strain is eq. (9)::
 
         gamma1 = [-(c13 + d313 P) gamma3 + (e31 + g331 P) E3 + alpha31 P] / (A P + B)
@@ -514,7 +514,7 @@ def polarization_nonlinear(
     ``P3 = [(A_Pg P^2 + B_Pg P + C_Pg) gamma3 + (A_PE P^2 + B_PE P + C_PE) E3
     + A_P P^2 + B_P P] / (A P + B)``.  Because eq. (4) is written with the permittivity
     ``eps^S`` (not the susceptibility), this ``P3`` already contains ``eps0 E3``; the
-    difference is 0.03 % (spec §5.3).
+    difference is 0.03 % (docs §5.3).
     """
     E, P, g3 = _broadcast(E3=E3, P_tilde=P_tilde, gamma3=gamma3)
     k = constants
@@ -616,14 +616,14 @@ PAPER_PREISACH: Mapping[str, Any] = MappingProxyType(
         "normalisation": "infinite",
     }
 )
-"""Identified Preisach parameters of the paper (spec §8.2-8.4): ``P_max`` C/m^2, ``chi`` F/m,
+"""Identified Preisach parameters of the paper (docs §8.2-8.4): ``P_max`` C/m^2, ``chi`` F/m,
 ``E_0`` V/m, ``c_w`` (-), field range V/m, 51 x 51 grid, N-infinite normalisation.  The
-amplitude factor ``kappa`` is not listed: the rule of spec §8.4 (:func:`matched_kappa`) sets it
+amplitude factor ``kappa`` is not listed: the rule of docs §8.4 (:func:`matched_kappa`) sets it
 so that the saturated loop peaks at ``beta * e_max``."""
 
 
 def matched_kappa(saturation_polarization: float, beta: float, e_max: float) -> float:
-    """Amplitude factor ``kappa = beta * e_max / P_sat`` of spec §8.4.
+    """Amplitude factor ``kappa = beta * e_max / P_sat`` of docs §8.4.
 
     Parameters
     ----------
@@ -651,7 +651,7 @@ def paper_hysteresis(
     interpolation: str = "linear",
     table: Literal["auto", "weights", "exact"] = "auto",
 ) -> HysteresisModel:
-    """The paper's Preisach model (:data:`PAPER_PREISACH`) with the amplitude rule of spec §8.4.
+    """The paper's Preisach model (:data:`PAPER_PREISACH`) with the amplitude rule of docs §8.4.
 
     Parameters
     ----------
@@ -742,12 +742,12 @@ class StackResult:
     displacement
         Stack extension ``delta = n h gamma3`` in m (eq. 7); negative = contraction.
     charge
-        ``Q = n S D3`` in C with ``D3 = P3 + eps0 E3`` (spec §1): the free charge on the
+        ``Q = n S D3`` in C with ``D3 = P3 + eps0 E3`` (docs §1): the free charge on the
         electrodes that face each layer's ``-3`` side, summed over the layers.  The charge
         delivered into the terminal at potential ``+U`` is ``field_sign * Q`` (for the paper's
         convention ``E3 = -U/h`` that is ``-Q``, positive for ``U > 0``).  Note that ``P3`` of
         eq. (4) is written with the permittivity ``eps^S`` and therefore already holds the
-        vacuum part; adding ``eps0 E3`` changes ``Q`` by about 0.03 % (spec §5.3).
+        vacuum part; adding ``eps0 E3`` changes ``Q`` by about 0.03 % (docs §5.3).
     linear
         ``True`` if the linear model (eq. 11) was used.
     """
@@ -854,7 +854,7 @@ class StackActuator:
     # -- construction ---------------------------------------------------------------------
     @classmethod
     def paper(cls, *, kappa: float | Literal["match"] = "match") -> StackActuator:
-        """Build the paper's stack, with the Preisach amplitude set by the rule of spec §8.4.
+        """Build the paper's stack, with the Preisach amplitude set by the rule of docs §8.4.
 
         PZT-5H, :data:`PAPER_GEOMETRY`, :data:`PAPER_COEFFICIENTS` and the Preisach model
         :data:`PAPER_PREISACH` (see :func:`paper_hysteresis`).
@@ -979,7 +979,7 @@ class StackActuator:
             (see :attr:`voltage_range`).
         stress
             Axial stress ``sigma3 = F/S`` in Pa, scalar or array broadcastable to the voltage
-            (``0``: free stack, spec §4.5).
+            (``0``: free stack, docs §4.5).
         linear
             Use the linear model of eq. (11) (no Preisach operator, ``P_tilde = 0``).
         reset
@@ -1054,7 +1054,7 @@ class StackActuator:
         """Free-stroke amplitude ``(max delta - min delta) / 2`` in m over a steady sine cycle.
 
         A sine of ``amplitude`` V is applied from the demagnetised state for ``n_cycles``
-        cycles and the last cycle is evaluated (spec §8.4 uses the third cycle).  The model is
+        cycles and the last cycle is evaluated (docs §8.4 uses the third cycle).  The model is
         rate independent, so only the number of samples per cycle matters.  Runs on a copy:
         the actuator's own state is left untouched.
 

@@ -137,7 +137,7 @@ def load_config(
 
     Examples
     --------
-    >>> cfg = load_config()  # the paper's values (spec §§5-8)
+    >>> cfg = load_config()  # the paper's values (docs §§5-8)
     >>> cfg.stack.n_layers, cfg.preisach.kappa
     (50, 'match')
     """

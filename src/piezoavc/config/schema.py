@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 SPEC_TAGS: tuple[str, ...] = ("PAPER", "RECON", "DECODED", "DERIVED", "ASSUMED")
-"""Confidence tags of the spec (``shared/spec/model.md``, header)."""
+"""Confidence tags of the spec (``docs/``, header)."""
 
 SOURCE_TAGS: tuple[str, ...] = (*SPEC_TAGS, "USER")
 """Allowed tags of a :class:`FieldSource`; ``USER`` marks a value set by the user."""
@@ -141,7 +141,7 @@ class MaterialSection(_Section):
 
     Voigt notation, engineering shear strains; the symmetric partners are implied:
     ``s22 = s11``, ``s23 = s13``, ``s55 = s44``, ``d32 = d31``, ``d24 = d15``,
-    ``eps22 = eps11`` (paper eqs. 17-19, spec §5.1).  ``cfg.material()`` (or :meth:`build`)
+    ``eps22 = eps11`` (paper eqs. 17-19, docs §5.1).  ``cfg.material()`` (or :meth:`build`)
     returns the :class:`~piezoavc.materials.PiezoMaterial`.
     """
 
@@ -233,7 +233,7 @@ class MaterialSection(_Section):
 # [stack]
 # ---------------------------------------------------------------------------------------------
 class StackSection(_Section):
-    """Geometry and field convention of the multilayer stack (spec §0, §4.1, §6).
+    """Geometry and field convention of the multilayer stack (docs §0, §4.1, §6).
 
     ``E3 = field_sign * U / h``; the paper's convention is ``field_sign = -1``.
     """
@@ -246,10 +246,10 @@ class StackSection(_Section):
         unit="m", allowed=_POSITIVE, gt=0,
         description=(
             "Layer thickness h.  The paper prints 0.2 mm; 0.4 mm is the spec's choice "
-            "(±2.5e5 V/m at ±100 V, 50 x 0.4 mm = 2 cm, spec §6)."
+            "(±2.5e5 V/m at ±100 V, 50 x 0.4 mm = 2 cm, docs §6)."
         ),
         default_source=(
-            "spec §6/§12.3: paper prints 0.2 mm; 0.4 mm fits E=±2.5e5 V/m at ±100 V "
+            "docs §6/§12.3: paper prints 0.2 mm; 0.4 mm fits E=±2.5e5 V/m at ±100 V "
             "and the 2 cm height", "ASSUMED",
         ),
     )
@@ -258,11 +258,11 @@ class StackSection(_Section):
         unit="m^2", allowed=_POSITIVE, gt=0,
         description=(
             "Electrode area S.  FLAG: 1 cm^2 is inconsistent with the stated 150 N useful force "
-            "(implies ~0.28 cm^2, spec §6); S does not enter the free-displacement model."
+            "(implies ~0.28 cm^2, docs §6); S does not enter the free-displacement model."
         ),
         default_source=(
             "paper §5: 1 cm x 1 cm section; FLAG: inconsistent with 150 N (~0.28 cm^2), "
-            "spec §6/§12.13", "PAPER",
+            "docs §6/§12.13", "PAPER",
         ),
     )
     field_sign: int = _field(
@@ -270,7 +270,7 @@ class StackSection(_Section):
         unit="-", allowed="-1 or +1",
         description="Sign s of the field convention E3 = s * U / h (paper: U = -h E3).",
         default_source=(
-            "paper §3.2: U = -h E3; spec §0/§12.7 (changes phases only)", "PAPER",
+            "paper §3.2: U = -h E3; docs §0/§12.7 (changes phases only)", "PAPER",
         ),
     )
 
@@ -299,7 +299,7 @@ class StackSection(_Section):
 # [preisach]
 # ---------------------------------------------------------------------------------------------
 class PreisachSection(_Section):
-    """Parameterised Preisach surface of eqs. (15)-(16) on an ``n x n`` grid (spec §8)."""
+    """Parameterised Preisach surface of eqs. (15)-(16) on an ``n x n`` grid (docs §8)."""
 
     p_max: float = _field(
         unit="C/m^2", allowed=_POSITIVE, gt=0, description="Surface amplitude P_max."
@@ -326,16 +326,16 @@ class PreisachSection(_Section):
         unit="-", allowed="an integer >= 2", ge=2,
         description="Number of grid nodes per axis (n x n relay grid).",
         default_source=(
-            "paper: 51 x 51 grid (spacing 1e4 V/m, 1326 relays); node placement spec §8.3",
+            "paper: 51 x 51 grid (spacing 1e4 V/m, 1326 relays); node placement docs §8.3",
             "PAPER",
         ),
     )
     normalisation: Literal["finite", "infinite", "infinite2"] = _field(
         "infinite",
         unit="-", allowed="one of 'finite', 'infinite', 'infinite2'",
-        description="Normalisation of the surface (spec §8.3).",
+        description="Normalisation of the surface (docs §8.3).",
         default_source=(
-            "spec §8.4/§12.5: N-infinite (the printed N-finite over-predicts the loop ~8.5x)",
+            "docs §8.4/§12.5: N-infinite (the printed N-finite over-predicts the loop ~8.5x)",
             "ASSUMED",
         ),
     )
@@ -344,10 +344,10 @@ class PreisachSection(_Section):
         unit="-", allowed="a finite number > 0 or the string 'match'",
         description=(
             "Amplitude factor of the surface; 'match' chooses it so that "
-            "P_pres(e_max) = beta * e_max (spec §8.4)."
+            "P_pres(e_max) = beta * e_max (docs §8.4)."
         ),
         default_source=(
-            "spec §8.4/§12.5: P_pres(E_max) = beta*E_max (about 2.080 on the 51-grid, "
+            "docs §8.4/§12.5: P_pres(E_max) = beta*E_max (about 2.080 on the 51-grid, "
             "N-infinite); kappa = 1 takes the paper literally", "ASSUMED",
         ),
     )
@@ -356,11 +356,11 @@ class PreisachSection(_Section):
         unit="-", allowed="one of 'none', 'linear'",
         description=(
             "'none': relay staircase (reproduces the paper's 50 Hz artefact lines); "
-            "'linear': continuous output from the interpolated Everett table (spec §8.3b)."
+            "'linear': continuous output from the interpolated Everett table (docs §8.3b)."
         ),
         default_source=(
-            "spec §8.3b: continuous Everett interpolation; 'none' is the paper's relay "
-            "staircase (spec §8.4 artefact)", "ASSUMED",
+            "docs §8.3b: continuous Everett interpolation; 'none' is the paper's relay "
+            "staircase (docs §8.4 artefact)", "ASSUMED",
         ),
     )
 
@@ -449,7 +449,7 @@ class PreisachSection(_Section):
 # [coefficients]
 # ---------------------------------------------------------------------------------------------
 class CoefficientsSection(_Section):
-    """Ferro-electro-elastic coefficients of the Pasco law (eq. 4; spec §3.5, §7, eqs. 13-14).
+    """Ferro-electro-elastic coefficients of the Pasco law (eq. 4; docs §3.5, §7, eqs. 13-14).
 
     ``alpha31``/``alpha33`` left out (``None``) are derived from eq. (14),
     ``alpha = e / beta``, when the actuator is built.
@@ -474,7 +474,7 @@ class CoefficientsSection(_Section):
         unit="m/V", allowed=_FINITE,
         description="Dielectric correction a_333 (not identified; unused by the free stack).",
         default_source=(
-            "spec §7/§12.6: not identified, not used by the free-stack model; set to 0",
+            "docs §7/§12.6: not identified, not used by the free-stack model; set to 0",
             "ASSUMED",
         ),
     )
@@ -484,7 +484,7 @@ class CoefficientsSection(_Section):
         description="Stress-polarisation coupling alpha_31; omitted: e31 / beta (eq. 14).",
         default_source=(
             "eq. (14) alpha31 = e31/beta (about -2.2527e8 N/C for PZT-5H); printed "
-            "-2.25e8 N/C [PAPER], spec §7", "RECON",
+            "-2.25e8 N/C [PAPER], docs §7", "RECON",
         ),
     )
     alpha33: float | None = _field(
@@ -493,7 +493,7 @@ class CoefficientsSection(_Section):
         description="Stress-polarisation coupling alpha_33; omitted: e33 / beta (eq. 14).",
         default_source=(
             "eq. (14) alpha33 = e33/beta (about 7.905e8 N/C for PZT-5H); OCR '7.90 x 105' "
-            "decoded 7.90e8 N/C, spec §7", "RECON",
+            "decoded 7.90e8 N/C, docs §7", "RECON",
         ),
     )
 
@@ -659,7 +659,7 @@ class PiezoavcConfig(BaseModel):
         return self.preisach.resolved_kappa(beta=self.coefficients.beta)
 
     def build_hysteresis(self) -> PreisachModel:
-        """The Preisach model, ``kappa`` resolved against ``coefficients.beta`` (spec §8.4)."""
+        """The Preisach model, ``kappa`` resolved against ``coefficients.beta`` (docs §8.4)."""
         return self.preisach.build(beta=self.coefficients.beta)
 
     def build_actuator(self) -> StackActuator:

@@ -7,7 +7,7 @@ Everything here works sample by sample on plain arrays so that
 
 call *the same* compiled functions in the same order and therefore give identical results.
 
-Per-sample plant (spec §9)
+Per-sample plant (docs §9)
 --------------------------
 The Preisach operator is the hysteresis package's own per-sample kernel
 (:func:`piezoavc.hysteresis._kernels.preisach_step`, tested bit-identical to
@@ -77,7 +77,7 @@ def plant_room(X, M):
 
 @njit(cache=True, inline="always", **_NORC)
 def stack_displacement(pf, p_pres, E):
-    """Free-stack extension ``delta = n h gamma3`` (m), spec §4.5 (sigma3 = 0)."""
+    """Free-stack extension ``delta = n h gamma3`` (m), docs §4.5 (sigma3 = 0)."""
     P = p_pres - pf[PF_BETA] * E  # eq. (13)
     n_g = (pf[PF_ASG] * P + pf[PF_BSG]) * P + pf[PF_CSG]
     n_E = (pf[PF_ASE] * P + pf[PF_BSE]) * P + pf[PF_CSE]
@@ -89,7 +89,7 @@ def stack_displacement(pf, p_pres, E):
 def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
     """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
 
-    ``z = xb + delta(u)``; ``a = (z - 2 z(n-1) + z(n-2)) / T^2`` (spec §9.1-9.2), m/s^2.
+    ``z = xb + delta(u)``; ``a = (z - 2 z(n-1) + z(n-2)) / T^2`` (docs §9.1-9.2), m/s^2.
     The caller guarantees :func:`plant_room` and a voltage within the field range (the field
     is clipped to ``[e_min, e_max]`` as a last guard).
     """
@@ -193,7 +193,7 @@ ST_SIZE = 4 + 2 * FP_MAXSEC  # FxLMS scalar state: pos, |r|^2, count, rpos, biqu
 
 @njit(cache=True, inline="always", **_NORC)
 def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x, e_prev):
-    """One FxLMS sample (spec §10.2-10.4, eqs. 35-39); returns the command ``u`` (V).
+    """One FxLMS sample (docs §10.2-10.4, eqs. 35-39); returns the command ``u`` (V).
 
     First the update with the error ``e_prev`` of the previous command,
     ``w <- (1 - mu leak) w - mu r e`` with the filtered-reference vector of the previous sample

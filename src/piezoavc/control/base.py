@@ -1,4 +1,4 @@
-"""Controller protocol and registry (spec §10).
+"""Controller protocol and registry (docs §10).
 
 Every controller follows one streaming protocol:
 

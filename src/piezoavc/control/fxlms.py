@@ -1,21 +1,21 @@
-"""Time-domain FxLMS controllers A1 and A2 (spec §10.2-10.4, paper eqs. 35-39).
+"""Time-domain FxLMS controllers A1 and A2 (docs §10.2-10.4, paper eqs. 35-39).
 
 ``A1``
     Single-frequency reference ``x(n) = a_b(n)`` (the base acceleration), FIR ``w`` of
     ``n_W`` taps, filtered reference ``r = H_hat * x`` with the identified FIR ``H_hat``
-    (spec §10.3).
+    (docs §10.3).
 ``A2``
     Multi-harmonic reference ``x_h(n)`` from the *harmonic generator*: an independent copy of
     the nonlinear plant (own demagnetised Preisach state) driven by
     ``u_g = U_g a_b / (w0^2 X0)``, its free-end acceleration rescaled to the amplitude of
-    ``a_b`` (spec §10.4).  Adaptation with the real gain ``G`` of eq. (39),
+    ``a_b`` (docs §10.4).  Adaptation with the real gain ``G`` of eq. (39),
     ``w <- w - 2 mu G x_h e``.  Variants (``variant=``):
 
     * ``"delayed"`` (default, spec "A2-d"): ``G x_h(n-1)``, i.e. a secondary-path model
       ``G z^-1``.  The causal second difference lags the k-th harmonic by ``k w0 T``; a
       delay-free real gain is stable only below ``fs/4`` and the generator output contains all
       harmonics and aliased lines, so
-    * ``"literal"``: ``G x_h(n)`` as printed; this diverges (spec §10.4) and is kept to show it.
+    * ``"literal"``: ``G x_h(n)`` as printed; this diverges (docs §10.4) and is kept to show it.
 
 Both are :class:`FxLMS` instances: A2 is FxLMS with reference = generator output and
 ``H_hat = [0, G]`` (or ``[G]``), so one kernel serves both.
@@ -23,7 +23,7 @@ Both are :class:`FxLMS` instances: A2 is FxLMS with reference = generator output
 Step size (the CLI's ``--mu``): the *normalised* step ``mu_bar``; the update uses
 ``mu = mu_bar / (|r|^2 + eps)`` with ``|r|^2`` the energy of the ``n_W`` filtered-reference
 samples in the update, so ``mu_bar = 0.05`` is the spec's default
-``mu = 0.05 / (n_W mean(r^2))`` (spec §10.3, §12.11).  With ``normalised=False`` ``mu`` is used
+``mu = 0.05 / (n_W mean(r^2))`` (docs §10.3, §12.11).  With ``normalised=False`` ``mu`` is used
 as given (units (V/(m/s^2)) / (m/s^2)^2 ...).
 """
 
@@ -232,7 +232,7 @@ def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
             margin: float = 1.0, n_taps: int = 128, leak: float = 0.0,
             normalised: bool = True, h: np.ndarray | None = None, n_h: int = 100,
             identification: Literal["ls", "lms", "linear"] = "ls", latency: int = 0) -> FxLMS:
-    """A1: single-frequency FxLMS with an identified FIR ``H_hat`` (spec §10.3).
+    """A1: single-frequency FxLMS with an identified FIR ``H_hat`` (docs §10.3).
 
     Parameters
     ----------
@@ -268,7 +268,7 @@ def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
 
 
 def harmonic_generator(stack, *, fs: float, f0: float, u_g: float, n_harmonics: int = 1):
-    """A2's harmonic generator: a free-stack model and the scale of its output (spec §10.4).
+    """A2's harmonic generator: a free-stack model and the scale of its output (docs §10.4).
 
     The generator is the stack *model* (a :class:`~piezoavc.actuator.StackActuator`, e.g. one
     identified from the user's measurements, ``load_model``) as a per-sample free-stack
@@ -298,7 +298,7 @@ def harmonic_generator(stack, *, fs: float, f0: float, u_g: float, n_harmonics: 
 
 def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
                      equalise: bool = True, max_boost_db: float = 40.0) -> np.ndarray | None:
-    """Second-order sections that shape A2's generator output (spec §10.4; docs §10.4).
+    """Second-order sections that shape A2's generator output (docs §10.4; docs §10.4).
 
     ``equalise``: one peaking section per harmonic ``k = 2..K`` (RBJ cookbook, ``Q = 2k``)
     that raises line ``k`` of the filtered reference ``r = H_hat x_h`` to the level of the
@@ -342,7 +342,7 @@ def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
             u_g: float = 36.0, stack=None, gain: float | None = None,
             delay: int | None = None, n_h: int = 100, latency: int = 0,
             lowpass: bool | None = None, equalise: bool | None = None) -> FxLMS:
-    """A2: harmonic-generator reference, real gain ``G`` (eq. 39), spec §10.4.
+    """A2: harmonic-generator reference, real gain ``G`` (eq. 39), docs §10.4.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Frequency-domain multi-harmonic controller ``H`` (spec §10.1, paper eqs. 29-34).
+"""Frequency-domain multi-harmonic controller ``H`` (docs §10.1, paper eqs. 29-34).
 
 The command is a sum of harmonics of the disturbance frequency with gains ``Gamma_k``,
 ``u(t) = sum_k Re(Gamma_k e^{j k w0 t})``, parameterised by real numbers
@@ -13,7 +13,7 @@ Schedule (all on the running plant, so it is real-time compatible):
    sensitivity matrix ``Phi`` of eqs. 31-33): for each parameter, ``theta + delta e_i`` and
    ``theta - delta e_i`` are applied for one settling block and one measurement block each
    and ``J[:, i] = (eps_+ - eps_-) / (2 delta)`` (central differences on the steady periodic
-   response, spec §10.1/§10.6).  ``delta = max(rel_step |Gamma_k|, min_step)``.
+   response, docs §10.1/§10.6).  ``delta = max(rel_step |Gamma_k|, min_step)``.
 2. *Iterations*: apply ``theta`` for a settling and a measurement block, then the
    Gauss-Newton step ``theta <- theta - alpha (J^T W J + reg tr/n I)^-1 J^T W eps`` with
    ``W = diag(1, 1/2, 1/2, ...)`` (the weights reproducing eq. 22).
@@ -276,11 +276,14 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
     design
         :class:`~piezoavc.control.base.Design` (``f0``, ``fs``, ``n_harmonics``).
     mu
-        Gauss-Newton step factor ``alpha`` (default 0.5).  The first Jacobian is identified
+        Gauss-Newton step factor ``alpha`` (default 0.25).  The first Jacobian is identified
         at zero command on the demagnetised stack, where the converged continuous Preisach
         operator has its small-signal (Rayleigh) gain; the full step ``alpha = 1`` from it
-        overshoots past the 100 V range on the paper plant (measured: diverges at 0.6 s),
-        ``alpha = 0.5`` reaches -250 dB in the same time.
+        overshoots past the 100 V range on the paper plant (measured: diverges at 0.6 s).
+        Each step also uses one block of the error, whose broadband content (the second
+        difference of the stack's displacement, growing like ``fs^2``) enters the demodulated
+        lines as noise: ``alpha = 0.5`` diverges at fs = 10 kHz, f0 = 60 Hz, ``0.25``
+        converges everywhere in the operating envelope (f0..3f0 below -160 dB).
     n_controlled
         ``K``, controlled harmonics (default: the scenario's ``n_harmonics``, i.e. every
         harmonic the scenario measures).
@@ -292,7 +295,9 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
     rel_step, min_step, reg, reidentify_every
         See :class:`HarmonicParams`.
     block_time
-        Block length, s (at least two periods of ``f0`` are used).
+        Block length, s (at least three periods of ``f0`` are used: with the continuous
+        oscillator a block of two periods leaks enough between the lines that H diverges at
+        f0 = 60 Hz, fs = 1 kHz).
     oscillator
         ``"continuous"`` (default; any ``fs / f0``) or ``"block"`` (whole-period tables).
     """
@@ -303,10 +308,10 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
             f"f0 = {f0:g} Hz, fs = {fs:g} Hz)")
     n = k if n_error is None else int(n_error)
     block = max(int(round(require_positive("block_time", block_time) * fs)),
-                int(math.ceil(2.0 * fs / f0)))
+                int(math.ceil(3.0 * fs / f0)))
     if oscillator == "block":
         block = None
     return HarmonicController(HarmonicParams(
-        n_harmonics=k, n_error=n, alpha=0.5 if mu is None else mu, rel_step=rel_step,
+        n_harmonics=k, n_error=n, alpha=0.25 if mu is None else mu, rel_step=rel_step,
         min_step=min_step, reg=reg, reidentify_every=reidentify_every, f0=f0, fs=fs,
         block=block, oscillator=oscillator))

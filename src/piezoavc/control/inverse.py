@@ -3,8 +3,8 @@
 The textbook way to control a hysteretic actuator: invert the identified hysteresis model in
 real time, so that the series ``inverse -> actuator`` is (ideally) a linear stroke source,
 and put a linear controller in front of it.  Here the linear controller is the single-frequency
-FxLMS of A1 (spec §10.3) and the inverse is that of the free-stack law with the continuous
-Preisach operator (spec §4.5, §8.3b).
+FxLMS of A1 (docs §10.3) and the inverse is that of the free-stack law with the continuous
+Preisach operator (docs §4.5, §8.3b).
 
 Per sample, :class:`InversePreisachFxLMS`
 

@@ -4,11 +4,11 @@ A controller is built from a :class:`PathModel` (an identified FIR at a sampling
 operating point, never from a simulator's internals.  The model answers the questions the
 controllers ask of it:
 
-* the FIR itself (A1's filtered reference ``r = H_hat * x``, spec §10.3);
+* the FIR itself (A1's filtered reference ``r = H_hat * x``, docs §10.3);
 * its frequency response at the harmonics of ``f0`` (step sizes that do not depend on the
   rate, :func:`normalised_step`);
 * a real gain and a whole-sample delay ``G z^-D`` that match it at the harmonics
-  (A2's real-gain adaptation, eq. 39, the A2-d variant of spec §10.4).
+  (A2's real-gain adaptation, eq. 39, the A2-d variant of docs §10.4).
 
 Units: the FIR maps the controller's command unit to the error unit (V -> m/s^2 on the paper
 plant, DAC V -> ADC V on the rig).

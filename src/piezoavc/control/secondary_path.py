@@ -1,4 +1,4 @@
-"""Secondary-path identification through the loop-plant protocol (spec §10.3, §13.6).
+"""Secondary-path identification through the loop-plant protocol (docs §10.3, §13.6).
 
 One function, :func:`identify_path`, for every plant: it asks the plant for a quiet copy
 (disturbance off: the paper plant's base at rest, the rig's shaker off, on hardware the

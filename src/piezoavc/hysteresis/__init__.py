@@ -1,4 +1,4 @@
-"""Preisach hysteresis engine: polarization vs field of the ferroelectric stack (spec §8).
+"""Preisach hysteresis engine: polarization vs field of the ferroelectric stack (docs §8).
 
 Public names: :class:`PreisachModel`, :class:`PreisachState`,
 :class:`PreisachRangeWarning`; weighting surfaces in :mod:`.weights`; the

@@ -11,8 +11,8 @@ contributions ``+F(hi, lo)`` (rising) and ``-F(hi, lo)`` (falling) of
 
     P = 2 * P_plus - F_tot,    P_plus = S[L] +/- F(segment x[L] -> u),
 
-which is the Mayergoyz memory-curve sum (spec §8.3b).  The demagnetised state
-with neutral cells on the anti-diagonal (spec §8.3) is the memory of a
+which is the Mayergoyz memory-curve sum (docs §8.3b).  The demagnetised state
+with neutral cells on the anti-diagonal (docs §8.3) is the memory of a
 decaying-AC history plus a correction that depends only on the largest and
 smallest input since the reset (:func:`demag_correction`).
 

@@ -1,4 +1,4 @@
-"""Public per-sample Preisach kernel for your own numba loops (spec §8.3b).
+"""Public per-sample Preisach kernel for your own numba loops (docs §8.3b).
 
 :func:`preisach_step` advances a Preisach memory by one field sample and returns the
 polarization.  It is compiled once without numba's reference counting and is *not* inlined,

@@ -1,10 +1,10 @@
-"""Discrete Preisach model of the polarization-field hysteresis (paper eq. 12, spec §8).
+"""Discrete Preisach model of the polarization-field hysteresis (paper eq. 12, docs §8).
 
 The model is defined by an Everett table on an ``n``-node grid over
 ``[e_min, e_max]`` and is evaluated through the memory of dominant input extrema
 (wiping-out property), never by updating hysterons one by one.
 
-Derivation of the evaluation (spec §8.3b).  Starting from negative saturation,
+Derivation of the evaluation (docs §8.3b).  Starting from negative saturation,
 after the input rose to ``M_1``, fell to ``m_1``, rose to ``M_2`` ... the set of
 hysterons in the +1 state is the staircase ``U_k {alpha <= M_k, beta < m_k}``
 (with ``m_k = +inf`` for a segment still rising).  With the Everett function
@@ -15,13 +15,13 @@ one of the same kind removes that pair from the memory (wiping-out), so the
 memory holds only alternating, contracting extrema.
 
 ``interpolation="none"`` evaluates ``F`` on the relay grid: exactly the output of
-the 51x51 hysteron grid of spec §8.3, a staircase in ``E`` (oracle:
+the 51x51 hysteron grid of docs §8.3, a staircase in ``E`` (oracle:
 :class:`~piezoavc.hysteresis.reference.RelayGridReference`).
 ``interpolation="linear"`` interpolates ``F`` between the nodes (bilinear in square
 cells, linear in the cells cut by the diagonal so that ``F(a, a) = 0``): the
 output is continuous in the input, with a reversible slope after every reversal.
 
-The demagnetised state (spec §8.3: +1 where ``alpha + beta < 0``, -1 where
+The demagnetised state (docs §8.3: +1 where ``alpha + beta < 0``, -1 where
 ``> 0``, 0 on the anti-diagonal) is held exactly: it is the mean of two
 decaying-AC staircases that put the anti-diagonal cells at +1 and at -1.  Only
 those cells differ between the two, and a cell is switched once the input has
@@ -203,7 +203,7 @@ class PreisachModel:
         self._s = state[m + cap:m + 2 * cap]
 
     def _neutral_cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Anti-diagonal cells whose demagnetised value is 0 (spec §8.3), for the kernel.
+        """Anti-diagonal cells whose demagnetised value is 0 (docs §8.3), for the kernel.
 
         Returns ``(alpha, beta, mass, center_mass)``: thresholds (V/m) and weights
         (C/m^2) of the cells with ``alpha + beta = 0``, ``alpha > 0``.  In the
@@ -317,7 +317,7 @@ class PreisachModel:
         Parameters
         ----------
         p_max, chi, e0, c
-            Surface parameters: C/m^2, F/m, V/m, dimensionless (spec §8.2).
+            Surface parameters: C/m^2, F/m, V/m, dimensionless (docs §8.2).
         e_min, e_max, n
             Grid range (V/m) and number of nodes.
         normalisation, kappa
@@ -328,7 +328,7 @@ class PreisachModel:
             ``"weights"``: the Everett table is the cumulative sum of the discrete
             cell weights (so both interpolation modes agree on first-order curves
             at the nodes).  ``"exact"``: the exact Everett integral of the
-            continuous surface at the nodes (spec §8.3b; N-infinite only),
+            continuous surface at the nodes (docs §8.3b; N-infinite only),
             converging to the continuous model as ``n`` grows.
         initial_state
             State after construction and after ``reset()`` without arguments.
@@ -411,7 +411,7 @@ class PreisachModel:
         Parameters
         ----------
         state
-            ``"demagnetized"`` (default, spec §8.3), ``"negative"`` or ``"positive"``
+            ``"demagnetized"`` (default, docs §8.3), ``"negative"`` or ``"positive"``
             saturation, or a :class:`PreisachState` to restore.
         history
             Optional field samples (V/m) applied after ``state``: an arbitrary memory

@@ -1,7 +1,7 @@
 """Brute-force relay-grid Preisach model: the test oracle of the fast engine.
 
 Every hysteron of the grid is stored and updated explicitly, O(n^2) per sample.
-Semantics (spec §8.1, §8.3): hysteron (i, j), ``i >= j``, switches up when the
+Semantics (docs §8.1, §8.3): hysteron (i, j), ``i >= j``, switches up when the
 input *rises* to ``E >= alpha_i`` and down when it *falls* to ``E <= beta_j``; an
 input equal to the previous one changes nothing.  Nothing here is fast, and
 nothing here shares code with the Everett/memory engine.
@@ -22,7 +22,7 @@ class RelayGridReference:
     weights
         ``w[i, j]`` for ``alpha_i = nodes[i]``, ``beta_j = nodes[j]``; ``i < j`` ignored.
     state
-        ``"negative"``, ``"positive"`` or ``"demagnetized"`` (spec §8.3: +1 where
+        ``"negative"``, ``"positive"`` or ``"demagnetized"`` (docs §8.3: +1 where
         ``alpha + beta < 0``, -1 where ``> 0``, 0 on the anti-diagonal).
     """
 

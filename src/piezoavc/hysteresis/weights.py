@@ -1,4 +1,4 @@
-"""Preisach weighting surfaces and Everett tables (spec §§8.2-8.3b).
+"""Preisach weighting surfaces and Everett tables (docs §§8.2-8.3b).
 
 Conventions: a grid of ``n`` nodes ``e_k = e_min + k * delta``; the hysteron
 (i, j) has up-threshold ``alpha_i = e_i`` and down-threshold ``beta_j = e_j``,
@@ -32,7 +32,7 @@ def grid_nodes(e_min: float, e_max: float, n: int) -> np.ndarray:
     nodes = np.linspace(e_min, e_max, int(n))
     if e_min == -e_max:
         # exactly antisymmetric, so the anti-diagonal cells alpha + beta = 0 of the
-        # demagnetised state (spec §8.3) are found by exact comparison
+        # demagnetised state (docs §8.3) are found by exact comparison
         half = int(n) // 2
         nodes[int(n) - half:] = -nodes[:half][::-1]
         if int(n) % 2:
@@ -71,7 +71,7 @@ def _check_surface(p_max: float, chi: float, e0: float, c: float, kappa: float) 
 
 
 def lorentz_width(p_max: float, chi: float) -> float:
-    """Width ``w = 2 P_max / (pi chi)`` of the Lorentzian ``L`` in V/m (spec §8.2)."""
+    """Width ``w = 2 P_max / (pi chi)`` of the Lorentzian ``L`` in V/m (docs §8.2)."""
     return 2.0 * p_max / (math.pi * chi)
 
 
@@ -90,7 +90,7 @@ def parametric_weights(
     normalisation: Normalisation = "infinite",
     kappa: float = 1.0,
 ) -> np.ndarray:
-    """Hysteron weights of the parameterised surface, eqs. (15)-(16), spec §8.3.
+    """Hysteron weights of the parameterised surface, eqs. (15)-(16), docs §8.3.
 
     Parameters
     ----------
@@ -110,7 +110,7 @@ def parametric_weights(
         ``delta^2 / 2`` in (E_i, E_c) coordinates) or ``"infinite2"`` (cell area
         ``delta^2``, the Jacobian slip).  Spec §8.3, §8.4.
     kappa
-        Amplitude factor applied to all weights (spec §8.4, recommended default
+        Amplitude factor applied to all weights (docs §8.4, recommended default
         chosen so that ``P_pres(E_max) = beta E_max``).
 
     Returns
@@ -161,7 +161,7 @@ def everett_exact(
     kappa: float = 1.0,
     n_quad: int = 64,
 ) -> np.ndarray:
-    """Everett function of the continuous parameterised surface, spec §8.3b.
+    """Everett function of the continuous parameterised surface, docs §8.3b.
 
     ``F(alpha, beta)`` is the weight of the triangle ``{beta <= b <= a <= alpha}``,
     in C/m^2, for the N-infinite densities (line density on the diagonal and the

@@ -3,7 +3,7 @@
 A Levenberg-Marquardt fit of eqs. (15)-(16) evaluates the model on the *same* field record
 many times with different parameters.  Rebuilding the whole ``n x n`` weight and Everett
 tables each time costs O(n^2) (``n = 1001``: 10^6 cells per evaluation) although the
-memory-curve sum reads only a few Everett values per sample (spec §8.3b):
+memory-curve sum reads only a few Everett values per sample (docs §8.3b):
 
     P = 2 P_plus - F_tot,   P_plus = sum_k (+-) F(a_k, b_k),
 
@@ -12,7 +12,7 @@ record only.  :class:`RecordOperator` finds them once (the memory algorithm of
 :mod:`piezoavc.hysteresis._kernels`, replayed in Python on the record), maps each to the
 four grid nodes of the linear-mode interpolation, and keeps the sparse map from those nodes
 to the output.  :func:`parametric_everett_at` then evaluates the ``table="weights"``
-Everett function (the cumulative sum of the cell weights of spec §8.3) at just those nodes:
+Everett function (the cumulative sum of the cell weights of docs §8.3) at just those nodes:
 with ``k = i' - j'`` (coercive offset) and ``s = i' + j'`` (bias), a weight is ``g_k L_s``,
 so ``F(i, j) = sum_k g_k (C[i - r - p] - C[j + r - 1])`` with ``k = 2 r + p`` and ``C`` a
 prefix sum of ``L`` on the parity-``p`` bias lines: O(n) per node.
@@ -178,7 +178,7 @@ class RecordOperator:
 class ParametricEverett:
     """``everett_from_weights(parametric_weights(...))`` at given nodes ``i > j`` only.
 
-    Same sums as the full tables of :mod:`piezoavc.hysteresis.weights` (spec §8.3), O(n)
+    Same sums as the full tables of :mod:`piezoavc.hysteresis.weights` (docs §8.3), O(n)
     per node instead of O(n^2) per table; the gather indices are built once per node set.
 
     Parameters
@@ -217,7 +217,7 @@ class ParametricEverett:
 
     def __call__(self, *, p_max: float, chi: float, e0: float, c: float,
                  normalisation: str = "infinite", kappa: float = 1.0) -> np.ndarray:
-        """The Everett values at the nodes, C/m^2 (parameters as in spec §8.2)."""
+        """The Everett values at the nodes, C/m^2 (parameters as in docs §8.2)."""
         from piezoavc.hysteresis.weights import gaussian_integral, lorentz_width
 
         n, nodes = self.n, self.nodes

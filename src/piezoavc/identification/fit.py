@@ -1,12 +1,12 @@
 """Parametric Preisach identification: eqs. (15)-(16) fitted to a P-E loop by Levenberg-Marquardt.
 
 The paper identified ``P_max``, ``chi``, ``E_0`` and ``c_w`` by LM on one 150 Hz period sampled
-at 9 kHz (spec §8.2).  :func:`fit_preisach` does the same with
+at 9 kHz (docs §8.2).  :func:`fit_preisach` does the same with
 ``scipy.optimize.least_squares(method="lm")`` on internal coordinates
 ``x = (ln P_max, ln chi, ln E_0, logit c_w)`` (so every iterate is admissible), from automatic
 start values, and reports standard errors, correlations and identifiability from the Jacobian.
 
-Degeneracies (spec §8.4, measured here):
+Degeneracies (docs §8.4, measured here):
 
 * ``kappa`` is not fitted.  Under every normalisation the weights are invariant under
   ``(P_max, chi, kappa) -> (s P_max, s chi, kappa / s)`` (N-finite: amplitude ``kappa P_max``
@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 __all__ = ["PREISACH_PARAMETERS", "fit_preisach", "preisach_start_values", "simulate_periodic"]
 
 PREISACH_PARAMETERS = ("p_max", "chi", "e0", "c")
-"""Fitted surface parameters (C/m^2, F/m, V/m, -), spec §8.2."""
+"""Fitted surface parameters (C/m^2, F/m, V/m, -), docs §8.2."""
 
 SENSITIVITY_FLOOR = 1e-3
 """A parameter whose 10 % change (others re-fitted) moves the loop by less than this fraction

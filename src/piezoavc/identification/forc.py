@@ -1,4 +1,4 @@
-"""Non-parametric Preisach identification from first-order reversal curves (spec §8.1).
+"""Non-parametric Preisach identification from first-order reversal curves (docs §8.1).
 
 Mayergoyz's procedure: from negative saturation the field rises to ``alpha`` (polarization
 ``f_alpha``) and descends to ``beta`` (``f_alpha_beta``).  The descent switches off exactly
@@ -6,7 +6,7 @@ the hysterons of the triangle ``T(alpha, beta)``, so the Everett function is
 
     F(alpha, beta) = (f_alpha - f_alpha_beta) / 2,
 
-and the density is ``mu = (1/2) d^2 f / d alpha d beta`` (spec §8.1).  On the model's grid
+and the density is ``mu = (1/2) d^2 f / d alpha d beta`` (docs §8.1).  On the model's grid
 nodes this is exact for any Preisach operator, so a noise-free FORC set reproduces the
 generating model.  For noisy data the table is smoothed by Tikhonov regularisation of its
 second differences along ``alpha`` and ``beta`` (``F(a, a) = 0`` held), with the weight
@@ -68,7 +68,7 @@ def _second_difference_operator(n: int, directions: tuple[tuple[int, int], ...] 
     """Sparse second differences along ``directions`` over the unknowns i > j (F(a,a)=0).
 
     Default: along alpha and beta; ``((1, 1), (1, -1))`` is along ``E_i = (alpha + beta)/2``
-    and ``E_c = (alpha - beta)/2`` (spec §8.2).
+    and ``E_c = (alpha - beta)/2`` (docs §8.2).
     """
     from scipy import sparse
 

@@ -23,12 +23,12 @@ a TOML description, or keyword arguments; where two give one they must agree,
 ``h``, ``S``, field sign) comes from the preset or the user's configuration as a
 :class:`~piezoavc.actuator.StackGeometry`.
 
-Sawyer-Tower (spec §6), generalised to ``n`` layers electrically in parallel and the field
+Sawyer-Tower (docs §6), generalised to ``n`` layers electrically in parallel and the field
 sign of the geometry: the capacitor holds the charge ``c0 U0`` that flowed into the stack,
 
     D3 = s c0 U0 / (n S),    E3 = s (U - U0) / h,    P3 = D3 - eps0 E3,
 
-with ``s = field_sign``; for ``n = 1``, ``s = +1`` this is spec §6,
+with ``s = field_sign``; for ``n = 1``, ``s = +1`` this is docs §6,
 ``P = c0 U0 / S - eps0 (U - U0) / h``.
 
 Cycle averaging (as the paper does): detect the excitation period from the field, cut the
@@ -301,7 +301,7 @@ def sawyer_tower_polarization(
     series_capacitance: float,
     geometry: StackGeometry = PAPER_GEOMETRY,
 ) -> np.ndarray:
-    """Polarization from a Sawyer-Tower capacitor voltage (spec §6), C/m^2.
+    """Polarization from a Sawyer-Tower capacitor voltage (docs §6), C/m^2.
 
     Parameters
     ----------

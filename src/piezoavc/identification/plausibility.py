@@ -23,14 +23,14 @@ the nominal ``n eps33^T S / h`` (the free permittivity of PZT grades spans about
 POLARIZATION_LIMIT = 1.0
 """C/m^2.  A loop swinging beyond this is not a ferroelectric ceramic's: the spontaneous
 polarization of PZT ceramics is of order 0.3-0.5 C/m^2, and the paper's loop peaks near
-7e-3 C/m^2 (spec §8.4).  Twice the upper end leaves no doubt."""
+7e-3 C/m^2 (docs §8.4).  Twice the upper end leaves no doubt."""
 
 
 def check_sawyer_tower(measurement, eps33_T: float, *, source: str | None = None) -> float:
     """Stack capacitance implied by the Sawyer-Tower channel vs the nominal one.
 
     ``C_meas = c0 * <dU0, dUs> / <dUs, dUs>`` (least-squares slope of the capacitor charge
-    ``c0 U0`` over the stack voltage ``Us = U - U0``, means removed, spec §6) against
+    ``c0 U0`` over the stack voltage ``Us = U - U0``, means removed, docs §6) against
     ``C_nom = n eps33^T S / h``.
 
     Parameters

@@ -1,6 +1,6 @@
 """Everett table fitted to any record: regularised linear least squares on every sample.
 
-For a fixed input history the Preisach output is *linear* in the Everett table (spec §8.3b:
+For a fixed input history the Preisach output is *linear* in the Everett table (docs §8.3b:
 the memory-curve sum ``P = 2 P_plus - F_tot`` adds and subtracts Everett values, each a
 bilinear interpolation of the table; the extrema that select them depend on the input
 only).  So with the table's free entries ``F_ij`` (``i > j``; ``F(a, a) = 0``) stacked in
@@ -37,7 +37,7 @@ def design_matrix(E: np.ndarray, e_min: float, e_max: float, n: int) -> np.ndarr
     ----------
     E
         Field record, V/m, shape (n_samples,), inside ``[e_min, e_max]``; the model starts
-        demagnetised (spec §8.3).
+        demagnetised (docs §8.3).
     e_min, e_max, n
         Grid.
 

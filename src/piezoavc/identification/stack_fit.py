@@ -1,6 +1,6 @@
 """Ferro-electro-elastic coefficients of the stack from displacement, field and polarization.
 
-Fits ``theta = {d311, d312, d313, d333, g331, g333, beta}`` (spec §7) with
+Fits ``theta = {d311, d312, d313, d333, g331, g333, beta}`` (docs §7) with
 ``alpha_3a = e_3a / beta`` (eq. 14) by Levenberg-Marquardt on the free-stack strain and the
 polarization of eq. (8), with ``P_tilde = P_pres(E3) - beta E3`` (eq. 13) from a given
 Preisach model.  Because ``P_pres`` does not depend on ``theta``, it is computed once and

@@ -4,7 +4,7 @@ Validate the identification pipeline end to end: simulate a
 :class:`~piezoavc.hysteresis.PreisachModel` (``E -> P``) or a
 :class:`~piezoavc.actuator.StackActuator` (``U -> P3, delta``) under a sine excitation
 with a soft-start ramp (the initial transient cycles), then pass every channel through
-a sensor: Sawyer-Tower capacitor (spec §6) or a direct polarization channel, a vibrometer
+a sensor: Sawyer-Tower capacitor (docs §6) or a direct polarization channel, a vibrometer
 velocity or a displacement sensor, each with Gaussian noise, a DC offset and ADC
 quantisation.
 
@@ -191,7 +191,7 @@ def synthesize(
         Sensor model applied to every measured channel (:class:`SensorModel`); the
         source voltage gets the noise and quantisation but no offset.
     polarization_sensor
-        ``"sawyer_tower"`` (column ``sawyer_tower_voltage``, spec §6) or ``"direct"``.
+        ``"sawyer_tower"`` (column ``sawyer_tower_voltage``, docs §6) or ``"direct"``.
     motion_sensor
         ``"velocity"`` (vibrometer), ``"displacement"`` or ``"none"``.
     series_capacitance
@@ -238,7 +238,7 @@ def synthesize(
     truth = {"field": E, "polarization": P}
     u_stack = g.voltage(E)
     if polarization_sensor == "sawyer_tower":
-        # charge into the +U terminal = s n S D3; the capacitor carries it (spec §6)
+        # charge into the +U terminal = s n S D3; the capacitor carries it (docs §6)
         from piezoavc.materials import EPSILON_0
 
         D = P + EPSILON_0 * E

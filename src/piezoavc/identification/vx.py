@@ -1,9 +1,9 @@
-"""Identification from voltage-displacement records (no charge channel): spec §4.5, §7.
+"""Identification from voltage-displacement records (no charge channel): docs §4.5, §7.
 
-Model.  The free stack (``sigma3 = 0``, spec §4.5) extends by ``delta = n h gamma3`` (eq. 7)
+Model.  The free stack (``sigma3 = 0``, docs §4.5) extends by ``delta = n h gamma3`` (eq. 7)
 with ``gamma3`` the first line of eq. (8) solved for the strain, ``P_tilde = P_pres(E3) -
 beta E3`` (eq. 13) and ``alpha_3a = e_3a / beta`` (eq. 14).  With ``d_3ab = g_3ia = 0`` this
-is exactly (spec §4.5)
+is exactly (docs §4.5)
 
     delta = n h d33 P_pres(E3) / beta,                                   (V-x 1)
 
@@ -64,7 +64,7 @@ from piezoavc.materials import PZT5H, PiezoMaterial
 
 __all__ = ["VX_NOTE", "fit_preisach_vx", "fit_stack_vx", "polarization_equivalent"]
 
-VX_NOTE = ("voltage-displacement record: delta = n h d33 P_pres / beta (spec §4.5) is invariant "
+VX_NOTE = ("voltage-displacement record: delta = n h d33 P_pres / beta (docs §4.5) is invariant "
            "under (P_pres, beta, d, g) -> (s P_pres, s beta, d/s, g/s), so these data fix "
            "P_pres/beta, the surface's shape and d*beta, g*beta, not the polarization scale; "
            "beta is held at {beta:.6g} F/m and the Preisach amplitude is reported for it. "
@@ -78,7 +78,7 @@ def polarization_equivalent(displacement: np.ndarray, *, geometry: StackGeometry
 
 
 def _vx_coefficients(beta: float) -> FerroCoefficients:
-    # d = g = 0, alpha from eq. (14): delta = n h d33 P_pres / beta exactly (spec §4.5)
+    # d = g = 0, alpha from eq. (14): delta = n h d33 P_pres / beta exactly (docs §4.5)
     return FerroCoefficients(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, beta)
 
 
@@ -212,7 +212,7 @@ def fit_stack_vx(
     y = polarization_equivalent(delta, geometry=g, material=material, beta=b)
     notes = [VX_NOTE.format(beta=b),
              "d_3ab = g_3ia = 0 and alpha = e/beta (eq. 14): delta = n h d33 P_pres/beta "
-             "(spec §4.5); a free Everett table absorbs the even-harmonic signature of d, g, "
+             "(docs §4.5); a free Everett table absorbs the even-harmonic signature of d, g, "
              "so a V-x record cannot separate them."]
     info: dict[str, float] = {}
     if preisach is None:

@@ -49,10 +49,10 @@ def plot_fit(result: Any, ax: Any = None) -> Any:
 
 
 def plot_forc_diagram(model: Any, ax: Any = None) -> Any:
-    """FORC diagram: the Preisach density over ``(E_c, E_i)`` (spec §8.1-8.2).
+    """FORC diagram: the Preisach density over ``(E_c, E_i)`` (docs §8.1-8.2).
 
     The density ``mu(alpha, beta)`` (C/m^2 per (V/m)^2) is the mixed second difference of
-    the Everett table over the cell area (``mu = (1/2) d^2 f / d alpha d beta``, spec §8.1),
+    the Everett table over the cell area (``mu = (1/2) d^2 f / d alpha d beta``, docs §8.1),
     drawn in the field's usual axes: coercive field ``E_c = (alpha - beta)/2`` horizontally,
     interaction (bias) field ``E_i = (alpha + beta)/2`` vertically.
     """

@@ -1,1 +1,1 @@
-"""Closed-loop simulation of the isolator: plant (spec §9), scenarios (Table 1), runner."""
+"""Closed-loop simulation of the isolator: plant (docs §9), scenarios (Table 1), runner."""

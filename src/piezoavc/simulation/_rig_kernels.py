@@ -1,4 +1,4 @@
-"""Numba kernels of the virtual isolator rig (private; spec §13.2-13.4).
+"""Numba kernels of the virtual isolator rig (private; docs §13.2-13.4).
 
 One kernel, :func:`rig_run`, advances the rig over a block of control samples.  The streaming
 interface (:meth:`piezoavc.simulation.rig.Rig.step` / ``run`` on blocks) and the whole-run
@@ -22,7 +22,7 @@ sample counter.
 
 Per substep (``dt = T / OS``): the Preisach operator and ``k_s(P_tilde)`` are evaluated once at
 the clipped amplifier output at the substep midpoint and held over the four RK4 stages (the
-hysteresis memory is never touched by trial stages, spec §13.4; centring the held value makes
+hysteresis memory is never touched by trial stages, docs §13.4; centring the held value makes
 the scheme second order in ``dt``); the accelerometer noise sample is held over the substep;
 the shaker force is continuous (evaluated at every stage time); the DAC switches to the new
 command at substep ``tau_sub`` of each sample (``tau_c = tau_sub dt``).  At the end of every
@@ -160,7 +160,7 @@ def _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS, pme
     ng = (p[P_ASG] * P + p[P_BSG]) * P + p[P_CSG]
     nE = (p[P_ASE] * P + p[P_BSE]) * P + p[P_CSE]
     n0 = (p[P_AS] * P + p[P_BS]) * P
-    gamma3 = -(nE * E + n0) / ng  # spec §4.5, free stack
+    gamma3 = -(nE * E + n0) / ng  # docs §4.5, free stack
     dfree = p[P_HEIGHT] * gamma3
     ks = p[P_AREA] * ng / (p[P_A] * P + p[P_B]) / p[P_HEIGHT]  # S Y(P) / H
     f_act = ks * dfree + p[P_FPRE] * (ks / p[P_KS0] - 1.0)

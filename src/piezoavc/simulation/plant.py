@@ -1,9 +1,9 @@
-"""Per-sample nonlinear plant of spec §9: fixed-free free stack, voltage -> platform acceleration.
+"""Per-sample nonlinear plant of docs §9: fixed-free free stack, voltage -> platform acceleration.
 
-Signal chain per sample ``n`` (spec §9.1-9.2, §4.5)::
+Signal chain per sample ``n`` (docs §9.1-9.2, §4.5)::
 
     E3 = field_sign u / h,  P_pres = Preisach[E3],  P_tilde = P_pres - beta E3   (eq. 13)
-    delta = n h gamma3(E3, P_tilde)  (spec §4.5, sigma3 = 0),  z = x_b + delta
+    delta = n h gamma3(E3, P_tilde)  (docs §4.5, sigma3 = 0),  z = x_b + delta
     a(n) = (z(n) - 2 z(n-1) + z(n-2)) / T^2     (backward second difference)
 
 The Preisach operator is evaluated by the compiled memory-curve kernel of
@@ -27,7 +27,7 @@ PreisachMode = Literal["linear", "none"]
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Parameters of the control plant (spec §9, §10.5).
+    """Parameters of the control plant (docs §9, §10.5).
 
     Parameters
     ----------
@@ -39,7 +39,7 @@ class PlantParams:
     linear
         Switch hysteresis off: the linear stack law of eq. (11) (``P_tilde = 0``).
     kappa
-        Preisach amplitude factor: ``"match"`` (spec §8.4) or a number.
+        Preisach amplitude factor: ``"match"`` (docs §8.4) or a number.
     """
 
     fs: float = 2500.0
@@ -94,7 +94,7 @@ class Plant:
         g = actuator.geometry
         k = actuator.constants
         model = hyst.copy()
-        model.reset()  # demagnetised (spec §8.3)
+        model.reset()  # demagnetised (docs §8.3)
         self.interpolation = model.interpolation
         (mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
          center) = model.kernel_args()
@@ -229,7 +229,7 @@ def base_motion(n_samples: int, *, f0: float = 150.0, fs: float = 2500.0, x0: fl
                 start: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Base displacement ``x_b(n) = X0 sin(w0 n T)`` (m) and its acceleration ``a_b`` (m/s^2).
 
-    ``a_b`` is the backward second difference of ``x_b`` (spec §9.2) with ``x_b`` continued to
+    ``a_b`` is the backward second difference of ``x_b`` (docs §9.2) with ``x_b`` continued to
     negative times, so it is periodic from the first sample.  Returns arrays of length
     ``n_samples`` for ``n = start .. start + n_samples - 1``.
     """
@@ -247,7 +247,7 @@ def initial_history(*, f0: float = 150.0, fs: float = 2500.0, x0: float = 1e-6) 
 
 
 class DisturbedPlant:
-    """The paper plant with its base disturbance, as a loop plant (spec §9.2).
+    """The paper plant with its base disturbance, as a loop plant (docs §9.2).
 
     The loop-plant protocol every closed loop runs on (this class, the virtual
     :class:`~piezoavc.simulation.rig.Rig`, a hardware backend's adapter):
@@ -261,7 +261,7 @@ class DisturbedPlant:
         controller adapts with at ``n + 1``.
     ``reference(n_samples)``
         The controller's reference for the next samples (here the base acceleration
-        ``a_b``, spec §9.2).
+        ``a_b``, docs §9.2).
     ``copy()``, ``quiet(seed=)``
         An independent copy; a reset copy with the disturbance off, for identification.
     ``identification_std``, ``identification_clip``
@@ -301,7 +301,7 @@ class DisturbedPlant:
 
     @property
     def identification_std(self) -> float:
-        """Excitation std of a path identification: 10 % of the voltage range (spec §10.3)."""
+        """Excitation std of a path identification: 10 % of the voltage range (docs §10.3)."""
         return 0.1 * self.plant.u_max
 
     @property

@@ -15,7 +15,7 @@ followed by the sensor/DAQ chain (accelerometer + noise, conditioner, anti-alias
 low-pass, a first-order stack amplifier with a +-100 V output clip).  The controller sees ADC
 volts ``e`` and writes DAC volts ``u``; its reference is the shaker drive ``x(n) = sin(w0 n T)``.
 
-Departure from spec §13.3 (and why): the spec's chain has no reconstruction filter and a
+Departure from docs §13.3 (and why): the spec's chain has no reconstruction filter and a
 2nd-order anti-alias filter.  Its DAC images then shake the loose seat and fold back into the
 ADC (see :class:`RigParams`, Notes), which makes A1e move 300 Hz by 14-20 dB and dominates
 the identified secondary path.  The default rig uses the conventional matched pair of a
@@ -26,8 +26,8 @@ warns about (about 90 deg at 600 Hz) is almost a pure delay (<= 6 deg off linear
 (:attr:`RigParams.chain_delay_samples`).
 
 Integration: fixed-step classical RK4 with ``oversampling`` substeps per control sample, the
-continuous Preisach operator (spec §8.3b) evaluated once per substep at the clipped amplifier
-output at the substep midpoint and held over the RK stages (second order; spec §13.4 holds the
+continuous Preisach operator (docs §8.3b) evaluated once per substep at the clipped amplifier
+output at the substep midpoint and held over the RK stages (second order; docs §13.4 holds the
 start value, first order); the linear drive chain is advanced exactly.  Compiled in
 :mod:`piezoavc.simulation._rig_kernels`.
 
@@ -63,10 +63,10 @@ _FILTER_TYPES = ("butterworth", "bessel")
 
 @dataclass(frozen=True)
 class RigParams:
-    """Parameters of the virtual rig (spec §13.5).  SI units throughout.
+    """Parameters of the virtual rig (docs §13.5).  SI units throughout.
 
-    Every value states its source: [PAPER] the paper's §5, [SPEC] the model spec §§4-11,
-    [ASSUMED] an assumption of spec §13 (an independent prototype checked them together).
+    Every value states its source: [PAPER] the paper's §5, [SPEC] the model docs §§4-11,
+    [ASSUMED] an assumption of docs §13 (an independent prototype checked them together).
 
     Parameters
     ----------
@@ -77,21 +77,21 @@ class RigParams:
     x0
         Base (plate) displacement amplitude, m [ASSUMED: 0.05 um = 0.044 m/s^2 = 4.5 mg, a
         micro-vibration level: the stack must run at a few volts for A1e to leave 450 Hz
-        within +1.3 dB as measured; spec §13.5].  Sets the shaker force amplitude.
+        within +1.3 dB as measured; docs §13.5].  Sets the shaker force amplitude.
     m_b, f_b, zeta_b
         Plate modal mass (kg), natural frequency (Hz) and damping ratio [ASSUMED: 0.8 kg,
         90 Hz, 0.02: mass-controlled above 150 Hz, so no primary resonance at f0 or its
-        harmonics; spec §13.2].
+        harmonics; docs §13.2].
     m_h
         Holder / cartridge mass (Al cylinder, stack, end caps), kg [ASSUMED: 0.25 kg; a heavy
         holder absorbs the stack reaction inertially so that A1 leaves the harmonics
-        unchanged; a 60 g holder makes A2-d diverge, spec §13.7.3].
+        unchanged; a 60 g holder makes A2-d diverge, docs §13.7.3].
     k_hertz, q0, w_seat, c_seat
         Loose seat: Hertz constant (N/m^1.5), residual compression (m), smoothing width (m),
         contact damping (N s/m) [ASSUMED: 1.72e12, 0.281 nm, 0.014 nm, 1402; closed-seat
         stiffness k_J(q0) = 4.34e7 N/m, bounce of m_h + m_p at 2 kHz with zeta = 0.2, static
         seat force 8 mN ("lost preload"); q0 ~ q_a, the seat deflection at X0, puts 450 Hz
-        at about -15 dB; spec §13.2, §13.5].
+        at about -15 dB; docs §13.2, §13.5].
     k_retainer
         Retainer (loose thread / ring) stiffness, N/m [ASSUMED: 6.88e5, 250 Hz open-seat
         bounce].
@@ -123,13 +123,13 @@ class RigParams:
         Signal conditioner gain, V/V [ASSUMED: 100; control-off ADC signal 0.47 V peak].
     f_aa, aa_order, aa_type
         Anti-alias low-pass: -3 dB corner (Hz), order, ``"butterworth"`` or ``"bessel"``
-        [CHANGED from spec §13.3: 1 kHz, 4th-order Butterworth: -30 dB at 2.35 kHz, 96 deg
+        [CHANGED from docs §13.3: 1 kHz, 4th-order Butterworth: -30 dB at 2.35 kHz, 96 deg
         lag at 600 Hz, within 6 deg of a pure 1.04-sample delay.  Spec §13.3 proposes 2nd
         order (-15 dB at 2.35 kHz), which lets the ZOH images fold back; ``aa_order=2``
         restores it].
     f_recon, recon_order, recon_type
         DAC reconstruction (smoothing) low-pass between DAC and amplifier, as above; order 0
-        = none (the spec's chain) [CHANGED, not in spec §13.3: 1 kHz, 4th-order Butterworth,
+        = none (the spec's chain) [CHANGED, not in docs §13.3: 1 kHz, 4th-order Butterworth,
         the usual matched pair with the anti-alias filter].
     adc_bits, adc_range, dac_bits, dac_range
         Converters: bits and +- full scale, V [ASSUMED: 16 bit, +-10 V].
@@ -137,7 +137,7 @@ class RigParams:
         Computation latency as a fraction of ``T`` (the DAC switches at ``n T + tau_c``)
         [ASSUMED: 1/4].
     oversampling
-        RK4 substeps per control sample.  Default 64 (160 kHz, spec §13.4).  With the
+        RK4 substeps per control sample.  Default 64 (160 kHz, docs §13.4).  With the
         reconstruction filter the levels at 150-600 Hz agree with 512 to 0.01 dB, control
         off or stack driven (tests/rig, bench); without it (the spec's chain) the DAC images
         excite the loose seat and the stack mode, and 128 is needed for 0.1 dB.
@@ -152,7 +152,7 @@ class RigParams:
 
     Notes
     -----
-    Why the default chain differs from spec §13.3 (measured in the audit of issue 5 with
+    Why the default chain differs from docs §13.3 (measured in the audit of issue 5 with
     ``recon_order=0, aa_order=2``, the spec's chain; ``c_s`` = 38.5 N s/m throughout).
     Through that chain the measured ``H_hat`` (|H| 2.2 / 6.8 / 17 / 40 V/V at 150-600 Hz,
     phases +49 / +7 / -23 / -77 deg, seed 0) differs from the spec's 3.37 / 6.38 / 8.83 / 8.10:
@@ -255,7 +255,7 @@ class RigParams:
         if self.kappa != "match":
             object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
 
-    # ---- derived quantities (spec §13.2-13.5) -------------------------------------------
+    # ---- derived quantities (docs §13.2-13.5) -------------------------------------------
     @property
     def w0(self) -> float:
         """Shaker angular frequency, rad/s."""
@@ -306,7 +306,7 @@ class RigParams:
 
     @property
     def rig_gain(self) -> float:
-        """A2-d's real gain in rig units ``w0^2 n d33 G_amp S_a G_c``, V/V (2.686; spec §13.3)."""
+        """A2-d's real gain in rig units ``w0^2 n d33 G_amp S_a G_c``, V/V (2.686; docs §13.3)."""
         from piezoavc.actuator import PAPER_GEOMETRY
         from piezoavc.materials import PZT5H
 
@@ -344,7 +344,7 @@ class RigParams:
 
         In the controllers' convention tap 0 is the ADC sample at the end of the sample whose
         command it answers, ``T`` after the command was due, so ``D = round(chain_delay / T
-        - 1)``; at least 1, the ``z^-1`` of A2-d (spec §10.4).
+        - 1)``; at least 1, the ``z^-1`` of A2-d (docs §10.4).
         """
         return max(1, int(round(self.chain_delay * self.fs - 1.0)))
 
@@ -504,7 +504,7 @@ class RigRecord:
 
 
 class Rig:
-    """The virtual isolator (spec §13) as a stream of DAC commands in, ADC samples out.
+    """The virtual isolator (docs §13) as a stream of DAC commands in, ADC samples out.
 
     Parameters
     ----------
@@ -704,7 +704,7 @@ class Rig:
         return float(self.params.dac_range)
 
     identification_std = 0.2
-    """Excitation std of a path identification on the rig, DAC V (spec §13.6)."""
+    """Excitation std of a path identification on the rig, DAC V (docs §13.6)."""
 
     @property
     def identification_clip(self) -> float:
@@ -744,7 +744,7 @@ class Rig:
 
 # ---- the experiment's controller settings on the rig -------------------------------------
 RIG_HARMONICS = 4
-"""Harmonics of f0 the experiment measures and H controls (spec §13.8)."""
+"""Harmonics of f0 the experiment measures and H controls (docs §13.8)."""
 
 RIG_SETTINGS: dict[str, dict[str, Any]] = {
     "A1": {"mu": 0.05},
@@ -753,7 +753,7 @@ RIG_SETTINGS: dict[str, dict[str, Any]] = {
           "block_time": 0.1},
     "INV": {"mu": 0.05},
 }
-"""The experiment's controller options in rig units (spec §13.7).
+"""The experiment's controller options in rig units (docs §13.7).
 
 FxLMS: the paper's normalised step 0.05.  A2: generator drive ``U_g`` = 40 V; its real gain
 and delay ``G z^-D`` come from the path identified on the rig (the converter/filter chain
@@ -790,7 +790,7 @@ def rig_options(name: str, params: RigParams) -> dict[str, Any]:
 
 def rig_scenario(params: RigParams, *, seconds: float = 12.0, settle: float = 0.2,
                  measure: float = 1.0):
-    """The experiment's scenario on a rig: its f0 and fs, four harmonics (spec §13.8)."""
+    """The experiment's scenario on a rig: its f0 and fs, four harmonics (docs §13.8)."""
     from piezoavc.simulation.scenario import Scenario
 
     return Scenario(f0=params.f0, fs=params.fs, n_harmonics=min(RIG_HARMONICS, int(math.ceil(

@@ -52,14 +52,14 @@ def run_actuator_study(config: PiezoavcConfig, *, amplitude: float = 100.0,
         Preisach range.
     frequency
         Drive frequency, Hz (sets the time axis; the stack model is quasi-static,
-        valid well below the first resonance, spec §6).
+        valid well below the first resonance, docs §6).
     out
         Output folder; complete or untouched (results are staged, then moved in).
     """
     amplitude = require_positive("amplitude", amplitude)
     frequency = require_positive("frequency", frequency)
     require(frequency <= 5e3, "frequency", frequency,
-            "<= 5000 Hz (quasi-static model, first stack resonance above 7 kHz, spec §6)")
+            "<= 5000 Hz (quasi-static model, first stack resonance above 7 kHz, docs §6)")
     act = config.build_actuator()
     u_lo, u_hi = act.voltage_range
     require(amplitude <= min(-u_lo, u_hi) * (1 + 1e-12), "amplitude", amplitude,

@@ -1,11 +1,11 @@
-"""The paper's §5 experiment on the virtual rig: A1e, A2e and H (spec §13.6-13.8, Fig 17).
+"""The paper's §5 experiment on the virtual rig: A1e, A2e and H (docs §13.6-13.8, Fig 17).
 
 Orchestration only: every controller is the registry's (``A1``, ``A2``, ``H``, ``INV``),
 built from the secondary path identified on the rig through the loop-plant protocol
-(:func:`~piezoavc.control.secondary_path.identify_path`, spec §13.6) and run by the one
+(:func:`~piezoavc.control.secondary_path.identify_path`, docs §13.6) and run by the one
 closed loop (:func:`~piezoavc.simulation.runner.simulate`) in rig units (DAC volts out, ADC
 volts in, reference = the shaker drive ``sin(w0 n T)``), with the options of
-:data:`RIG_SETTINGS`.  Measurement (spec §13.8): adapt ``seconds`` (12 s, the step tapered
+:data:`RIG_SETTINGS`.  Measurement (docs §13.8): adapt ``seconds`` (12 s, the step tapered
 over the last second), band levels while adapting (secondary), freeze, settle 0.2 s, levels
 over 1 s (primary); control off is the same rig (same noise seed) with ``u = 0``.
 Attenuation = off level - on level at the harmonics of the rig's f0, dB (positive =
@@ -28,12 +28,12 @@ __all__ = ["PAPER_ATTENUATION_DB", "RIG_SETTINGS", "rig_options", "rig_scenario"
 N_HARM = 4
 
 PAPER_ATTENUATION_DB = {"A1e": [33.7, -0.2, 1.3, -4.3], "A2e": [31.3, 9.4, 15.6, 6.7]}
-"""Paper §5 / spec §11.2: attenuation at 150/300/450/600 Hz, dB (negative = increase)."""
+"""Paper §5 / docs §11.2: attenuation at 150/300/450/600 Hz, dB (negative = increase)."""
 
 CONTROL_OFF_READ_DB = {"2": -18.0, "3": -15.0, "4": -16.0}
 """Control-off levels re 150 Hz used as the Fig 16 comparison (dB).  The paper's text gives
 only 450 Hz "about 15 dB below" the disturbance; the figure itself is not legible in the
-source, so 300 and 600 Hz are the spec §13.7.1 ballparks (-18.2, -16.0), rounded."""
+source, so 300 and 600 Hz are the docs §13.7.1 ballparks (-18.2, -16.0), rounded."""
 
 N_HARM = 4
 

@@ -1,13 +1,13 @@
 """``piezoavc reproduce table1``: the paper's Table 1 simulation, plus controller H (issue 4).
 
 Runs control off, A1, A2 (A2-d) and H on the continuous plant (the physical plant, primary
-numbers) and on the paper's 51x51 relay staircase, with the paper's defaults (spec §10.5:
+numbers) and on the paper's 51x51 relay staircase, with the paper's defaults (docs §10.5:
 f0 = 150 Hz, fs = 2.5 kHz, X0 = 1 um, n_W = 128, n_H = 100).  Every run adapts for
 ``seconds``, then the weights are frozen, the loop settles for 0.2 s and the exactly periodic
 steady state is measured over 1 s (150 periods, exact bins): the **primary** levels.  The
 **secondary** levels are the band power within +-25 Hz of each line over the last second of
 the adaptation (still adapting).  All levels are dB re the control-off fundamental amplitude,
-since the paper's dB reference is unknown (spec §11.1).
+since the paper's dB reference is unknown (docs §11.1).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from piezoavc.studies._output import staged_output, write_json
 
 __all__ = ["PAPER_TABLE1", "reproduce_table1", "table1_markdown"]
 
-_PAPER_OFF = {"A1": -38.7, "A2": -38.1}  # implied control-off levels (spec §11.1)
+_PAPER_OFF = {"A1": -38.7, "A2": -38.1}  # implied control-off levels (docs §11.1)
 PAPER_TABLE1: dict[str, dict[str, float]] = {
     name: {"1": lv[0] - _PAPER_OFF[name], "2": lv[1] - _PAPER_OFF[name],
            "3": lv[2] - _PAPER_OFF[name]}
@@ -35,21 +35,21 @@ REFERENCE = ("dB re the control-off fundamental amplitude (peak) at f0 of the sa
 
 
 STAIRCASE_H = {"rel_step": 0.05, "min_step": 2.0, "mu": 0.5}
-"""H on the relay staircase: the spec §10.6 perturbation (>= 5 %, floor 2 V; 1 % gives a useless
+"""H on the relay staircase: the docs §10.6 perturbation (>= 5 %, floor 2 V; 1 % gives a useless
 Jacobian there) and a damped Gauss-Newton step (the undamped step leaves the voltage range)."""
 
 
 PAPER_SETTINGS: dict[str, dict[str, Any]] = {"A1": {"mu": 0.05},
                                              "A2": {"mu": 0.05, "variant": "delayed"},
                                              "H": {"n_controlled": 3}}
-"""The paper's controller settings (spec §10.5): normalised step 0.05 for A1/A2 (faster
+"""The paper's controller settings (docs §10.5): normalised step 0.05 for A1/A2 (faster
 than the package's rate-invariant default, ``tau`` = 16 ms at 2.5 kHz), A2's real gain with
 the path's delay (A2-d, eq. 39), three harmonics for H.  A2's harmonic generator is the
 plant's own stack model (the paper's assumption of an exact model)."""
 
 
 def paper_scenario(seconds: float):
-    """The paper's operating point (spec §10.5): 150 Hz, 2.5 kHz, X0 = 1 um."""
+    """The paper's operating point (docs §10.5): 150 Hz, 2.5 kHz, X0 = 1 um."""
     from piezoavc.simulation.scenario import Scenario
 
     return Scenario(f0=150.0, fs=2500.0, x0=1e-6, n_harmonics=5, seconds=seconds)
