@@ -97,11 +97,14 @@ def preisach_step(params, table, state, E):
 
     Notes
     -----
-    The memory update is the one of the package's own loops
-    (:func:`piezoavc.hysteresis._kernels.preisach_step`), so results equal
-    :meth:`PreisachModel.run` bit for bit.  Compiled without reference counting and never
-    inlined: a caller compiled with plain ``njit`` pays one ordinary function call per
-    sample, not the atomic reference-count updates an inlined body would cost it.
+    The memory update is the one of the package's own loops (the inlined
+    ``_kernels._advance`` and ``_kernels._track_range`` that
+    :func:`piezoavc.hysteresis._kernels.preisach_step` and the bulk loop also use), so
+    results equal :meth:`PreisachModel.run` bit for bit.  Compiled without reference
+    counting and never inlined: a caller compiled with plain ``njit`` pays one ordinary
+    function call per sample, not the atomic reference-count updates an inlined body would
+    cost it.  The neutral-cell views are made only on the rare samples that widen the
+    demagnetised state's input range, which keeps the per-call set-up small.
     """
     e_min = params[PR_EMIN]
     if E < e_min:
@@ -111,16 +114,32 @@ def preisach_step(params, table, state, E):
     elif E != E:
         return math.nan
     cap = (state.shape[0] - META_SIZE) >> 1
-    if int(state[_K.M_L]) + 3 > cap:
+    L0 = int(state[_K.M_L])
+    if L0 + 3 > cap:
         return math.nan
+    n = int(params[PR_N])
+    Lm, um, rising, fi, ff, p = _K._advance(
+        int(params[PR_MODE]), e_min, params[PR_INVD], n, params[PR_HEADER:PR_HEADER + n], table,
+        state[META_SIZE:META_SIZE + cap], state[META_SIZE + cap:META_SIZE + 2 * cap], L0,
+        state[_K.M_U], (L0 & 1) == 0, int(state[_K.M_FI]), state[_K.M_FF], E)
+    state[_K.M_L] = Lm
+    state[_K.M_U] = um
+    state[_K.M_FI] = fi
+    state[_K.M_FF] = ff
+    if state[_K.M_ACTIVE] != 0.0 and (E > state[_K.M_HI] or E < state[_K.M_LO]):
+        _track_range(params, state, E)
+    return 2.0 * p - params[PR_FTOT] + state[_K.M_CORR]
+
+
+@njit(cache=True, inline="never", **NO_REFCOUNT)
+def _track_range(params, state, E):
+    """The demagnetised state's input range and correction (rare: the range grew)."""
     n = int(params[PR_N])
     k = int(params[PR_K])
     o = PR_HEADER + n
-    return _K.preisach_step(int(params[PR_MODE]), e_min, params[PR_INVD], n,
-                            params[PR_HEADER:o], table, params[PR_FTOT], params[o:o + k],
-                            params[o + k:o + 2 * k], params[o + 2 * k:o + 3 * k],
-                            params[PR_CENTER], state[META_SIZE:META_SIZE + cap],
-                            state[META_SIZE + cap:META_SIZE + 2 * cap], state[:META_SIZE], E)
+    _K._track_range(int(params[PR_MODE]), params[o:o + k], params[o + k:o + 2 * k],
+                    params[o + 2 * k:o + 3 * k], params[PR_CENTER], params[PR_INVD],
+                    state[:META_SIZE], E)
 
 
 def params_of(model) -> tuple[np.ndarray, np.ndarray]:
