@@ -80,7 +80,7 @@ def a1_fir(plant, n_h, rng):
 
 # ------------------------------------------------------------------------------ A1
 A1_CASES = {
-    # f0, fs, n_taps, n_h, mu_bar, leak factor (mu_bar gamma / |r|^2 scale), n_adapt, n_frozen
+    # f0, fs, n_taps, n_h, mu_bar, per-update leak shrink mu gamma, n_adapt, n_frozen
     "paper-point": (150.0, 2500.0, 128, 100, 0.05, 0.0, 10_000, 2_500),
     "fs5k-f97-leaky-long-h": (97.0, 5000.0, 48, 120, 0.005, 1e-3, 12_000, 3_000),
 }

@@ -87,21 +87,31 @@ def _shaker_force(p, t):
 
 
 @njit(cache=True, inline="always")
-def _deriv(p, aa, fsh, y, dy, f_act, ks, na):
-    """Right-hand side; ``fsh`` the shaker force (N) at the stage time.
+def _mech_constants(p):
+    """The constants of :func:`_deriv` as a tuple of floats (read once per kernel call)."""
+    return (p[P_Q0], p[P_W], p[P_KH], p[P_CJ], p[P_FJ0], p[P_KR], p[P_CS], p[P_KPC], p[P_KE],
+            p[P_CE], p[P_MP], p[P_KB], p[P_CB], p[P_MB], p[P_MH], p[P_GC], p[P_SA])
 
-    ``f_act = k_s delta_free + F_pre (k_s/k_s0 - 1)``; stages 2 and 3 of RK4 share their
-    time, so the caller evaluates :func:`_shaker_force` three times per substep, not four
-    (the same values: the output is unchanged bit for bit).
+
+@njit(cache=True, inline="always")
+def _deriv(c, aa, fsh, y, dy, f_act, ks, na):
+    """Right-hand side; ``c`` from :func:`_mech_constants`, ``fsh`` the shaker force (N).
+
+    ``f_act = k_s delta_free + F_pre (k_s/k_s0 - 1)``.  Stages 2 and 3 of RK4 share their
+    time, so the caller evaluates :func:`_shaker_force` three times per substep, not four;
+    the constants come as scalars, not as loads from ``p`` that the compiler must repeat
+    after every store into ``dy`` (it cannot prove that they do not alias).  Both leave
+    the arithmetic and its order unchanged: the output is the same bit for bit.
 
     ``aa`` is the anti-alias filter ``[A_a | B_a | C_a]`` (n_a rows): ``y_a' = A_a y_a +
     B_a G_c S_a (a_p + n_a)``.
     """
+    (q0, w, k_hertz, c_seat, f_j0, k_r, c_s, k_pc, k_e, c_e, m_p, k_b, c_b, m_b, m_h, g_c,
+     s_a) = c
     xb, vb, xh, vh, xp, vp = y[0], y[1], y[2], y[3], y[4], y[5]
     # loose Hertzian seat (smooth positive part) + retainer
-    q = p[P_Q0] + xb - xh
+    q = q0 + xb - xh
     qd = vb - vh
-    w = p[P_W]
     z = q / w
     if z > 35.0:
         sp = q
@@ -113,24 +123,24 @@ def _deriv(p, aa, fsh, y, dy, f_act, ks, na):
         ez = math.exp(z)
         sp = w * math.log1p(ez)
         sig = ez / (1.0 + ez)
-    fj = p[P_KH] * sp * math.sqrt(sp) + p[P_CJ] * sig * qd
+    fj = k_hertz * sp * math.sqrt(sp) + c_seat * sig * qd
     if fj < 0.0:
         fj = 0.0
-    fj -= p[P_FJ0]
-    fr = -p[P_KR] * (xh - xb)
+    fj -= f_j0
+    fr = -k_r * (xh - xb)
     # stack (strain source in series with k_s) + internal preload spring, platform mounts
     es = xp - xh
-    fs = f_act - ks * es - p[P_CS] * (vp - vh) - p[P_KPC] * es
-    fe = -p[P_KE] * (xp - xb) - p[P_CE] * (vp - vb)
-    ap = (fs + fe) / p[P_MP]
+    fs = f_act - ks * es - c_s * (vp - vh) - k_pc * es
+    fe = -k_e * (xp - xb) - c_e * (vp - vb)
+    ap = (fs + fe) / m_p
     dy[0] = vb
-    dy[1] = (fsh - p[P_KB] * xb - p[P_CB] * vb - fj - fr - fe) / p[P_MB]
+    dy[1] = (fsh - k_b * xb - c_b * vb - fj - fr - fe) / m_b
     dy[2] = vh
-    dy[3] = (-fs + fj + fr) / p[P_MH]
+    dy[3] = (-fs + fj + fr) / m_h
     dy[4] = vp
     dy[5] = ap
     n_a = aa.shape[0]
-    ua = p[P_GC] * p[P_SA] * (ap + na)
+    ua = g_c * s_a * (ap + na)
     for i in range(n_a):
         acc = aa[i, n_a] * ua
         for j in range(n_a):
@@ -227,6 +237,7 @@ def _rig_core(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, p
     c_mid, c_v = nd + 1, nd + 2
     vmax = p[P_VMAX]
     dmid = p[P_DMID]
+    c = _mech_constants(p)
     for k in range(k0, u.shape[0]):
         if int(pmeta[M_L]) + 2 * os_ + 8 >= cap:
             return ST_ROOM, k
@@ -244,16 +255,16 @@ def _rig_core(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, p
                                pmeta, pbuf, vmid)
             t = t0 + j * dt
             f_mid = _shaker_force(p, t + 0.5 * dt)  # stages 2 and 3 share their time
-            _deriv(p, aa, _shaker_force(p, t), y, k1, f_act, ks, na)
+            _deriv(c, aa, _shaker_force(p, t), y, k1, f_act, ks, na)
             for i in range(ny):
                 yt[i] = y[i] + 0.5 * dt * k1[i]
-            _deriv(p, aa, f_mid, yt, k2, f_act, ks, na)
+            _deriv(c, aa, f_mid, yt, k2, f_act, ks, na)
             for i in range(ny):
                 yt[i] = y[i] + 0.5 * dt * k2[i]
-            _deriv(p, aa, f_mid, yt, k3, f_act, ks, na)
+            _deriv(c, aa, f_mid, yt, k3, f_act, ks, na)
             for i in range(ny):
                 yt[i] = y[i] + dt * k3[i]
-            _deriv(p, aa, _shaker_force(p, t + dt), yt, k4, f_act, ks, na)
+            _deriv(c, aa, _shaker_force(p, t + dt), yt, k4, f_act, ks, na)
             for i in range(ny):
                 y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             for i in range(nd):
