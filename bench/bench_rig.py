@@ -45,11 +45,12 @@ def _kernel_before():
     return mod
 
 
-def speed_vs_before(seconds: float = 4.0, repeats: int = 7) -> None:
+def speed_vs_before(seconds: float = 1.0, repeats: int = 15) -> None:
     """Whole-run rig kernel now vs before issue 10, and vs a refcounted build of today's body.
 
     Interleaved best-of-``repeats`` at the default OS = 64, noise on, the same command; the
-    outputs are compared bit for bit.
+    outputs are compared bit for bit.  Timed in process CPU time (short runs, many repeats):
+    on the shared 2-core machine wall time mostly measures the other users.
     """
     n = int(seconds * FS)
     u = 0.15 * np.sin(2 * np.pi * F0 * np.arange(n) / FS + 1.0)
@@ -69,10 +70,10 @@ def speed_vs_before(seconds: float = 4.0, repeats: int = 7) -> None:
         r = Rig()
         noise = r._noise_block(n)
         e, v = np.empty(n), np.empty(n)
-        t = time.perf_counter()
+        t = time.process_time()
         st, k = kernel(r.pf, r.ip, r._dr, r._aa, *r._pargs, r.px, r.pS, r.pmeta, r.pbuf, r.y,
                        r.z, r.s, u, e, v, noise, 0)
-        dt = time.perf_counter() - t
+        dt = time.process_time() - t
         assert st == RK.ST_DONE and k == n  # 4096 extrema of room: never full here
         return dt, e
 
@@ -82,7 +83,8 @@ def speed_vs_before(seconds: float = 4.0, repeats: int = 7) -> None:
         for name, kern in kernels.items():
             best[name] = min(best[name], run(kern)[0])
     now = best["now (no refcount)"]
-    print(f"rig kernel, OS=64, noise on, {seconds:g} s simulated, best of {repeats}:")
+    print(f"rig kernel, OS=64, noise on, {seconds:g} s simulated, best of {repeats} "
+          "(CPU time):")
     for name, dt in best.items():
         same = np.array_equal(outs[name], outs["now (no refcount)"])
         print(f"  {name:30s} {dt / seconds:.4f} s per simulated s ({seconds / dt:5.1f}x real "
