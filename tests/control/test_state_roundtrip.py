@@ -11,7 +11,9 @@ FxLMS window filled and during H's iterations, so half-finished accumulators are
 the state.
 
 Every controller is covered: A1, A2 (with its harmonic generator's plant state), H (block and
-continuous oscillator) and INV.
+continuous oscillator) and INV.  Three strict xfails record what the state does not hold yet
+(INV has no state at all; the freeze flag; a grown generator memory) and turn into failures,
+to be unmarked, once it does.
 """
 
 from __future__ import annotations
@@ -134,5 +136,17 @@ def test_a_frozen_snapshot_restores_frozen(build):
     ctrl = build()
     state, x, e_prev, u = closed_loop_inputs(ctrl, N1, N2, freeze_at_snapshot=True)
     fresh = build()
+    fresh.restore(state)
+    assert np.array_equal(replay(fresh, x, e_prev), u)
+
+
+@pytest.mark.xfail(strict=True, raises=ValueError,
+                   reason="ArrayStateMixin.restore writes into the existing arrays: the state of "
+                   "an A2 whose generator memory grew (longer gX/gS) does not fit a fresh A2")
+def test_a_state_with_a_grown_generator_memory_restores_into_a_fresh_a2():
+    ctrl = build_a2()
+    ctrl._grow_generator()  # what the loop does when the generator's memory runs full
+    state, x, e_prev, u = closed_loop_inputs(ctrl, N1, N2)
+    fresh = build_a2()
     fresh.restore(state)
     assert np.array_equal(replay(fresh, x, e_prev), u)
