@@ -119,3 +119,23 @@ def test_copy_and_growth_keep_the_single_state_array_consistent(paper_model, rng
     a = [paper_model.step(float(v)) for v in e[100:]]
     assert np.array_equal([twin.step(float(v)) for v in e[100:]], a)  # independent copy
     assert np.array_equal([grown.step(float(v)) for v in e[100:]], a)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_deepcopy_and_pickle_keep_step_and_run_on_one_state(paper_model, rng, how):
+    import copy
+    import pickle
+
+    e = walk(rng, 600)
+    paper_model.reset()
+    paper_model.run(e[:50])
+    twin = copy.deepcopy(paper_model) if how == "deepcopy" else pickle.loads(
+        pickle.dumps(paper_model))
+    # alternate the fast step (whole state array) and run (its views): one memory
+    a = [paper_model.step(float(v)) if k % 2 else paper_model.run(np.array([v]))[0]
+         for k, v in enumerate(e[50:])]
+    b = [twin.step(float(v)) if k % 2 else twin.run(np.array([v]))[0]
+         for k, v in enumerate(e[50:])]
+    assert np.array_equal(a, b)
+    paper_model.reset()
+    assert np.array_equal(a, paper_model.run(e)[50:])

@@ -202,6 +202,17 @@ class PreisachModel:
         self._x = state[m:m + cap]
         self._s = state[m + cap:m + 2 * cap]
 
+    def __getstate__(self) -> dict:
+        # pickle / deepcopy: the views are rebuilt on load (a pickled view is a copy)
+        state = self.__dict__.copy()
+        for name in ("_meta", "_x", "_s"):
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._set_storage(self._state)
+
     def _neutral_cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """Anti-diagonal cells whose demagnetised value is 0 (spec §8.3), for the kernel.
 
