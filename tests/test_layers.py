@@ -38,12 +38,12 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = "piezoavc"
 
 LAYERS: tuple[frozenset[str], ...] = (
-    frozenset({"", "materials", "errors", "_numba"}),  # "" = the root package piezoavc
-    frozenset({"hysteresis", "actuator"}),
+    frozenset({"", "materials", "errors", "_numba", "_log"}),  # "" = the root package
+    frozenset({"hysteresis", "actuator", "lti"}),
     frozenset({"identification", "control"}),
     frozenset({"simulation"}),
     frozenset({"analysis", "realtime"}),
-    frozenset({"plotting", "config", "sweeps", "studies", "report"}),
+    frozenset({"plotting", "config", "sweeps", "studies", "report", "export"}),
     frozenset({"cli", "__main__"}),
 )
 
@@ -51,6 +51,12 @@ KNOWN_VIOLATIONS: frozenset[tuple[str, str]] = frozenset({
     # control -> simulation: InversePreisach builds its default model as Plant.paper()
     # (function-local); issue 10 builds controllers from measured models, never from Plant.
     ("piezoavc.control.inverse", "piezoavc.simulation.plant"),
+    # control -> simulation: A2's harmonic generator is the per-sample free-stack model
+    # (simulation.plant.Plant) and is probed with the harmonic analysis; both belong one layer
+    # down (the stack kernel beside the actuator, the analysis in analysis/) - follow-up.
+    ("piezoavc.control.fxlms", "piezoavc.simulation.plant"),
+    ("piezoavc.control.fxlms", "piezoavc.simulation.harmonics"),
+    ("piezoavc.control.fxlms", "piezoavc.simulation.scenario"),
     # simulation -> config (edge): the rig reads its TOML presets through the config loader
     # (function-local); issue 10 puts the rig into the one configuration schema.
     ("piezoavc.simulation.rig", "piezoavc.config.loader"),
@@ -59,6 +65,10 @@ KNOWN_VIOLATIONS: frozenset[tuple[str, str]] = frozenset({
     # move .plot to a plotting-side function or make this an explicit allowed exception.
     ("piezoavc.simulation.result", "piezoavc.plotting.control"),
     ("piezoavc.identification.result", "piezoavc.plotting.identification"),
+    # identification -> export (edge): to_dataframe()/to_xarray() forward to the export module
+    # (function-local), the same results -> edge pattern as .plot().
+    ("piezoavc.identification.measurements", "piezoavc.export"),
+    ("piezoavc.identification.result", "piezoavc.export"),
 })
 
 HEAVY = ("matplotlib", "dask", "typer", "click")

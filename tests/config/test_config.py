@@ -78,6 +78,7 @@ SPEC_VALUES = {
     "preisach.normalisation": "infinite",
     "preisach.kappa": "match",
     "preisach.interpolation": "linear",
+    "preisach.table": "auto",
     # docs §7
     "coefficients.d311": -4.96e12,
     "coefficients.d312": -3.82e12,

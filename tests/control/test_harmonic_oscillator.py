@@ -14,7 +14,9 @@ def plant():
 
 
 def _run(plant, n, compiled=True, **kw):
-    ctrl = HarmonicController(HarmonicParams(fs=plant.fs, **kw))
+    # alpha 0.5: the full Gauss-Newton step from the small-signal Jacobian overshoots on the
+    # converged continuous plant (see control.harmonic.make_h)
+    ctrl = HarmonicController(HarmonicParams(fs=plant.fs, **{"alpha": 0.5, **kw}))
     return ClosedLoop(plant.copy(), ctrl).run(n, compiled=compiled)
 
 

@@ -146,7 +146,7 @@ H_CASES = {
 @pytest.mark.parametrize("case", sorted(H_CASES))
 def test_h_compiled_loop_equals_numpy_gauss_newton(case):
     f0, fs, opts, n_adapt, n_frozen = H_CASES[case]
-    params = HarmonicParams(f0=f0, fs=fs, **{"alpha": 1.0, "rel_step": 0.01, "min_step": 0.5,
+    params = HarmonicParams(f0=f0, fs=fs, **{"alpha": 0.5, "rel_step": 0.01, "min_step": 0.5,
                                              "reg": 1e-9, "reidentify_every": 10, **opts})
     ctrl = HarmonicController(params)
     # the oracle's block: whole periods (block) or the shortest block of >= 3 periods

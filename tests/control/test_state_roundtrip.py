@@ -11,8 +11,8 @@ FxLMS window filled and during H's iterations, so half-finished accumulators are
 the state.
 
 Every controller is covered: A1, A2 (with its harmonic generator's plant state), H (block and
-continuous oscillator) and INV.  Three strict xfails record what the state does not hold yet
-(INV has no state at all; the freeze flag; a grown generator memory) and turn into failures,
+continuous oscillator) and INV.  Two strict xfails record what the state does not hold yet
+(the freeze flag; a grown generator memory) and turn into failures,
 to be unmarked, once it does.
 """
 
@@ -65,10 +65,7 @@ def build_inv():
 
 
 BUILDERS = {"A1": build_a1, "A2": build_a2, "H": build_h, "H-continuous": build_h_continuous,
-            "INV": pytest.param(build_inv, marks=pytest.mark.xfail(
-                strict=True, raises=AttributeError,
-                reason="INV (control/inverse.py) has no state/restore yet: its FxLMS and "
-                       "the inverse model's Preisach memory are not in a ControllerState"))}
+            "INV": build_inv}
 
 
 def closed_loop_inputs(ctrl, n1, n2, *, freeze_at_snapshot=False):

@@ -51,8 +51,10 @@ def test_design_a2_for_my_disturbance(tmp_path):
 @pytest.mark.slow
 def test_sweep_step_size(tmp_path):
     out = _run("sweep_step_size.py", "--out", str(tmp_path / "run"), "--mu", "0.02", "0.2",
-               "--seconds", "1")
+               "1.0", "--seconds", "1")
     lines = [ln.split() for ln in out.strip().splitlines()[1:]]
+    # A2's equalised, low-passed reference tolerates a larger step than A1's pure sine
     assert [(c, float(m), s) for c, m, s, *_ in lines] == [
-        ("A1", 0.02, "ok"), ("A1", 0.2, "diverged"), ("A2", 0.02, "ok"), ("A2", 0.2, "diverged")]
+        ("A1", 0.02, "ok"), ("A1", 0.2, "diverged"), ("A1", 1.0, "diverged"),
+        ("A2", 0.02, "ok"), ("A2", 0.2, "ok"), ("A2", 1.0, "diverged")]
     assert (tmp_path / "run" / "results.csv").is_file()

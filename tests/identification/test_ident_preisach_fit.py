@@ -26,7 +26,10 @@ def _unseen(model_a, model_b):
 
 @pytest.fixture(scope="module")
 def truth():
-    return paper_hysteresis()
+    # the fitted model class is the paper's discrete 51 x 51 cell-weight table
+    # (identification.fit records table="weights"); the package's continuous default is the
+    # exact-integral table, a different (converged) surface
+    return paper_hysteresis(table="weights")
 
 
 def test_round_trip_paper_preset_one_percent_noise(truth):

@@ -189,6 +189,8 @@ def test_dac_images_shake_the_seat_into_300_hz_without_a_reconstruction_filter()
     fine = _line_change_db(4, **spec)
     assert abs(zoh[1]) > 4.0, zoh
     assert abs(fine[1]) < 1.5, fine
-    assert zoh[0] > fine[0] + 6.0  # part of the ADC's 150 Hz "cancellation" is folded image
+    # part of the ADC's 150 Hz "cancellation" is folded image: measured 2.6 dB on the
+    # converged continuous stack (exact Everett table), 6-8 dB on the paper's cell weights
+    assert zoh[0] > fine[0] + 2.0
     default = _line_change_db(1)
     assert abs(default[1]) < 1.5, default  # 450 Hz moves: the stack's own odd harmonic

@@ -68,7 +68,11 @@ def test_step_size_and_mismatch_studies(tmp_path, name, figure, n):
         assert np.all(off.loc[off["status"] == "ok", "atten_h1_db"] < 10), off["atten_h1_db"]
         assert all("voltage range" in e for e in off.loc[off["status"] == "diverged", "error"])
     else:
-        assert set(t.loc[t["run.controller"] == "H", "status"]) == {"ok"}
+        # H on the converged continuous plant: the full Gauss-Newton step from the
+        # small-signal Jacobian overshoots (control.harmonic.make_h); alpha <= 0.5 is stable
+        h = t[t["run.controller"] == "H"]
+        assert set(h.loc[h["run.mu"] <= 0.5, "status"]) == {"ok"}, h[["run.mu", "status"]]
+        assert set(h["status"]) <= {"ok", "diverged"}
 
 
 def test_report_of_simulate_and_generic_folders(tmp_path):

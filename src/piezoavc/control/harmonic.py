@@ -285,8 +285,13 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
         lines as noise: ``alpha = 0.5`` diverges at fs = 10 kHz, f0 = 60 Hz, ``0.25``
         converges everywhere in the operating envelope (f0..3f0 below -160 dB).
     n_controlled
-        ``K``, controlled harmonics (default: the scenario's ``n_harmonics``, i.e. every
-        harmonic the scenario measures).
+        ``K``, controlled harmonics (default: every harmonic below ``fs / 2`` up to the 8th,
+        and at least the scenario's ``n_harmonics``).  The stack's nonlinearity turns the
+        command's lines into every other harmonic (and, above ``fs / 2``, into aliased
+        lines); lines H does not drive are not held down.  Measured on the paper plant, 20 s:
+        with K = 3 the 5f0 line rises from below -250 dB to -12 dB re the off f0 and the
+        total error RMS is 0.162 m/s^2 (A2: 0.078); K = 5 gives 0.083, K = 8 0.042 m/s^2,
+        with f0..3f0 below -240 dB.
     n_error
         ``N >= K``, observed harmonics (default ``K``).  Observing more lines than are driven
         makes the Gauss-Newton fixed point a compromise over lines whose response to the
@@ -302,8 +307,8 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
         ``"continuous"`` (default; any ``fs / f0``) or ``"block"`` (whole-period tables).
     """
     f0, fs = design.f0, design.fs
-    k = int(design.n_harmonics if n_controlled is None else n_controlled)
     n_max = max(1, int(math.ceil(fs / 2 / f0)) - 1)
+    k = int(min(n_max, max(design.n_harmonics, 8)) if n_controlled is None else n_controlled)
     require(1 <= k <= n_max, "n_controlled", k, f"1 ... {n_max} (harmonics below fs/2 at "
             f"f0 = {f0:g} Hz, fs = {fs:g} Hz)")
     n = k if n_error is None else int(n_error)

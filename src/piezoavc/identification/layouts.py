@@ -30,6 +30,7 @@ LAYOUTS: dict[str, str] = {
     "mat73": ".mat",
     "tdms": ".tdms",
     "wav": ".wav",
+    "nc": ".nc",
 }
 """Layout name -> file suffix."""
 
@@ -73,7 +74,7 @@ def write_layout(path: str | Path, columns: Mapping[str, np.ndarray], layout: st
     t = cols["time"]
     desc: str | None = None
     tmp = path.with_name(path.name + ".tmp" + path.suffix)
-    if layout in ("csv", "npz", "mat"):
+    if layout in ("csv", "npz", "mat", "nc"):
         write_measurement(path, cols, metadata=meta)
         return path, None
     if layout == "csv-units":

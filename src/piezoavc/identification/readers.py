@@ -481,6 +481,23 @@ def _read_npz(path: Path) -> RawTable:
     return RawTable(columns=cols, units={}, scalars=sc, source=str(path), layout="npz")
 
 
+def _read_nc(path: Path) -> RawTable:
+    """NetCDF written by :func:`piezoavc.identification.measurements.write_measurement`."""
+    _need("xarray", path, "NetCDF (.nc) files")
+    from piezoavc.export import read_netcdf
+
+    try:
+        ds = read_netcdf(path)
+    except (OSError, ValueError, TypeError) as exc:
+        raise ParameterError(f"{path}: not a readable NetCDF file ({exc}): allowed files "
+                             "written by write_measurement / measure synth") from None
+    d = {k: np.asarray(ds[k].values, dtype=float) for k in (*ds.coords, *ds.data_vars)}
+    d.update({k: np.asarray(float(v)) for k, v in ds.attrs.items()
+              if isinstance(v, (int, float, np.floating, np.integer))})
+    cols, sc = _split_arrays(d, path)
+    return RawTable(columns=cols, units={}, scalars=sc, source=str(path), layout="nc")
+
+
 def _need(module: str, path: Path, what: str) -> Any:
     import importlib
 
@@ -591,7 +608,7 @@ def _read_wav(path: Path, options: ImportOptions) -> RawTable:
     return RawTable(columns=cols, units=units, scalars={}, source=str(path), layout="wav")
 
 
-READERS = (".csv", ".txt", ".dat", ".npz", ".mat", ".tdms", ".wav")
+READERS = (".csv", ".txt", ".dat", ".npz", ".mat", ".tdms", ".wav", ".nc")
 """File suffixes :func:`read_table` reads."""
 
 
@@ -620,6 +637,8 @@ def read_table(path: str | Path, options: ImportOptions | None = None) -> RawTab
         return _read_tdms(p)
     if suffix == ".wav":
         return _read_wav(p, opts)
+    if suffix == ".nc":
+        return _read_nc(p)
     raise ParameterError(f"{p}: suffix {suffix!r} is not supported: allowed "
                          f"{', '.join(READERS)}")
 

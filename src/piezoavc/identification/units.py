@@ -17,10 +17,10 @@ from piezoavc.errors import ParameterError
 
 __all__ = ["DIMENSIONS", "column_factor", "parse_unit"]
 
-Dim = tuple[int, int, int, int]
+_Dim = tuple[int, int, int, int]
 """Exponents of (s, V, m, C)."""
 
-_BASE: dict[str, tuple[float, Dim]] = {
+_BASE: dict[str, tuple[float, _Dim]] = {
     "s": (1.0, (1, 0, 0, 0)),
     "V": (1.0, (0, 1, 0, 0)),
     "m": (1.0, (0, 0, 1, 0)),
@@ -35,7 +35,7 @@ _PREFIX = {"T": 1e12, "G": 1e9, "M": 1e6, "k": 1e3, "": 1.0, "d": 1e-1, "c": 1e-
            "u": 1e-6, "µ": 1e-6, "μ": 1e-6, "n": 1e-9, "p": 1e-12}
 _SUPERSCRIPT = str.maketrans({"²": "^2", "³": "^3", "⁻": "^-", "¹": "1"})
 
-DIMENSIONS: dict[str, Dim] = {
+DIMENSIONS: dict[str, _Dim] = {
     "s": (1, 0, 0, 0),
     "V": (0, 1, 0, 0),
     "V/m": (0, 1, -1, 0),
@@ -51,7 +51,7 @@ DIMENSIONS: dict[str, Dim] = {
 _NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)?\s*(.*?)\s*$")
 
 
-def _token(tok: str, expr: str) -> tuple[float, Dim]:
+def _token(tok: str, expr: str) -> tuple[float, _Dim]:
     m = re.fullmatch(r"([^\^\d-]+)(?:\^?(-?\d+))?", tok)
     if not m:
         raise ValueError(tok)
@@ -71,7 +71,7 @@ def _token(tok: str, expr: str) -> tuple[float, Dim]:
 
 
 @lru_cache(maxsize=256)
-def parse_unit(expr: str) -> tuple[float, Dim]:
+def parse_unit(expr: str) -> tuple[float, _Dim]:
     """SI factor and dimension of a unit expression (``"mV"``, ``"10 µm/V"``, ``"V/mm"``).
 
     Raises
@@ -130,7 +130,7 @@ def column_factor(name: str, target: str, unit: str | None, column_unit: str | N
     """
     want = DIMENSIONS[target]
 
-    def parse(u: str) -> tuple[float, Dim]:
+    def parse(u: str) -> tuple[float, _Dim]:
         try:
             return parse_unit(u)
         except ValueError as exc:

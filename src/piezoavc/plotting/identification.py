@@ -37,8 +37,8 @@ def plot_fit(result: Any, ax: Any = None) -> Any:
         ax.plot(fx * 1e-5, fy * 1e3, "-", label=f"{result.kind} model")
         if result.fixed.get("channel") == "displacement" or "equivalent" in str(
                 result.fixed.get("output", "")):
-            ax.set_ylabel(r"polarization equivalent $\beta\delta/(n h d_{33})$ "
-                          "(10$^{-3}$ C/m$^2$)")
+            ax.set_ylabel(label(r"polarization equivalent $\beta\delta/(n h d_{33})$",
+                                "polarization"))
         else:
             ax.set_ylabel(label("polarization, mean removed", "polarization"))
     ax.set_xlabel(label("field $E_3$", "field"))
@@ -75,7 +75,7 @@ def plot_forc_diagram(model: Any, ax: Any = None) -> Any:
     tri = mtri.Triangulation(ec, ei)
     cs = ax.tricontourf(tri, z, levels=np.linspace(-lim, lim, 25), cmap="RdBu_r")
     ax.tricontour(tri, z, levels=[0.0], colors="k", linewidths=0.4)
-    ax.figure.colorbar(cs, ax=ax, label=r"Preisach density $\mu$ (C m$^{-2}$ / (V/m)$^2$)")
+    ax.figure.colorbar(cs, ax=ax, label=label(r"Preisach density $\mu$", "C/m² per (V/m)²"))
     ax.set_xlabel(r"coercive field $E_c = (\alpha-\beta)/2$ (kV/mm)")
     ax.set_ylabel(r"interaction field $E_i = (\alpha+\beta)/2$ (kV/mm)")
     ax.set_xlim(0, None)

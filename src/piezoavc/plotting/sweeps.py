@@ -144,8 +144,13 @@ def save_sweep_overview(df: Any, out: Path, *, swept: list[str]) -> list[str]:
 
 
 def save_envelope_figures(checks, fig_dir) -> list[str]:
-    """Heat maps of the operating envelope: A1 at f0, A2's margins, H's worst line (dB)."""
+    """Heat maps of the operating envelope: A1 at f0, A2's margins, H's worst line (dB).
+
+    Cells that miss a target are framed in red; ``n/a`` cells (f0 > fs/6) are not run.
+    """
     from pathlib import Path
+
+    from matplotlib.patches import Rectangle
 
     panels = [("A1_f0_db", "A1: attenuation at f0 (dB)"),
               ("A2_margin_2_db", "A2 below A1 at 2f0 (dB)"),
@@ -163,14 +168,18 @@ def save_envelope_figures(checks, fig_dir) -> list[str]:
             for j in range(len(f0s)):
                 txt = "n/a" if np.isnan(grid[i, j]) else f"{grid[i, j]:.0f}"
                 ax.text(j, i, txt, ha="center", va="center", fontsize=8,
-                        color="w" if np.isnan(grid[i, j]) or grid[i, j] < np.nanmean(grid)
-                        else "k")
+                        color="0.4" if np.isnan(grid[i, j]) else
+                        ("w" if grid[i, j] < np.nanmean(grid) else "k"))
+        for _, r in checks.iterrows():
+            if not r["ok"]:  # a cell that misses a target: red frame in every panel
+                ax.add_patch(Rectangle((f0s.index(r["f0"]) - 0.5, fss.index(r["fs"]) - 0.5),
+                                       1, 1, fill=False, edgecolor="red", lw=2))
         ax.set_xticks(range(len(f0s)), [f"{f:g}" for f in f0s])
         ax.set_yticks(range(len(fss)), [f"{f / 1000:g}k" for f in fss])
         ax.set_xlabel("f0 (Hz)")
         ax.set_ylabel("fs (Hz)")
         ax.set_title(title, fontsize=9)
         fig.colorbar(im, ax=ax, label="dB")
-    fig.suptitle("Operating envelope, default options, 20 s adaptation, frozen "
-                 "(n/a: f0 > fs/6, not run)", fontsize=10)
+    fig.suptitle("Operating envelope, default options, 20 s adaptation, frozen (n/a: f0 > "
+                 "fs/6, not run; red frame: a target missed)", fontsize=10)
     return [_save(fig, Path(fig_dir) / "operating_envelope.png")]

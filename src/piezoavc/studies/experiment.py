@@ -206,8 +206,9 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
     keys = list(summary[controllers[0]]["attenuation_db"])
     heads = [f"{params.f0 * int(k):g} Hz" for k in keys]
     lines = ["# The §5 experiment on the virtual rig", "",
-             f"Frozen weights after {summary['settings']['seconds']:g} s of adaptation (the "
-             "step tapered over the last second); attenuation in dB (positive = reduction), "
+             f"Frozen weights after {summary['settings']['seconds']:g} s of adaptation (FIR "
+             "weights averaged over the last 0.1 s of whole periods); attenuation in dB "
+             "(positive = reduction), "
              f"mean of seeds {seeds} (min ... max in brackets).", "",
              "| controller | " + " | ".join(heads) + " | total rms | paper |",
              "|---|" + "---|" * (len(keys) + 2)]

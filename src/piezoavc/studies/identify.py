@@ -104,7 +104,7 @@ def run_measure_synth(
     out = Path(out)
     if layout is None:
         by_suffix = {".csv": "csv", ".txt": "txt", ".npz": "npz", ".mat": "mat",
-                     ".tdms": "tdms", ".wav": "wav"}
+                     ".tdms": "tdms", ".wav": "wav", ".nc": "nc"}
         layout = by_suffix.get(out.suffix.lower())
         if layout is None:
             raise ParameterError(f"out={str(out)!r} has suffix {out.suffix!r}: allowed "
