@@ -483,11 +483,10 @@ def _read_npz(path: Path) -> RawTable:
 
 def _read_nc(path: Path) -> RawTable:
     """NetCDF written by :func:`piezoavc.identification.measurements.write_measurement`."""
-    _need("xarray", path, "NetCDF (.nc) files")
-    from piezoavc.export import read_netcdf
-
+    xr = _need("xarray", path, "NetCDF (.nc) files")
     try:
-        ds = read_netcdf(path)
+        with xr.open_dataset(path, engine="scipy") as f:
+            ds = f.load()
     except (OSError, ValueError, TypeError) as exc:
         raise ParameterError(f"{path}: not a readable NetCDF file ({exc}): allowed files "
                              "written by write_measurement / measure synth") from None

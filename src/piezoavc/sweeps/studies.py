@@ -44,6 +44,7 @@ run.mu = [0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5]
 
 [[grid]]
 run.controller = ["H"]
+run.n_controlled = [3]
 run.mu = [0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.3]
 """,
     "frequency-mismatch": """\
@@ -57,8 +58,13 @@ seed = 20261213
 seconds = 6.0
 n_report = 3
 
-[grid]
-run.controller = ["A1", "A2", "H"]
+[[grid]]
+run.controller = ["A1", "A2"]
+run.f_ref_offset = [-0.01, -0.005, -0.002, -0.001, 0.0, 0.001, 0.002, 0.005, 0.01]
+
+[[grid]]
+run.controller = ["H"]
+run.n_controlled = [3]
 run.f_ref_offset = [-0.01, -0.005, -0.002, -0.001, 0.0, 0.001, 0.002, 0.005, 0.01]
 """,
     "amplitude": """\
