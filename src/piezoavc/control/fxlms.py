@@ -205,6 +205,30 @@ class FxLMS(ArrayStateMixin):
                 f"mu={self.params.mu:g}, generator={self.generator is not None})")
 
 
+def default_taps(f0: float, fs: float, *, minimum: int = 128, limit: int = 4096) -> int:
+    """Default FIR length ``n_W`` for an operating point.
+
+    At least ``minimum`` taps and two periods of ``f0``, and a whole number of half periods
+    where one is near.  The normalised step divides by the filtered reference's energy over the ``n_W``-sample
+    window.  For a sinusoid that energy is constant only over whole half periods; otherwise
+    it oscillates at ``2 f0`` by about ``1 / (2 n_W sin(w0 T))`` relative, and multiplied with
+    the harmonics the controller cannot cancel (A1's 2f0, 3f0) it biases the f0 update, so
+    the weights settle short of cancellation.  Measured on the paper plant at fs = 10 kHz,
+    f0 = 60 Hz (a period is 167 samples): A1's frozen f0 level -13.3 dB with 16 taps, -26.3
+    dB with 128, -46.4 dB with 512; this rule gives 500 taps (six half periods, exact).
+    """
+    half = fs / (2.0 * f0)
+    need = max(int(minimum), int(math.ceil(2.0 * fs / f0)))
+    m0 = max(1, int(math.ceil(need / half - 1e-9)))
+    for m in range(m0, m0 + 64):
+        n = int(round(m * half))
+        if n > limit:
+            break
+        if n >= need and abs(m * half - n) < 0.02:
+            return n
+    return min(need, limit)
+
+
 def with_latency(path, latency: int):
     """The path model with ``latency`` samples of pure delay in front (a backend's)."""
     from piezoavc.control.path import PathModel
@@ -229,7 +253,7 @@ def _step(design, path, mu, time_constant, margin):
 
 @register("A1")
 def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
-            margin: float = 1.0, n_taps: int = 128, leak: float = 0.0,
+            margin: float = 1.0, n_taps: int | None = None, leak: float = 0.0,
             normalised: bool = True, h: np.ndarray | None = None, n_h: int = 100,
             identification: Literal["ls", "lms", "linear"] = "ls", latency: int = 0) -> FxLMS:
     """A1: single-frequency FxLMS with an identified FIR ``H_hat`` (docs §10.3).
@@ -245,7 +269,9 @@ def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
     time_constant, margin
         Convergence time constant of the default step, s, and its stability margin (-).
     n_taps, leak, normalised
-        Filter length ``n_W``, leakage, step normalisation.
+        Filter length ``n_W`` (default :func:`default_taps`: >= 128 taps, >= two periods, a
+        whole number of half periods where one is near; the paper: 128), leakage, step
+        normalisation.
     h
         A secondary-path FIR to use instead of identifying one (at ``design.fs``).
     n_h, identification
@@ -262,6 +288,8 @@ def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
     path = with_latency(path, latency)
     mu_bar, info = _step(design, path, mu, time_constant, margin)
     info["secondary_path"] = path
+    n_taps = default_taps(design.f0, design.fs) if n_taps is None else n_taps
+    info["n_taps"] = n_taps
     return FxLMS(path.h, FxLMSParams(n_taps=n_taps, mu=mu_bar, leak=leak,
                                      normalised=normalised),
                  name="A1", info=info, fs=design.fs)
@@ -337,7 +365,7 @@ def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
 
 @register("A2")
 def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
-            margin: float = 1.0, n_taps: int = 128, leak: float = 0.0,
+            margin: float = 1.0, n_taps: int | None = None, leak: float = 0.0,
             normalised: bool = True, variant: Literal["fir", "delayed", "literal"] = "fir",
             u_g: float = 36.0, stack=None, gain: float | None = None,
             delay: int | None = None, n_h: int = 100, latency: int = 0,
@@ -402,6 +430,8 @@ def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
     require(x_amp > 0, "design.reference_amplitude", x_amp, "> 0")
     info.update({"G": G, "delay_samples": D, "variant": variant, "u_g": u_g})
     fir = variant == "fir"
+    n_taps = default_taps(design.f0, design.fs) if n_taps is None else n_taps
+    info["n_taps"] = n_taps
     sos = reference_filter(amps, path, f0=design.f0, fs=design.fs,
                            lowpass=fir if lowpass is None else lowpass,
                            equalise=fir if equalise is None else equalise)

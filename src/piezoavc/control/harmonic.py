@@ -240,6 +240,20 @@ class HarmonicController(ArrayStateMixin):
         return out
 
     @property
+    def live_weights(self) -> np.ndarray:
+        """The gain vector ``theta`` itself (the runner averages it before freezing)."""
+        return self.theta
+
+    @property
+    def average_samples(self) -> int:
+        """Samples over which the runner averages ``theta`` before freezing: 10 blocks.
+
+        Five Gauss-Newton iterates at most: each uses one block of the error, whose noise
+        (sensor noise on the rig, the plant's broadband content) the average reduces.
+        """
+        return 10 * self.B
+
+    @property
     def identification_time(self) -> float:
         """Time of one Jacobian identification and the first update, s.
 

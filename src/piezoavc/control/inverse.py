@@ -41,7 +41,7 @@ from numba import njit
 
 from piezoavc.control import _kernels as K
 from piezoavc.control.base import ControllerState, register
-from piezoavc.control.fxlms import FxLMS, FxLMSParams, _step, with_latency
+from piezoavc.control.fxlms import FxLMS, FxLMSParams, _step, default_taps, with_latency
 from piezoavc.errors import require, require_positive
 from piezoavc.hysteresis import _kernels as HK
 
@@ -277,7 +277,7 @@ class InversePreisachFxLMS:
 
 @register("INV")
 def make_inv(design, *, mu: float | None = None, time_constant: float = 0.05,
-             margin: float = 1.0, n_taps: int = 128, leak: float = 0.0, n_h: int = 100,
+             margin: float = 1.0, n_taps: int | None = None, leak: float = 0.0, n_h: int = 100,
              stack=None, amp_gain: float = 1.0, u_limit: float | None = None,
              latency: int = 0) -> InversePreisachFxLMS:
     """INV: inverse-Preisach linearisation + A1's linear FxLMS.
@@ -307,5 +307,6 @@ def make_inv(design, *, mu: float | None = None, time_constant: float = 0.05,
     path = with_latency(design.secondary_path(n_taps=n_h, linearise=inv), latency)
     mu_bar, info = _step(design, path, mu, time_constant, margin)
     info["secondary_path"] = path
+    n_taps = default_taps(design.f0, design.fs) if n_taps is None else n_taps
     return InversePreisachFxLMS(path.h, FxLMSParams(n_taps=n_taps, mu=mu_bar, leak=leak),
                                 inverse=inv, name="INV", info=info, fs=design.fs)

@@ -43,6 +43,7 @@ def identify_path(
     linearise=None,
     f0: float | None = None,
     n_harmonics: int = 4,
+    refine: bool = True,
 ) -> PathModel:
     """Fit the FIR ``H_hat`` of command -> error on a quiet copy of ``plant``.
 
@@ -70,6 +71,14 @@ def identify_path(
         ``v -> e`` a controller in front of the inverse sees.
     f0, n_harmonics
         If given, the response at ``k f0`` (k = 1..n_harmonics) goes into the report.
+    refine
+        With ``f0``: measure the response at the harmonics with a multisine (the same rms
+        level, Schroeder phases, whole periods) and correct the FIR by the minimum-norm tap
+        change that gives it exactly that response there.  White noise spreads its power
+        evenly, while an acceleration path's gain at a low ``f0`` can be thousands of times
+        below its peak (fs = 10 kHz, f0 = 60 Hz: 2800x), so the broadband fit's ``|H(f0)|``
+        is off by a factor 0.8-2.5 with the seed; the controllers' step and A2's gain are
+        set from it.
 
     Returns
     -------
@@ -114,11 +123,51 @@ def identify_path(
             h += mu * (y[k] - h @ r) * r / (r @ r + 1e-12)
     res = y - R @ h
     ny = float(np.linalg.norm(y - y.mean()))
+    if refine and f0 is not None:
+        h = _refine_at_harmonics(plant, h, f0=float(f0), n_harmonics=n_harmonics, std=std,
+                                 seed=seed, linearise=linearise, info=info)
     info["fit_percent"] = float(100.0 * (1.0 - np.linalg.norm(res) / ny))
     info["residual_rms"] = float(np.sqrt(np.mean(res**2)))
     info["residual_db"] = float(20 * math.log10(max(np.linalg.norm(res), 1e-300)
                                                 / max(float(np.linalg.norm(y)), 1e-300)))
     return _with_response(PathModel(h, plant.fs, info), f0, n_harmonics)
+
+
+def _refine_at_harmonics(plant, h: np.ndarray, *, f0: float, n_harmonics: int, std: float,
+                         seed: int, linearise, info: dict) -> np.ndarray:
+    """FIR with its response at ``k f0`` set to a multisine measurement (see ``refine``)."""
+    fs = float(plant.fs)
+    ks = np.array([k for k in range(1, n_harmonics + 1) if k * f0 < 0.45 * fs])
+    if ks.size == 0:
+        return h
+    n_per = max(1, int(round(0.2 * f0)))  # whole periods in about 0.2 s
+    n_meas = int(round(n_per * fs / f0))
+    n_lead = n_meas  # one window to settle
+    t = np.arange(n_lead + n_meas) / fs
+    phases = np.pi * ks * (ks - 1) / ks.size  # Schroeder: low crest factor
+    amp = std * np.sqrt(2.0 / ks.size)
+    u = sum(amp * np.cos(2 * np.pi * k * f0 * t + p) for k, p in zip(ks, phases, strict=True))
+    q = plant.quiet(seed=seed + 1)
+    if linearise is not None:
+        linearise.reset()
+        y = q.run(linearise.run(u))
+        linearise.reset()
+    else:
+        y = q.run(u)
+    tm, ym = t[n_lead:], y[n_lead:]
+    H = np.empty(ks.size, dtype=complex)
+    for i, (k, p) in enumerate(zip(ks, phases, strict=True)):
+        ph = np.exp(-1j * (2 * np.pi * k * f0 * tm))
+        Y = 2.0 * np.mean(ym * ph)  # complex line of the output at k f0
+        H[i] = Y / (amp * np.exp(1j * p))
+    n = np.arange(h.size)
+    A = np.exp(-2j * np.pi * np.outer(ks * f0, n) / fs)  # response rows
+    Ar = np.vstack([A.real, A.imag])
+    dr = np.concatenate([(H - A @ h).real, (H - A @ h).imag])
+    dh = np.linalg.lstsq(Ar, dr, rcond=None)[0]
+    info["refined_at_hz"] = (ks * f0).tolist()
+    info["refine_change"] = float(np.linalg.norm(dh) / max(np.linalg.norm(h), 1e-300))
+    return h + dh
 
 
 def _with_response(path: PathModel, f0: float | None, n_harmonics: int) -> PathModel:

@@ -747,11 +747,11 @@ RIG_HARMONICS = 4
 """Harmonics of f0 the experiment measures and H controls (docs §13.8)."""
 
 RIG_SETTINGS: dict[str, dict[str, Any]] = {
-    "A1": {"mu": 0.05},
-    "A2": {"mu": 0.05, "u_g": 40.0, "variant": "delayed"},
+    "A1": {"mu": 0.05, "n_taps": 128},
+    "A2": {"mu": 0.05, "u_g": 40.0, "variant": "delayed", "n_taps": 128},
     "H": {"mu": 0.5, "n_controlled": RIG_HARMONICS, "rel_step": 0.02, "min_step": 0.005,
           "block_time": 0.1},
-    "INV": {"mu": 0.05},
+    "INV": {"mu": 0.05, "n_taps": 128},
 }
 """The experiment's controller options in rig units (docs §13.7).
 

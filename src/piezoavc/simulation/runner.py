@@ -278,10 +278,14 @@ def simulate(
     loop = ClosedLoop(plant, ctrl, divergence_db=divergence_db)
     sc = scenario
     n_taper = sc.n_taper if hasattr(ctrl, "set_step_scale") else 0
+    n_avg = 0
     if getattr(ctrl, "live_weights", None) is not None and sc.n_average:
-        n_taper = max(0, n_taper - sc.n_average)  # the average closes the taper
-    n_main = sc.n_adapt - n_taper - (sc.n_average if getattr(ctrl, "live_weights", None)
-                                     is not None else 0)
+        # FIR weights: whole periods of ``scenario.average``; H: at least its own window
+        # (several Gauss-Newton iterates, ``average_samples``)
+        n_avg = max(sc.n_average, int(getattr(ctrl, "average_samples", 0)))
+        n_avg = min(n_avg, sc.n_adapt // 2)
+        n_taper = max(0, n_taper - n_avg)  # the average closes the taper
+    n_main = sc.n_adapt - n_taper - n_avg
     u_parts, e_parts = [], []
     u1, e1 = loop.run(n_main, compiled=compiled)
     u_parts.append(u1)
@@ -295,16 +299,16 @@ def simulate(
             e_parts.append(ej)
         ctrl.set_step_scale(1.0)
     live = getattr(ctrl, "live_weights", None)
-    if live is not None and sc.n_average:
+    if live is not None and n_avg:
         # Polyak average over whole periods of f0: the periodic weight jitter of the last
         # adapting samples cancels, so the frozen level does not depend on the instant
         acc = np.zeros_like(live)
-        for _ in range(sc.n_average):
+        for _ in range(n_avg):
             ua, ea = loop.run(1, compiled=compiled)
             u_parts.append(ua)
             e_parts.append(ea)
             acc += live
-        live[:] = acc / sc.n_average
+        live[:] = acc / n_avg
     ctrl.freeze()
     n_set, n_meas, n_band = sc.n_settle, sc.n_measure, sc.n_band
     u2, e2 = loop.run(n_set + n_meas, compiled=compiled)

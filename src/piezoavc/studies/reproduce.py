@@ -39,8 +39,9 @@ STAIRCASE_H = {"rel_step": 0.05, "min_step": 2.0, "mu": 0.5}
 Jacobian there) and a damped Gauss-Newton step (the undamped step leaves the voltage range)."""
 
 
-PAPER_SETTINGS: dict[str, dict[str, Any]] = {"A1": {"mu": 0.05},
-                                             "A2": {"mu": 0.05, "variant": "delayed"},
+PAPER_SETTINGS: dict[str, dict[str, Any]] = {"A1": {"mu": 0.05, "n_taps": 128},
+                                             "A2": {"mu": 0.05, "variant": "delayed",
+                                                    "n_taps": 128},
                                              "H": {"n_controlled": 3}}
 """The paper's controller settings (docs §10.5): normalised step 0.05 for A1/A2 (faster
 than the package's rate-invariant default, ``tau`` = 16 ms at 2.5 kHz), A2's real gain with
