@@ -115,13 +115,13 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
             "warnings": sorted({w for r in rs for w in r.warnings}),
             "per_seed": [_run_dict(r) for r in rs],
             "paper_attenuation_db": dict(zip(keys, paper[:n_h], strict=True))
-            if paper is not None and abs(params.f0 - 150.0) < 1e-9 else None,
+            if paper is not None and _paper_point(params) else None,
         }
     off = np.array([20 * np.log10(r.off_amplitude / r.off_amplitude[0])
                     for rr in runs.values() for r in rr])
     summary["control_off_db_re_f0"] = {
         "rig": dict(zip(keys, off.mean(0).tolist(), strict=True)),
-        "read_from_paper": CONTROL_OFF_READ_DB if abs(params.f0 - 150.0) < 1e-9 else {}}
+        "read_from_paper": CONTROL_OFF_READ_DB if _paper_point(params) else {}}
     summary["secondary_path"] = {str(s): {k: e.info.get(k) for k in (
         "fit_percent", "residual_db", "magnitude", "phase_deg")} for s, e in paths.items()}
     summary["settings"] = {"seeds": list(seeds), "seconds": seconds,
@@ -246,3 +246,8 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
         "`spectra.npz` (error signals), `fig17_error_spectra.png` (seed "
         f"{seeds[0]}).", ""]
     return "\n".join(lines)
+
+
+def _paper_point(params: RigParams) -> bool:
+    """True at the paper's operating point (150 Hz at 2.5 kHz): its numbers apply."""
+    return abs(params.f0 - 150.0) < 1e-9 and abs(params.fs - 2500.0) < 1e-9
