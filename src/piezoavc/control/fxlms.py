@@ -212,10 +212,11 @@ def default_taps(f0: float, fs: float, *, minimum: int = 128, limit: int = 4096)
     where one is near.  The normalised step divides by the filtered reference's energy over
     the ``n_W``-sample window.  For a sinusoid that energy is constant only over whole half
     periods; otherwise it oscillates at ``2 f0`` by about ``1 / (2 n_W sin(w0 T))``
-    relative, and multiplied with the harmonics the controller cannot cancel (A1's 2f0, 3f0)
-    it biases the f0 update, so the weights settle short of cancellation.  Measured on the paper plant at fs = 10 kHz,
-    f0 = 60 Hz (a period is 167 samples): A1's frozen f0 level -13.3 dB with 16 taps, -26.3
-    dB with 128, -46.4 dB with 512; this rule gives 500 taps (six half periods, exact).
+    relative, and multiplied with the harmonics the controller cannot cancel (A1's 2f0,
+    3f0) it biases the f0 update, so the weights settle short of cancellation.  Measured on
+    the paper plant at fs = 10 kHz, f0 = 60 Hz (a period is 167 samples): A1's frozen f0
+    level -13.3 dB with 16 taps, -26.3 dB with 128, -46.4 dB with 512; this rule gives 500
+    taps (six half periods, exact) and -55 dB.
     """
     half = fs / (2.0 * f0)
     need = max(int(minimum), int(math.ceil(2.0 * fs / f0)))
