@@ -166,7 +166,11 @@ def config_validate(
     preset: str = _PRESET_OPTION,
 ) -> None:
     """Check a user TOML file against the schema (exit code 2 and one line if invalid)."""
-    _load(preset, file)
+    cfg = _load(preset, file)
+    for name in cfg.control:  # options against each controller's factory
+        cfg.control_options(name)
+    if cfg.rig:
+        cfg.build_rig_params()
     typer.echo(f"ok: {file} is a valid piezoavc configuration (preset {preset!r})")
 
 
@@ -381,15 +385,17 @@ def simulate_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
     mu: float | None = typer.Option(None, "--mu", help="Step size (README: normalised "
                                     "mu_bar for A1/A2/INV, Gauss-Newton factor for H)."),
-    seconds: float = typer.Option(6.0, "--seconds", help="Adaptation time, s."),
+    seconds: float | None = typer.Option(None, "--seconds", help="Adaptation time, s "
+                                         "(default: [scenario] seconds, 6)."),
     f0: float | None = typer.Option(None, "--f0", help="Disturbance frequency, Hz "
-                                    "(default 150; on the rig: the rig's)."),
-    fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default 2500; on "
-                                    "the rig: the rig's)."),
+                                    "(default: [scenario] f0, 150; on the rig: the rig's)."),
+    fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default: "
+                                    "[scenario] fs, 2500; on the rig: the rig's)."),
     plant: str = typer.Option("paper", "--plant", help="paper (the nonlinear stack on a "
                               "moving base) or rig (the virtual isolator)."),
-    config: Path | None = typer.Option(None, "--config", help="User TOML (over the paper "
-                                       "preset; paper plant).", dir_okay=False),
+    config: Path | None = typer.Option(None, "--config", help="User TOML over the paper "
+                                       "preset: [scenario], [control.NAME], [rig] and the "
+                                       "stack's sections.", dir_okay=False),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
     seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
 ) -> None:

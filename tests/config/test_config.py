@@ -79,6 +79,15 @@ SPEC_VALUES = {
     "preisach.kappa": "match",
     "preisach.interpolation": "linear",
     "preisach.table": "auto",
+    # docs §10.5: the operating point
+    "scenario.f0": 150.0,
+    "scenario.fs": 2500.0,
+    "scenario.x0": 1e-6,
+    "scenario.n_harmonics": None,
+    "scenario.seconds": 6.0,
+    "scenario.settle": 0.2,
+    "scenario.measure": 1.0,
+    "scenario.average": 0.1,
     # docs §7
     "coefficients.d311": -4.96e12,
     "coefficients.d312": -3.82e12,
@@ -396,3 +405,38 @@ def test_import_config_is_light() -> None:
         env={**os.environ, "PYTHONPATH": path},
     )
     assert out.stdout.strip() == ""
+
+
+def test_one_file_holds_scenario_controller_options_and_rig(tmp_path):
+    # [scenario], [control.NAME] and [rig] in the one schema: loaded, printed with their
+    # sources, round-tripped, and checked against the factories / RigParams when built
+    from piezoavc.config import load_config
+    from piezoavc.errors import ConfigError
+
+    f = tmp_path / "mine.toml"
+    f.write_text('[scenario]\nf0 = 97.0\nfs = 5000.0\n\n[control.A1]\ntime_constant = 0.1\n\n'
+                 '[rig]\nf0 = 120.0\n')
+    cfg = load_config(f)
+    sc = cfg.build_scenario()
+    assert (sc.f0, sc.fs, sc.n_harmonics) == (97.0, 5000.0, 5)
+    assert cfg.sources["scenario.f0"].tag == "USER"
+    assert cfg.sources["scenario.x0"].tag == "PAPER"
+    assert cfg.control_options("A1") == {"time_constant": 0.1}
+    assert cfg.build_rig_params().f0 == 120.0
+    text = cfg.to_toml()
+    assert "[control.A1]" in text and "[rig]" in text and "[scenario]" in text
+    again = tmp_path / "again.toml"
+    again.write_text(text)
+    back = load_config(again)
+    assert back.control == cfg.control and back.rig == cfg.rig
+    assert back.scenario == cfg.scenario
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[control.A1]\nn_tapz = 7\n")
+    with pytest.raises(ConfigError, match="control.A1.n_tapz is not an option of A1"):
+        load_config(bad).control_options("A1")
+    bad.write_text("[rig]\nf_0 = 7\n")
+    with pytest.raises(ConfigError, match="rig.f_0 is unknown"):
+        load_config(bad).build_rig_params()
+    bad.write_text("[scenario]\nf0 = -1.0\n")
+    with pytest.raises(ConfigError, match="scenario.f0"):
+        load_config(bad)

@@ -67,6 +67,16 @@ def dump_config(cfg: PiezoavcConfig, *, sources: bool = True, header: str | None
         for code, comment in body:
             lines.append(f"{code:<{width}}  {comment}" if sources else code)
         lines.append("")
+    for name, opts in cfg.control.items():
+        lines.append(f"[control.{name}]")
+        lines.extend(f"{k} = {toml_value(v)}" + ("  # [USER] controller option" if sources
+                                                  else "") for k, v in opts.items())
+        lines.append("")
+    if cfg.rig:
+        lines.append("[rig]  # over the rig preset (piezoavc rig show lists every field)")
+        lines.extend(f"{k} = {toml_value(v)}" + ("  # [USER] rig parameter" if sources else "")
+                     for k, v in cfg.rig.items())
+        lines.append("")
     if sources:
         lines.append("# Provenance of every value: free-text source and the spec's confidence tag")
         lines.append("# (PAPER, RECON, DECODED, DERIVED, ASSUMED; USER = set by the user).")

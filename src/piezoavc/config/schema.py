@@ -1,7 +1,10 @@
 """Typed configuration schema: frozen pydantic models of the TOML sections (SI units).
 
-A configuration has four value sections, ``[material]``, ``[stack]``, ``[preisach]`` and
-``[coefficients]``, and one metadata table ``[sources]`` recording, for every value, where it
+A configuration has five value sections, ``[material]``, ``[stack]``, ``[preisach]``,
+``[coefficients]`` and ``[scenario]`` (the operating point), the controller options
+``[control.A1]``, ``[control.A2]``, ... (checked against each controller's factory), the
+rig's ``[rig]`` table (over the rig preset), and one metadata table ``[sources]`` recording,
+for every value, where it
 comes from and the spec's confidence tag (``PAPER``, ``RECON``, ``DECODED``, ``DERIVED``,
 ``ASSUMED``; ``USER`` for a value set by the user).  Unknown fields are rejected.
 
@@ -46,6 +49,7 @@ __all__ = [
     "MaterialSection",
     "PiezoavcConfig",
     "PreisachSection",
+    "ScenarioSection",
     "StackSection",
     "field_paths",
     "validate_config",
@@ -529,11 +533,63 @@ class FieldSource(BaseModel):
     tag: Tag = Field(description="Spec confidence tag, or USER for a user-set value.")
 
 
+class ScenarioSection(_Section):
+    """Operating point and measurement protocol of a closed-loop run (docs §10.5).
+
+    The fields of :class:`piezoavc.simulation.scenario.Scenario`; ``n_harmonics`` omitted
+    means up to five harmonics below ``fs / 2``.
+    """
+
+    f0: float = _field(
+        150.0, unit="Hz", allowed=_POSITIVE, gt=0, description="Disturbance frequency f0.",
+        default_source=("paper: 150 Hz disturbance (docs §10.5)", "PAPER"),
+    )
+    fs: float = _field(
+        2500.0, unit="Hz", allowed=_POSITIVE, gt=0, description="Control sampling rate.",
+        default_source=("paper: 2.5 kHz sampling (docs §10.5)", "PAPER"),
+    )
+    x0: float = _field(
+        1e-6, unit="m", allowed=_POSITIVE, gt=0,
+        description="Base displacement amplitude of the paper plant's disturbance.",
+        default_source=("paper: base displacement amplitude 1 um (docs §10.5)", "PAPER"),
+    )
+    n_harmonics: int | None = _field(
+        None, unit="-", allowed="an integer >= 1 (omitted: up to five below fs/2)", ge=1,
+        description="Harmonics of f0 measured and reported.",
+        default_source=("docs §10.5: up to five harmonics below fs/2", "DERIVED"),
+    )
+    seconds: float = _field(
+        6.0, unit="s", allowed=_POSITIVE, gt=0, description="Adaptation time.",
+        default_source=("docs §10.5: adaptation before freezing", "ASSUMED"),
+    )
+    settle: float = _field(
+        0.2, unit="s", allowed="a finite number >= 0", ge=0, description="Frozen settling.",
+        default_source=("docs §10.5: frozen settling before the measurement", "ASSUMED"),
+    )
+    measure: float = _field(
+        1.0, unit="s", allowed=_POSITIVE, gt=0, description="Frozen measurement time.",
+        default_source=("docs §10.5: 1 s of whole periods (exact bins)", "ASSUMED"),
+    )
+    average: float = _field(
+        0.1, unit="s", allowed="a finite number >= 0", ge=0,
+        description="Weight average over whole periods before freezing.",
+        default_source=("docs §10.5: weights averaged over whole periods before freezing",
+                        "DERIVED"),
+    )
+
+    def build(self):  # -> piezoavc.simulation.scenario.Scenario
+        """The :class:`~piezoavc.simulation.scenario.Scenario` of this section."""
+        from piezoavc.simulation.scenario import Scenario
+
+        return Scenario(**self.model_dump())
+
+
 SECTIONS: dict[str, type[_Section]] = {
     "material": MaterialSection,
     "stack": StackSection,
     "preisach": PreisachSection,
     "coefficients": CoefficientsSection,
+    "scenario": ScenarioSection,
 }
 """Value sections of a configuration, in file order, mapped to their models."""
 
@@ -569,6 +625,16 @@ class PiezoavcConfig(BaseModel):
     stack: StackSection
     preisach: PreisachSection
     coefficients: CoefficientsSection
+    scenario: ScenarioSection = Field(default_factory=ScenarioSection)
+    control: dict[str, dict[str, Any]] = Field(
+        default_factory=dict,
+        description="Controller options: [control.A1] mu = ..., checked against the "
+                    "controller's factory when it is built.",
+    )
+    rig: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Virtual-rig parameters over the rig preset ([rig], RigParams fields).",
+    )
     sources: dict[str, FieldSource] = Field(
         default_factory=dict,
         description="Provenance of every value, keyed by dotted field name.",
@@ -583,6 +649,27 @@ class PiezoavcConfig(BaseModel):
                 raise _FieldError(
                     json.dumps(key), key, "a dotted value field such as 'preisach.n'"
                 )
+        return v
+
+    @field_validator("control")
+    @classmethod
+    def _control_tables(cls, v: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        for name, opts in v.items():
+            if not isinstance(opts, dict):
+                raise _FieldError(f"control.{name}", opts,
+                                  "a table [control.NAME] of controller options")
+            for key, val in opts.items():
+                if not isinstance(val, (bool, int, float, str)):
+                    raise _FieldError(f"control.{name}.{key}", val,
+                                      "a number, a string or a boolean")
+        return v
+
+    @field_validator("rig")
+    @classmethod
+    def _rig_table(cls, v: dict[str, Any]) -> dict[str, Any]:
+        for key, val in v.items():
+            if not isinstance(val, (bool, int, float, str)):
+                raise _FieldError(f"rig.{key}", val, "a number, a string or a boolean")
         return v
 
     @model_validator(mode="after")
@@ -672,6 +759,37 @@ class PiezoavcConfig(BaseModel):
             coefficients=self.build_coefficients(),
             hysteresis=self.build_hysteresis(),
         )
+
+    def build_scenario(self, **changes: Any):  # -> Scenario
+        """The :class:`~piezoavc.simulation.scenario.Scenario` of ``[scenario]`` (+ changes)."""
+        sc = self.scenario.build()
+        return sc.replace(**changes) if changes else sc
+
+    def control_options(self, name: str) -> dict[str, Any]:
+        """The options of ``[control.NAME]``, checked against the registered factory.
+
+        Raises
+        ------
+        ConfigError
+            An option the controller does not have (named with the allowed ones).
+        """
+        opts = dict(self.control.get(name, {}))
+        if not opts:
+            return opts
+        from piezoavc.control.base import get_controller
+
+        allowed = getattr(get_controller(name), "options", ())
+        for key in opts:
+            if key not in allowed:
+                raise ConfigError(f"control.{name}.{key} is not an option of {name}: allowed "
+                                  + ", ".join(allowed))
+        return opts
+
+    def build_rig_params(self, *, preset: str = "paper"):  # -> RigParams
+        """The rig preset with ``[rig]`` on top (:class:`~piezoavc.simulation.rig.RigParams`)."""
+        from piezoavc.simulation.rig import RigParams
+
+        return RigParams.from_mapping(self.rig, preset=preset)
 
     # -- serialisation ------------------------------------------------------------------------
     def to_toml(self, *, sources: bool = True, header: str | None = None) -> str:

@@ -369,21 +369,35 @@ class RigParams:
             A value out of range (named, with the allowed range).
         """
         from piezoavc.config.loader import read_toml
+        from piezoavc.config.schema import SECTIONS
 
-        values = dict(rig_preset(preset)["rig"])
-        if path is not None:
-            user = read_toml(path)
-            extra = sorted(set(user) - {"rig", "sources"})
-            if "rig" not in user or extra:
-                raise ConfigError(f"{path}: expected a [rig] table (and optional [sources]); "
-                                  f"found {sorted(user)}")
-            known = {f.name for f in fields(cls)}
-            for key in user["rig"]:
-                if key not in known:
-                    raise ConfigError(f"rig.{key} is unknown: allowed " + ", ".join(
-                        sorted(known)))
-            values.update(user["rig"])
-        return cls(**values)
+        if path is None:
+            return cls.from_mapping({}, preset=preset)
+        user = read_toml(path)
+        extra = sorted(set(user) - {"rig", "sources", "control", *SECTIONS})
+        if "rig" not in user or extra:
+            raise ConfigError(f"{path}: expected a [rig] table (in a rig file or a whole "
+                              f"configuration); found {sorted(user)}")
+        return cls.from_mapping(user["rig"], preset=preset)
+
+    @classmethod
+    def from_mapping(cls, values: Any, *, preset: str = "paper") -> RigParams:
+        """The rig preset with the fields of ``values`` (a ``[rig]`` table) on top.
+
+        Raises
+        ------
+        ConfigError
+            An unknown key (named, with the allowed ones).
+        ParameterError
+            A value out of range (named, with the allowed range).
+        """
+        merged = dict(rig_preset(preset)["rig"])
+        known = {f.name for f in fields(cls)}
+        for key in values:
+            if key not in known:
+                raise ConfigError(f"rig.{key} is unknown: allowed " + ", ".join(sorted(known)))
+        merged.update(values)
+        return cls(**merged)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data export (derived values under ``"derived"``)."""

@@ -13,7 +13,7 @@ __all__ = ["run_simulation"]
 
 
 def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
-                   seconds: float = 6.0, config: Any = None, seed: int = 0,
+                   seconds: float | None = None, config: Any = None, seed: int = 0,
                    figures: bool = True, f0: float | None = None, fs: float | None = None,
                    plant: str = "paper", rig_file: str | Path | None = None
                    ) -> dict[str, Any]:
@@ -30,16 +30,18 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
         Step size: the normalised FxLMS step ``mu_bar`` for A1/A2/INV (default: from a 50 ms
         convergence time constant and the identified path), the Gauss-Newton factor for H.
     seconds
-        Adaptation time before freezing, s.
+        Adaptation time before freezing, s (default: the configuration's ``[scenario]``).
     config
-        A loaded :class:`~piezoavc.config.PiezoavcConfig` (paper plant: its stack and
-        Preisach model), or None for the paper's continuous plant.
+        A loaded :class:`~piezoavc.config.PiezoavcConfig`: its ``[scenario]`` (the operating
+        point), ``[control.NAME]`` (the controller's options), ``[rig]`` (over the rig
+        preset) and, on the paper plant, its stack and Preisach model; None: the ``paper``
+        preset and the paper's continuous plant.
     seed
         Seed of the identification (and of the rig's noise).
     figures
         Write the PNG figures.
     f0, fs
-        Operating point, Hz (default 150 / 2500; on the rig the rig's own).
+        Operating point, Hz, over the configuration's (on the rig: over the rig's).
     plant
         ``"paper"`` or ``"rig"`` (the same closed loop and protocol on both).
     rig_file
@@ -54,27 +56,35 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
 
     from piezoavc.control.base import get_controller
     from piezoavc.simulation.runner import paper_plant, simulate
-    from piezoavc.simulation.scenario import Scenario
 
     get_controller(controller)  # validates the name
     require(plant in ("paper", "rig"), "plant", plant, "'paper' or 'rig'")
     if mu is not None:
         require(mu > 0, "mu", mu, "> 0")
+    from piezoavc.config import load_config
+
+    cfg = config if config is not None else load_config()
+    if seconds is not None:
+        require(seconds > 0, "seconds", seconds, "> 0 s")
     kw: dict[str, Any] = {} if mu is None else {"mu": mu}
+    changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
     if plant == "rig":
         from piezoavc.simulation.rig import Rig, RigParams, rig_options, rig_scenario
 
-        params = RigParams.from_toml(rig_file)
-        changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
+        params = RigParams.from_toml(rig_file) if rig_file is not None \
+            else cfg.build_rig_params()
         params = replace(params, **changes) if changes else params
-        sc = rig_scenario(params, seconds=seconds)
+        sc = rig_scenario(params, seconds=cfg.scenario.seconds if seconds is None
+                          else seconds)
         loop_plant = Rig(params, seed=seed)
-        kw = {**rig_options(controller, params), **kw}
+        kw = {**rig_options(controller, params), **cfg.control_options(controller), **kw}
     else:
-        sc = Scenario(f0=150.0 if f0 is None else f0, fs=2500.0 if fs is None else fs,
-                      seconds=seconds)
-        loop_plant = paper_plant(sc, actuator=config.build_actuator() if config is not None
+        if seconds is not None:
+            changes["seconds"] = seconds
+        sc = cfg.build_scenario(**changes)
+        loop_plant = paper_plant(sc, actuator=cfg.build_actuator() if config is not None
                                  else None)
+        kw = {**cfg.control_options(controller), **kw}
     res = simulate(controller, loop_plant, sc, seed=seed, **kw)
     data = res.to_dict()
     unit = "ADC V" if plant == "rig" else "m/s^2"
