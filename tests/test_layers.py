@@ -39,27 +39,19 @@ PACKAGE = "piezoavc"
 
 LAYERS: tuple[frozenset[str], ...] = (
     frozenset({"", "materials", "errors", "_numba", "_log"}),  # "" = the root package
-    frozenset({"hysteresis", "actuator", "lti"}),
+    frozenset({"hysteresis", "actuator", "lti", "analysis"}),  # pure numerics
     frozenset({"identification", "control"}),
     frozenset({"simulation"}),
-    frozenset({"analysis", "realtime"}),
+    frozenset({"realtime"}),
     frozenset({"plotting", "config", "sweeps", "studies", "report", "export"}),
     frozenset({"cli", "__main__"}),
 )
 
 KNOWN_VIOLATIONS: frozenset[tuple[str, str]] = frozenset({
-    # control -> simulation: InversePreisach builds its default model as Plant.paper()
-    # (function-local); issue 10 builds controllers from measured models, never from Plant.
-    ("piezoavc.control.inverse", "piezoavc.simulation.plant"),
-    # control -> simulation: A2's harmonic generator is the per-sample free-stack model
-    # (simulation.plant.Plant) and is probed with the harmonic analysis; both belong one layer
-    # down (the stack kernel beside the actuator, the analysis in analysis/) - follow-up.
-    ("piezoavc.control.fxlms", "piezoavc.simulation.plant"),
-    ("piezoavc.control.fxlms", "piezoavc.simulation.harmonics"),
-    ("piezoavc.control.fxlms", "piezoavc.simulation.scenario"),
     # simulation -> config (edge): the rig reads its TOML presets through the config loader
-    # (function-local); issue 10 puts the rig into the one configuration schema.
+    # and accepts a whole configuration file (function-local imports).
     ("piezoavc.simulation.rig", "piezoavc.config.loader"),
+    ("piezoavc.simulation.rig", "piezoavc.config.schema"),
     # simulation / identification -> plotting (edge): the result objects' .plot() forwards
     # to plotting (function-local, the STYLE's "results -> plot functions" pattern).  Either
     # move .plot to a plotting-side function or make this an explicit allowed exception.

@@ -580,7 +580,7 @@ def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:
     """
     import numpy as np
 
-    from piezoavc.simulation.harmonics import harmonic_amplitudes
+    from piezoavc.analysis.harmonics import harmonic_amplitudes
 
     n = int(round(fs))
     if n_run < 2 * n:

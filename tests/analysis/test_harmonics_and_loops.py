@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from piezoavc.analysis import loop_area
-from piezoavc.simulation.harmonics import db, harmonic_amplitudes
+from piezoavc.analysis.harmonics import db, harmonic_amplitudes
 
 
 def test_harmonic_amplitudes_recover_known_lines_on_exact_bins(rng):

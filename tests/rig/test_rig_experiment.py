@@ -22,7 +22,7 @@ def test_rig_controllers_are_the_registry_classes_built_from_the_identified_path
     # f0 (the identified 1.4 V/V is below the linear-theory 2.69 V/V of RigParams.rig_gain)
     p = RigParams()
     assert a2.info["delay_samples"] == p.chain_delay_samples
-    path = identify_path(rig, seed=0)
+    path = identify_path(rig, seed=0, f0=p.f0, n_harmonics=4)  # as the design does
     assert a2.h[-1] == pytest.approx(abs(path.response(p.f0)[0]), rel=1e-12)
     assert 0.3 * p.rig_gain < a2.h[-1] < 1.5 * p.rig_gain
     assert type(rig_controller("H", rig)) is HarmonicController

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from piezoavc.simulation.harmonics import harmonic_amplitudes
+from piezoavc.analysis.harmonics import harmonic_amplitudes
 from piezoavc.simulation.rig import Rig, RigParams, shaker_reference
 from piezoavc.studies.experiment import CONTROL_OFF_READ_DB
 

@@ -1,4 +1,4 @@
-"""Signal analysis beyond the harmonic levels (which live in :mod:`piezoavc.simulation.harmonics`).
+"""Signal analysis beyond the harmonic levels (which live in :mod:`piezoavc.analysis.harmonics`).
 
 Pure numpy, SI units.
 """

@@ -311,9 +311,8 @@ def harmonic_generator(stack, *, fs: float, f0: float, u_g: float, n_harmonics: 
         The model (demagnetised) and the amplitudes of its harmonics ``1..n_harmonics``,
         m/s^2 (``A[0]`` the fundamental).
     """
-    from piezoavc.simulation.harmonics import harmonic_amplitudes
-    from piezoavc.simulation.plant import Plant
-    from piezoavc.simulation.scenario import whole_periods
+    from piezoavc.analysis.harmonics import harmonic_amplitudes, whole_periods
+    from piezoavc.control.stack_model import Plant
 
     gen = Plant(stack, fs=fs)
     n = whole_periods(1.0, f0, fs)

@@ -134,7 +134,7 @@ class InversePreisach:
 
     def __init__(self, model=None, *, amp_gain: float = 1.0, u_limit: float | None = None,
                  tol: float = 1e-6) -> None:
-        from piezoavc.simulation.plant import Plant
+        from piezoavc.control.stack_model import Plant
 
         model = Plant.paper(interpolation="linear") if model is None else model
         self.model = model.copy()
@@ -297,7 +297,7 @@ def make_inv(design, *, mu: float | None = None, time_constant: float = 0.05,
     latency
         A backend's command latency, samples (added to the path model).
     """
-    from piezoavc.simulation.plant import Plant
+    from piezoavc.control.stack_model import Plant
 
     if stack is None:
         from piezoavc.actuator import StackActuator

@@ -18,7 +18,7 @@ __all__ = ["plot_error_envelope", "plot_error_spectrum", "plot_phi", "plot_weigh
 
 
 def _spec_db(e: np.ndarray, fs: float, ref: float) -> tuple[np.ndarray, np.ndarray]:
-    from piezoavc.simulation.harmonics import db, spectrum_amplitude
+    from piezoavc.analysis.harmonics import db, spectrum_amplitude
 
     f, X = spectrum_amplitude(e, fs)
     return f, db(X, ref)

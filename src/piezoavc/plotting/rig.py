@@ -12,7 +12,7 @@ __all__ = ["plot_experiment", "plot_run_log"]
 
 
 def _spec_dbv(e: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
-    from piezoavc.simulation.harmonics import db, spectrum_amplitude
+    from piezoavc.analysis.harmonics import db, spectrum_amplitude
 
     f, X = spectrum_amplitude(e, fs)
     return f, db(X, 1.0)

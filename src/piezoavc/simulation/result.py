@@ -73,7 +73,7 @@ class SimulationResult:
         return float(self.off_amplitude[0])
 
     def _rel(self, a: np.ndarray) -> dict[str, float]:
-        from piezoavc.simulation.harmonics import db
+        from piezoavc.analysis.harmonics import db
 
         return {str(k + 1): float(v) for k, v in enumerate(db(a, self.reference))}
 
@@ -100,14 +100,14 @@ class SimulationResult:
     @property
     def harmonic_attenuation_db(self) -> np.ndarray:
         """Frozen ``20 log10(off / on)`` at every measured harmonic, dB (positive = less)."""
-        from piezoavc.simulation.harmonics import db
+        from piezoavc.analysis.harmonics import db
 
         return db(self.off_amplitude, 1.0) - db(self.amplitude, 1.0)
 
     @property
     def band_attenuation_db(self) -> np.ndarray:
         """While adapting: ``20 log10(off / band)`` at every measured harmonic, dB."""
-        from piezoavc.simulation.harmonics import db
+        from piezoavc.analysis.harmonics import db
 
         return db(self.off_amplitude, 1.0) - db(self.band_amplitude, 1.0)
 

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from piezoavc.analysis.harmonics import period_samples
 from piezoavc.errors import ConfigError, ParameterError, require, require_positive
 from piezoavc.simulation import _rig_kernels as RK
 
@@ -490,14 +491,6 @@ def shaker_reference(n_samples: int, *, f0: float = 150.0, fs: float = 2500.0,
     return np.sin(2 * math.pi * f0 * n / fs)
 
 
-def _period_samples(f0: float, fs: float, limit: int = 100_000) -> int:
-    for b in range(1, limit + 1):
-        per = b * f0 / fs
-        if abs(per - round(per)) < 1e-12:
-            return b
-    return 0
-
-
 @dataclass(eq=False)
 class RigRecord:
     """Signals of a rig run, one value per control sample.
@@ -587,7 +580,7 @@ class Rig:
         pf[RK.P_ASG], pf[RK.P_BSG], pf[RK.P_CSG] = k.A_sg, k.B_sg, k.C_sg
         pf[RK.P_ASE], pf[RK.P_BSE], pf[RK.P_CSE] = k.A_sE, k.B_sE, k.C_sE
         pf[RK.P_AS], pf[RK.P_BS], pf[RK.P_A], pf[RK.P_B] = k.A_s, k.B_s, k.A, k.B
-        pf[RK.P_PERIOD] = _period_samples(p.f0, p.fs)
+        pf[RK.P_PERIOD] = period_samples(p.f0, p.fs, limit=100_000)
         pf[RK.P_LINEAR] = 1.0 if p.linear_stack else 0.0
         self.pf = pf
         self.ip = np.array([p.oversampling, p.tau_substeps], dtype=np.int64)

@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from piezoavc.analysis.harmonics import band_amplitudes, harmonic_amplitudes, period_samples
 from piezoavc.control import _kernels as K
 from piezoavc.control.fxlms import FxLMS
 from piezoavc.control.harmonic import HarmonicController
 from piezoavc.errors import DivergenceError, ParameterError, require
-from piezoavc.simulation.harmonics import band_amplitudes, harmonic_amplitudes
 from piezoavc.simulation.plant import DisturbedPlant, Plant
 from piezoavc.simulation.result import SimulationResult
 from piezoavc.simulation.scenario import Scenario
@@ -350,7 +350,7 @@ def simulate(
                 f"H made no Gauss-Newton update in {sc.seconds:g} s (one Jacobian "
                 f"identification takes {ctrl.identification_time:.3g} s at block "
                 f"{ctrl.B} samples): its levels are the control-off levels")
-    per = _period(sc.f0, sc.fs)
+    per = period_samples(sc.f0, sc.fs)
     resid = (float(np.max(np.abs(meas[per:] - meas[:-per]))) if 0 < per < meas.size
              else float("nan"))
     n_band_end = n_main
@@ -367,15 +367,6 @@ def simulate(
         gains=ctrl.gains if isinstance(ctrl, HarmonicController) else None,
         phi=ctrl.phi_magnitude() if isinstance(ctrl, HarmonicController) else None,
         e_off=e_off, info=info, scenario=sc, warnings=warnings)
-
-
-def _period(f0: float, fs: float, limit: int = 100_000) -> int:
-    """Samples of the shortest whole-period block, 0 if none up to ``limit``."""
-    for b in range(1, limit + 1):
-        per = b * f0 / fs
-        if abs(per - round(per)) < 1e-9 and round(per) >= 1:
-            return b
-    return 0
 
 
 def _plain(v: Any) -> bool:

@@ -13,6 +13,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from piezoavc.analysis.harmonics import whole_periods
 from piezoavc.errors import require, require_positive
 
 __all__ = ["Scenario"]
@@ -143,15 +144,3 @@ class Scenario:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data export."""
         return asdict(self)
-
-
-def whole_periods(seconds: float, f0: float, fs: float) -> int:
-    """Samples of the whole number of periods of ``f0`` closest to ``seconds`` (>= 1 period).
-
-    With ``fs / f0`` rational (``p / q``) and ``seconds`` a multiple of ``q / f0`` the block
-    holds exactly whole periods and the harmonic bins are exact; otherwise the harmonic
-    analysis fits the lines by least squares (:func:`~piezoavc.simulation.harmonics.
-    harmonic_amplitudes`).
-    """
-    periods = max(1, int(round(float(seconds) * f0)))
-    return max(1, int(round(periods * fs / f0)))

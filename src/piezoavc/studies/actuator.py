@@ -16,8 +16,8 @@ import numpy as np
 
 from piezoavc import __version__
 from piezoavc.analysis import loop_area
+from piezoavc.analysis.harmonics import db, harmonic_amplitudes
 from piezoavc.errors import require, require_positive
-from piezoavc.simulation.harmonics import db, harmonic_amplitudes
 from piezoavc.studies._output import staged_output, write_json
 
 if TYPE_CHECKING:

@@ -15,7 +15,28 @@ import numpy as np
 from piezoavc.errors import require
 
 __all__ = ["band_amplitudes", "check_integer_periods", "db", "harmonic_amplitudes",
+           "period_samples", "whole_periods",
            "spectrum_amplitude"]
+
+
+def whole_periods(seconds: float, f0: float, fs: float) -> int:
+    """Samples of the whole number of periods of ``f0`` closest to ``seconds`` (>= 1 period).
+
+    With ``fs / f0`` rational (``p / q``) and ``seconds`` a multiple of ``q / f0`` the block
+    holds exactly whole periods and the harmonic bins are exact; otherwise
+    :func:`harmonic_amplitudes` fits the lines by least squares.
+    """
+    periods = max(1, int(round(float(seconds) * f0)))
+    return max(1, int(round(periods * fs / f0)))
+
+
+def period_samples(f0: float, fs: float, limit: int = 100_000) -> int:
+    """Samples of the shortest block of whole periods of ``f0`` at ``fs`` (0: none <= limit)."""
+    for b in range(1, limit + 1):
+        per = b * f0 / fs
+        if abs(per - round(per)) < 1e-9 and round(per) >= 1:
+            return b
+    return 0
 
 
 def check_integer_periods(n_samples: int, f0: float, fs: float) -> int:
