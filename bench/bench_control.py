@@ -11,12 +11,13 @@ import time
 import numpy as np
 
 from piezoavc.control.base import get_controller
-from piezoavc.simulation.plant import Plant
-from piezoavc.simulation.runner import ClosedLoop
+from piezoavc.simulation.plant import DisturbedPlant, Plant
+from piezoavc.simulation.runner import ClosedLoop, make_design
+from piezoavc.simulation.scenario import Scenario
 
 
 def rate(name, plant, n, repeats=3, **kw):
-    ctrl = get_controller(name)(plant, **kw)
+    ctrl = get_controller(name)(make_design(plant, Scenario(), seed=0), **kw)
     best = np.inf
     for _ in range(repeats + 1):  # first call compiles / warms up
         loop = ClosedLoop(plant.copy(), ctrl.copy())
@@ -43,19 +44,24 @@ def padasip_rate(n=20000, taps=128):
 
 
 def main():
-    plant = Plant.paper()
+    plant = DisturbedPlant(Plant.paper(), f0=150.0, x0=1e-6)
     n = 250_000
-    rates = {"A1": rate("A1", plant, n, h=plant.linear_fir(100)),
-             "A2": rate("A2", plant, n), "H": rate("H", plant, n)}
+    # the paper's settings (128 taps, A2-d) and the defaults (A2: FIR reference filter with
+    # the generator equaliser/low-pass; H: 5 harmonics)
+    rates = {"A1": rate("A1", plant, n, h=plant.linear_fir(100), n_taps=128),
+             "A2 (A2-d)": rate("A2", plant, n, n_taps=128, variant="delayed"),
+             "A2 (default)": rate("A2", plant, n), "H (3 harm.)": rate("H", plant, n,
+                                                                   n_controlled=3),
+             "H (default)": rate("H", plant, n)}
     pa_rate = padasip_rate()
     for k, v in rates.items():
-        print(f"{k:3s} compiled loop + nonlinear plant: {v / 1e6:6.2f} M samples/s "
+        print(f"{k:13s} compiled loop + nonlinear plant: {v / 1e6:6.2f} M samples/s "
               f"({v / 2500:7.0f}x real time at 2.5 kHz)")
     if pa_rate is None:
         print("padasip not installed (pip install .[bench])")
     else:
         print(f"padasip FilterLMS.adapt, 128 taps:     {pa_rate / 1e6:6.3f} M samples/s")
-        for k in ("A1", "A2"):
+        for k in ("A1", "A2 (A2-d)", "A2 (default)"):
             print(f"{k} / padasip: {rates[k] / pa_rate:6.0f}x")
 
 

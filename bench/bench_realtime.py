@@ -10,16 +10,16 @@ import time
 import numpy as np
 
 from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
-from piezoavc.simulation.rig import Rig
-from piezoavc.studies.experiment import make_rig_controller, run_on_rig
+from piezoavc.simulation.rig import Rig, rig_controller
+from piezoavc.simulation.runner import ClosedLoop
 
 T = 1 / 2500.0
 
 
 def per_sample_cost(name: str, n: int = 25_000) -> np.ndarray:
-    ctrl = make_rig_controller(name, seed=0, h_hat=np.r_[0.0, 2.7, np.zeros(98)])
+    ctrl = rig_controller(name, Rig(seed=0), seed=0)  # path identified on the rig
     rig = Rig(seed=0)
-    _, e, _, _ = run_on_rig(rig, ctrl.copy(), n)  # realistic error samples
+    _, e = ClosedLoop(rig, ctrl.copy()).run(n)  # realistic error samples
     x = rig.reference(n)
     for _ in range(50):
         ctrl.copy().step(0.0, 0.0)  # compile
@@ -43,7 +43,7 @@ def main() -> None:
         for name in ("A2", "H"):
             rig = Rig(seed=0)
             be = VirtualRigBackend(rig, block=10, paced=True)
-            ctrl = make_rig_controller(name, rig.params, latency=be.latency, seed=0)
+            ctrl = rig_controller(name, rig, latency=be.latency, seed=0)
             log = RealtimeRunner(be, ctrl, handle_signals=True).run(secs)
             t = log.timing()
             print(f"  paced {name} {secs:g} s: missed {log.missed} of {log.info['n_blocks']} "

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from piezoavc.simulation import _rig_kernels as RK
 from piezoavc.analysis.harmonics import harmonic_amplitudes
+from piezoavc.simulation import _rig_kernels as RK
 from piezoavc.simulation.rig import Rig, RigParams
 
 FS, F0 = 2500.0, 150.0

@@ -7,7 +7,7 @@ import signal
 import numpy as np
 import pytest
 
-from piezoavc.realtime import RealtimeRunner, VirtualRigBackend, compensate_latency
+from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
 from piezoavc.simulation.rig import Rig
 
 
@@ -65,7 +65,6 @@ def test_commands_reach_the_rig_latency_samples_later(block, latency, rng):
 
 
 def test_latency_compensation_prepends_the_delay():
-    assert np.array_equal(compensate_latency(np.array([1.0, 2.0]), 3), [0, 0, 0, 1, 2])
     with pytest.raises(ValueError, match="latency"):
         VirtualRigBackend(Rig(), block=10, latency=5)
 

@@ -10,6 +10,6 @@
 """
 
 from piezoavc.realtime.backend import Backend, VirtualRigBackend
-from piezoavc.realtime.runner import RealtimeRunner, RunLog, compensate_latency
+from piezoavc.realtime.runner import RealtimeRunner, RunLog
 
-__all__ = ["Backend", "RealtimeRunner", "RunLog", "VirtualRigBackend", "compensate_latency"]
+__all__ = ["Backend", "RealtimeRunner", "RunLog", "VirtualRigBackend"]

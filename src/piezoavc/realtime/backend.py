@@ -14,8 +14,9 @@ A backend moves blocks of samples between the controller and the plant.  Timing 
   the default of the virtual backends, ``latency = 2 block`` (acquisition and output double
   buffered), leaves a full block of computing time.
 
-The latency is known, so the controllers compensate it (:func:`~piezoavc.realtime.runner.
-compensate_latency`: the secondary-path model gets ``z^-latency``).  For the deterministic
+The latency is known, so the controllers compensate it (their ``latency`` option, e.g.
+:func:`~piezoavc.simulation.rig.rig_controller`: the secondary-path model gets
+``z^-latency``).  For the deterministic
 disturbance causality is no constraint (paper §4): the control filter can have any phase.
 
 A DAQ backend is one small class with ``fs``, ``block``, ``latency``, ``start``, ``read``,

@@ -41,22 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from piezoavc.errors import require
 from piezoavc.realtime import _os
 
-__all__ = ["RealtimeRunner", "RunLog", "compensate_latency"]
-
-
-def compensate_latency(h: np.ndarray, latency: int) -> np.ndarray:
-    """Secondary-path FIR with the backend's ``latency`` samples of pure delay in front.
-
-    The controllers are used unchanged; only the model they adapt with gets ``z^-latency``
-    (for A1: the identified FIR, for A2: ``G z^-1`` becomes ``G z^-(1+latency)``).  An FIR
-    identified through the backend already contains the latency and needs no shift.
-    """
-    h = np.asarray(h, dtype=float).ravel()
-    require(isinstance(latency, int) and latency >= 0, "latency", latency, "an integer >= 0")
-    return np.concatenate([np.zeros(latency), h])
+__all__ = ["RealtimeRunner", "RunLog"]
 
 
 @dataclass(eq=False)
