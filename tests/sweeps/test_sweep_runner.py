@@ -9,7 +9,7 @@ import pytest
 
 from piezoavc.errors import ParameterError
 from piezoavc.sweeps.runner import run_sweep
-from piezoavc.sweeps.scenario import convergence_time
+from piezoavc.analysis import convergence_time
 
 TINY = """
 [sweep]

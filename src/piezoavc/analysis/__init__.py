@@ -3,6 +3,6 @@
 Pure numpy, SI units.
 """
 
-from piezoavc.analysis.metrics import loop_area
+from piezoavc.analysis.metrics import convergence_time, loop_area
 
-__all__ = ["loop_area"]
+__all__ = ["convergence_time", "loop_area"]

@@ -28,15 +28,13 @@ Convergence time
 from __future__ import annotations
 
 import functools
-import math
 import re
 import time
 import traceback
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-
+from piezoavc.analysis.metrics import convergence_time
 from piezoavc.errors import DivergenceError
 
 __all__ = ["convergence_time", "execute_run"]
@@ -61,53 +59,6 @@ def _plant(preset: str | None, path: str | None, overrides: tuple, fs: float, li
 def _config(preset: str | None, path: str | None, overrides: tuple):
     cfg = _base_config(preset, path)
     return cfg.with_overrides(dict(overrides)) if overrides else cfg
-
-
-def convergence_time(e: np.ndarray, e_off: np.ndarray, *, fs: float, f0: float,
-                     window: float = 0.1, tol_db: float = 3.0,
-                     floor_db: float = -60.0) -> float:
-    """Settling time of the adapting error level, s (NaN if there is no attenuation).
-
-    The level of window ``j`` is ``L_j = 20 log10(rms(e_j) / rms(e_off_j))`` dB over windows of
-    ``window`` s rounded up to whole disturbance periods (where ``f0/fs`` allows), clipped
-    below at ``floor_db`` (deeper attenuation counts as converged).  With ``L_f`` the level of
-    the last window, the convergence time is the start of the first window from which on every
-    level stays within ``tol_db`` of ``L_f`` (so it is late by less than
-    one window).  NaN when ``L_f > -tol_db`` (no attenuation).
-
-    Parameters
-    ----------
-    e, e_off
-        Error with control (adapting phase only) and without control, m/s^2, same length.
-    fs, f0
-        Sampling rate and disturbance frequency, Hz.
-    window
-        Window of the level, s.
-    tol_db
-        Settling band around the final level, dB.
-    floor_db
-        Levels below this count as this (dB re control off).
-    """
-    n = min(e.size, e_off.size)
-    w = max(1, int(round(window * fs)))
-    if fs == round(fs) and f0 == round(f0) and f0 > 0:
-        per = int(round(fs)) // math.gcd(int(round(fs)), int(round(f0)))  # samples per block
-        if per <= w:
-            w = int(math.ceil(w / per) * per)
-    m = n // w
-    if m < 2:
-        return float("nan")
-    r_on = np.sqrt(np.mean(e[: m * w].reshape(m, w) ** 2, axis=1))
-    r_off = np.sqrt(np.mean(e_off[: m * w].reshape(m, w) ** 2, axis=1))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lev = 20 * np.log10(r_on / r_off)
-    lev = np.maximum(np.nan_to_num(lev, nan=0.0, neginf=floor_db), floor_db)
-    final = lev[-1]
-    if final > -tol_db:
-        return float("nan")
-    bad = np.nonzero(lev > final + tol_db)[0]
-    j = 0 if bad.size == 0 else int(bad[-1]) + 1
-    return float(j * w / fs)
 
 
 def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
