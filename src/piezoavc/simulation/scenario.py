@@ -10,7 +10,7 @@ numbers from it.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from piezoavc.analysis.harmonics import whole_periods
@@ -65,14 +65,17 @@ class Scenario:
     measure: float = 1.0
     band: float | None = None
     average: float = 0.1
+    _auto: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         f0 = require_positive("scenario.f0", self.f0)
         fs = require_positive("scenario.fs", self.fs)
         require_positive("scenario.x0", self.x0)
         require(f0 < fs / 2, "scenario.f0", f0, f"< fs / 2 = {fs / 2:g} Hz")
+        auto = []
         if self.n_harmonics is None:
             object.__setattr__(self, "n_harmonics", min(5, int(math.ceil(fs / 2 / f0)) - 1))
+            auto.append("n_harmonics")
         n = self.n_harmonics
         require(isinstance(n, int) and not isinstance(n, bool) and n >= 1,
                 "scenario.n_harmonics", n, "an integer >= 1")
@@ -82,6 +85,8 @@ class Scenario:
         sec = require_positive("scenario.seconds", self.seconds)
         if self.band is None:
             object.__setattr__(self, "band", min(1.0, sec / 2))
+            auto.append("band")
+        object.__setattr__(self, "_auto", tuple(auto))
         for name in ("seconds", "measure", "band"):
             require_positive(f"scenario.{name}", getattr(self, name))
         for name in ("taper", "settle", "average"):
@@ -138,9 +143,12 @@ class Scenario:
         return f"{k * self.f0:g} Hz"
 
     def replace(self, **changes: Any) -> Scenario:
-        """A validated copy with ``changes``."""
-        return replace(self, **changes)
+        """A validated copy with ``changes``; defaulted fields are derived again."""
+        again = {k: None for k in self._auto if k not in changes}
+        return replace(self, **again, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data export."""
-        return asdict(self)
+        d = asdict(self)
+        d.pop("_auto")
+        return d
