@@ -580,15 +580,15 @@ def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:
     """
     import numpy as np
 
-    from piezoavc.analysis.harmonics import harmonic_amplitudes
+    from piezoavc.analysis.harmonics import db, harmonic_amplitudes
 
     n = int(round(fs))
     if n_run < 2 * n:
         return "run shorter than 2 s: no harmonic read-out"
 
-    def db(x):
+    def levels(x):
         a = harmonic_amplitudes(x, fs, f0, 4)
-        return "/".join(f"{v:.1f}" for v in 20 * np.log10(np.maximum(a, 1e-12)))
+        return "/".join(f"{v:.1f}" for v in db(np.maximum(a, 1e-12), 1.0))
 
-    return (f"error at {f0:g}-{4 * f0:g} Hz, first -> last second: {db(e[:n])} -> "
-            f"{db(e[n_run - n:n_run])} dBV")
+    return (f"error at {f0:g}-{4 * f0:g} Hz, first -> last second: {levels(e[:n])} -> "
+            f"{levels(e[n_run - n:n_run])} dBV")

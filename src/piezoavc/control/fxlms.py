@@ -339,6 +339,8 @@ def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
     """
     from scipy.signal import butter
 
+    from piezoavc.analysis.harmonics import db
+
     sos = []
     K = len(amps)
     if equalise and K > 1:
@@ -348,7 +350,7 @@ def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
             if not (math.isfinite(a_k) and k * f0 < 0.45 * fs):
                 continue
             ratio = amps[0] * H[0] / max(a_k * H[k - 1], 1e-300)
-            g_db = float(np.clip(20 * math.log10(ratio), 0.0, max_boost_db))
+            g_db = float(np.clip(db(ratio, 1.0), 0.0, max_boost_db))
             if g_db < 0.5:
                 continue
             A = 10 ** (g_db / 40)

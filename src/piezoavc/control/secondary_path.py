@@ -15,6 +15,7 @@ from typing import Literal
 
 import numpy as np
 
+from piezoavc.analysis.harmonics import db
 from piezoavc.control.path import PathModel
 from piezoavc.errors import ParameterError, require
 
@@ -128,8 +129,7 @@ def identify_path(
                                  seed=seed, linearise=linearise, info=info)
     info["fit_percent"] = float(100.0 * (1.0 - np.linalg.norm(res) / ny))
     info["residual_rms"] = float(np.sqrt(np.mean(res**2)))
-    info["residual_db"] = float(20 * math.log10(max(np.linalg.norm(res), 1e-300)
-                                                / max(float(np.linalg.norm(y)), 1e-300)))
+    info["residual_db"] = float(db(np.linalg.norm(res), max(float(np.linalg.norm(y)), 1e-300)))
     return _with_response(PathModel(h, plant.fs, info), f0, n_harmonics)
 
 

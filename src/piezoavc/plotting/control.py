@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from piezoavc.analysis.harmonics import db
 from piezoavc.plotting.style import label, new_figure, save, subplots
 
 __all__ = ["plot_error_envelope", "plot_error_spectrum", "plot_phi", "plot_weights",
@@ -53,7 +54,7 @@ def plot_weights(res, ax=None):
     ax[0].set_title(f"{res.controller}: control filter weights")
     W = np.abs(np.fft.rfft(w, 4096))
     f = np.fft.rfftfreq(4096, 1 / res.fs)
-    ax[1].plot(f, 20 * np.log10(np.maximum(W, 1e-300 + W.max() * 1e-15) / W.max()))
+    ax[1].plot(f, db(np.maximum(W, 1e-300 + W.max() * 1e-15), W.max()))
     ax[1].set_xlabel(label("frequency", "frequency"))
     ax[1].set_ylabel("|W| (dB re max)")
     for k in range(1, 8):
@@ -87,7 +88,7 @@ def plot_phi(res, ax=None):
     if ax is None:
         _, ax = subplots(figsize=(5, 3.5))
     phi = res.phi
-    img = ax.imshow(20 * np.log10(np.maximum(phi, 1e-12)), aspect="auto", origin="lower",
+    img = ax.imshow(db(np.maximum(phi, 1e-12), 1.0), aspect="auto", origin="lower",
                     cmap="viridis")
     ax.set_xlabel("error harmonic n")
     ax.set_ylabel("control harmonic k")

@@ -14,12 +14,12 @@ reduction).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from piezoavc.analysis.harmonics import db
 from piezoavc.simulation.rig import RIG_SETTINGS, Rig, RigParams, rig_options, rig_scenario
 
 __all__ = ["PAPER_ATTENUATION_DB", "RIG_SETTINGS", "rig_options", "rig_scenario",
@@ -63,8 +63,8 @@ def _run_dict(r) -> dict[str, Any]:
             "attenuation_db": dict(zip(keys, r.harmonic_attenuation_db.tolist(), strict=True)),
             "band_attenuation_db": dict(zip(keys, r.band_attenuation_db.tolist(),
                                             strict=True)),
-            "off_level_dB_re_f0": dict(zip(keys, (20 * np.log10(
-                r.off_amplitude / r.off_amplitude[0])).tolist(), strict=True)),
+            "off_level_dB_re_f0": dict(zip(keys, db(r.off_amplitude,
+                                                    r.off_amplitude[0]).tolist(), strict=True)),
             "error_rms_V": r.error_rms, "off_rms_V": r.off_rms,
             "u_rms_frozen_V": r.info.get("u_rms_frozen"), "wall_s": r.info.get("wall_s"),
             "warnings": list(r.warnings),
@@ -117,7 +117,7 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
             "paper_attenuation_db": dict(zip(keys, paper[:n_h], strict=True))
             if paper is not None and _paper_point(params) else None,
         }
-    off = np.array([20 * np.log10(r.off_amplitude / r.off_amplitude[0])
+    off = np.array([db(r.off_amplitude, r.off_amplitude[0])
                     for rr in runs.values() for r in rr])
     summary["control_off_db_re_f0"] = {
         "rig": dict(zip(keys, off.mean(0).tolist(), strict=True)),
@@ -216,7 +216,7 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
         s = summary[c]
         cells = [f"{s['attenuation_db'][k]:.1f} ({s['min'][k]:.1f} ... {s['max'][k]:.1f})"
                  for k in keys]
-        tot = 20 * math.log10(s["off_rms_V"] / s["error_rms_V"])
+        tot = float(db(s["off_rms_V"], s["error_rms_V"]))
         paper = (" / ".join(f"{v:.1f}" for v in s["paper_attenuation_db"].values())
                  if s["paper_attenuation_db"] else "-")
         lines.append(f"| {c} | " + " | ".join(cells) + f" | {tot:.1f} | {paper} |")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +60,7 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     require(plant in ("paper", "rig"), "plant", plant, "'paper' or 'rig'")
     if mu is not None:
         require(mu > 0, "mu", mu, "> 0")
+    from piezoavc.analysis.harmonics import db
     from piezoavc.config import load_config
 
     cfg = config if config is not None else load_config()
@@ -102,7 +102,7 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
 
             figs = save_control_figures({res.controller: res}, tmp)
         lv, bl = res.level_db, res.band_level_db
-        tot = 20 * math.log10(res.off_rms / res.error_rms)
+        tot = float(db(res.off_rms, res.error_rms))
         text = [
             f"# piezoavc simulate --controller {controller}", "",
             f"Plant: {'the virtual rig' if plant == 'rig' else 'the paper stack'} "
