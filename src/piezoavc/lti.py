@@ -39,7 +39,7 @@ import numpy as np
 
 from piezoavc.errors import ParameterError, require
 
-__all__ = ["is_lti", "to_fir"]
+__all__ = ["discrete_tf", "is_lti", "sampling_rate", "to_fir"]
 
 log = logging.getLogger(__name__)
 
@@ -247,3 +247,110 @@ def to_fir(system: Any, *, n_taps: int | None = None, fs: float | None = None,
     m = min(n_taps, h.size)
     out[:m] = h[:m]
     return out
+
+
+def sampling_rate(system: Any) -> float | None:
+    """The sampling rate ``1/dt`` of a discrete LTI object, Hz; None if it has none.
+
+    None for a continuous system, a python-control system with ``dt=True`` (discrete with
+    an unspecified interval), an array or a ``(num, den)`` pair: the caller's ``fs`` rules.
+    """
+    if not is_lti(system):
+        return None
+    dt = system.dt
+    if dt is None or isinstance(dt, bool) or dt == 0:
+        return None
+    return 1.0 / float(dt)
+
+
+def discrete_tf(system: Any, *, fs: float | None = None,
+                method: str = "zoh") -> tuple[np.ndarray, np.ndarray]:
+    """Discrete transfer-function coefficients ``(b, a)`` of a system, in powers of z^-1.
+
+    The exact (not truncated) system, for filtering with ``scipy.signal.lfilter(b, a, u)``:
+    FIR taps give ``(h, [1])``; a ``(num, den)`` pair (descending powers of z) is padded
+    to the same length (``num`` delayed by the degree difference); a scipy.signal or
+    python-control system is discretised at ``fs`` if continuous (``method``, as
+    :func:`to_fir`) and turned into a transfer function (a state space through
+    ``scipy.signal.ss2tf``).  ``a[0] = 1``.
+
+    Parameters
+    ----------
+    system
+        As for :func:`to_fir` (single input, single output).
+    fs
+        Sampling rate, Hz (required where :func:`to_fir` requires it; checked against the
+        system's ``1/dt``).
+    method
+        Discretisation of a continuous system.
+
+    Returns
+    -------
+    b, a : numpy.ndarray
+        Numerator and denominator in powers of ``z^-1``, ``a[0] == 1``; output unit per
+        input unit.
+    """
+    from scipy import signal
+
+    def z_inv(num: Any, den: Any) -> tuple[np.ndarray, np.ndarray]:
+        num = np.atleast_1d(np.asarray(num, dtype=float)).ravel()
+        den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)).ravel(), "f")
+        if den.size == 0:
+            raise ParameterError("den is invalid: allowed a nonzero leading coefficient")
+        num = np.trim_zeros(num, "f") if np.any(num) else np.zeros(1)
+        if num.size > den.size:
+            raise ParameterError(f"num has degree {num.size - 1} > den degree "
+                                 f"{den.size - 1}: allowed a causal (proper) system")
+        b = np.concatenate([np.zeros(den.size - num.size), num])
+        return b / den[0], den / den[0]
+
+    if _is_scipy_lti(system):
+        sys = system
+        if sys.dt is None:  # through the state space: no BadCoefficients warning from
+            # a numerator whose leading coefficient the discretisation leaves at ~1e-17
+            sys = sys.to_ss().to_discrete(_check_fs(fs, None, "a continuous scipy.signal "
+                                                    "system"), method=method)
+        else:
+            _check_fs(fs, sys.dt, "a scipy.signal dlti")
+        if isinstance(sys, signal.StateSpace):
+            if sys.B.shape[1] != 1 or sys.C.shape[0] != 1:
+                raise ParameterError("system is invalid: allowed a single-input "
+                                     "single-output system")
+            num, den = signal.ss2tf(sys.A, sys.B, sys.C, sys.D)
+            return z_inv(num[0], den)
+        tf = sys if isinstance(sys, signal.TransferFunction) else sys.to_tf()
+        num = np.asarray(tf.num, dtype=float)
+        if num.ndim > 1:
+            if num.shape[0] != 1:
+                raise ParameterError("system is invalid: allowed a single-input "
+                                     "single-output system")
+            num = num[0]
+        return z_inv(num, tf.den)
+    if _is_control(system):
+        import control
+
+        sys = system
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise ParameterError(f"system is invalid: {sys.noutputs} outputs x "
+                                 f"{sys.ninputs} inputs; allowed a single-input "
+                                 "single-output system")
+        dt = sys.dt
+        if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
+            sys = control.sample_system(sys, _check_fs(fs, None, "a continuous "
+                                                       "python-control system"),
+                                        method=method)
+        elif dt is True:
+            _check_fs(fs, None, "a python-control system with dt=True")
+        else:
+            _check_fs(fs, float(dt), "a python-control discrete system")
+        if isinstance(sys, control.StateSpace):
+            A, B, C, D = control.ssdata(sys)
+            num, den = signal.ss2tf(A, B, C, D)
+            return z_inv(num[0], den)
+        num, den = control.tfdata(sys)
+        return z_inv(num[0][0], den[0][0])
+    if isinstance(system, tuple) and len(system) == 2:
+        _check_fs(fs, None, "a (num, den) pair")
+        return z_inv(*system)
+    h = to_fir(system)
+    return h, np.ones(1)

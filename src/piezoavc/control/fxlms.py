@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -82,7 +82,11 @@ class FxLMS(ArrayStateMixin):
     Parameters
     ----------
     h
-        Secondary-path FIR ``H_hat`` (m/s^2)/V used to filter the reference.
+        Secondary-path model ``H_hat`` (error unit per command unit, e.g. (m/s^2)/V) used
+        to filter the reference: FIR taps, a
+        :class:`~piezoavc.control.path.PathModel`, or a scipy.signal / python-control LTI
+        system (converted once to ``n_h`` taps by :func:`piezoavc.lti.to_fir`; a discrete
+        system gives ``fs`` its ``1/dt``, a continuous one needs ``fs``).
     params
         :class:`FxLMSParams`.
     generator
@@ -98,7 +102,10 @@ class FxLMS(ArrayStateMixin):
         Registry name (``"A1"``, ``"A2"``).
     fs
         Sampling rate the controller was designed for, Hz (a loop at another rate refuses it;
-        None: not checked).
+        None: not checked).  With an LTI ``h``: the rate it is discretised at (a discrete
+        system's ``1/dt`` when None).
+    n_h
+        Taps of the FIR an LTI ``h`` is converted to (ignored for taps and path models).
     """
 
     _state_names = ("w", "xbuf", "rbuf", "st", "gX", "gS", "gM", "gZ")
@@ -107,7 +114,14 @@ class FxLMS(ArrayStateMixin):
                  generator=None, generator_gain: float = 0.0, generator_scale: float = 1.0,
                  generator_sos: np.ndarray | None = None,
                  name: str = "fxlms", info: dict | None = None,
-                 fs: float | None = None) -> None:
+                 fs: float | None = None, n_h: int = 100) -> None:
+        from piezoavc.control.path import PathModel
+        from piezoavc.lti import is_lti
+
+        if isinstance(h, PathModel) or is_lti(h):  # converted once, here (docs §10.3)
+            path = PathModel.from_system(h, fs, n_taps=None if isinstance(h, PathModel)
+                                         else n_h)
+            h, fs = path.h, path.fs
         h = np.array(h, dtype=float).ravel()  # an own writable copy (one numba signature)
         require(h.size >= 1 and bool(np.all(np.isfinite(h))), "h", f"{h.size} taps",
                 "a non-empty finite FIR")
@@ -230,7 +244,7 @@ def _step(design, path, mu, time_constant, margin):
 @register("A1")
 def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
             margin: float = 1.0, n_taps: int = 128, leak: float = 0.0,
-            normalised: bool = True, h: np.ndarray | None = None, n_h: int = 100,
+            normalised: bool = True, h: Any = None, n_h: int = 100,
             identification: Literal["ls", "lms", "linear"] = "ls", latency: int = 0) -> FxLMS:
     """A1: single-frequency FxLMS with an identified FIR ``H_hat`` (docs §10.3).
 
@@ -247,7 +261,11 @@ def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
     n_taps, leak, normalised
         Filter length ``n_W``, leakage, step normalisation.
     h
-        A secondary-path FIR to use instead of identifying one (at ``design.fs``).
+        A secondary-path model to use instead of identifying one: a
+        :class:`~piezoavc.control.path.PathModel` (at ``design.fs``), FIR taps at
+        ``design.fs`` (used as given), or a scipy.signal / python-control LTI system
+        (discretised at ``design.fs`` if continuous, converted to ``n_h`` taps by
+        :meth:`~piezoavc.control.path.PathModel.from_system`).
     n_h, identification
         Identified FIR length and method (``"ls"``, ``"lms"``; ``"linear"`` is the paper
         plant's linear model and needs a plant that has one).
@@ -257,8 +275,15 @@ def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
     """
     from piezoavc.control.path import PathModel
 
-    path = (PathModel.from_fir(h, design.fs, method="given") if h is not None
-            else design.secondary_path(n_taps=n_h, method=identification))
+    if h is None:
+        path = design.secondary_path(n_taps=n_h, method=identification)
+    elif isinstance(h, PathModel):
+        h.check_rate(design.fs, what="A1")
+        path = h
+    else:
+        from piezoavc.lti import is_lti
+
+        path = PathModel.from_system(h, design.fs, n_taps=n_h if is_lti(h) else None)
     path = with_latency(path, latency)
     mu_bar, info = _step(design, path, mu, time_constant, margin)
     info["secondary_path"] = path

@@ -60,6 +60,58 @@ class PathModel:
         """A path model from FIR taps (error unit per command unit) at ``fs`` Hz."""
         return cls(np.asarray(h, dtype=float), fs, dict(info))
 
+    @classmethod
+    def from_system(cls, system: Any, fs: float | None = None, *, n_taps: int | None = None,
+                    method: str = "zoh", **info: Any) -> PathModel:
+        """A path model from FIR taps or an LTI system, converted once with :func:`to_fir`.
+
+        Parameters
+        ----------
+        system
+            FIR taps (error unit per command unit); a :mod:`scipy.signal` ``dlti`` /
+            ``lti`` / ``TransferFunction`` / ``StateSpace`` / ``ZerosPolesGain``; a
+            python-control ``TransferFunction`` / ``StateSpace``; a ``(num, den)`` pair of
+            discrete coefficients; or a :class:`PathModel` (returned after a rate check).
+        fs
+            Sampling rate of the model, Hz.  Default: the discrete system's ``1/dt``;
+            required for continuous systems (discretised at ``fs`` with ``method``), FIR
+            arrays and ``(num, den)`` pairs.  A discrete system's ``1/dt`` must equal it.
+        n_taps
+            Taps of the model: the impulse response's first ``n_taps`` samples for a
+            system (default 100, the paper's ``n_H``, docs §10.3); an array is zero-padded
+            or truncated to it (default: its own length).
+        method
+            Discretisation of a continuous system (``"zoh"``: the DAC's hold).
+        **info
+            Provenance stored in :attr:`info` (``method="given"`` and the source type are
+            added).
+
+        Returns
+        -------
+        PathModel
+            The taps ``h[k]``: the error ``k`` samples after a unit command sample (the
+            unit-sample convention of :func:`piezoavc.lti.to_fir`, not python-control's
+            ``impulse_response / dt``).
+        """
+        from piezoavc.lti import is_lti, sampling_rate, to_fir
+
+        if isinstance(system, PathModel):
+            if fs is not None:
+                system.check_rate(fs, what="path model")
+            return system
+        lti = is_lti(system) or (isinstance(system, tuple) and len(system) == 2)
+        if fs is None:
+            fs = sampling_rate(system)
+            if fs is None:
+                raise ParameterError(f"fs=None is invalid for a {type(system).__name__}: "
+                                     "allowed the sampling rate in Hz (the model has no "
+                                     "sampling interval of its own)")
+        if lti and n_taps is None:
+            n_taps = 100
+        h = to_fir(system, n_taps=n_taps, fs=fs, method=method)
+        meta = {"method": "given", "source": type(system).__name__, **info}
+        return cls(h, fs, meta)
+
     @property
     def n_taps(self) -> int:
         """Number of taps."""

@@ -323,6 +323,8 @@ def simulate(
                             "compiled": compiled and loop.compiled_capable,
                             "plant": repr(plant), "wall_s": wall,
                             "u_rms_frozen": float(np.sqrt(np.mean(u[-n_meas:] ** 2)))}
+    info.update({k: getattr(plant, k) for k in ("error_unit", "command_unit")
+                 if isinstance(getattr(plant, k, None), str)})
     info.update({k: v for k, v in options.items() if _plain(v)})
     cinfo = getattr(ctrl, "info", {})
     for k, v in cinfo.items():
