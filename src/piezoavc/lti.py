@@ -39,7 +39,7 @@ import numpy as np
 
 from piezoavc.errors import ParameterError, require
 
-__all__ = ["discrete_tf", "is_lti", "sampling_rate", "to_fir"]
+__all__ = ["discrete_ss", "discrete_tf", "is_lti", "is_state_space", "sampling_rate", "to_fir"]
 
 log = logging.getLogger(__name__)
 
@@ -354,3 +354,66 @@ def discrete_tf(system: Any, *, fs: float | None = None,
         return z_inv(*system)
     h = to_fir(system)
     return h, np.ones(1)
+
+
+def is_state_space(system: Any) -> bool:
+    """True for a scipy.signal or python-control ``StateSpace`` (continuous or discrete)."""
+    if _is_scipy_lti(system):
+        from scipy import signal
+
+        return isinstance(system, signal.StateSpace)
+    if _is_control(system):
+        import control
+
+        return isinstance(system, control.StateSpace)
+    return False
+
+
+def discrete_ss(system: Any, *, fs: float | None = None, method: str = "zoh"
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Discrete state-space matrices ``(A, B, C, D)`` of a SISO state-space system.
+
+    A state space is kept as one: turning a high-order one into a transfer function
+    (``ss2tf``) computes the characteristic polynomial from eigenvalues, which loses digits
+    (a 59-tap FIR as a shift-register state space came back with errors of 1e-4).  A
+    continuous system is discretised at ``fs`` (``method``, as :func:`to_fir`).
+
+    Returns
+    -------
+    A : (n, n) array; B : (n,) array; C : (n,) array; D : float
+        ``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k) + D u(k)``.
+    """
+    if not is_state_space(system):
+        raise ParameterError(f"system={type(system).__name__} is invalid: allowed a "
+                             "scipy.signal or python-control StateSpace")
+    if _is_scipy_lti(system):
+        sys = system
+        if sys.dt is None:
+            sys = sys.to_discrete(_check_fs(fs, None, "a continuous scipy.signal system"),
+                                  method=method)
+        else:
+            _check_fs(fs, sys.dt, "a scipy.signal dlti")
+        A, B, C, D = sys.A, sys.B, sys.C, sys.D
+    else:
+        import control
+
+        sys = system
+        dt = sys.dt
+        if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
+            sys = control.sample_system(sys, _check_fs(fs, None, "a continuous "
+                                                       "python-control system"),
+                                        method=method)
+        elif dt is True:
+            _check_fs(fs, None, "a python-control system with dt=True")
+        else:
+            _check_fs(fs, float(dt), "a python-control discrete system")
+        A, B, C, D = control.ssdata(sys)
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    C = np.asarray(C, dtype=float).reshape(-1, A.shape[0])
+    D = np.atleast_2d(np.asarray(D, dtype=float))
+    if B.shape[1] != 1 or C.shape[0] != 1:
+        raise ParameterError(f"system is invalid: {C.shape[0]} outputs x {B.shape[1]} "
+                             "inputs; allowed a single-input single-output system")
+    return (np.ascontiguousarray(A), np.ascontiguousarray(B[:, 0]),
+            np.ascontiguousarray(C[0]), float(D[0, 0]))

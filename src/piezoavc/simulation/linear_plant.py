@@ -6,9 +6,10 @@
 (command -> error) is any linear system :mod:`piezoavc.lti` accepts -- FIR taps, a
 scipy.signal ``dlti``/``lti``/``TransferFunction``/``StateSpace``/``ZerosPolesGain``, a
 python-control ``TransferFunction``/``StateSpace`` or a ``(num, den)`` pair -- discretised
-at ``fs`` once if it is continuous, and filtered *exactly* (not truncated to a FIR) by
-``scipy.signal.lfilter`` with a carried state, so a chunked run equals a one-shot run bit for
-bit.  The disturbance is ``d(n) = D sin(w0 n T + phi)`` at the error sensor; the reference the
+at ``fs`` once if it is continuous, and filtered *exactly* (not truncated to a FIR) with a
+carried state -- a transfer function by ``scipy.signal.lfilter``, a state space (and a
+continuous scipy system) by its own recursion -- so a chunked run equals a one-shot run bit
+for bit.  The disturbance is ``d(n) = D sin(w0 n T + phi)`` at the error sensor; the reference the
 controller gets is its source sine ``x(n) = sin(w0 n T)`` (unit amplitude, like the rig's
 shaker drive, docs §13.6), so the problem has a closed-form answer: a frozen controller that
 cancels the line commands ``U = -D e^{j phi} / G(e^{j w0 T})`` (phasors of ``sin``).
@@ -106,7 +107,7 @@ class LinearPlant:
                  u_max: float = 10.0, identification_std: float | None = None,
                  identification_clip: float | None = None, error_unit: str = "1",
                  command_unit: str = "1") -> None:
-        from piezoavc.lti import discrete_tf
+        from piezoavc.lti import discrete_ss, discrete_tf, is_state_space
 
         self._fs = require_positive("fs", fs)
         if disturbance is None:
@@ -121,9 +122,25 @@ class LinearPlant:
         self.disturbance = disturbance
         self.system = system
         self.method = method
-        b, a = discrete_tf(system, fs=self._fs, method=method)
-        require(bool(np.all(np.isfinite(b)) and np.all(np.isfinite(a))), "system",
-                "non-finite coefficients", "a finite system")
+        from scipy import signal
+
+        if is_state_space(system) or (getattr(system, "dt", 0) is None
+                                      and isinstance(system, signal.lti)):
+            # a state space (or a continuous scipy system, discretised as one) is simulated
+            # as a state space: its transfer function can lose digits (discrete_ss)
+            self.ss: tuple | None = discrete_ss(
+                system.to_ss() if isinstance(system, signal.lti) else system, fs=self._fs,
+                method=method)
+            A, B, C, D = self.ss
+            b, a = signal.ss2tf(A, B[:, None], C[None, :], [[D]])  # for response() only
+            b, a = np.asarray(b, dtype=float)[0], np.asarray(a, dtype=float)
+            coeffs = np.concatenate([A.ravel(), B, C, [D]])
+        else:
+            self.ss = None
+            b, a = discrete_tf(system, fs=self._fs, method=method)
+            coeffs = np.concatenate([b, a])
+        require(bool(np.all(np.isfinite(coeffs))), "system", "non-finite coefficients",
+                "a finite system")
         n = max(b.size, a.size)
         self.b = np.concatenate([b, np.zeros(n - b.size)])
         self.a = np.concatenate([a, np.zeros(n - a.size)])
@@ -164,7 +181,7 @@ class LinearPlant:
 
     def reset(self) -> None:
         """Filter state zero (the path at rest), disturbance back to sample 0."""
-        self.zi = np.zeros(self.b.size - 1)
+        self.zi = np.zeros(self.b.size - 1 if self.ss is None else self.ss[0].shape[0])
         self.n = 0
 
     def _phase(self, n_samples: int) -> np.ndarray:
@@ -182,6 +199,15 @@ class LinearPlant:
     def _filter(self, u: np.ndarray) -> np.ndarray:
         from scipy.signal import lfilter
 
+        if self.ss is not None:  # x(k+1) = A x + B u, y = C x + D u; zi holds x
+            A, B, C, D = self.ss
+            x = self.zi
+            y = np.empty(u.size)
+            for k in range(u.size):
+                y[k] = C @ x + D * u[k]
+                x = A @ x + B * u[k]
+            self.zi = x
+            return y
         if self.zi.size == 0:  # a pure gain
             return self.b[0] * u
         y, self.zi = lfilter(self.b, self.a, u, zi=self.zi)
