@@ -14,6 +14,12 @@ xarray is an optional extra (``pip install "piezoavc[xarray]"``); pandas is a de
 NetCDF files are written with the scipy engine (NetCDF 3, no compiled library needed):
 :func:`write_netcdf`.
 
+Closed loops: :func:`simulation_to_dataframe` / :func:`simulation_to_xarray` (behind
+``SimulationResult.to_dataframe()`` / ``to_xarray()``), :func:`run_log_to_dataframe` /
+:func:`run_log_to_xarray` (``RunLog``), :func:`experiment_to_dataframe` /
+:func:`experiment_to_xarray` (the summary of ``run_experiment_study``); :func:`write_signals`
+writes a result's or a log's signals to ``signals.nc`` (``--format netcdf``).
+
 Sweeps: :func:`sweep_to_dataframe` and :func:`sweep_to_xarray` take a run folder (or a
 :class:`~piezoavc.sweeps.runner.SweepResult`); a full grid becomes an N-dimensional array
 over the swept parameters.
@@ -32,8 +38,10 @@ import numpy as np
 
 from piezoavc.errors import ParameterError
 
-__all__ = ["dataframe", "dataset", "netcdf_attrs", "read_netcdf", "sweep_to_dataframe",
-           "sweep_to_xarray", "write_netcdf"]
+__all__ = ["dataframe", "dataset", "experiment_to_dataframe", "experiment_to_xarray",
+           "netcdf_attrs", "read_netcdf", "run_log_to_dataframe", "run_log_to_xarray",
+           "simulation_to_dataframe", "simulation_to_xarray", "sweep_to_dataframe",
+           "sweep_to_xarray", "write_netcdf", "write_signals"]
 
 log = logging.getLogger(__name__)
 
@@ -221,3 +229,280 @@ def sweep_to_xarray(sweep: Any) -> Any:
             data[s] = (("run",), df[s].to_numpy().astype(str) if df[s].dtype == object
                        else df[s].to_numpy())
     return dataset(data, coords, units, attrs=attrs)
+
+
+# -- closed-loop signals ------------------------------------------------------------------------
+def _loop_units(info: Mapping[str, Any]) -> tuple[str, str]:
+    """``(error unit, command unit)`` of a simulation: the plant's own, else by its kind."""
+    plant = str(info.get("plant", ""))
+    if plant.startswith("Rig("):
+        default = ("V", "V")  # ADC volts in, DAC volts out (docs §13.6)
+    elif plant.startswith("DisturbedPlant("):
+        default = ("m/s^2", "V")  # platform acceleration, stack voltage (docs §9)
+    else:
+        default = ("1", "1")
+    return (str(info.get("error_unit", default[0])), str(info.get("command_unit", default[1])))
+
+
+def _simulation_parts(res: Any) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
+    """Per-sample columns, their units and the provenance of a SimulationResult."""
+    import json
+
+    n = int(res.e.size)
+    e_unit, u_unit = _loop_units(res.info)
+    phase = np.full(n, "measure", dtype=object)
+    phase[: res.n_adapt] = "adapt"
+    phase[res.n_adapt: res.n_adapt + res.n_settle] = "settle"
+    cols: dict[str, Any] = {"time": np.arange(n) / float(res.fs), "e": np.asarray(res.e),
+                            "u": np.asarray(res.u)}
+    if res.e_off is not None and np.size(res.e_off) == n:
+        cols["e_off"] = np.asarray(res.e_off)
+    cols["phase"] = phase.astype(str)
+    units = {"time": "s", "e": e_unit, "u": u_unit, "e_off": e_unit}
+    scenario = None if res.scenario is None else res.scenario.to_dict()
+    attrs: dict[str, Any] = {
+        "kind": "simulation", "controller": res.controller, "fs_hz": float(res.fs),
+        "f0_hz": float(res.f0), "n_adapt": int(res.n_adapt), "n_settle": int(res.n_settle),
+        "n_measure": int(res.n_measure), "seed": res.info.get("seed"),
+        "piezoavc_version": res.info.get("version", _version()),
+        "plant": str(res.info.get("plant", "")), "scenario": scenario,
+        "settings": {k: v for k, v in res.info.items() if not k.startswith("_")
+                     and isinstance(v, str | int | float | bool | type(None))},
+        "level_db": res.level_db, "band_level_db": res.band_level_db,
+        "off_level_db": res.off_level_db, "attenuation_db": float(res.attenuation_db),
+        "warnings": list(res.warnings)}
+    attrs["scenario_json"] = json.dumps(scenario)
+    return cols, units, attrs
+
+
+def simulation_to_dataframe(res: Any) -> Any:
+    """A closed-loop run as a DataFrame: one row per sample, indexed by ``time`` (s).
+
+    Columns ``e`` (error, the plant's error unit: m/s^2 on the paper plant, ADC V on the
+    rig), ``u`` (command: V), ``e_off`` (the control-off run) and ``phase`` (``"adapt"``,
+    ``"settle"``, ``"measure"``: the protocol of docs §10.5).  ``df.attrs``: ``units``,
+    ``scenario`` (dict), ``seed``, ``piezoavc_version``, the measured levels (dB) and the
+    run's settings.
+    """
+    cols, units, attrs = _simulation_parts(res)
+    attrs.pop("scenario_json")
+    return dataframe(cols, units, index="time", attrs=attrs)
+
+
+def simulation_to_xarray(res: Any) -> Any:
+    """A closed-loop run as an xarray Dataset over ``time`` (s) and ``harmonic``.
+
+    Variables: ``e``, ``u``, ``e_off``, ``phase`` over ``time``; ``amplitude`` (frozen),
+    ``band_amplitude`` (adapting), ``off_amplitude`` (error unit) and ``level_db`` over
+    ``harmonic`` (coordinate ``frequency``, Hz); ``weights`` over ``tap`` (FxLMS) or
+    ``gain_real`` / ``gain_imag`` over ``line`` (H).  Attributes: the scenario (as JSON,
+    ``scenario``, and flattened, ``scenario_f0`` ...), ``seed``, ``piezoavc_version``,
+    ``controller``, ``plant`` and the settings, all NetCDF-3 safe (:func:`write_netcdf`).
+    """
+    import json
+
+    cols, units, attrs = _simulation_parts(res)
+    t = cols.pop("time")
+    data: dict[str, Any] = {k: (("time",), v) for k, v in cols.items()}
+    k = np.arange(1, np.size(res.amplitude) + 1, dtype=np.int32)  # NetCDF 3 has no int64
+    e_unit = units["e"]
+    for name in ("amplitude", "band_amplitude", "off_amplitude"):
+        data[name] = (("harmonic",), np.asarray(getattr(res, name), dtype=float))
+        units[name] = e_unit
+    data["level_db"] = (("harmonic",), np.array([res.level_db[str(i)] for i in k]))
+    units["level_db"] = "dB"
+    coords: dict[str, Any] = {"time": (("time",), t), "harmonic": (("harmonic",), k),
+                              "frequency": (("harmonic",), k * float(res.f0))}
+    units.update({"harmonic": "1", "frequency": "Hz"})
+    if res.weights is not None:
+        data["weights"] = (("tap",), np.asarray(res.weights, dtype=float))
+        units["weights"] = f"{units['u']}/(reference unit)"
+    if res.gains is not None:
+        g = np.asarray(res.gains)
+        data["gain_real"] = (("line",), g.real.astype(float))
+        data["gain_imag"] = (("line",), g.imag.astype(float))
+        units["gain_real"] = units["gain_imag"] = units["u"]
+    scenario = attrs.pop("scenario")
+    attrs.pop("scenario_json")
+    flat = {f"scenario_{key}": v for key, v in (scenario or {}).items()}
+    settings = attrs.pop("settings")
+    attrs = {**attrs, "scenario": json.dumps(scenario), **flat,
+             "settings": json.dumps(settings, default=str),
+             "level_db": json.dumps(attrs["level_db"]),
+             "band_level_db": json.dumps(attrs["band_level_db"]),
+             "off_level_db": json.dumps(attrs["off_level_db"]),
+             "warnings": json.dumps(attrs["warnings"])}
+    attrs["seed"] = -1 if attrs["seed"] is None else int(attrs["seed"])
+    long = {"e": "error", "u": "command", "e_off": "error, control off",
+            "phase": "protocol phase", "amplitude": "harmonic amplitude, frozen",
+            "band_amplitude": "band amplitude, adapting",
+            "off_amplitude": "harmonic amplitude, control off",
+            "level_db": "level re the control-off fundamental"}
+    return dataset(data, coords, units, attrs=attrs, long_names=long)
+
+
+def _run_log_attrs(log: Any) -> dict[str, Any]:
+    info = dict(log.info)
+    return {"kind": "realtime run", "stop_reason": str(log.stop_reason),
+            "missed_deadlines": int(log.missed), "controller": str(info.get("controller", "")),
+            "fs_hz": float(info.get("fs", math.nan)), "block": int(info.get("block", 1)),
+            "latency_samples": int(info.get("latency", 0)), "seed": info.get("seed"),
+            "settings": info, "timing": log.timing()}
+
+
+def run_log_to_dataframe(log: Any) -> Any:
+    """A real-time run's samples as a DataFrame indexed by ``time`` (s).
+
+    Columns ``x`` (reference, the shaker drive, 1), ``e`` (error, ADC V), ``u`` (command,
+    DAC V); ``df.attrs``: ``units``, the run's settings (block, latency, fs, controller ...),
+    the stop reason, missed deadlines, timing statistics and ``piezoavc_version``.
+    """
+    fs = float(log.info.get("fs", 1.0))
+    cols = {"time": np.arange(np.size(log.u)) / fs, "x": np.asarray(log.x),
+            "e": np.asarray(log.e), "u": np.asarray(log.u)}
+    return dataframe(cols, {"time": "s", "x": "1", "e": "V", "u": "V"}, index="time",
+                     attrs=_run_log_attrs(log))
+
+
+def run_log_to_xarray(log: Any) -> Any:
+    """A real-time run as an xarray Dataset over ``time`` (s) and ``block``.
+
+    ``x``, ``e``, ``u`` over ``time``; ``controller_time`` (s) and, on a paced backend,
+    ``lateness`` (s) over ``block``.  Attributes: the settings (as JSON, ``settings``), stop
+    reason, missed deadlines, timing, ``seed`` (-1 when the log has none) and
+    ``piezoavc_version``.
+    """
+    import json
+
+    fs = float(log.info.get("fs", 1.0))
+    n = int(np.size(log.u))
+    data: dict[str, Any] = {"x": (("time",), np.asarray(log.x)),
+                            "e": (("time",), np.asarray(log.e)),
+                            "u": (("time",), np.asarray(log.u))}
+    coords: dict[str, Any] = {"time": (("time",), np.arange(n) / fs)}
+    units = {"time": "s", "x": "1", "e": "V", "u": "V", "controller_time": "s",
+             "lateness": "s", "block": "1"}
+    ct = np.asarray(log.controller_time, dtype=float)
+    if ct.size:
+        data["controller_time"] = (("block",), ct)
+        coords["block"] = (("block",), np.arange(ct.size, dtype=np.int32))
+    late = np.asarray(log.lateness, dtype=float)
+    if late.size:
+        dim = "block" if late.size == ct.size else "late_block"
+        data["lateness"] = ((dim,), late)
+        if dim == "late_block":
+            coords["late_block"] = (("late_block",), np.arange(late.size, dtype=np.int32))
+            units["late_block"] = "1"
+    attrs = _run_log_attrs(log)
+    attrs["settings"] = json.dumps(attrs["settings"], default=str)
+    attrs["timing"] = json.dumps(attrs["timing"])
+    attrs["seed"] = -1 if attrs["seed"] is None else int(attrs["seed"])
+    long = {"x": "reference (shaker drive)", "e": "error (ADC)", "u": "command (DAC)",
+            "controller_time": "controller wall-clock time per block",
+            "lateness": "write time minus deadline per block"}
+    return dataset(data, coords, units, attrs=attrs, long_names=long)
+
+
+def write_signals(obj: Any, folder: str | os.PathLike[str], *, name: str = "signals.nc",
+                  **attrs: Any) -> Path:
+    """Write a result's or a run log's ``to_xarray()`` to ``folder/name`` (NetCDF 3).
+
+    ``attrs`` are added to the file's attributes (e.g. ``seed=`` of a run log).
+    """
+    ds = obj.to_xarray()
+    if attrs:
+        ds.attrs.update(netcdf_attrs(attrs))
+    return write_netcdf(ds, Path(folder) / name)
+
+
+# -- experiment summary -------------------------------------------------------------------------
+_EXPERIMENT_UNITS = {"frequency": "Hz", "attenuation_db": "dB", "band_attenuation_db": "dB",
+                     "off_level_db_re_f0": "dB", "paper_attenuation_db": "dB",
+                     "error_rms_V": "V", "off_rms_V": "V", "u_rms_frozen_V": "V",
+                     "wall_s": "s", "harmonic": "1"}
+
+
+def _experiment_attrs(summary: Mapping[str, Any]) -> dict[str, Any]:
+    s = dict(summary.get("settings", {}))
+    return {"kind": "experiment", "seeds": list(s.get("seeds", [])),
+            "seconds": s.get("seconds"), "rig": s.get("rig", {}),
+            "piezoavc_version": s.get("version", _version()),
+            "control_off_db_re_f0": summary.get("control_off_db_re_f0", {}),
+            "secondary_path": summary.get("secondary_path", {})}
+
+
+def experiment_to_dataframe(summary: Mapping[str, Any]) -> Any:
+    """The summary of ``run_experiment_study`` as a tidy DataFrame (docs §13.8).
+
+    One row per controller, seed and harmonic: ``controller``, ``seed``, ``harmonic``,
+    ``frequency`` (Hz), ``attenuation_db`` (frozen, positive = reduction),
+    ``band_attenuation_db`` (adapting), ``off_level_db_re_f0``, ``paper_attenuation_db``
+    (NaN where the paper gives none) and the run's ``error_rms_V``, ``off_rms_V``,
+    ``u_rms_frozen_V``, ``wall_s``.  The mean over seeds (``groupby(["controller",
+    "harmonic"]).mean()``) is the summary's ``attenuation_db``.  ``df.attrs``: ``units``,
+    the settings (seeds, seconds, rig parameters, version), the control-off levels and the
+    secondary-path reports.
+    """
+    attrs = _experiment_attrs(summary)
+    f0 = float(attrs["rig"].get("f0", math.nan)) if attrs["rig"] else math.nan
+    rows: dict[str, list[Any]] = {k: [] for k in (
+        "controller", "seed", "harmonic", "frequency", "attenuation_db",
+        "band_attenuation_db", "off_level_db_re_f0", "paper_attenuation_db", "error_rms_V",
+        "off_rms_V", "u_rms_frozen_V", "wall_s")}
+    for c, entry in summary.items():
+        if not isinstance(entry, Mapping) or "per_seed" not in entry:
+            continue
+        paper = entry.get("paper_attenuation_db") or {}
+        for run in entry["per_seed"]:
+            for h, att in run["attenuation_db"].items():
+                rows["controller"].append(str(c))
+                rows["seed"].append(int(run["seed"]))
+                rows["harmonic"].append(int(h))
+                rows["frequency"].append(int(h) * f0)
+                rows["attenuation_db"].append(float(att))
+                rows["band_attenuation_db"].append(float(run["band_attenuation_db"][h]))
+                rows["off_level_db_re_f0"].append(float(run["off_level_dB_re_f0"][h]))
+                rows["paper_attenuation_db"].append(float(paper.get(h, math.nan)))
+                for k in ("error_rms_V", "off_rms_V", "u_rms_frozen_V", "wall_s"):
+                    v = run.get(k)
+                    rows[k].append(math.nan if v is None else float(v))
+    return dataframe(rows, _EXPERIMENT_UNITS, attrs=attrs)
+
+
+def experiment_to_xarray(summary: Mapping[str, Any]) -> Any:
+    """The experiment summary as a Dataset over (``controller``, ``seed``, ``harmonic``).
+
+    The per-run variables of :func:`experiment_to_dataframe` (missing combinations NaN),
+    ``frequency`` (Hz) over ``harmonic``; the settings as JSON attributes.
+    """
+    import json
+
+    df = experiment_to_dataframe(summary)
+    attrs = {k: v for k, v in df.attrs.items() if k != "units"}
+    ctrl = list(dict.fromkeys(df["controller"]))
+    seeds = sorted(set(df["seed"]))
+    harm = sorted(set(df["harmonic"]))
+    idx = df.set_index(["controller", "seed", "harmonic"])
+    shape = (len(ctrl), len(seeds), len(harm))
+    full = idx.reindex(_pd_product(ctrl, seeds, harm))
+    data = {c: (("controller", "seed", "harmonic"), full[c].to_numpy(dtype=float).reshape(shape))
+            for c in ("attenuation_db", "band_attenuation_db", "off_level_db_re_f0",
+                      "paper_attenuation_db")}
+    per_run = full.groupby(level=[0, 1], sort=False).first()
+    for c in ("error_rms_V", "off_rms_V", "u_rms_frozen_V", "wall_s"):
+        data[c] = (("controller", "seed"), per_run[c].to_numpy(dtype=float).reshape(shape[:2]))
+    f0 = float(attrs["rig"].get("f0", math.nan)) if attrs["rig"] else math.nan
+    coords = {"controller": (("controller",), np.asarray(ctrl, dtype=str)),
+              "seed": (("seed",), np.asarray(seeds, dtype=np.int32)),
+              "harmonic": (("harmonic",), np.asarray(harm, dtype=np.int32)),
+              "frequency": (("harmonic",), np.asarray(harm) * f0)}
+    for k in ("rig", "control_off_db_re_f0", "secondary_path", "seeds"):
+        attrs[k] = json.dumps(attrs[k], default=str)
+    return dataset(data, coords, _EXPERIMENT_UNITS, attrs=attrs)
+
+
+def _pd_product(*levels: Any) -> Any:
+    """A pandas MultiIndex of every combination of ``levels`` (in the given orders)."""
+    import pandas as pd
+
+    return pd.MultiIndex.from_product(levels)

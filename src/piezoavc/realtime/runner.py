@@ -108,6 +108,25 @@ class RunLog:
             d["late_episodes"] = self.late_episodes()
         return d
 
+    def to_dataframe(self) -> Any:
+        """The logged samples as a DataFrame indexed by ``time`` (s).
+
+        Columns ``x`` (1), ``e`` (ADC V), ``u`` (DAC V); settings, stop reason and timing in
+        ``df.attrs`` (:func:`piezoavc.export.run_log_to_dataframe`).
+        """
+        from piezoavc.export import run_log_to_dataframe
+
+        return run_log_to_dataframe(self)
+
+    def to_xarray(self) -> Any:
+        """The log as an xarray Dataset over ``time`` (s) and ``block``, units attached.
+
+        See :func:`piezoavc.export.run_log_to_xarray`.
+        """
+        from piezoavc.export import run_log_to_xarray
+
+        return run_log_to_xarray(self)
+
     def late_episodes(self) -> list[dict[str, float]]:
         """Runs of consecutive late blocks: first block, length and worst lateness (s).
 

@@ -150,6 +150,30 @@ class SimulationResult:
             d["gains_V"] = [[float(g.real), float(g.imag)] for g in self.gains]
         return d
 
+    def to_dataframe(self) -> Any:
+        """The signals as a pandas DataFrame, one row per sample, indexed by ``time`` (s).
+
+        Columns ``e``, ``u``, ``e_off`` (the plant's units: m/s^2 and V on the paper plant,
+        ADC and DAC V on the rig) and ``phase`` (adapt / settle / measure, docs §10.5);
+        ``df.attrs`` holds the ``units``, the ``scenario`` dict, ``seed``,
+        ``piezoavc_version`` and the measured levels
+        (:func:`piezoavc.export.simulation_to_dataframe`).
+        """
+        from piezoavc.export import simulation_to_dataframe
+
+        return simulation_to_dataframe(self)
+
+    def to_xarray(self) -> Any:
+        """The run as an xarray Dataset over ``time`` (s) and ``harmonic``, units attached.
+
+        Signals, harmonic amplitudes and levels, the frozen weights or gains; scenario,
+        seed and version as attributes (:func:`piezoavc.export.simulation_to_xarray`).
+        Write it with :func:`piezoavc.export.write_netcdf`.
+        """
+        from piezoavc.export import simulation_to_xarray
+
+        return simulation_to_xarray(self)
+
     def plot(self, ax=None):
         """Error spectrum control off / on (forwards to :mod:`piezoavc.plotting.control`)."""
         from piezoavc.plotting.control import plot_error_spectrum
