@@ -89,6 +89,15 @@ class _FigureFormat(enum.StrEnum):
     pdf = "pdf"
 
 
+class _SignalFormat(enum.StrEnum):
+    json = "json"
+    netcdf = "netcdf"
+
+
+_FORMAT_HELP = ("json: the JSON/CSV results; netcdf: also the signals as signals.nc next to "
+                "the JSON (time in s, units and provenance as attributes; needs xarray).")
+
+
 def _version_callback(value: bool) -> None:
     if value:
         typer.echo(f"piezoavc {__version__}")
@@ -392,6 +401,7 @@ def simulate_cmd(
                                        "preset; paper plant).", dir_okay=False),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
     seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
+    fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
 ) -> None:
     """One closed-loop run (paper plant or rig); writes JSON, CSV, figures, summary."""
     from piezoavc.errors import DivergenceError
@@ -400,7 +410,8 @@ def simulate_cmd(
     cfg = _load("paper", config) if config is not None else None
     try:
         data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg,
-                              f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed)
+                              f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed,
+                              netcdf=fmt is _SignalFormat.netcdf)
     except DivergenceError as exc:
         _diverged(exc)
     lv = data["level_db"]
@@ -539,6 +550,7 @@ def run_cmd(
                                     file_okay=False),
     seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
     from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
@@ -554,6 +566,10 @@ def run_cmd(
     if out is None:
         out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
     log = RealtimeRunner(be, ctrl, out=out).run(seconds)
+    if fmt is _SignalFormat.netcdf:
+        from piezoavc.export import write_signals
+
+        write_signals(log, out, seed=seed)
     t = log.timing()
     levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
                                 be.fs, rig.params.f0)

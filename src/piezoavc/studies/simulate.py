@@ -15,8 +15,8 @@ __all__ = ["run_simulation"]
 def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
                    seconds: float = 6.0, config: Any = None, seed: int = 0,
                    figures: bool = True, f0: float | None = None, fs: float | None = None,
-                   plant: str = "paper", rig_file: str | Path | None = None
-                   ) -> dict[str, Any]:
+                   plant: str = "paper", rig_file: str | Path | None = None,
+                   netcdf: bool = False) -> dict[str, Any]:
     """Run ``controller`` on the paper plant or the rig and write the results.
 
     Parameters
@@ -44,6 +44,10 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
         ``"paper"`` or ``"rig"`` (the same closed loop and protocol on both).
     rig_file
         Rig TOML over the preset (``plant="rig"``).
+    netcdf
+        Also write the signals (``e``, ``u``, ``e_off`` over time in s, the harmonic levels,
+        the weights) to ``signals.nc`` next to ``result.json``
+        (:meth:`~piezoavc.simulation.result.SimulationResult.to_xarray`, NetCDF 3).
 
     Raises
     ------
@@ -112,4 +116,8 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
         text += [f"**Warning:** {w}" for w in res.warnings]
         text += ["", "Figures: " + ", ".join(figs), ""]
         (tmp / "summary.md").write_text("\n".join(text))
+        if netcdf:
+            from piezoavc.export import write_signals
+
+            write_signals(res, tmp)
     return data
