@@ -69,6 +69,8 @@ KNOWN_VIOLATIONS: frozenset[tuple[str, str]] = frozenset({
     # (function-local), the same results -> edge pattern as .plot().
     ("piezoavc.identification.measurements", "piezoavc.export"),
     ("piezoavc.identification.result", "piezoavc.export"),
+    ("piezoavc.simulation.result", "piezoavc.export"),
+    ("piezoavc.realtime.runner", "piezoavc.export"),
 })
 
 HEAVY = ("matplotlib", "dask", "typer", "click")
