@@ -380,8 +380,14 @@ def discrete_ss(system: Any, *, fs: float | None = None, method: str = "zoh"
 
     Returns
     -------
-    A : (n, n) array; B : (n,) array; C : (n,) array; D : float
-        ``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k) + D u(k)``.
+    A : numpy.ndarray
+        State matrix, shape (n, n), of ``x(k+1) = A x(k) + B u(k)``.
+    B : numpy.ndarray
+        Input vector, shape (n,).
+    C : numpy.ndarray
+        Output vector, shape (n,), of ``y(k) = C x(k) + D u(k)``.
+    D : float
+        Direct feedthrough, output unit per input unit.
     """
     if not is_state_space(system):
         raise ParameterError(f"system={type(system).__name__} is invalid: allowed a "
