@@ -113,7 +113,7 @@ def test_linear_plant_follows_scipy_and_python_control(taps):
         p = LinearPlant(sys, fs=FS, disturbance=SineDisturbance(F0, 0.0))
         y = p.run(u)
         scale = float(np.max(np.abs(y_ref)))
-        assert np.max(np.abs(y - y_ref)) < 1e-10 * scale, name
+        assert np.max(np.abs(y - y_ref)) < 1e-13 * scale, name  # measured <= 9e-16
         # chunked == one-shot == sample by sample, bit for bit
         p.reset()
         chunks = np.concatenate([p.run(u[:1]), p.run(u[1:777]), p.run(u[777:])])
@@ -205,8 +205,22 @@ def test_a1_on_a_linear_plant_reaches_the_closed_form_optimum(given_path):
     k = np.arange(r.u.size - n, r.u.size)
     a, b = np.linalg.lstsq(np.column_stack([np.sin(w0T * k), np.cos(w0T * k)]), r.u[-n:],
                            rcond=None)[0]
-    assert abs(complex(a, b) - U_opt) < 1e-9 * abs(U_opt)
+    assert abs(complex(a, b) - U_opt) < 1e-11 * abs(U_opt)  # measured 2.6e-14
     # the frozen filter at f0: u = w * x with x = sin, so W(e^{j w0 T}) = U_opt
     W = complex(np.exp(-1j * w0T * np.arange(r.weights.size)) @ r.weights)
-    assert abs(W - U_opt) < 1e-9 * abs(U_opt)
+    assert abs(W - U_opt) < 1e-11 * abs(U_opt)  # measured 1.8e-13
     assert abs(plant.optimal_command() - U_opt) < 1e-12 * abs(U_opt)
+
+
+def test_simulate_refuses_a_scenario_off_the_linear_plants_disturbance():
+    plant = LinearPlant(_continuous(), fs=FS, disturbance=SineDisturbance(F0, 1.0))
+    with pytest.raises(ParameterError, match="disturbance is at 150 Hz"):
+        simulate("A1", plant, Scenario(f0=100.0, fs=FS, seconds=1.0))
+
+
+def test_the_stack_plant_names_linear_plant_for_an_lti_object():
+    from piezoavc.simulation.plant import Plant
+
+    for sys in (_continuous(), control.tf([1.0], [1.0, 1.0])):
+        with pytest.raises(ParameterError, match="LinearPlant"):
+            Plant(sys)

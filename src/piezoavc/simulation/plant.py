@@ -83,7 +83,12 @@ class Plant:
 
     def __init__(self, actuator, *, fs: float = 2500.0, linear: bool = False) -> None:
         from piezoavc.hysteresis import PreisachModel
+        from piezoavc.lti import is_lti
 
+        if is_lti(actuator) or not hasattr(actuator, "hysteresis"):
+            raise ParameterError(f"actuator={type(actuator).__name__} is invalid: allowed a "
+                                 "StackActuator (a linear system is a "
+                                 "piezoavc.simulation.linear_plant.LinearPlant)")
         hyst = actuator.hysteresis
         if not isinstance(hyst, PreisachModel):
             raise ParameterError(f"actuator.hysteresis={hyst!r} is invalid: allowed a "

@@ -265,6 +265,11 @@ def simulate(
                                               or plant.x0 != scenario.x0):
         f_ref = None if plant.f_ref == plant.f0 else plant.f_ref
         plant = DisturbedPlant(plant.plant, f0=scenario.f0, x0=scenario.x0, f_ref=f_ref)
+    f_plant = getattr(plant, "f0", None)  # a plant with its own disturbance (LinearPlant)
+    if (not isinstance(plant, DisturbedPlant) and isinstance(f_plant, float)
+            and abs(f_plant - scenario.f0) > 1e-9 * scenario.f0):
+        raise ParameterError(f"scenario.f0={scenario.f0:g} is invalid: the plant's disturbance "
+                             f"is at {f_plant:g} Hz; allowed {f_plant:g}")
     t0 = time.perf_counter()
     plant.reset()
     if isinstance(controller, str):
