@@ -72,6 +72,7 @@ def test_simulation_xarray_round_trips_through_netcdf(linear_result, tmp_path):
     assert np.array_equal(ds["frequency"].values, 150.0 * np.arange(1, r.amplitude.size + 1))
     assert np.array_equal(ds["amplitude"].values, r.amplitude)
     assert np.array_equal(ds["weights"].values, r.weights)
+    assert ds["weights"].attrs["units"] == "V"  # per unit of the reference sine
     back = read_netcdf(write_netcdf(ds, tmp_path / "sim.nc"))
     assert (tmp_path / "sim.nc").read_bytes()[:3] == b"CDF"
     assert _same(back, ds)
@@ -87,6 +88,7 @@ def test_paper_plant_result_is_labelled_in_its_units():
     r = simulate("A1", paper_plant(sc), sc)
     ds = r.to_xarray()
     assert ds["e"].attrs["units"] == "m/s^2" and ds["u"].attrs["units"] == "V"
+    assert ds["weights"].attrs["units"] == "V/(m/s^2)"  # per unit of the base acceleration
     assert np.array_equal(ds["e"].values, r.e)
 
 

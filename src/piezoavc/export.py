@@ -316,7 +316,10 @@ def simulation_to_xarray(res: Any) -> Any:
     units.update({"harmonic": "1", "frequency": "Hz"})
     if res.weights is not None:
         data["weights"] = (("tap",), np.asarray(res.weights, dtype=float))
-        units["weights"] = f"{units['u']}/(reference unit)"
+        # the reference: the base acceleration on the paper plant (docs §9.2), a unit sine
+        # on the rig (the shaker drive) and on a LinearPlant
+        ref = "m/s^2" if str(res.info.get("plant", "")).startswith("DisturbedPlant(") else "1"
+        units["weights"] = units["u"] if ref == "1" else f"{units['u']}/({ref})"
     if res.gains is not None:
         g = np.asarray(res.gains)
         data["gain_real"] = (("line",), g.real.astype(float))
