@@ -93,7 +93,7 @@ class LinearPlant:
 
     >>> import numpy as np
     >>> from scipy import signal
-    >>> G = signal.dlti([0.0, 0.5], [1.0, -0.5], dt=1 / 2500)
+    >>> G = signal.dlti([0.5], [1.0, -0.5], dt=1 / 2500)
     >>> p = LinearPlant(G, fs=2500)
     >>> u = np.sin(np.arange(300) / 7)
     >>> a = p.run(u)
