@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from piezoavc.analysis import convergence_time
 from piezoavc.errors import ParameterError
 from piezoavc.sweeps.runner import run_sweep
-from piezoavc.analysis import convergence_time
 
 TINY = """
 [sweep]
