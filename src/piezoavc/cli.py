@@ -55,6 +55,9 @@ class _BoundaryGroup(TyperGroup):
     """Root command group: the single place where ``ValueError`` becomes ``error: ...``."""
 
     def invoke(self, ctx: click.Context) -> Any:
+        from piezoavc.studies._output import run_identity
+
+        token = run_identity.set(_cli_identity)
         try:
             return super().invoke(ctx)
         except ValueError as exc:
@@ -63,6 +66,32 @@ class _BoundaryGroup(TyperGroup):
             message = " ".join(str(exc).split()) or type(exc).__name__
             typer.echo(f"error: {message}", err=True)
             raise typer.Exit(EXIT_BAD_INPUT) from None
+        except OSError as exc:  # unwritable/unreadable paths: one line, no traceback
+            if os.environ.get("PIEZOAVC_DEBUG"):
+                raise
+            where = f": {exc.filename}" if exc.filename else ""
+            typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        finally:
+            run_identity.reset(token)
+
+
+_NOT_IDENTITY = frozenset({"out", "force", "allow_long", "progress"})
+
+
+def _cli_identity() -> dict[str, Any] | None:
+    """The running command and its options (what an output folder's marker records)."""
+    try:  # typer >= 0.29 runs its own copy of click
+        from typer._click.globals import get_current_context
+    except ImportError:
+        from click import get_current_context
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return None
+    opts = {k: v.value if isinstance(v, enum.Enum) else str(v) if isinstance(v, Path) else v
+            for k, v in ctx.params.items() if k not in _NOT_IDENTITY}
+    return {"command": " ".join(ctx.command_path.split()[1:]), "options": opts,
+            "force": bool(ctx.params.get("force"))}
 
 
 app = typer.Typer(
@@ -127,6 +156,9 @@ _PRESET_OPTION = typer.Option(
     "--preset",
     help=f"Built-in preset the file overrides ('{_NO_PRESET}': the file must be complete).",
 )
+_FORCE_OPTION = typer.Option(
+    False, "--force", help="Replace a non-empty --out as a whole (default: refuse a folder "
+    "another run wrote; a re-run of the same command replaces its own).")
 _FILE_OPTION = typer.Option(
     None,
     "--file",
@@ -174,6 +206,7 @@ def config_validate(
 @app.command("actuator")
 def actuator(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     amplitude: float = typer.Option(100.0, "--amplitude", help="Voltage amplitude, V."),
@@ -209,6 +242,7 @@ app.add_typer(identify_app, name="identify")
 def measure_synth(
     out: Path = typer.Option(..., "--out", "-o", help="Output file (.csv/.txt/.npz/.mat/"
                              ".tdms/.wav), or a folder with --layout all."),
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     noise: float = typer.Option(0.0, "--noise", help="Relative RMS sensor noise (0.01 = 1 %)."),
@@ -260,6 +294,7 @@ _THRESHOLD = typer.Option(0.05, "--threshold", help="NRMSE above which the fit f
 def identify_preisach(
     data: Path = _DATA_ARG,
     out: Path = _OUT_DIR,
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     frequency: float | None = typer.Option(None, "--frequency", help="Hz (default: detected)."),
@@ -284,6 +319,7 @@ def identify_preisach(
 def identify_forc(
     data: Path = _DATA_ARG,
     out: Path = _OUT_DIR,
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     smoothing: float | None = typer.Option(None, "--smoothing",
@@ -310,6 +346,7 @@ def identify_stack(
                                          "(required with a charge channel; optional for a "
                                          "V-x record).", dir_okay=False),
     out: Path = _OUT_DIR,
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     frequency: float | None = typer.Option(None, "--frequency", help="Hz (default: detected)."),
@@ -357,6 +394,7 @@ def _diverged(exc: Exception) -> None:
 @reproduce_app.command("table1")
 def reproduce_table1_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     json_file: Path | None = typer.Option(None, "--json", help="Also write the JSON here.",
                                           dir_okay=False),
     seconds: float = typer.Option(20.0, "--seconds", help="Adaptation time per run, s."),
@@ -379,6 +417,7 @@ _RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezo
 def simulate_cmd(
     controller: str = typer.Option(..., "--controller", help="A1, A2, H or INV."),
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     mu: float | None = typer.Option(None, "--mu", help="Step size (README: normalised "
                                     "mu_bar for A1/A2/INV, Gauss-Newton factor for H)."),
     seconds: float = typer.Option(6.0, "--seconds", help="Adaptation time, s."),
@@ -484,6 +523,7 @@ def rig_cmd(
 @reproduce_app.command("experiment")
 def reproduce_experiment_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     json_file: Path | None = typer.Option(None, "--json", help="Also write the JSON here.",
                                           dir_okay=False),
     seeds: int = typer.Option(3, "--seeds", help="Number of noise/identification seeds."),
@@ -537,6 +577,7 @@ def run_cmd(
                                        "(default 3 x block)."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Result folder (log).",
                                     file_okay=False),
+    force: bool = _FORCE_OPTION,
     seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
 ) -> None:
@@ -553,7 +594,10 @@ def run_cmd(
                              if controller.upper().rstrip("E") in ("A1", "A2") else {}))
     if out is None:
         out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
-    log = RealtimeRunner(be, ctrl, out=out).run(seconds)
+    from piezoavc.studies._output import staged_output
+
+    with staged_output(out, "run") as tmp:  # the log is complete or absent, never mixed
+        log = RealtimeRunner(be, ctrl, out=tmp).run(seconds)
     t = log.timing()
     levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
                                 be.fs, rig.params.f0)

@@ -1,43 +1,264 @@
-"""Output folders that are complete or absent: results are staged, then moved in."""
+"""Output folders that are complete or absent, and never a mix of two runs.
+
+Every command that writes ``--out`` goes through :func:`staged_output`:
+
+* results are written into a staging folder next to ``out``
+  (``.<name>.staging-<pid>-<random>``) and swapped in as a whole when they are complete:
+  ``out`` then holds exactly the files of this run (no stale files of an earlier one);
+* a marker file :data:`MARKER` (``.piezoavc.json``) records the command and its options;
+* a non-empty ``out`` is replaced only when its marker names the same command with the same
+  options (a re-run), or with ``force`` (``--force``); otherwise it is refused with one line,
+  before anything is computed or written (:func:`check_output`);
+* an unwritable destination is one line (:class:`~piezoavc.errors.ParameterError`);
+* staging folders never survive an error, and stale ones of a killed run (their pid is
+  dead) are removed on the next start.
+
+The CLI describes the running command through :data:`run_identity` (a callable returning
+``{"command", "options", "force"}``), so the studies need not know about options they do
+not use; library callers get the ``command`` they pass and ``force`` as a keyword.
+"""
 
 from __future__ import annotations
 
+import contextvars
 import json
+import os
+import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from piezoavc.errors import ParameterError
 
+__all__ = ["MARKER", "check_file_output", "check_output", "run_identity", "staged_file",
+           "staged_output", "write_json"]
 
-@contextmanager
-def staged_output(out: str | Path) -> Iterator[Path]:
-    """Yield a temporary folder next to ``out``; on success move its files into ``out``.
+MARKER = ".piezoavc.json"
+"""Name of the marker file a command writes into its output folder."""
 
-    On any exception the temporary folder is removed and ``out`` is left as it was,
-    so a failed study never leaves a half-written result.
+run_identity: contextvars.ContextVar[Callable[[], dict[str, Any]] | None] = \
+    contextvars.ContextVar("piezoavc_run_identity", default=None)
+"""Set by the CLI: returns the running command's ``command``, ``options`` and ``force``."""
+
+_STAGING = re.compile(r"^\.(?P<name>.+)\.(?:staging|old)-(?P<pid>\d+)-[^/]*$")
+
+
+def _identity(command: str, force: bool | None) -> dict[str, Any]:
+    provider = run_identity.get()
+    ident = provider() if provider is not None else None
+    if not ident:
+        ident = {"command": command, "options": None, "force": False}
+    ident = dict(ident)
+    if force is not None:
+        ident["force"] = bool(force)
+    # JSON round trip: the comparison with a marker read back must see the same values
+    ident["options"] = json.loads(json.dumps(ident.get("options"), default=str))
+    return ident
+
+
+def _describe(marker: dict[str, Any]) -> str:
+    opts = marker.get("options") or {}
+    words = [f"piezoavc {marker.get('command', '?')}"]
+    for k, v in opts.items():
+        if v is None or v is False or v == []:
+            continue
+        flag = "--" + k.replace("_", "-")
+        words.append(flag if v is True else f"{flag} {v}")
+    return " ".join(words)
+
+
+def _read_marker(out: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads((out / MARKER).read_text("utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def check_output(out: str | Path, command: str = "piezoavc", *,
+                 force: bool | None = None) -> None:
+    """Refuse ``out`` (one-line :class:`ParameterError`) unless this run may replace it.
+
+    Allowed: a new or empty folder, a folder whose marker names this command with the same
+    options, or anything (but a file) with ``force``.  The destination must be writable.
+    Nothing is created or changed.
     """
     out = Path(out)
+    ident = _identity(command, force)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"out={str(out)!r} is invalid: allowed a directory path "
                              "(a file of that name exists)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    if out.is_dir():
+        try:
+            entries = [p.name for p in out.iterdir()]
+        except OSError as exc:
+            raise ParameterError(f"out={str(out)!r} is not readable ({exc.strerror}): "
+                                 "allowed a folder you can write") from None
+        if entries and not ident["force"]:
+            marker = _read_marker(out)
+            if marker is None:
+                raise ParameterError(
+                    f"out={str(out)!r} is a non-empty folder not written by piezoavc: allowed "
+                    "a new or empty folder, or --force to replace it as a whole")
+            if (marker.get("command"), marker.get("options")) != (ident["command"],
+                                                                 ident["options"]):
+                raise ParameterError(
+                    f"out={str(out)!r} holds the output of another run ({_describe(marker)}): "
+                    "allowed a new or empty folder, the same command again, or --force to "
+                    "replace it as a whole")
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise ParameterError(f"out={str(out)!r} is not writable: allowed a folder you "
+                                 "can write")
+    parent = _existing_parent(out)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError(f"out={str(out)!r} is not writable (no write permission in "
+                             f"{str(parent)!r}): allowed a folder you can write")
+
+
+def _existing_parent(out: Path) -> Path:
+    p = out.absolute().parent
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(parent: Path, name: str | None = None) -> list[Path]:
+    """Remove staging folders of dead processes in ``parent`` (for ``name`` or all)."""
+    removed = []
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        m = _STAGING.match(p.name)
+        if m is None or (name is not None and m["name"] != name) or not p.is_dir():
+            continue
+        if not _pid_alive(int(m["pid"])):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+def _mkdir_parent(out: Path) -> None:
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"out={str(out)!r}: cannot create its parent folder "
+                             f"({exc.strerror}): allowed a folder you can write") from None
+
+
+def _stage(out: Path, kind: str = "staging") -> Path:
+    try:
+        return Path(tempfile.mkdtemp(prefix=f".{out.name}.{kind}-{os.getpid()}-",
+                                     dir=out.parent))
+    except OSError as exc:
+        raise ParameterError(f"out={str(out)!r} is not writable ({exc.strerror}): allowed a "
+                             "folder you can write") from None
+
+
+def _swap(tmp: Path, out: Path) -> None:
+    """Put the folder ``tmp`` at ``out``; an existing ``out`` is replaced as a whole."""
+    if not out.exists():
+        os.rename(tmp, out)
+        return
+    old = _stage(out, "old")
+    os.rmdir(old)
+    os.rename(out, old)
+    try:
+        os.rename(tmp, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+@contextmanager
+def staged_output(out: str | Path, command: str = "piezoavc", *,
+                  force: bool | None = None) -> Iterator[Path]:
+    """Yield a staging folder next to ``out``; on success it replaces ``out`` as a whole.
+
+    ``out`` is checked first (:func:`check_output`).  On any exception the staging folder
+    is removed and ``out`` is left as it was, so a failed study never leaves a
+    half-written result, and a successful one never leaves files of an earlier run.
+    """
+    out = Path(out)
+    check_output(out, command, force=force)
+    ident = _identity(command, force)
+    _mkdir_parent(out)
+    remove_stale(out.parent, out.name)
+    tmp = _stage(out)
     try:
         yield tmp
+        from piezoavc import __version__
+
+        write_json(tmp / MARKER, {"command": ident["command"], "options": ident["options"],
+                                  "version": __version__})
+        try:
+            _swap(tmp, out)
+        except OSError as exc:
+            raise ParameterError(f"out={str(out)!r} could not be replaced ({exc.strerror}): "
+                                 "allowed a folder you can write") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    out.mkdir(exist_ok=True)
-    for item in tmp.iterdir():
-        target = out / item.name
-        if target.is_dir() and not target.is_symlink():
-            shutil.rmtree(target)
-        item.replace(target)
-    tmp.rmdir()
+
+
+def check_file_output(path: str | Path, *, force: bool | None = None) -> None:
+    """Refuse an existing file ``path`` (one line) unless ``force``; check writability."""
+    path = Path(path)
+    ident = _identity("piezoavc", force)
+    if path.is_dir():
+        raise ParameterError(f"out={str(path)!r} is a folder: allowed a file path (or "
+                             "--layout all for a folder)")
+    if path.exists() and not ident["force"]:
+        raise ParameterError(f"out={str(path)!r} exists: allowed a new file, or --force to "
+                             "replace it")
+    parent = _existing_parent(path)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError(f"out={str(path)!r} is not writable (no write permission in "
+                             f"{str(parent)!r}): allowed a folder you can write")
+
+
+@contextmanager
+def staged_file(path: str | Path, *, force: bool | None = None) -> Iterator[Path]:
+    """Yield a staging path for the file ``path`` (plus companions written beside it).
+
+    On success every file written into the staging folder is moved next to ``path``; an
+    existing file is replaced only with ``force``.  On error nothing is written.
+    """
+    path = Path(path)
+    check_file_output(path, force=force)
+    ident = _identity("piezoavc", force)
+    _mkdir_parent(path)
+    remove_stale(path.parent, path.name)
+    tmp = _stage(path)
+    try:
+        yield tmp / path.name
+        files = [p for p in tmp.iterdir()]
+        clash = [path.parent / p.name for p in files if (path.parent / p.name).exists()]
+        if clash and not ident["force"]:
+            raise ParameterError(f"out={str(clash[0])!r} exists: allowed a new file, or "
+                                 "--force to replace it")
+        for p in files:
+            os.replace(p, path.parent / p.name)
+        os.rmdir(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def write_json(path: Path, data: Any) -> None:

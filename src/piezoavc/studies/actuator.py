@@ -18,7 +18,7 @@ from piezoavc import __version__
 from piezoavc.analysis import loop_area
 from piezoavc.errors import require, require_positive
 from piezoavc.simulation.harmonics import db, harmonic_amplitudes
-from piezoavc.studies._output import staged_output, write_json
+from piezoavc.studies._output import check_output, staged_output, write_json
 
 if TYPE_CHECKING:
     from piezoavc.config import PiezoavcConfig
@@ -60,6 +60,7 @@ def run_actuator_study(config: PiezoavcConfig, *, amplitude: float = 100.0,
     frequency = require_positive("frequency", frequency)
     require(frequency <= 5e3, "frequency", frequency,
             "<= 5000 Hz (quasi-static model, first stack resonance above 7 kHz, docs §6)")
+    check_output(out, "actuator")
     act = config.build_actuator()
     u_lo, u_hi = act.voltage_range
     require(amplitude <= min(-u_lo, u_hi) * (1 + 1e-12), "amplitude", amplitude,
@@ -111,7 +112,7 @@ def run_actuator_study(config: PiezoavcConfig, *, amplitude: float = 100.0,
         plot_pe_loop,
     )
 
-    with staged_output(out) as tmp:
+    with staged_output(out, "actuator") as tmp:
         columns = {
             "time_s": t, "voltage_V": voltage, "field_V_per_m": nl.field,
             "preisach_polarization_C_per_m2": nl.preisach_polarization,

@@ -84,7 +84,9 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
     """
     from piezoavc import __version__
     from piezoavc.control.secondary_path import identify_path
-    from piezoavc.studies._output import staged_output, write_json
+    from piezoavc.studies._output import check_output, staged_output, write_json
+
+    check_output(out, "reproduce experiment")
 
     params = params if params is not None else RigParams()
     runs: dict[str, list[Any]] = {c: [] for c in controllers}
@@ -126,7 +128,7 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
         "fit_percent", "residual_db", "magnitude", "phase_deg")} for s, e in paths.items()}
     summary["settings"] = {"seeds": list(seeds), "seconds": seconds,
                            "rig": params.to_dict(), "version": __version__}
-    with staged_output(out) as tmp:
+    with staged_output(out, "reproduce experiment") as tmp:
         write_json(tmp / "experiment.json", summary)
         _write_table(tmp / "attenuation.csv", summary, controllers, params)
         (tmp / "summary.md").write_text(_markdown(summary, controllers, params))

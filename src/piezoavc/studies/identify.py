@@ -13,7 +13,13 @@ from typing import Any
 import numpy as np
 
 from piezoavc.errors import ParameterError
-from piezoavc.studies._output import staged_output, write_json
+from piezoavc.studies._output import (
+    check_file_output,
+    check_output,
+    staged_file,
+    staged_output,
+    write_json,
+)
 
 __all__ = ["import_options", "load_record", "run_identify_forc", "run_identify_preisach",
            "run_identify_stack", "run_measure_synth"]
@@ -112,6 +118,10 @@ def run_measure_synth(
     if layout != "all" and layout not in LAYOUTS:
         raise ParameterError(f"layout={layout!r} is invalid: allowed {', '.join(LAYOUTS)} or "
                              "'all'")
+    if layout == "all":
+        check_output(out, "measure synth")
+    else:
+        check_file_output(out)
     if forc:
         from piezoavc.identification.forc import synthesize_forc
 
@@ -138,12 +148,17 @@ def run_measure_synth(
         if kind == "vx":
             cols.pop("polarization")
     written: list[Path] = []
-    targets = ([(out / f"record.{name}{suffix}", name) for name, suffix in LAYOUTS.items()]
-               if layout == "all" else [(out, layout)])
-    for path, name in targets:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        f, desc = write_layout(path, cols, name, metadata=meta)
-        written += [f] + ([desc] if desc is not None else [])
+    if layout == "all":
+        with staged_output(out, "measure synth") as tmp:
+            for name, suffix in LAYOUTS.items():
+                f, desc = write_layout(tmp / f"record.{name}{suffix}", cols, name,
+                                       metadata=meta)
+                written += [out / f.name] + ([out / desc.name] if desc is not None else [])
+        return written
+    with staged_file(out) as tmp:
+        f, desc = write_layout(tmp, cols, layout, metadata=meta)
+        written += [out.parent / f.name] + ([out.parent / desc.name] if desc is not None
+                                           else [])
     return written
 
 
@@ -231,6 +246,7 @@ def run_identify_preisach(
     from piezoavc.identification.measurements import average_cycles
 
     # --frequency is a scalar like the others: it must agree with a file's value
+    check_output(out, "identify preisach")
     meas = load_record(config, data, require=[], columns=columns, units=units,
                        description=description, series_capacitance=series_capacitance,
                        frequency=frequency)
@@ -246,7 +262,7 @@ def run_identify_preisach(
         fit = fit_preisach_vx(cyc, geometry=config.build_geometry(),
                               material=config.build_material(), beta=_beta(config), **opts)
     _check_fitted(fit, data)
-    with staged_output(out) as tmp:
+    with staged_output(out, "identify preisach") as tmp:
         _write_fit(tmp, fit, fit.model, kind="preisach", period=cyc.period,
                    extra={"data": str(data), "channel": kind, "cycles": cyc.to_dict()})
     return fit
@@ -271,6 +287,7 @@ def run_identify_forc(
     """
     from piezoavc.identification.forc import fit_forc, fit_forc_record
 
+    check_output(out, "identify forc")
     meas = load_record(config, data, require=[], columns=columns, units=units,
                        description=description, series_capacitance=series_capacitance,
                        uniform=False)
@@ -295,7 +312,7 @@ def run_identify_forc(
 
         fit = dataclasses.replace(fit, notes=(VX_NOTE.format(beta=b), *fit.notes))
     _check_fitted(fit, data)
-    with staged_output(out) as tmp:
+    with staged_output(out, "identify forc") as tmp:
         _write_fit(tmp, fit, fit.model, kind="forc", period=None,
                    extra={"data": str(data), "channel": kind})
     return fit
@@ -334,6 +351,7 @@ def run_identify_stack(
             raise ParameterError(f"preisach={str(preisach)!r} is invalid: allowed a Preisach or "
                                  "FORC model file (kind 'preisach' or 'forc')")
     geom = config.build_geometry()
+    check_output(out, "identify stack")
     meas = load_record(config, data, require=["displacement"], columns=columns, units=units,
                        description=description, series_capacitance=series_capacitance,
                        frequency=frequency)
@@ -361,6 +379,6 @@ def run_identify_stack(
     if preisach is not None:
         extra["preisach_model"] = str(preisach)
     _check_fitted(fit, data)
-    with staged_output(out) as tmp:
+    with staged_output(out, "identify stack") as tmp:
         _write_fit(tmp, fit, fit.model, kind="stack", period=period, extra=extra)
     return fit

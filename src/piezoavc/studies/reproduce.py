@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from piezoavc.studies._output import staged_output, write_json
+from piezoavc.studies._output import check_output, staged_output, write_json
 
 __all__ = ["PAPER_TABLE1", "reproduce_table1", "table1_markdown"]
 
@@ -139,6 +139,7 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
     from piezoavc.simulation.runner import simulate
 
     mu = dict(mu or {})
+    check_output(out, "reproduce table1")
     _, cont = _run_all("linear", seconds, seed, mu)
     _, stair = _run_all("none", seconds, seed, mu)
     data: dict[str, Any] = {"reference": REFERENCE}
@@ -155,7 +156,7 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
                         "staircase_H": STAIRCASE_H}
     data["notes"] = {"A2_after_6s": a2_short.summary(3)}
     md = table1_markdown(data)
-    with staged_output(out) as tmp:
+    with staged_output(out, "reproduce table1") as tmp:
         write_json(tmp / "table1.json", data)
         lines = ["plant,algorithm,measurement,h1_db,h2_db,h3_db"]
         for plant, block in (("continuous", data), ("staircase", data["staircase"])):

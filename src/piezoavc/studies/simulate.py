@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from piezoavc.errors import require
-from piezoavc.studies._output import staged_output, write_json
+from piezoavc.studies._output import check_output, staged_output, write_json
 
 __all__ = ["run_simulation"]
 
@@ -57,6 +57,7 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     from piezoavc.simulation.scenario import Scenario
 
     get_controller(controller)  # validates the name
+    check_output(out, "simulate")
     require(plant in ("paper", "rig"), "plant", plant, "'paper' or 'rig'")
     if mu is not None:
         require(mu > 0, "mu", mu, "> 0")
@@ -78,7 +79,7 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     res = simulate(controller, loop_plant, sc, seed=seed, **kw)
     data = res.to_dict()
     unit = "ADC V" if plant == "rig" else "m/s^2"
-    with staged_output(out) as tmp:
+    with staged_output(out, "simulate") as tmp:
         write_json(tmp / "result.json", data)
         lines = ["harmonic,frequency_hz,off_db,level_db,band_level_db"]
         for k in range(1, res.amplitude.size + 1):
