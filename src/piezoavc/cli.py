@@ -66,6 +66,12 @@ class _BoundaryGroup(TyperGroup):
             message = " ".join(str(exc).split()) or type(exc).__name__
             typer.echo(f"error: {message}", err=True)
             raise typer.Exit(EXIT_BAD_INPUT) from None
+        except MemoryError:
+            if os.environ.get("PIEZOAVC_DEBUG"):
+                raise
+            typer.echo("error: not enough memory for this run: allowed a shorter --seconds "
+                       "or fewer runs", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
         except OSError as exc:  # unwritable/unreadable paths: one line, no traceback
             if os.environ.get("PIEZOAVC_DEBUG"):
                 raise
@@ -159,6 +165,8 @@ _PRESET_OPTION = typer.Option(
 _FORCE_OPTION = typer.Option(
     False, "--force", help="Replace a non-empty --out as a whole (default: refuse a folder "
     "another run wrote; a re-run of the same command replaces its own).")
+_ALLOW_LONG = typer.Option(False, "--allow-long", help="Allow runs longer than 3600 s of "
+                           "simulated time.")
 _FILE_OPTION = typer.Option(
     None,
     "--file",
@@ -213,6 +221,10 @@ def actuator(
     frequency: float = typer.Option(150.0, "--frequency", help="Drive frequency, Hz."),
 ) -> None:
     """Simulate the stack actuator under a sinusoidal voltage and write results to --out."""
+    from piezoavc._limits import check
+
+    check("--amplitude", amplitude, lo=0.0, lo_open=True, unit="V")
+    check("--frequency", frequency, lo=0.0, lo_open=True, unit="Hz")
     # Contract with piezoavc.studies.actuator (written separately):
     #   run_actuator_study(config: PiezoavcConfig, *, amplitude: float [V],
     #                      frequency: float [Hz], out: Path) -> Any
@@ -261,7 +273,18 @@ def measure_synth(
                                       "wav, or all (default: by the suffix of --out)."),
 ) -> None:
     """Simulate the configured stack on a bench and write the data (any supported layout)."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_measure_synth
+
+    check("--noise", noise, lo=0.0, hi=1.0)
+    check("--offset", offset, lo=-1.0, hi=1.0)
+    check("--adc-bits", adc_bits, lo=2, hi=32, integer=True)
+    check("--amplitude", amplitude, lo=0.0, lo_open=True, unit="V")
+    check("--frequency", frequency, lo=0.0, lo_open=True, hi=5e3, unit="Hz")
+    check("--samples-per-cycle", samples_per_cycle, lo=8, hi=100_000, integer=True)
+    check("--cycles", n_cycles, lo=3, hi=10_000, integer=True,
+          hint="two soft-start cycles and at least one measured")
+    check("--seed", seed, lo=0, integer=True)
 
     paths = run_measure_synth(_load(preset, file), out=out, noise=noise, offset=offset,
                               adc_bits=adc_bits, amplitude=amplitude, frequency=frequency,
@@ -306,7 +329,13 @@ def identify_preisach(
     description: Path | None = _DESC_OPTION,
 ) -> None:
     """Fit P_max, chi, E0, c (eqs. 15-16) to the P-E loop (or a V-x record's) by LM."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_identify_preisach
+
+    check("--frequency", frequency, lo=0.0, lo_open=True, unit="Hz")
+    check("--kappa", kappa, lo=0.0, lo_open=True)
+    check("--threshold", threshold, lo=0.0, lo_open=True)
+    check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
 
     fit = run_identify_preisach(_load(preset, file), data, out=out, frequency=frequency,
                                 kappa=kappa, threshold=threshold,
@@ -331,7 +360,12 @@ def identify_forc(
     description: Path | None = _DESC_OPTION,
 ) -> None:
     """Everett table from any record with first-order reversal curves -> Preisach model."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_identify_forc
+
+    check("--smoothing", smoothing, lo=0.0)
+    check("--threshold", threshold, lo=0.0, lo_open=True)
+    check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
 
     fit = run_identify_forc(_load(preset, file), data, out=out, smoothing=smoothing,
                             threshold=threshold, series_capacitance=series_capacitance,
@@ -357,7 +391,12 @@ def identify_stack(
     description: Path | None = _DESC_OPTION,
 ) -> None:
     """Stack model: d311..d333, g331, g333, beta (eqs. 8, 13, 14), or from a V-x record."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_identify_stack
+
+    check("--frequency", frequency, lo=0.0, lo_open=True, unit="Hz")
+    check("--threshold", threshold, lo=0.0, lo_open=True)
+    check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
 
     fit = run_identify_stack(_load(preset, file), data, preisach=preisach, out=out,
                              frequency=frequency, threshold=threshold,
@@ -398,8 +437,12 @@ def reproduce_table1_cmd(
     json_file: Path | None = typer.Option(None, "--json", help="Also write the JSON here.",
                                           dir_okay=False),
     seconds: float = typer.Option(20.0, "--seconds", help="Adaptation time per run, s."),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """Table 1 (A1, A2) plus H on the continuous and the staircase plant; prints Markdown."""
+    from piezoavc._limits import check_seconds
+
+    check_seconds(seconds, allow_long=allow_long)
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.reproduce import reproduce_table1
 
@@ -431,8 +474,24 @@ def simulate_cmd(
                                        "preset; paper plant).", dir_okay=False),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
     seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """One closed-loop run (paper plant or rig); writes JSON, CSV, figures, summary."""
+    from piezoavc._limits import check, check_seconds
+
+    check_seconds(seconds, allow_long=allow_long)
+    check("--mu", mu, lo=0.0, lo_open=True)
+    check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
+    check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
+    check("--seed", seed, lo=0, integer=True)
+    if plant == "paper":
+        check("--f0", 150.0 if f0 is None else f0, lo=0.0, lo_open=True,
+              hi=(2500.0 if fs is None else fs) / 2, hi_open=True, unit="Hz",
+              hint="below the Nyquist frequency fs/2")
+    elif plant == "rig":
+        from piezoavc._limits import check_rig
+
+        check_rig(_rig_params(rig_file, f0, fs))
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.simulate import run_simulation
 
@@ -467,12 +526,23 @@ def sweep_cmd(
     seconds: float | None = typer.Option(None, "--seconds", help="Adaptation time of a "
                                          "--study's runs, s (default 6)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar."),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
-    """Run or resume a parameter sweep; writes results.parquet/.csv, one row per run."""
+    """Run or resume a parameter sweep; writes results.parquet/.csv, one row per run.
+
+    Exit code 3 when any run diverged or failed (the summary lists them).
+    """
+    from piezoavc._limits import check, check_seconds
     from piezoavc.sweeps.cli_support import sweep_command
 
-    typer.echo(sweep_command(spec_file, out, study=study, workers=workers, scheduler=scheduler,
-                             serial=serial, seconds=seconds, progress=progress))
+    check_seconds(seconds, allow_long=allow_long)
+    check("--workers", workers, lo=1, hi=256, integer=True)
+    text, failed = sweep_command(spec_file, out, study=study, workers=workers,
+                                 scheduler=scheduler, serial=serial, seconds=seconds,
+                                 progress=progress)
+    typer.echo(text)
+    if failed:
+        raise typer.Exit(EXIT_DIVERGED)
 
 
 @app.command("report")
@@ -484,6 +554,9 @@ def report_cmd(
 ) -> None:
     """Write a self-contained HTML report (figures embedded) of a run folder."""
     from piezoavc.report import write_report
+    from piezoavc.studies._output import check_run_folder
+
+    check_run_folder(folder)
 
     typer.echo(f"report: {write_report(folder, output=output)}")
 
@@ -504,6 +577,9 @@ def rig_cmd(
     from piezoavc.simulation.rig import Rig
 
     p = RigParams.from_toml(rig_file)
+    from piezoavc._limits import check_rig
+
+    check_rig(p, str(rig_file) if rig_file is not None else "the rig preset")
     src = rig_preset()["sources"]
     rig = Rig(p, noise=False)
     for k, v in p.to_dict().items():
@@ -533,13 +609,17 @@ def reproduce_experiment_cmd(
     fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default: the "
                                     "rig's, 2500)."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """The §5 experiment on the virtual rig: A1e, A2e, H, INV (Fig 17, attenuation table)."""
+    from piezoavc._limits import check, check_rig, check_seconds
     from piezoavc.studies.experiment import run_experiment_study
 
-    if seeds < 1:
-        raise ValueError(f"seeds={seeds} is invalid: allowed an integer >= 1")
-    params = _rig_params(rig_file, f0, fs)
+    check("--seeds", seeds, lo=1, hi=100, integer=True)
+    check_seconds(seconds, allow_long=allow_long)
+    check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
+    check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
+    params = check_rig(_rig_params(rig_file, f0, fs))
     s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
                              seconds=seconds, params=params)
     keys = list(s["A1e"]["attenuation_db"])
@@ -580,14 +660,25 @@ def run_cmd(
     force: bool = _FORCE_OPTION,
     seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
+    from piezoavc._limits import check, check_rig, check_seconds
     from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
     from piezoavc.simulation.rig import Rig, RigParams, rig_controller
 
     if backend != "virtual":
         raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
-    rig = Rig(RigParams.from_toml(rig_file), seed=seed)
+    check_seconds(seconds, allow_long=allow_long)
+    check("--seed", seed, lo=0, integer=True)
+    params = check_rig(RigParams.from_toml(rig_file),
+                       str(rig_file) if rig_file is not None else "the rig preset")
+    max_block = min(1000, int(seconds * params.fs))
+    check("--block", block, lo=1, hi=max(1, max_block), integer=True, unit="samples",
+          hint=f"at most 1000 and at most the run, {seconds:g} s x {params.fs:g} Hz")
+    check("--latency", latency, lo=max(0, block - 1), hi=max(block - 1, 10 * block),
+          integer=True, unit="samples")
+    rig = Rig(params, seed=seed)
     be = VirtualRigBackend(rig, block=block, latency=latency, paced=realtime)
     ctrl = rig_controller(controller, rig, latency=be.latency, seed=seed,
                           **({"mu": 0.05 / (1.0 + be.latency / 10.0)}

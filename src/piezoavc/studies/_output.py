@@ -33,8 +33,8 @@ from typing import Any
 
 from piezoavc.errors import ParameterError
 
-__all__ = ["MARKER", "check_file_output", "check_output", "run_identity", "staged_file",
-           "staged_output", "write_json"]
+__all__ = ["MARKER", "check_file_output", "check_output", "check_run_folder", "remove_stale",
+           "run_identity", "staged_file", "staged_output", "write_json"]
 
 MARKER = ".piezoavc.json"
 """Name of the marker file a command writes into its output folder."""
@@ -259,6 +259,31 @@ def staged_file(path: str | Path, *, force: bool | None = None) -> Iterator[Path
         os.rmdir(tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+_RUN_FILES = frozenset({"sweep.json", "experiment.json", "table1.json", "result.json",
+                        "model.json", "fit_report.json", "summary.json", "run.json"})
+
+
+def check_run_folder(folder: str | Path) -> Path:
+    """Refuse (one line) anything but a folder a piezoavc command wrote (for ``report``)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ParameterError(f"folder={str(folder)!r} is invalid: allowed an existing run "
+                             "folder")
+    try:
+        names = {p.name for p in folder.iterdir()}
+    except OSError as exc:
+        raise ParameterError(f"folder={str(folder)!r} is not readable ({exc.strerror})") \
+            from None
+    if not names:
+        raise ParameterError(f"folder={str(folder)!r} is empty: allowed a run folder written "
+                             "by a piezoavc command")
+    if MARKER not in names and not (names & _RUN_FILES):
+        raise ParameterError(f"folder={str(folder)!r} is not a piezoavc run folder (no "
+                             f"{MARKER}, sweep.json or result file): allowed a folder written "
+                             "by a piezoavc command")
+    return folder
 
 
 def write_json(path: Path, data: Any) -> None:

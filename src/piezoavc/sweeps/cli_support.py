@@ -12,8 +12,8 @@ __all__ = ["sweep_command"]
 def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None,
                   workers: int | None = None, scheduler: str | None = None,
                   serial: bool = False, seconds: float | None = None,
-                  progress: bool = True) -> str:
-    """Validate the options, run the sweep, return the one-paragraph summary printed."""
+                  progress: bool = True) -> tuple[str, list[str]]:
+    """Validate the options, run the sweep; return the summary printed and the failed runs."""
     from piezoavc.sweeps.runner import run_sweep
     from piezoavc.sweeps.spec import load_spec, parse_text
 
@@ -39,6 +39,17 @@ def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None
     res = run_sweep(spec, out, text=text, backend="serial" if serial else "dask",
                     workers=workers, scheduler=scheduler, progress=progress)
     counts = ", ".join(f"{v} {k}" for k, v in sorted(res.status_counts.items()))
-    return (f"sweep {spec.sweep.name} ({spec.hash}): {res.n_runs} runs, {res.n_done_before} "
+    text = (f"sweep {spec.sweep.name} ({spec.hash}): {res.n_runs} runs, {res.n_done_before} "
             f"already done, {res.n_computed} computed now; {counts}; "
             f"table {Path(out) / 'results.parquet'}")
+    table = res.table
+    failed = []
+    if len(table):
+        bad = table[table["status"].isin(["diverged", "error"])]
+        failed = [f"run {r['run_id']} {r['status']}: {' '.join(str(r['error']).split())[:160]}"
+                  for _, r in bad.iterrows()]
+    if failed:
+        text += (f"\n{len(failed)} of {res.n_runs} runs failed (see summary.md):\n"
+                 + "\n".join(f"  {line}" for line in failed[:20])
+                 + (f"\n  ... and {len(failed) - 20} more" if len(failed) > 20 else ""))
+    return text, failed

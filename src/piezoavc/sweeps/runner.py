@@ -130,7 +130,53 @@ def _prepare_folder(out: Path, spec: SweepSpec, text: str) -> set[int]:
             "version": __version__, "spec": spec.to_json()}, indent=2, default=str) + "\n")
     for stale in (out / "runs").glob(".*.tmp"):
         stale.unlink(missing_ok=True)
-    return {int(p.stem) for p in (out / "runs").glob("*.json") if p.stem.isdigit()}
+    done = set()
+    for p in (out / "runs").glob("*.json"):
+        if p.stem.isdigit():
+            _load_row(p)
+            done.add(int(p.stem))
+    return done
+
+
+def _load_row(p: Path) -> dict[str, Any]:
+    """One ``runs/NNNNN.json``; a truncated or foreign file fails naming it."""
+    try:
+        row = json.loads(p.read_text("utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ParameterError(f"{p}: a run record that is truncated or not JSON ({exc}): "
+                             "allowed a record written by piezoavc sweep; delete the file "
+                             "to run it again") from None
+    if not isinstance(row, dict) or "index" not in row or "status" not in row:
+        raise ParameterError(f"{p}: not a run record (no index/status): allowed a record "
+                             "written by piezoavc sweep; delete the file to run it again")
+    return row
+
+
+SCHEDULER_TIMEOUT_S = 5.0
+"""How long ``--scheduler`` may take to answer a TCP connection, s."""
+
+
+def _check_scheduler(address: str) -> None:
+    """Fail in a bounded time, with one line, when no scheduler listens at ``address``."""
+    import socket
+    from urllib.parse import urlsplit
+
+    a = address if "://" in address else f"tcp://{address}"
+    try:
+        u = urlsplit(a)
+        scheme, host, port = u.scheme, u.hostname, u.port
+    except ValueError:
+        scheme = host = port = None
+    if scheme not in ("tcp", "tls") or not host or not port:
+        raise ParameterError(f"scheduler={address!r} is invalid: allowed tcp://HOST:PORT, "
+                             "e.g. tcp://127.0.0.1:8786")
+    try:
+        socket.create_connection((host, port), timeout=SCHEDULER_TIMEOUT_S).close()
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise ParameterError(f"scheduler={address!r} is unreachable ({why} within "
+                             f"{SCHEDULER_TIMEOUT_S:g} s): allowed the address of a running "
+                             "dask scheduler") from None
 
 
 def _changed_tables(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
@@ -206,6 +252,8 @@ def run_sweep(
         raise ParameterError("workers with scheduler is invalid: the scheduler's workers are "
                              "used; allowed one of --workers, --scheduler")
     outp = Path(out)
+    if scheduler is not None:
+        _check_scheduler(scheduler)  # before the run folder is created
     done = _prepare_folder(outp, spec, text)
     runs = spec.runs()
     todo = [r for r in runs if r.index not in done]
@@ -294,7 +342,7 @@ def _run_dask(ctx: dict[str, Any], todo: list[RunSpec], record, *, workers: int 
                                silence_logs=logging.ERROR)
         client = Client(cluster)
     else:
-        client = Client(scheduler, timeout=30)
+        client = Client(scheduler, timeout=10)
     try:
         futures = {}
         for r in todo:
@@ -322,7 +370,7 @@ def _read_rows(out: Path) -> list[dict[str, Any]]:
     rows = []
     for p in sorted((out / "runs").glob("*.json")):
         if p.stem.isdigit():
-            rows.append(json.loads(p.read_text("utf-8")))
+            rows.append(_load_row(p))
     return rows
 
 

@@ -1,0 +1,84 @@
+"""Range checks of the numbers a user gives at the edge (CLI options, rig files).
+
+One helper, :func:`check`, gives every refusal the same shape: one line naming the option,
+its value and the allowed range (a :class:`~piezoavc.errors.ParameterError`, which the CLI
+turns into ``error: ...`` and exit code 2).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from piezoavc.errors import ParameterError
+
+__all__ = ["MAX_SECONDS", "check", "check_rig", "check_seconds"]
+
+MAX_SECONDS = 3600.0
+"""Longest simulated run (s) accepted without ``--allow-long``."""
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else repr(v)
+
+
+def check(name: str, value: Any, *, lo: float | None = None, hi: float | None = None,
+          lo_open: bool = False, hi_open: bool = False, integer: bool = False,
+          unit: str = "", hint: str = "") -> Any:
+    """Return ``value`` (``None`` passes) if it is finite and within the range, else raise.
+
+    ``name`` is the option as the user typed it (``"--seconds"``); ``lo``/``hi`` bound the
+    range (``lo_open``/``hi_open``: strict).  The message states the allowed range.
+    """
+    if value is None:
+        return None
+    kind = "an integer" if integer else "a finite number"
+    u = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        allowed = (f"{kind}, {_fmt(lo)} {'<' if lo_open else '<='} {name.lstrip('-')} "
+                   f"{'<' if hi_open else '<='} {_fmt(hi)}{u}")
+    elif lo is not None:
+        allowed = f"{kind} {'>' if lo_open else '>='} {_fmt(lo)}{u}"
+    elif hi is not None:
+        allowed = f"{kind} {'<' if hi_open else '<='} {_fmt(hi)}{u}"
+    else:
+        allowed = kind
+    bad = ParameterError(f"{name}={_fmt(value)} is invalid: allowed {allowed}"
+                         + (f" ({hint})" if hint else ""))
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise bad from None
+    if not math.isfinite(v):
+        raise bad
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise bad
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise bad
+    return value
+
+
+def check_seconds(value: float | None, *, allow_long: bool = False,
+                  name: str = "--seconds") -> float | None:
+    """A run length: finite, > 0 and (unless ``allow_long``) at most :data:`MAX_SECONDS`."""
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and v > 0 and (allow_long or v <= MAX_SECONDS)):
+        cap = "" if allow_long else f" <= {MAX_SECONDS:g}"
+        raise ParameterError(f"{name}={_fmt(value)} is invalid: allowed a finite number of "
+                             f"seconds, 0 < seconds{cap} s of simulated time"
+                             + ("" if allow_long else " (--allow-long to go beyond)"))
+    return value
+
+
+def check_rig(params: Any, where: str = "the rig") -> Any:
+    """The rig's operating point: 0 < f0 < fs/2 (the disturbance below Nyquist)."""
+    f0, fs = float(params.f0), float(params.fs)
+    check("fs", fs, lo=0.0, lo_open=True, unit="Hz")
+    check("f0", f0, lo=0.0, lo_open=True, hi=fs / 2, hi_open=True, unit="Hz",
+          hint=f"below the Nyquist frequency fs/2 of {where}, fs = {fs:g} Hz")
+    return params
