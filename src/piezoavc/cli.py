@@ -700,6 +700,10 @@ def run_cmd(
                f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
                f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
                f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); {levels}; log in {out}")
+    if log.stop_reason.startswith("error"):
+        cause = log.stop_reason.removeprefix("error:").strip()
+        typer.echo(f"error: the run stopped on a fault ({cause}); log in {out}", err=True)
+        raise typer.Exit(EXIT_DIVERGED)
 
 
 def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:

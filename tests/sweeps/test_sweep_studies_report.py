@@ -24,8 +24,12 @@ def _assert_self_contained(text: str) -> None:
 def _study(name, out):
     r = CliRunner().invoke(app, ["sweep", "--study", name, "--out", str(out), "--seconds",
                                  "1", "--serial", "--no-progress"])
-    assert r.exit_code == 0, r.output
-    return pd.read_parquet(out / "results.parquet")
+    t = pd.read_parquet(out / "results.parquet")
+    failed = t["status"].isin(["diverged", "error"])
+    # a sweep with failed runs exits 3 and names them; one without exits 0
+    assert r.exit_code == (3 if failed.any() else 0), r.output
+    assert all(f"run {i}" in r.output for i in t.loc[failed, "run_id"].head(20))
+    return t
 
 
 def test_amplitude_study_cli_figures_and_report(tmp_path):
