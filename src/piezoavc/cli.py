@@ -176,6 +176,13 @@ _FILE_OPTION = typer.Option(
 )
 
 
+def _compile_notice() -> None:
+    """One line on stderr when the numba kernels are compiled for the first time."""
+    from piezoavc._progress import compile_notice
+
+    compile_notice()
+
+
 def _load(preset: str, file: Path | None) -> Any:
     from piezoavc.config import load_config
 
@@ -237,6 +244,7 @@ def actuator(
                    err=True)
         raise typer.Exit(1) from None
     cfg = _load(preset, file)
+    _compile_notice()
     run_actuator_study(cfg, amplitude=amplitude, frequency=frequency, out=out)
 
 
@@ -285,7 +293,7 @@ def measure_synth(
     check("--cycles", n_cycles, lo=3, hi=10_000, integer=True,
           hint="two soft-start cycles and at least one measured")
     check("--seed", seed, lo=0, integer=True)
-
+    _compile_notice()
     paths = run_measure_synth(_load(preset, file), out=out, noise=noise, offset=offset,
                               adc_bits=adc_bits, amplitude=amplitude, frequency=frequency,
                               samples_per_cycle=samples_per_cycle, n_cycles=n_cycles, forc=forc,
@@ -336,7 +344,7 @@ def identify_preisach(
     check("--kappa", kappa, lo=0.0, lo_open=True)
     check("--threshold", threshold, lo=0.0, lo_open=True)
     check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
-
+    _compile_notice()
     fit = run_identify_preisach(_load(preset, file), data, out=out, frequency=frequency,
                                 kappa=kappa, threshold=threshold,
                                 series_capacitance=series_capacitance, columns=column,
@@ -366,10 +374,14 @@ def identify_forc(
     check("--smoothing", smoothing, lo=0.0)
     check("--threshold", threshold, lo=0.0, lo_open=True)
     check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
+    from piezoavc._progress import activity
 
-    fit = run_identify_forc(_load(preset, file), data, out=out, smoothing=smoothing,
-                            threshold=threshold, series_capacitance=series_capacitance,
-                            columns=column, units=unit, description=description)
+    cfg = _load(preset, file)
+    _compile_notice()
+    with activity(f"identify forc {data.name}"):
+        fit = run_identify_forc(cfg, data, out=out, smoothing=smoothing,
+                                threshold=threshold, series_capacitance=series_capacitance,
+                                columns=column, units=unit, description=description)
     typer.echo(f"{fit.message}; wrote {out}/model.json")
 
 
@@ -397,7 +409,7 @@ def identify_stack(
     check("--frequency", frequency, lo=0.0, lo_open=True, unit="Hz")
     check("--threshold", threshold, lo=0.0, lo_open=True)
     check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
-
+    _compile_notice()
     fit = run_identify_stack(_load(preset, file), data, preisach=preisach, out=out,
                              frequency=frequency, threshold=threshold,
                              series_capacitance=series_capacitance, columns=column,
@@ -443,11 +455,14 @@ def reproduce_table1_cmd(
     from piezoavc._limits import check_seconds
 
     check_seconds(seconds, allow_long=allow_long)
+    from piezoavc._progress import activity
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.reproduce import reproduce_table1
 
+    _compile_notice()
     try:
-        data = reproduce_table1(out, json_path=json_file, seconds=seconds)
+        with activity("reproduce table1"):
+            data = reproduce_table1(out, json_path=json_file, seconds=seconds)
     except DivergenceError as exc:
         _diverged(exc)
     typer.echo(data["_markdown"])
@@ -496,9 +511,13 @@ def simulate_cmd(
     from piezoavc.studies.simulate import run_simulation
 
     cfg = _load("paper", config) if config is not None else None
+    from piezoavc._progress import activity
+
+    _compile_notice()
     try:
-        data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg,
-                              f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed)
+        with activity(f"simulate {controller}, {seconds:g} s"):
+            data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg,
+                                  f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed)
     except DivergenceError as exc:
         _diverged(exc)
     lv = data["level_db"]
@@ -537,6 +556,7 @@ def sweep_cmd(
 
     check_seconds(seconds, allow_long=allow_long)
     check("--workers", workers, lo=1, hi=256, integer=True)
+    _compile_notice()
     text, failed = sweep_command(spec_file, out, study=study, workers=workers,
                                  scheduler=scheduler, serial=serial, seconds=seconds,
                                  progress=progress)
@@ -620,8 +640,16 @@ def reproduce_experiment_cmd(
     check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
     check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
     params = check_rig(_rig_params(rig_file, f0, fs))
-    s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
-                             seconds=seconds, params=params)
+    from piezoavc._progress import progress_bar
+
+    _compile_notice()
+    with progress_bar(4 * seeds, "reproduce experiment", unit="run") as bar:
+        def progress(c, seed, r):
+            bar.set_postfix_str(f"{c} seed {seed}")
+            bar.update(1)
+
+        s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
+                                 seconds=seconds, params=params, progress=progress)
     keys = list(s["A1e"]["attenuation_db"])
     typer.echo("| controller | " + " | ".join(f"{params.f0 * int(k):g} Hz" for k in keys)
                + " | (paper) |")
@@ -679,16 +707,23 @@ def run_cmd(
     check("--latency", latency, lo=max(0, block - 1), hi=max(block - 1, 10 * block),
           integer=True, unit="samples")
     rig = Rig(params, seed=seed)
+    _compile_notice()
     be = VirtualRigBackend(rig, block=block, latency=latency, paced=realtime)
     ctrl = rig_controller(controller, rig, latency=be.latency, seed=seed,
                           **({"mu": 0.05 / (1.0 + be.latency / 10.0)}
                              if controller.upper().rstrip("E") in ("A1", "A2") else {}))
     if out is None:
         out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
+    from piezoavc._progress import progress_bar
     from piezoavc.studies._output import staged_output
 
-    with staged_output(out, "run") as tmp:  # the log is complete or absent, never mixed
-        log = RealtimeRunner(be, ctrl, out=tmp).run(seconds)
+    with staged_output(out, "run") as tmp, \
+            progress_bar(None, f"run {ctrl.name}", unit="block") as bar:  # log: whole or none
+        def progress(j, n_blocks):
+            bar.total = n_blocks
+            bar.update(1)
+
+        log = RealtimeRunner(be, ctrl, out=tmp).run(seconds, progress=progress)
     t = log.timing()
     levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
                                 be.fs, rig.params.f0)
