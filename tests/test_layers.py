@@ -8,7 +8,8 @@ with a literal name is resolved to the module it names.  An import from a packag
 
 Layers, lowest first (``../shared/STYLE.md``; the brief of issue 10):
 
-0. ``materials``, ``errors``, ``_numba`` and the root ``piezoavc/__init__`` (version only)
+0. ``materials``, ``errors``, ``_numba``, ``_log``, ``_limits`` (range checks), ``_progress``
+   (progress bars, compile notice) and the root ``piezoavc/__init__`` (version only)
 1. ``hysteresis``, ``actuator`` (pure numerics)
 2. ``identification``, ``control``
 3. ``simulation``
@@ -38,7 +39,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = "piezoavc"
 
 LAYERS: tuple[frozenset[str], ...] = (
-    frozenset({"", "materials", "errors", "_numba", "_log"}),  # "" = the root package
+    frozenset({"", "materials", "errors", "_numba", "_log", "_limits", "_progress"}),  # "" = root
     frozenset({"hysteresis", "actuator", "lti"}),
     frozenset({"identification", "control"}),
     frozenset({"simulation"}),
