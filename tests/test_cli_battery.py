@@ -113,6 +113,20 @@ def test_foreign_folder_file_and_unwritable_destinations_are_refused(tmp_path):
                           afile / "sub"], str(afile / "sub"), "not writable")
 
 
+def test_force_never_deletes_inputs_or_the_working_folder(tmp_path, monkeypatch):
+    data = tmp_path / "lab"
+    data.mkdir()
+    rec = data / "pe.csv"
+    assert _invoke(["measure", "synth", "--kind", "preisach", "--cycles", "3", "--out",
+                    rec]).exit_code == 0
+    # the fit into the folder of its data, even with --force: the data would be deleted
+    _unchanged(tmp_path, ["identify", "preisach", rec, "--out", data, "--force"],
+               str(data), "input", str(rec))
+    monkeypatch.chdir(data)
+    _unchanged(tmp_path, ["simulate", "--controller", "A1", "--seconds", "1", "--out", ".",
+                          "--force"], "working folder")
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_read_only_parent_is_one_line(tmp_path):
     ro = tmp_path / "ro"

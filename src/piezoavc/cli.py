@@ -96,8 +96,9 @@ def _cli_identity() -> dict[str, Any] | None:
         return None
     opts = {k: v.value if isinstance(v, enum.Enum) else str(v) if isinstance(v, Path) else v
             for k, v in ctx.params.items() if k not in _NOT_IDENTITY}
+    inputs = [str(v) for k, v in ctx.params.items() if isinstance(v, Path) and k != "out"]
     return {"command": " ".join(ctx.command_path.split()[1:]), "options": opts,
-            "force": bool(ctx.params.get("force"))}
+            "force": bool(ctx.params.get("force")), "inputs": inputs}
 
 
 app = typer.Typer(

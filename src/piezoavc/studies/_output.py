@@ -52,6 +52,7 @@ def _identity(command: str, force: bool | None) -> dict[str, Any]:
     if not ident:
         ident = {"command": command, "options": None, "force": False}
     ident = dict(ident)
+    ident.setdefault("inputs", [])
     if force is not None:
         ident["force"] = bool(force)
     # JSON round trip: the comparison with a marker read back must see the same values
@@ -97,6 +98,7 @@ def check_output(out: str | Path, command: str = "piezoavc", *,
         except OSError as exc:
             raise ParameterError(f"out={str(out)!r} is not readable ({exc.strerror}): "
                                  "allowed a folder you can write") from None
+        _check_replaceable(out, ident)  # even empty: the swap renames the folder itself
         if entries and not ident["force"]:
             marker = _read_marker(out)
             if marker is None:
@@ -116,6 +118,21 @@ def check_output(out: str | Path, command: str = "piezoavc", *,
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ParameterError(f"out={str(out)!r} is not writable (no write permission in "
                              f"{str(parent)!r}): allowed a folder you can write")
+
+
+def _check_replaceable(out: Path, ident: dict[str, Any]) -> None:
+    """A folder replaced as a whole must not be a home or working folder, nor hold inputs."""
+    r = out.resolve()
+    cwd = Path.cwd().resolve()
+    if r == r.parent or r == Path.home().resolve() or r == cwd or r in cwd.parents:
+        raise ParameterError(f"out={str(out)!r} is the root, home or working folder (or "
+                             "holds it): allowed a folder of its own for the results")
+    for inp in ident.get("inputs") or []:
+        q = Path(inp).resolve()
+        if q == r or r in q.parents:
+            raise ParameterError(f"out={str(out)!r} holds the input {inp!r} of this command, "
+                                 "which replacing the folder would delete: allowed an output "
+                                 "folder that holds no input")
 
 
 def _existing_parent(out: Path) -> Path:
