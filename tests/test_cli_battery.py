@@ -151,15 +151,26 @@ def test_a_failed_run_leaves_no_staging_and_no_folder(tmp_path):
 def test_stale_staging_of_a_dead_process_is_removed_on_the_next_start(tmp_path):
     p = subprocess.Popen([sys.executable, "-c", "pass"])
     p.wait()
-    dead = tmp_path / f".o.staging-{p.pid}-abcd"
+    dead = tmp_path / f".o.staging-{p.pid}-abcd"  # its process was killed: removed
     dead.mkdir()
     (dead / "result.json").write_text("{}")
-    alive = tmp_path / ".o.staging-1-live"  # pid 1 is alive: a concurrent run, kept
+    alive = tmp_path / f".o.staging-{os.getppid()}-live"  # a concurrent run: kept
     alive.mkdir()
-    r = _invoke(["simulate", "--controller", "A1", "--seconds", "1", "--out", tmp_path / "o"])
+    other = tmp_path / f".p.staging-{p.pid}-abcd"  # another folder's: not ours to clean
+    other.mkdir()
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        time.sleep(0.2)
+        reused = tmp_path / f".o.staging-{sleeper.pid}-old"  # older than its pid's process
+        reused.mkdir()
+        os.utime(reused, (time.time() - 3600, time.time() - 3600))
+        r = _invoke(["simulate", "--controller", "A1", "--seconds", "1", "--out",
+                     tmp_path / "o"])
+    finally:
+        sleeper.kill()
+        sleeper.wait()
     assert r.exit_code == 0, r.output
-    assert not dead.exists() and alive.is_dir()
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".o.staging-1-live", "o"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([alive.name, other.name, "o"])
 
 
 def test_measure_synth_never_overwrites_silently(tmp_path):

@@ -142,7 +142,12 @@ def _existing_parent(out: Path) -> Path:
     return p
 
 
-def _pid_alive(pid: int) -> bool:
+def _owner_alive(pid: int, created: float) -> bool:
+    """Whether the process that made a staging folder (``created``: its mtime) still runs.
+
+    A dead pid is gone; a live pid whose process started after the folder was made is a
+    reused pid (Linux: the start time of ``/proc/<pid>``), so the folder is stale too.
+    """
     if pid == os.getpid():
         return True
     try:
@@ -150,8 +155,12 @@ def _pid_alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except PermissionError:
+        pass
+    try:
+        started = os.stat(f"/proc/{pid}").st_ctime
+    except OSError:
         return True
-    return True
+    return started <= created + 1.0
 
 
 def remove_stale(parent: Path, name: str | None = None) -> list[Path]:
@@ -165,7 +174,11 @@ def remove_stale(parent: Path, name: str | None = None) -> list[Path]:
         m = _STAGING.match(p.name)
         if m is None or (name is not None and m["name"] != name) or not p.is_dir():
             continue
-        if not _pid_alive(int(m["pid"])):
+        try:
+            created = p.stat().st_mtime
+        except OSError:
+            continue
+        if not _owner_alive(int(m["pid"]), created):
             shutil.rmtree(p, ignore_errors=True)
             removed.append(p)
     return removed
