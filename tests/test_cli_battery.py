@@ -351,3 +351,23 @@ def test_compile_notice_is_one_line_on_stderr(monkeypatch, capsys):
     monkeypatch.setattr(_progress, "kernels_cached", lambda: True)
     assert _progress.compile_notice() is False
     assert capsys.readouterr().err == ""
+
+
+def test_sweep_refuses_a_foreign_folder_and_force_starts_over(tmp_path):
+    spec = tmp_path / "SWEEP.toml"
+    spec.write_text(_OK_SPEC)
+    out = tmp_path / "sw"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    _unchanged(tmp_path, ["sweep", spec, "--out", out, "--serial", "--no-progress"],
+               str(out), "--force")
+    # an input inside the folder would be deleted by --force: refused
+    inner = out / "SWEEP.toml"
+    inner.write_text(_OK_SPEC)
+    _unchanged(tmp_path, ["sweep", inner, "--out", out, "--serial", "--no-progress",
+                          "--force"], "input")
+    inner.unlink()
+    r = _invoke(["sweep", spec, "--out", out, "--serial", "--no-progress", "--force"])
+    assert r.exit_code == 0, r.output
+    assert not (out / "notes.txt").exists() and (out / "runs" / "00000.json").is_file()
+    assert _staging(tmp_path) == []

@@ -537,6 +537,8 @@ def sweep_cmd(
                                             dir_okay=False),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder (resumed if it exists).",
                              file_okay=False),
+    force: bool = typer.Option(False, "--force", help="Start over: replace an existing run "
+                               "folder (of another sweep, or of anything) as a whole."),
     study: str | None = typer.Option(None, "--study", help="Built-in study: step-size, "
                                      "frequency-mismatch, amplitude."),
     workers: int | None = typer.Option(None, "--workers", help="LocalCluster worker processes."),
@@ -560,7 +562,7 @@ def sweep_cmd(
     _compile_notice()
     text, failed = sweep_command(spec_file, out, study=study, workers=workers,
                                  scheduler=scheduler, serial=serial, seconds=seconds,
-                                 progress=progress)
+                                 progress=progress, force=force)
     typer.echo(text)
     if failed:
         raise typer.Exit(EXIT_DIVERGED)

@@ -12,7 +12,7 @@ __all__ = ["sweep_command"]
 def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None,
                   workers: int | None = None, scheduler: str | None = None,
                   serial: bool = False, seconds: float | None = None,
-                  progress: bool = True) -> tuple[str, list[str]]:
+                  progress: bool = True, force: bool = False) -> tuple[str, list[str]]:
     """Validate the options, run the sweep; return the summary printed and the failed runs."""
     from piezoavc.sweeps.runner import run_sweep
     from piezoavc.sweeps.spec import load_spec, parse_text
@@ -36,6 +36,8 @@ def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None
         spec = parse_text(text, base_dir=out, where=f"study {study!r}")
     else:
         spec, text = load_spec(spec_file)  # type: ignore[arg-type]
+    if force and Path(out).exists():
+        _clear(Path(out), scheduler)
     res = run_sweep(spec, out, text=text, backend="serial" if serial else "dask",
                     workers=workers, scheduler=scheduler, progress=progress)
     counts = ", ".join(f"{v} {k}" for k, v in sorted(res.status_counts.items()))
@@ -53,3 +55,23 @@ def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None
                  + "\n".join(f"  {line}" for line in failed[:20])
                  + (f"\n  ... and {len(failed) - 20} more" if len(failed) > 20 else ""))
     return text, failed
+
+
+def _clear(out: Path, scheduler: str | None) -> None:
+    """``--force``: remove the old run folder as a whole (checked like any ``--out``)."""
+    import os
+    import shutil
+    import tempfile
+
+    from piezoavc.studies._output import check_output, remove_stale
+
+    check_output(out, "sweep", force=True)  # not the working folder, holds no input
+    if scheduler is not None:
+        from piezoavc.sweeps.runner import _check_scheduler
+
+        _check_scheduler(scheduler)  # fail before the old results are gone
+    remove_stale(out.parent, out.name)
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-{os.getpid()}-", dir=out.parent))
+    os.rmdir(old)
+    os.rename(out, old)
+    shutil.rmtree(old, ignore_errors=True)

@@ -115,10 +115,12 @@ def _prepare_folder(out: Path, spec: SweepSpec, text: str) -> set[int]:
             raise ParameterError(
                 f"out={str(out)!r} holds the sweep {old.get('spec_hash')} of a different "
                 f"SWEEP.toml (this one is {spec.hash}; changed: {', '.join(changed) or '?'}): "
-                "allowed the unchanged SWEEP.toml to resume, or a new --out folder")
+                "allowed the unchanged SWEEP.toml to resume, a new --out folder, or --force to "
+                "start over")
     elif out.exists() and any(p for p in out.iterdir() if not p.name.startswith(".")):
         raise ParameterError(f"out={str(out)!r} is a non-empty folder that is not a sweep run "
-                             "folder (no sweep.json): allowed a new or empty folder")
+                             "folder (no sweep.json): allowed a new or empty folder, or --force "
+                             "to replace it as a whole")
     (out / "runs").mkdir(parents=True, exist_ok=True)
     if not manifest.exists():
         from piezoavc import __version__
