@@ -648,7 +648,7 @@ def reproduce_experiment_cmd(
     _compile_notice()
     with progress_bar(4 * seeds, "reproduce experiment", unit="run") as bar:
         def progress(c, seed, r):
-            bar.set_postfix_str(f"{c} seed {seed}")
+            bar.set_postfix_str(f"done {c} seed {seed}")
             bar.update(1)
 
         s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
