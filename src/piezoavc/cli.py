@@ -55,6 +55,9 @@ class _BoundaryGroup(TyperGroup):
     """Root command group: the single place where ``ValueError`` becomes ``error: ...``."""
 
     def invoke(self, ctx: click.Context) -> Any:
+        from piezoavc.studies._output import run_identity
+
+        token = run_identity.set(_cli_identity)
         try:
             return super().invoke(ctx)
         except ValueError as exc:
@@ -63,6 +66,39 @@ class _BoundaryGroup(TyperGroup):
             message = " ".join(str(exc).split()) or type(exc).__name__
             typer.echo(f"error: {message}", err=True)
             raise typer.Exit(EXIT_BAD_INPUT) from None
+        except MemoryError:
+            if os.environ.get("PIEZOAVC_DEBUG"):
+                raise
+            typer.echo("error: not enough memory for this run: allowed a shorter --seconds "
+                       "or fewer runs", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except OSError as exc:  # unwritable/unreadable paths: one line, no traceback
+            if os.environ.get("PIEZOAVC_DEBUG"):
+                raise
+            where = f": {exc.filename}" if exc.filename else ""
+            typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        finally:
+            run_identity.reset(token)
+
+
+_NOT_IDENTITY = frozenset({"out", "force", "allow_long", "progress"})
+
+
+def _cli_identity() -> dict[str, Any] | None:
+    """The running command and its options (what an output folder's marker records)."""
+    try:  # typer >= 0.29 runs its own copy of click
+        from typer._click.globals import get_current_context
+    except ImportError:
+        from click import get_current_context
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return None
+    opts = {k: v.value if isinstance(v, enum.Enum) else str(v) if isinstance(v, Path) else v
+            for k, v in ctx.params.items() if k not in _NOT_IDENTITY}
+    inputs = [str(v) for k, v in ctx.params.items() if isinstance(v, Path) and k != "out"]
+    return {"command": " ".join(ctx.command_path.split()[1:]), "options": opts,
+            "force": bool(ctx.params.get("force")), "inputs": inputs}
 
 
 app = typer.Typer(
@@ -136,6 +172,11 @@ _PRESET_OPTION = typer.Option(
     "--preset",
     help=f"Built-in preset the file overrides ('{_NO_PRESET}': the file must be complete).",
 )
+_FORCE_OPTION = typer.Option(
+    False, "--force", help="Replace a non-empty --out as a whole (default: refuse a folder "
+    "another run wrote; a re-run of the same command replaces its own).")
+_ALLOW_LONG = typer.Option(False, "--allow-long", help="Allow runs longer than 3600 s of "
+                           "simulated time.")
 _FILE_OPTION = typer.Option(
     None,
     "--file",
@@ -143,6 +184,13 @@ _FILE_OPTION = typer.Option(
     help="User TOML file; its values override the preset.",
     dir_okay=False,
 )
+
+
+def _compile_notice() -> None:
+    """One line on stderr when the numba kernels are compiled for the first time."""
+    from piezoavc._progress import compile_notice
+
+    compile_notice()
 
 
 def _load(preset: str, file: Path | None) -> Any:
@@ -187,12 +235,17 @@ def config_validate(
 @app.command("actuator")
 def actuator(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     amplitude: float = typer.Option(100.0, "--amplitude", help="Voltage amplitude, V."),
     frequency: float = typer.Option(150.0, "--frequency", help="Drive frequency, Hz."),
 ) -> None:
     """Simulate the stack actuator under a sinusoidal voltage and write results to --out."""
+    from piezoavc._limits import check
+
+    check("--amplitude", amplitude, lo=0.0, lo_open=True, unit="V")
+    check("--frequency", frequency, lo=0.0, lo_open=True, unit="Hz")
     # Contract with piezoavc.studies.actuator (written separately):
     #   run_actuator_study(config: PiezoavcConfig, *, amplitude: float [V],
     #                      frequency: float [Hz], out: Path) -> Any
@@ -205,6 +258,7 @@ def actuator(
                    err=True)
         raise typer.Exit(1) from None
     cfg = _load(preset, file)
+    _compile_notice()
     run_actuator_study(cfg, amplitude=amplitude, frequency=frequency, out=out)
 
 
@@ -222,6 +276,7 @@ app.add_typer(identify_app, name="identify")
 def measure_synth(
     out: Path = typer.Option(..., "--out", "-o", help="Output file (.csv/.txt/.npz/.mat/"
                              ".tdms/.wav), or a folder with --layout all."),
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     noise: float = typer.Option(0.0, "--noise", help="Relative RMS sensor noise (0.01 = 1 %)."),
@@ -240,8 +295,19 @@ def measure_synth(
                                       "wav, or all (default: by the suffix of --out)."),
 ) -> None:
     """Simulate the configured stack on a bench and write the data (any supported layout)."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_measure_synth
 
+    check("--noise", noise, lo=0.0, hi=1.0)
+    check("--offset", offset, lo=-1.0, hi=1.0)
+    check("--adc-bits", adc_bits, lo=2, hi=32, integer=True)
+    check("--amplitude", amplitude, lo=0.0, lo_open=True, unit="V")
+    check("--frequency", frequency, lo=0.0, lo_open=True, hi=5e3, unit="Hz")
+    check("--samples-per-cycle", samples_per_cycle, lo=8, hi=100_000, integer=True)
+    check("--cycles", n_cycles, lo=3, hi=10_000, integer=True,
+          hint="two soft-start cycles and at least one measured")
+    check("--seed", seed, lo=0, integer=True)
+    _compile_notice()
     paths = run_measure_synth(_load(preset, file), out=out, noise=noise, offset=offset,
                               adc_bits=adc_bits, amplitude=amplitude, frequency=frequency,
                               samples_per_cycle=samples_per_cycle, n_cycles=n_cycles, forc=forc,
@@ -273,6 +339,7 @@ _THRESHOLD = typer.Option(0.05, "--threshold", help="NRMSE above which the fit f
 def identify_preisach(
     data: Path = _DATA_ARG,
     out: Path = _OUT_DIR,
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     frequency: float | None = typer.Option(None, "--frequency", help="Hz (default: detected)."),
@@ -284,8 +351,14 @@ def identify_preisach(
     description: Path | None = _DESC_OPTION,
 ) -> None:
     """Fit P_max, chi, E0, c (eqs. 15-16) to the P-E loop (or a V-x record's) by LM."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_identify_preisach
 
+    check("--frequency", frequency, lo=0.0, lo_open=True, unit="Hz")
+    check("--kappa", kappa, lo=0.0, lo_open=True)
+    check("--threshold", threshold, lo=0.0, lo_open=True)
+    check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
+    _compile_notice()
     fit = run_identify_preisach(_load(preset, file), data, out=out, frequency=frequency,
                                 kappa=kappa, threshold=threshold,
                                 series_capacitance=series_capacitance, columns=column,
@@ -297,6 +370,7 @@ def identify_preisach(
 def identify_forc(
     data: Path = _DATA_ARG,
     out: Path = _OUT_DIR,
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     smoothing: float | None = typer.Option(None, "--smoothing",
@@ -308,11 +382,20 @@ def identify_forc(
     description: Path | None = _DESC_OPTION,
 ) -> None:
     """Everett table from any record with first-order reversal curves -> Preisach model."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_identify_forc
 
-    fit = run_identify_forc(_load(preset, file), data, out=out, smoothing=smoothing,
-                            threshold=threshold, series_capacitance=series_capacitance,
-                            columns=column, units=unit, description=description)
+    check("--smoothing", smoothing, lo=0.0)
+    check("--threshold", threshold, lo=0.0, lo_open=True)
+    check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
+    from piezoavc._progress import activity
+
+    cfg = _load(preset, file)
+    _compile_notice()
+    with activity(f"identify forc {data.name}"):
+        fit = run_identify_forc(cfg, data, out=out, smoothing=smoothing,
+                                threshold=threshold, series_capacitance=series_capacitance,
+                                columns=column, units=unit, description=description)
     typer.echo(f"{fit.message}; wrote {out}/model.json")
 
 
@@ -323,6 +406,7 @@ def identify_stack(
                                          "(required with a charge channel; optional for a "
                                          "V-x record).", dir_okay=False),
     out: Path = _OUT_DIR,
+    force: bool = _FORCE_OPTION,
     preset: str = _PRESET_OPTION,
     file: Path | None = _FILE_OPTION,
     frequency: float | None = typer.Option(None, "--frequency", help="Hz (default: detected)."),
@@ -333,8 +417,13 @@ def identify_stack(
     description: Path | None = _DESC_OPTION,
 ) -> None:
     """Stack model: d311..d333, g331, g333, beta (eqs. 8, 13, 14), or from a V-x record."""
+    from piezoavc._limits import check
     from piezoavc.studies.identify import run_identify_stack
 
+    check("--frequency", frequency, lo=0.0, lo_open=True, unit="Hz")
+    check("--threshold", threshold, lo=0.0, lo_open=True)
+    check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
+    _compile_notice()
     fit = run_identify_stack(_load(preset, file), data, preisach=preisach, out=out,
                              frequency=frequency, threshold=threshold,
                              series_capacitance=series_capacitance, columns=column,
@@ -370,16 +459,24 @@ def _diverged(exc: Exception) -> None:
 @reproduce_app.command("table1")
 def reproduce_table1_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     json_file: Path | None = typer.Option(None, "--json", help="Also write the JSON here.",
                                           dir_okay=False),
     seconds: float = typer.Option(20.0, "--seconds", help="Adaptation time per run, s."),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """Table 1 (A1, A2) plus H on the continuous and the staircase plant; prints Markdown."""
+    from piezoavc._limits import check_seconds
+
+    check_seconds(seconds, allow_long=allow_long)
+    from piezoavc._progress import activity
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.reproduce import reproduce_table1
 
+    _compile_notice()
     try:
-        data = reproduce_table1(out, json_path=json_file, seconds=seconds)
+        with activity("reproduce table1"):
+            data = reproduce_table1(out, json_path=json_file, seconds=seconds)
     except DivergenceError as exc:
         _diverged(exc)
     typer.echo(data["_markdown"])
@@ -392,6 +489,7 @@ _RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezo
 def simulate_cmd(
     controller: str = typer.Option(..., "--controller", help="A1, A2, H or INV."),
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     mu: float | None = typer.Option(None, "--mu", help="Step size (README: normalised "
                                     "mu_bar for A1/A2/INV, Gauss-Newton factor for H)."),
     seconds: float | None = typer.Option(None, "--seconds", help="Adaptation time, s "
@@ -408,16 +506,36 @@ def simulate_cmd(
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
     seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
     fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """One closed-loop run (paper plant or rig); writes JSON, CSV, figures, summary."""
+    from piezoavc._limits import check, check_seconds
+
+    check_seconds(seconds, allow_long=allow_long)
+    check("--mu", mu, lo=0.0, lo_open=True)
+    check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
+    check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
+    check("--seed", seed, lo=0, integer=True)
+    if plant == "paper":
+        check("--f0", 150.0 if f0 is None else f0, lo=0.0, lo_open=True,
+              hi=(2500.0 if fs is None else fs) / 2, hi_open=True, unit="Hz",
+              hint="below the Nyquist frequency fs/2")
+    elif plant == "rig":
+        from piezoavc._limits import check_rig
+
+        check_rig(_rig_params(rig_file, f0, fs))
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.simulate import run_simulation
 
     cfg = _load("paper", config) if config is not None else None
+    from piezoavc._progress import activity
+
+    _compile_notice()
     try:
-        data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg,
-                              f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed,
-                              netcdf=fmt is _SignalFormat.netcdf)
+        with activity(f"simulate {controller}"):
+            data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg,
+                                  f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed,
+                                  netcdf=fmt is _SignalFormat.netcdf)
     except DivergenceError as exc:
         _diverged(exc)
     lv = data["level_db"]
@@ -436,6 +554,8 @@ def sweep_cmd(
                                             dir_okay=False),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder (resumed if it exists).",
                              file_okay=False),
+    force: bool = typer.Option(False, "--force", help="Start over: replace an existing run "
+                               "folder (of another sweep, or of anything) as a whole."),
     study: str | None = typer.Option(None, "--study", help="Built-in study: step-size, "
                                      "frequency-mismatch, amplitude."),
     workers: int | None = typer.Option(None, "--workers", help="LocalCluster worker processes."),
@@ -445,12 +565,24 @@ def sweep_cmd(
     seconds: float | None = typer.Option(None, "--seconds", help="Adaptation time of a "
                                          "--study's runs, s (default 6)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar."),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
-    """Run or resume a parameter sweep; writes results.parquet/.csv, one row per run."""
+    """Run or resume a parameter sweep; writes results.parquet/.csv, one row per run.
+
+    Exit code 3 when any run diverged or failed (the summary lists them).
+    """
+    from piezoavc._limits import check, check_seconds
     from piezoavc.sweeps.cli_support import sweep_command
 
-    typer.echo(sweep_command(spec_file, out, study=study, workers=workers, scheduler=scheduler,
-                             serial=serial, seconds=seconds, progress=progress))
+    check_seconds(seconds, allow_long=allow_long)
+    check("--workers", workers, lo=1, hi=256, integer=True)
+    _compile_notice()
+    text, failed = sweep_command(spec_file, out, study=study, workers=workers,
+                                 scheduler=scheduler, serial=serial, seconds=seconds,
+                                 progress=progress, force=force)
+    typer.echo(text)
+    if failed:
+        raise typer.Exit(EXIT_DIVERGED)
 
 
 @app.command("report")
@@ -462,6 +594,9 @@ def report_cmd(
 ) -> None:
     """Write a self-contained HTML report (figures embedded) of a run folder."""
     from piezoavc.report import write_report
+    from piezoavc.studies._output import check_run_folder
+
+    check_run_folder(folder)
 
     typer.echo(f"report: {write_report(folder, output=output)}")
 
@@ -482,6 +617,9 @@ def rig_cmd(
     from piezoavc.simulation.rig import Rig
 
     p = RigParams.from_toml(rig_file)
+    from piezoavc._limits import check_rig
+
+    check_rig(p, str(rig_file) if rig_file is not None else "the rig preset")
     src = rig_preset()["sources"]
     rig = Rig(p, noise=False)
     for k, v in p.to_dict().items():
@@ -501,6 +639,7 @@ def rig_cmd(
 @reproduce_app.command("experiment")
 def reproduce_experiment_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Output directory.", file_okay=False),
+    force: bool = _FORCE_OPTION,
     json_file: Path | None = typer.Option(None, "--json", help="Also write the JSON here.",
                                           dir_okay=False),
     seeds: int = typer.Option(3, "--seeds", help="Number of noise/identification seeds."),
@@ -510,15 +649,27 @@ def reproduce_experiment_cmd(
     fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default: the "
                                     "rig's, 2500)."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """The §5 experiment on the virtual rig: A1e, A2e, H, INV (Fig 17, attenuation table)."""
+    from piezoavc._limits import check, check_rig, check_seconds
     from piezoavc.studies.experiment import run_experiment_study
 
-    if seeds < 1:
-        raise ValueError(f"seeds={seeds} is invalid: allowed an integer >= 1")
-    params = _rig_params(rig_file, f0, fs)
-    s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
-                             seconds=seconds, params=params)
+    check("--seeds", seeds, lo=1, hi=100, integer=True)
+    check_seconds(seconds, allow_long=allow_long)
+    check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
+    check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
+    params = check_rig(_rig_params(rig_file, f0, fs))
+    from piezoavc._progress import progress_bar
+
+    _compile_notice()
+    with progress_bar(4 * seeds, "reproduce experiment", unit="run") as bar:
+        def progress(c, seed, r):
+            bar.set_postfix_str(f"done {c} seed {seed}")
+            bar.update(1)
+
+        s = run_experiment_study(out=out, json_path=json_file, seeds=tuple(range(seeds)),
+                                 seconds=seconds, params=params, progress=progress)
     keys = list(s["A1e"]["attenuation_db"])
     typer.echo("| controller | " + " | ".join(f"{params.f0 * int(k):g} Hz" for k in keys)
                + " | (paper) |")
@@ -554,28 +705,50 @@ def run_cmd(
                                        "(default 3 x block)."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Result folder (log).",
                                     file_okay=False),
+    force: bool = _FORCE_OPTION,
     seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
     fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
+    allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
+    from piezoavc._limits import check, check_rig, check_seconds
     from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
     from piezoavc.simulation.rig import Rig, RigParams, rig_controller
 
     if backend != "virtual":
         raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
-    rig = Rig(RigParams.from_toml(rig_file), seed=seed)
+    check_seconds(seconds, allow_long=allow_long)
+    check("--seed", seed, lo=0, integer=True)
+    params = check_rig(RigParams.from_toml(rig_file),
+                       str(rig_file) if rig_file is not None else "the rig preset")
+    max_block = min(1000, int(seconds * params.fs))
+    check("--block", block, lo=1, hi=max(1, max_block), integer=True, unit="samples",
+          hint=f"at most 1000 and at most the run, {seconds:g} s x {params.fs:g} Hz")
+    check("--latency", latency, lo=max(0, block - 1), hi=max(block - 1, 10 * block),
+          integer=True, unit="samples")
+    rig = Rig(params, seed=seed)
+    _compile_notice()
     be = VirtualRigBackend(rig, block=block, latency=latency, paced=realtime)
     ctrl = rig_controller(controller, rig, latency=be.latency, seed=seed,
                           **({"mu": 0.05 / (1.0 + be.latency / 10.0)}
                              if controller.upper().rstrip("E") in ("A1", "A2") else {}))
     if out is None:
         out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
-    log = RealtimeRunner(be, ctrl, out=out).run(seconds)
-    if fmt is _SignalFormat.netcdf:
-        from piezoavc.export import write_signals
+    from piezoavc._progress import progress_bar
+    from piezoavc.studies._output import staged_output
 
-        write_signals(log, out, seed=seed)
+    with staged_output(out, "run") as tmp, \
+            progress_bar(None, f"run {ctrl.name}", unit="block") as bar:  # log: whole or none
+        def progress(j, n_blocks):
+            bar.total = n_blocks
+            bar.update(1)
+
+        log = RealtimeRunner(be, ctrl, out=tmp).run(seconds, progress=progress)
+        if fmt is _SignalFormat.netcdf:
+            from piezoavc.export import write_signals
+
+            write_signals(log, tmp, seed=seed)
     t = log.timing()
     levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
                                 be.fs, rig.params.f0)
@@ -587,6 +760,10 @@ def run_cmd(
                f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
                f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
                f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); {levels}; log in {out}")
+    if log.stop_reason.startswith("error"):
+        cause = log.stop_reason.removeprefix("error:").strip()
+        typer.echo(f"error: the run stopped on a fault ({cause}); log in {out}", err=True)
+        raise typer.Exit(EXIT_DIVERGED)
 
 
 def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:
