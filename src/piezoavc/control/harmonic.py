@@ -278,6 +278,27 @@ class HarmonicController(ArrayStateMixin):
                 f"block={self.B})")
 
 
+def near_whole_block(minimum: int, f0: float, fs: float) -> int:
+    """The block length in ``[minimum, 2 minimum]`` samples closest to whole periods of f0.
+
+    With the continuous oscillator a block of ``B`` samples need not hold whole periods, but
+    the leakage between the demodulated lines then depends on the oscillator's phase at the
+    block start, which turns from block to block, so the Jacobian and the Gauss-Newton steps
+    see a varying error.  Measured at f0 = 173 Hz, fs = 2.5 kHz on the converged plant: with
+    50-sample blocks (3.46 periods) H diverges for every step factor and number of
+    harmonics; the nearest whole-period block (58 samples, 4.01 periods) converges.
+    """
+    best, best_err = minimum, math.inf
+    for b in range(int(minimum), 2 * int(minimum) + 1):
+        per = b * f0 / fs
+        err = abs(per - round(per)) if round(per) >= 1 else math.inf
+        if err < best_err - 1e-12:
+            best, best_err = b, err
+        if err < 1e-9:
+            break
+    return best
+
+
 @register("H")
 def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
            n_error: int | None = None, rel_step: float = 0.01, min_step: float = 0.5,
@@ -326,8 +347,8 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
     require(1 <= k <= n_max, "n_controlled", k, f"1 ... {n_max} (harmonics below fs/2 at "
             f"f0 = {f0:g} Hz, fs = {fs:g} Hz)")
     n = k if n_error is None else int(n_error)
-    block = max(int(round(require_positive("block_time", block_time) * fs)),
-                int(math.ceil(3.0 * fs / f0)))
+    block = near_whole_block(max(int(round(require_positive("block_time", block_time) * fs)),
+                                 int(math.ceil(3.0 * fs / f0))), f0, fs)
     if oscillator == "block":
         block = None
     return HarmonicController(HarmonicParams(
