@@ -107,13 +107,7 @@ def identify_path(
         return _with_response(PathModel(h, plant.fs, info), f0, n_harmonics)
     rng = np.random.default_rng(seed)
     v = np.clip(rng.normal(0.0, std, int(n_samples)), -clip, clip)
-    q = plant.quiet(seed=seed)
-    if linearise is not None:
-        linearise.reset()
-        y = q.run(linearise.run(v))
-        linearise.reset()
-    else:
-        y = q.run(v)
+    y = _drive(plant.quiet(seed=seed), v, linearise)
     R = _regressor(v, n_taps)
     if method == "ls":
         h = np.linalg.lstsq(R, y, rcond=None)[0]
@@ -133,6 +127,16 @@ def identify_path(
     return _with_response(PathModel(h, plant.fs, info), f0, n_harmonics)
 
 
+def _drive(quiet_plant, v: np.ndarray, linearise) -> np.ndarray:
+    """The quiet plant's error for the excitation ``v`` (through ``linearise`` if given)."""
+    if linearise is None:
+        return quiet_plant.run(v)
+    linearise.reset()
+    y = quiet_plant.run(linearise.run(v))
+    linearise.reset()
+    return y
+
+
 def _refine_at_harmonics(plant, h: np.ndarray, *, f0: float, n_harmonics: int, std: float,
                          seed: int, linearise, info: dict) -> np.ndarray:
     """FIR with its response at ``k f0`` set to a multisine measurement (see ``refine``)."""
@@ -147,13 +151,7 @@ def _refine_at_harmonics(plant, h: np.ndarray, *, f0: float, n_harmonics: int, s
     phases = np.pi * ks * (ks - 1) / ks.size  # Schroeder: low crest factor
     amp = std * np.sqrt(2.0 / ks.size)
     u = sum(amp * np.cos(2 * np.pi * k * f0 * t + p) for k, p in zip(ks, phases, strict=True))
-    q = plant.quiet(seed=seed + 1)
-    if linearise is not None:
-        linearise.reset()
-        y = q.run(linearise.run(u))
-        linearise.reset()
-    else:
-        y = q.run(u)
+    y = _drive(plant.quiet(seed=seed + 1), u, linearise)
     tm, ym = t[n_lead:], y[n_lead:]
     H = np.empty(ks.size, dtype=complex)
     for i, (k, p) in enumerate(zip(ks, phases, strict=True)):

@@ -1,17 +1,8 @@
 """The paper plant as a loop plant: the free-stack model with its moving base (docs §9).
 
 :class:`~piezoavc.control.stack_model.Plant` (re-exported here) is the per-sample free-stack
-model; :class:`DisturbedPlant` adds the base disturbance and the loop-plant protocol.
-
-Signal chain per sample ``n`` (docs §9.1-9.2, §4.5)::
-
-    E3 = field_sign u / h,  P_pres = Preisach[E3],  P_tilde = P_pres - beta E3   (eq. 13)
-    delta = n h gamma3(E3, P_tilde)  (docs §4.5, sigma3 = 0),  z = x_b + delta
-    a(n) = (z(n) - 2 z(n-1) + z(n-2)) / T^2     (backward second difference)
-
-The Preisach operator is evaluated by the compiled memory-curve kernel of
-:mod:`piezoavc.control._kernels` on the model's public Everett table, starting from the
-model's public state (tested equal to :meth:`PreisachModel.run` sample for sample).
+model (its signal chain, docs §9.1-9.2, is documented there); :class:`DisturbedPlant` adds
+the base disturbance ``x_b`` and the loop-plant protocol.
 """
 
 from __future__ import annotations
