@@ -73,14 +73,7 @@ def test_experiment_targets_on_frozen_weights_over_two_seeds():
         att[name] = np.mean([run_experiment(name, p, seed=s).harmonic_attenuation_db
                              for s in seeds], axis=0)
     checks = target_checks(_summary(att["A1e"], att["A2e"], att["H"]))
-    assert len(checks) == 6, checks
-    # the paper's five claims hold; "H beats A2e at every harmonic" (a target of our own,
-    # not the paper's) no longer does since the frozen FIR weights are averaged over whole
-    # periods: A2e gained 5-20 dB (300 Hz: 9.4 -> 28.6 dB) and now tops H at 150 Hz by
-    # 2.5 dB in the three-seed mean (README "Results"); H is still better at 300 and 600 Hz
-    paper = {k: v for k, v in checks.items() if not k.startswith("H beats")}
-    assert len(paper) == 5 and all(paper.values()), (checks, att)
-    assert att["H"][1] > att["A2e"][1] and att["H"][3] > att["A2e"][3], att
+    assert len(checks) == 6 and all(checks.values()), (checks, att)
 
 
 def _summary(a1, a2, h):

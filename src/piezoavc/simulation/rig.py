@@ -756,21 +756,23 @@ RIG_HARMONICS = 4
 RIG_SETTINGS: dict[str, dict[str, Any]] = {
     "A1": {"mu": 0.05, "n_taps": 128},
     "A2": {"mu": 0.05, "u_g": 40.0, "variant": "delayed", "n_taps": 128},
-    "H": {"mu": 0.5, "n_controlled": RIG_HARMONICS, "rel_step": 0.02, "min_step": 0.005,
-          "block_time": 0.1},
+    "H": {"mu": 0.3, "n_controlled": RIG_HARMONICS, "rel_step": 0.02, "min_step": 0.005,
+          "block_time": 0.1, "reidentify_every": 30},
     "INV": {"mu": 0.05, "n_taps": 128},
 }
 """The experiment's controller options in rig units (docs §13.7).
 
 FxLMS: the paper's normalised step 0.05.  A2: generator drive ``U_g`` = 40 V; its real gain
 and delay ``G z^-D`` come from the path identified on the rig (the converter/filter chain
-puts ``D`` at 2 samples).  H: K = 4 harmonics on 0.1 s blocks with ``alpha`` = 0.5: on the
-rig every Gauss-Newton step uses the error harmonics of one block, whose sensor-noise error
-is ``sigma_e sqrt(2 / B)``; about 3.3 mV rms at the ADC gives -57 dB re the off 150 Hz line
-for a 20 ms block, the level at which H stopped with ``alpha`` = 1, and ``B`` = 0.1 s with
-``alpha`` = 0.5 (averaging the noise over about three steps) lowers that by 11.8 dB.
-INV: the rig amplifier's gain and the stack's voltage limit are the inverse's ``amp_gain``
-and ``u_limit``."""
+puts ``D`` at 2 samples).  H: K = 4 harmonics on 0.1 s blocks, ``alpha`` = 0.3, a
+re-identification every 30 iterations.  On the rig every Gauss-Newton step uses the error
+harmonics of one block, whose sensor-noise error is ``sigma_e sqrt(2 / B)``; about 3.3 mV
+rms at the ADC gives -57 dB re the off 150 Hz line for a 20 ms block, the level at which H
+stopped with ``alpha`` = 1.  ``B`` = 0.1 s with a small ``alpha`` averages the noise over
+several steps, and re-identifying less often (each identification perturbs the command for
+3.2 s) leaves more iterations to average (three seeds, 12 s: 68.6 / 47.4 / 52.7 / 44.2 dB
+against 65.6 / 47.1 / 47.3 / 45.3 with ``alpha`` = 0.5 every 10).  INV: the rig amplifier's
+gain and the stack's voltage limit are the inverse's ``amp_gain`` and ``u_limit``."""
 
 
 def rig_options(name: str, params: RigParams) -> dict[str, Any]:
