@@ -68,7 +68,11 @@ def test_step_size_and_mismatch_studies(tmp_path, name, figure, n):
         h = t[t["run.controller"] == "H"].set_index("run.f_ref_offset")
         assert h.loc[0.0, "status"] == "ok" and h.loc[0.0, "atten_h1_db"] > 40
         off = h.drop(index=0.0)  # continuous-phase H against a turning disturbance
-        assert set(off["status"]) <= {"ok", "diverged"}
+        # a block of whole periods of f_ref can be up to twice as long: with the 1 s runs of
+        # this test some H runs make no update, which their rows say ("warning")
+        assert set(off["status"]) <= {"ok", "diverged", "warning"}
+        assert all("no Gauss-Newton update" in w
+                   for w in off.loc[off["status"] == "warning", "warnings"])
         assert np.all(off.loc[off["status"] == "ok", "atten_h1_db"] < 10), off["atten_h1_db"]
         assert all("voltage range" in e for e in off.loc[off["status"] == "diverged", "error"])
     else:
