@@ -394,7 +394,7 @@ def write_tables(out: Path, runs: list[RunSpec] | None = None):
     for row in rows:
         params += [k for k in row if (k.startswith("run.") or k.startswith("config."))
                    and k not in params]
-    head = ["index", "run_id", "seed", *params, "status", "error"]
+    head = ["index", "run_id", "seed", *params, "status", "error", "warnings"]
     metrics: list[str] = []
     for row in rows:
         metrics += [k for k in row if k not in head and k not in metrics and k != "run_id"
@@ -416,6 +416,7 @@ def write_tables(out: Path, runs: list[RunSpec] | None = None):
         if len(kinds) > 1 and not kinds <= {int, float}:
             df[c] = [None if v is None else str(v) for v in df[c]]
     df["error"] = df["error"].fillna("").astype(str)
+    df["warnings"] = df["warnings"].fillna("").astype(str)
     df["status"] = df["status"].astype(str)
     _tmp = out / ".results.parquet.tmp"
     df.to_parquet(_tmp, index=False)
