@@ -339,7 +339,8 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
         oscillator a block of two periods leaks enough between the lines that H diverges at
         f0 = 60 Hz, fs = 1 kHz).
     oscillator
-        ``"continuous"`` (default; any ``fs / f0``) or ``"block"`` (whole-period tables).
+        ``"continuous"`` (default; any ``fs / f0``; evaluated from tables over one block when
+        the block holds whole periods) or ``"block"`` (the shortest whole-period tables).
     """
     f0, fs = design.f0, design.fs
     n_max = max(1, int(math.ceil(fs / 2 / f0)) - 1)
@@ -351,6 +352,10 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
                                  int(math.ceil(3.0 * fs / f0))), f0, fs)
     if oscillator == "block":
         block = None
+    elif abs(block * f0 / fs - round(block * f0 / fs)) < 1e-9:
+        # whole periods: the continuous oscillator's phases repeat every block, so its cos/sin
+        # are read from tables over one block (equal to rounding, tested; twice as fast)
+        oscillator = "block"
     return HarmonicController(HarmonicParams(
         n_harmonics=k, n_error=n, alpha=0.25 if mu is None else mu, rel_step=rel_step,
         min_step=min_step, reg=reg, reidentify_every=reidentify_every, f0=f0, fs=fs,
