@@ -93,8 +93,9 @@ def plot_phi(res, ax=None):
     ax.set_xlabel("error harmonic n")
     ax.set_ylabel("control harmonic k")
     ax.set_yticks(range(phi.shape[0]), [str(k + 1) for k in range(phi.shape[0])])
+    ax.set_xticks(range(phi.shape[1]), [str(n) for n in range(phi.shape[1])])  # n = 0 is DC
     ax.set_title("H: |Φ| (dB re 1 (m/s²)/V)")
-    ax.figure.colorbar(img, ax=ax)
+    ax.figure.colorbar(img, ax=ax, label="|Φ| (dB re 1 (m/s²)/V)")
     return ax
 
 
