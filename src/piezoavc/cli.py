@@ -262,7 +262,7 @@ def actuator(
     run_actuator_study(cfg, amplitude=amplitude, frequency=frequency, out=out)
 
 
-# measure / identify (issue 3; numerics in piezoavc.studies.identify, imported lazily) ---------
+# measure / identify (numerics in piezoavc.studies.identify, imported lazily) -----------------
 measure_app = typer.Typer(help="Synthetic bench measurements (SI columns).",
                           no_args_is_help=True, rich_markup_mode=None)
 identify_app = typer.Typer(help="Identify models from measurements; writes model.json, a fit "
@@ -441,7 +441,7 @@ def main() -> None:
     app(prog_name="piezoavc")
 
 
-# control (issue 4) ----------------------------------------------------------------------------
+# control ----------------------------------------------------------------------------
 EXIT_DIVERGED = 3
 """Exit code when an adaptive run diverged (the message names the sample and the cause)."""
 
@@ -547,7 +547,7 @@ def simulate_cmd(
         typer.echo(f"warning: {w}", err=True)
 
 
-# sweeps and reports (issue 6) -----------------------------------------------------------------
+# sweeps and reports -----------------------------------------------------------------
 @app.command("sweep")
 def sweep_cmd(
     spec_file: Path | None = typer.Argument(None, help="SWEEP.toml (or use --study).",
@@ -601,7 +601,7 @@ def report_cmd(
     typer.echo(f"report: {write_report(folder, output=output)}")
 
 
-# rig experiment and real-time loop (issue 5) ---------------------------------------------------
+# rig experiment and real-time loop ---------------------------------------------------
 
 
 @app.command("rig")

@@ -1,4 +1,4 @@
-"""Harmonic levels on exact bins and band power (docs §10.5; issue 4 "Analysis").
+"""Harmonic levels on exact bins and band power (docs §10.5).
 
 Levels are peak amplitudes ``2 |X_k| / N`` of a rectangular DFT over an integer number of
 periods, so every harmonic of ``f0`` falls on a bin and no window is needed.  In dB they are

@@ -153,7 +153,7 @@ class RigParams:
 
     Notes
     -----
-    Why the default chain differs from docs §13.3 (measured in the audit of issue 5 with
+    Why the default chain differs from docs §13.3 (measured in an audit with
     ``recon_order=0, aa_order=2``, the spec's chain; ``c_s`` = 38.5 N s/m throughout).
     Through that chain the measured ``H_hat`` (|H| 2.2 / 6.8 / 17 / 40 V/V at 150-600 Hz,
     phases +49 / +7 / -23 / -77 deg, seed 0) differs from the spec's 3.37 / 6.38 / 8.83 / 8.10:

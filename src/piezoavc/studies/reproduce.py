@@ -1,4 +1,4 @@
-"""``piezoavc reproduce table1``: the paper's Table 1 simulation, plus controller H (issue 4).
+"""``piezoavc reproduce table1``: the paper's Table 1 simulation, plus controller H.
 
 Runs control off, A1, A2 (A2-d) and H on the continuous plant (the physical plant, primary
 numbers) and on the paper's 51x51 relay staircase, with the paper's defaults (docs §10.5:
@@ -195,6 +195,7 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
             "* Staircase plant: the output only moves when a grid node is crossed, so the "
             "map from the command to the harmonics is a jump function; no controller gets "
             "far below -25 ... -45 dB there (see the staircase rows).", "",
+            *_total_error_lines(cont, stair), "",
             "Figures: " + ", ".join(figs), ""]
         (tmp / "summary.md").write_text("\n".join(summary))
     if json_path is not None:
@@ -205,6 +206,25 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
         tmpj.replace(jp)
     data["_markdown"] = md
     return data
+
+
+def _total_error_lines(cont, stair) -> list[str]:
+    """The whole frozen error (every frequency), and which controller raises it."""
+    lines = ["## Total error", "",
+             "RMS of the whole frozen error signal (every frequency, not only the lines "
+             "above), m/s^2:", "", "| plant | off | A1 | A2 | H |", "|---|---|---|---|---|"]
+    raised = []
+    for plant, res in (("continuous", cont), ("staircase", stair)):
+        off = next(iter(res.values())).off_rms
+        lines.append(f"| {plant} | {off:.4g} | " + " | ".join(
+            f"{res[n].error_rms:.4g}" for n in ("A1", "A2", "H")) + " |")
+        raised += [f"{n} on the {plant} plant" for n in ("A1", "A2", "H")
+                   if res[n].error_rms > off]
+    lines.append("")
+    lines.append("Raises the total vibration above control-off: " + (", ".join(raised)
+                                                                    if raised else "none") +
+                 ".")
+    return lines
 
 
 def _finite(x: float) -> bool:
