@@ -340,18 +340,29 @@ def test_cold_kernel_cache_is_detected_from_the_index_files(tmp_path):
     assert not kernels_cached([src])
 
 
-def test_compile_notice_is_one_line_on_stderr(monkeypatch, capsys):
+def test_compile_notice_is_one_line_on_a_terminal_only(monkeypatch):
+    import io
+
     from piezoavc import _progress
+
+    class Tty(io.StringIO):
+        def __init__(self, tty):
+            super().__init__()
+            self.tty = tty
+
+        def isatty(self):
+            return self.tty
 
     monkeypatch.delenv("NUMBA_DISABLE_JIT", raising=False)
     monkeypatch.setattr(_progress, "kernels_cached", lambda: False)
-    assert _progress.compile_notice() is True
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "compiling the numba kernels" in err
+    pipe = Tty(False)
+    assert _progress.compile_notice(pipe) is False and pipe.getvalue() == ""
+    term = Tty(True)
+    assert _progress.compile_notice(term) is True
+    assert term.getvalue().count("\n") == 1 and "compiling the numba kernels" in term.getvalue()
     monkeypatch.setattr(_progress, "kernels_cached", lambda: True)
-    assert _progress.compile_notice() is False
-    assert capsys.readouterr().err == ""
-
+    again = Tty(True)
+    assert _progress.compile_notice(again) is False and again.getvalue() == ""
 
 def test_sweep_refuses_a_foreign_folder_and_force_starts_over(tmp_path):
     spec = tmp_path / "SWEEP.toml"

@@ -128,11 +128,17 @@ def kernels_cached(modules: list[Path] | None = None) -> bool:
     return True
 
 
-def compile_notice() -> bool:
-    """Print one line on stderr if the kernels will be compiled now; returns whether."""
-    if os.environ.get("NUMBA_DISABLE_JIT") == "1" or kernels_cached():
+def compile_notice(stream: Any = None) -> bool:
+    """Print one line on stderr if the kernels will be compiled now; returns whether.
+
+    Like the progress bars, only on a terminal: a script or a pipe reading stderr gets the
+    command's own lines and nothing else (an error stays one line on a cold cache).
+    """
+    stream = sys.stderr if stream is None else stream
+    if (os.environ.get("NUMBA_DISABLE_JIT") == "1" or not stream.isatty()
+            or kernels_cached()):
         return False
-    sys.stderr.write("piezoavc: compiling the numba kernels for their first run (about 1-2 "
-                     "min on 2 cores, cached afterwards; later runs start in seconds) ...\n")
-    sys.stderr.flush()
+    stream.write("piezoavc: compiling the numba kernels for their first run (about 1-2 "
+                 "min on 2 cores, cached afterwards; later runs start in seconds) ...\n")
+    stream.flush()
     return True
