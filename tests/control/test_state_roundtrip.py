@@ -11,9 +11,8 @@ FxLMS window filled and during H's iterations, so half-finished accumulators are
 the state.
 
 Every controller is covered: A1, A2 (with its harmonic generator's plant state), H (block and
-continuous oscillator) and INV.  Two strict xfails record what the state does not hold yet
-(the freeze flag; a grown generator memory) and turn into failures,
-to be unmarked, once it does.
+continuous oscillator) and INV; a frozen snapshot restores frozen, and the state of an A2
+whose generator memory grew restores into a freshly built A2.
 """
 
 from __future__ import annotations
@@ -125,10 +124,6 @@ def test_restore_refuses_another_controllers_state():
 
 
 @pytest.mark.parametrize("build", [build_a1, build_h], ids=["A1", "H"])
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="the adapt/freeze flag (fp[FP_ADAPT], hp[HP_ADAPT]) is not part of "
-                   "ControllerState: a state taken while frozen restores into an adapting "
-                   "controller")
 def test_a_frozen_snapshot_restores_frozen(build):
     ctrl = build()
     state, x, e_prev, u = closed_loop_inputs(ctrl, N1, N2, freeze_at_snapshot=True)
@@ -137,9 +132,6 @@ def test_a_frozen_snapshot_restores_frozen(build):
     assert np.array_equal(replay(fresh, x, e_prev), u)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="ArrayStateMixin.restore writes into the existing arrays: the state of "
-                   "an A2 whose generator memory grew (longer gX/gS) does not fit a fresh A2")
 def test_a_state_with_a_grown_generator_memory_restores_into_a_fresh_a2():
     ctrl = build_a2()
     ctrl._grow_generator()  # what the loop does when the generator's memory runs full

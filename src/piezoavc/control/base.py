@@ -95,7 +95,15 @@ class ArrayStateMixin:
             raise ParameterError(f"state={state!r} is invalid: allowed a ControllerState of "
                                  f"{self.name}")
         for k, v in state.copy_arrays().items():
-            getattr(self, k)[...] = v
+            cur = getattr(self, k)
+            if cur.shape == v.shape and cur.dtype == v.dtype:
+                cur[...] = v  # in place: arrays shared with a plant model stay shared
+            else:  # e.g. a Preisach memory that grew after the snapshot's owner was built
+                setattr(self, k, v)
+        self._after_restore()
+
+    def _after_restore(self) -> None:
+        """Hook for controllers that keep views of their state arrays elsewhere."""
 
     def copy(self):
         """Independent deep copy."""

@@ -108,7 +108,9 @@ class FxLMS(ArrayStateMixin):
         Taps of the FIR an LTI ``h`` is converted to (ignored for taps and path models).
     """
 
-    _state_names = ("w", "xbuf", "rbuf", "st", "gX", "gS", "gM", "gZ")
+    _state_names = ("w", "xbuf", "rbuf", "st", "gX", "gS", "gM", "gZ", "fp")
+    # fp carries the adapt/freeze flag and the (tapered) step: a frozen snapshot restores
+    # frozen
 
     def __init__(self, h: np.ndarray, params: FxLMSParams = FxLMSParams(), *,
                  generator=None, generator_gain: float = 0.0, generator_scale: float = 1.0,
@@ -174,6 +176,11 @@ class FxLMS(ArrayStateMixin):
             self.gtable = np.zeros((2, 2))
             self.gX, self.gS = np.zeros(4), np.zeros(4)
             self.gM, self.gN, self.gZ = np.zeros(HK.META_SIZE), np.zeros((3, 0)), np.zeros(2)
+
+    def _after_restore(self) -> None:
+        if self.generator is not None:  # the generator model works on the restored arrays
+            g = self.generator
+            g.X, g.S, g.M, g.Z = self.gX, self.gS, self.gM, self.gZ
 
     def _grow_generator(self) -> None:
         self.generator.X, self.generator.S = self.gX, self.gS

@@ -142,7 +142,7 @@ class HarmonicController(ArrayStateMixin):
     """
 
     _state_names = ("theta", "theta_app", "delta", "acc", "eps_p", "eps_m", "jac",
-                    "last_eps", "ip")
+                    "last_eps", "ip", "hp")  # hp: the adapt flag and the (tapered) step
 
     def __init__(self, params: HarmonicParams = HarmonicParams(), *, name: str = "H") -> None:
         self.params = params
