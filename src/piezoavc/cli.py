@@ -749,21 +749,43 @@ def run_cmd(
             from piezoavc.export import write_signals
 
             write_signals(log, tmp, seed=seed)
-    t = log.timing()
-    levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
-                                be.fs, rig.params.f0)
-    eps = log.late_episodes() if log.lateness.size else []
-    stalls = (f" in {len(eps)} episode(s), worst {1e3 * max(x['max_late_s'] for x in eps):.1f}"
-              " ms late" if eps else "")
-    typer.echo(f"{ctrl.name}: {log.u.size / be.fs:.1f} s, stop: {log.stop_reason}, missed "
-               f"deadlines: {log.missed}{stalls}; controller time per block mean "
-               f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
-               f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
-               f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); {levels}; log in {out}")
+        t = log.timing()
+        levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
+                                    be.fs, rig.params.f0)
+        eps = log.late_episodes() if log.lateness.size else []
+        stalls = (f" in {len(eps)} episode(s), worst "
+                  f"{1e3 * max(x['max_late_s'] for x in eps):.1f} ms late" if eps else "")
+        line = (f"{ctrl.name}: {log.u.size / be.fs:.1f} s, stop: {log.stop_reason}, missed "
+                f"deadlines: {log.missed}{stalls}; controller time per block mean "
+                f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
+                f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
+                f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); {levels}")
+        _write_run_summary(tmp, log, line, realtime=realtime, block=block,
+                           latency=be.latency)
+    typer.echo(f"{line}; log in {out}")
     if log.stop_reason.startswith("error"):
         cause = log.stop_reason.removeprefix("error:").strip()
         typer.echo(f"error: the run stopped on a fault ({cause}); log in {out}", err=True)
         raise typer.Exit(EXIT_DIVERGED)
+
+
+def _write_run_summary(tmp: Path, log, line: str, *, realtime: bool, block: int,
+                       latency: int) -> None:
+    """``run_log.png`` (error and command against time) and ``summary.md`` of a run."""
+    from piezoavc.plotting.rig import plot_run_log
+    from piezoavc.plotting.style import new_figure, save
+
+    fig, ax = new_figure(figsize=(7, 3))
+    plot_run_log(log, ax=ax)
+    ax.set_title("error and command of the run (the command ramps down at the end)",
+                 fontsize=9)
+    fig_name = save(fig, tmp / "run_log.png")
+    (tmp / "summary.md").write_text("\n".join([
+        "# piezoavc run", "",
+        f"{'Paced (wall-clock)' if realtime else 'As fast as possible'}; blocks of {block} "
+        f"samples, command latency {latency} samples.", "", line + ".", "",
+        f"Files: `run.json` (timing, late blocks, settings), the signals, `{fig_name}`.", ""]),
+        encoding="utf-8")
 
 
 def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:

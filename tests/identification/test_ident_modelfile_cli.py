@@ -65,7 +65,7 @@ def test_cli_measure_identify_preisach_and_stack(tmp_path):
     assert res.exit_code == 0, res.output
     res = r.invoke(app, ["identify", "preisach", str(data), "--out", str(tmp_path / "P")])
     assert res.exit_code == 0, res.output
-    for name in ("model.json", "fit_report.json", "fit_report.md", "pe_loop.png",
+    for name in ("model.json", "fit_report.json", "summary.md", "pe_loop.png",
                  "residuals.png"):
         assert (tmp_path / "P" / name).is_file()
     res = r.invoke(app, ["identify", "stack", str(data), "--preisach",

@@ -203,6 +203,10 @@ def test_cli_run_fast_writes_the_log_and_reads_out_the_harmonics(tmp_path):
     meta = json.loads((out / "run.json").read_text())
     assert meta["stop_reason"] == "duration" and meta["info"]["latency"] == 30
     assert meta["info"]["os"] == {"mlockall": False, "sched_fifo": None}  # fast: untouched
+    # like every command: a figure and a summary that carries the printed line
+    assert (out / "run_log.png").stat().st_size > 10_000
+    md = (out / "summary.md").read_text()
+    assert "missed deadlines: 0" in md and "error at 150-600 Hz" in md
     for args, word in ((["--backend", "nidaq"], "backend"), (["--controller", "B7"],
                                                              "controller")):
         r = CliRunner().invoke(app, ["run", *args, "--seconds", "1", "--out",

@@ -53,8 +53,8 @@ def plot_run_log(log, ax=None):
         _, ax = subplots(figsize=(7, 3))
     fs = float(log.info.get("fs", 2500.0))
     t = np.arange(log.e.size) / fs
-    ax.plot(t, log.e, lw=0.5, label="e (V at the ADC)")
-    ax.plot(t, log.u, lw=0.5, label="u (V at the DAC)")
+    ax.plot(t, log.u, lw=0.5, color="C1", label="u (V at the DAC)")
+    ax.plot(t, log.e, lw=0.5, color="C0", label="e (V at the ADC)")  # in front
     ax.set_xlabel(label("time", "time_s"))
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

@@ -7,7 +7,7 @@ The report is built from what the studies write, without re-running anything:
   ``model.json`` / ``fit_report.json`` -> identify, ``summary.json`` + a ``pe_loop`` figure ->
   actuator, ``run.json`` + ``blocks.csv`` -> realtime; anything else is reported as a generic
   run folder);
-- its Markdown summaries (``summary.md``, ``fit_report.md``, ...) rendered to HTML by
+- its Markdown summaries (``summary.md``, ...) rendered to HTML by
   markdown-it-py (:mod:`piezoavc.report.markdown`);
 - the report's own figures of the folder's numbers, for every kind
   (:mod:`piezoavc.report.figures`), and every figure the command wrote (PNG, JPEG, SVG in the

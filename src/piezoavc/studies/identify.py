@@ -1,8 +1,9 @@
 """CLI-facing identification studies: synthetic data, Preisach/FORC/stack fits into --out DIR.
 
 Each ``identify`` study writes ``model.json`` (:mod:`piezoavc.identification.modelfile`),
-``fit_report.json``, ``fit_report.md`` and PNG figures.  Everything is staged in a temporary
-folder and moved in only when the fit succeeded: bad data or a failed fit leave no output.
+``fit_report.json``, ``summary.md`` (the fit report) and PNG figures.  Everything is staged
+in a temporary folder and moved in only when the fit succeeded: bad data or a failed fit
+leave no output.
 """
 
 from __future__ import annotations
@@ -175,8 +176,10 @@ def _write_fit(tmp: Path, fit: Any, model: Any, *, kind: str, period: float | No
     if extra:
         md += "\n## Data\n\n" + "\n".join(f"- {k}: {v}" for k, v in extra.items()
                                           if not isinstance(v, dict)) + "\n"
-    (tmp / "fit_report.md").write_text(md, encoding="utf-8")
-    save_fit_figures(fit, tmp, period=period)
+    figs = save_fit_figures(fit, tmp, period=period)
+    md += ("\n## Files\n\n`model.json` (the model, for `load_model`), `fit_report.json` (every "
+           "number), figures: " + ", ".join(f"`{f}`" for f in (figs or [])) + ".\n")
+    (tmp / "summary.md").write_text(md, encoding="utf-8")
 
 
 def _grid(config: Any, E: Any) -> dict[str, Any]:
