@@ -133,20 +133,28 @@ def _scipy_taps(sys: Any, fs: float | None, n: int, method: str) -> np.ndarray:
     return _tf_taps(num, tf.den, n)
 
 
+def _control_discrete(sys: Any, fs: float | None, method: str) -> Any:
+    """A python-control system in discrete time at ``fs`` (sampled if continuous)."""
+    import control
+
+    dt = sys.dt
+    if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
+        return control.sample_system(sys, _check_fs(fs, None, "a continuous python-control "
+                                                    "system"), method=method)
+    if dt is True:  # discrete with an unspecified sampling interval: take fs
+        _check_fs(fs, None, "a python-control system with dt=True")
+    else:
+        _check_fs(fs, float(dt), "a python-control discrete system")
+    return sys
+
+
 def _control_taps(sys: Any, fs: float | None, n: int, method: str) -> np.ndarray:
     import control
 
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise ParameterError(f"system is invalid: {sys.noutputs} outputs x {sys.ninputs} "
                              "inputs; allowed a single-input single-output system")
-    dt = sys.dt
-    if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
-        T = _check_fs(fs, None, "a continuous python-control system")
-        sys = control.sample_system(sys, T, method=method)
-    elif dt is True:  # discrete with an unspecified sampling interval: take fs
-        _check_fs(fs, None, "a python-control system with dt=True")
-    else:
-        _check_fs(fs, float(dt), "a python-control discrete system")
+    sys = _control_discrete(sys, fs, method)
     if isinstance(sys, control.StateSpace):
         A, B, C, D = control.ssdata(sys)
         return _ss_taps(A, B, C, D, n)
@@ -334,15 +342,7 @@ def discrete_tf(system: Any, *, fs: float | None = None,
             raise ParameterError(f"system is invalid: {sys.noutputs} outputs x "
                                  f"{sys.ninputs} inputs; allowed a single-input "
                                  "single-output system")
-        dt = sys.dt
-        if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
-            sys = control.sample_system(sys, _check_fs(fs, None, "a continuous "
-                                                       "python-control system"),
-                                        method=method)
-        elif dt is True:
-            _check_fs(fs, None, "a python-control system with dt=True")
-        else:
-            _check_fs(fs, float(dt), "a python-control discrete system")
+        sys = _control_discrete(sys, fs, method)
         if isinstance(sys, control.StateSpace):
             A, B, C, D = control.ssdata(sys)
             num, den = signal.ss2tf(A, B, C, D)
@@ -404,15 +404,7 @@ def discrete_ss(system: Any, *, fs: float | None = None, method: str = "zoh"
         import control
 
         sys = system
-        dt = sys.dt
-        if dt is None or dt is False or (not isinstance(dt, bool) and dt == 0):
-            sys = control.sample_system(sys, _check_fs(fs, None, "a continuous "
-                                                       "python-control system"),
-                                        method=method)
-        elif dt is True:
-            _check_fs(fs, None, "a python-control system with dt=True")
-        else:
-            _check_fs(fs, float(dt), "a python-control discrete system")
+        sys = _control_discrete(sys, fs, method)
         A, B, C, D = control.ssdata(sys)
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
