@@ -127,11 +127,9 @@ class HarmonicParams:
             b = int(self.block)
             per = b * self.f0 / self.fs
             return b if abs(per - round(per)) < 1e-9 and round(per) >= 1 else None
-        for b in range(2, 100_001):
-            per = b * self.f0 / self.fs
-            if abs(per - round(per)) < 1e-9:
-                return b
-        return None
+        from piezoavc.analysis.harmonics import period_samples
+
+        return period_samples(self.f0, self.fs) or None
 
 
 class HarmonicController(ArrayStateMixin):

@@ -777,21 +777,13 @@ gain and the stack's voltage limit are the inverse's ``amp_gain`` and ``u_limit`
 
 def rig_options(name: str, params: RigParams) -> dict[str, Any]:
     """The controller options of the experiment for ``name`` on a rig with ``params``."""
-    from piezoavc.actuator import (
-        PAPER_COEFFICIENTS,
-        PAPER_GEOMETRY,
-        StackActuator,
-        paper_hysteresis,
-    )
-    from piezoavc.materials import PZT5H
+    from piezoavc.actuator import StackActuator
 
     key = name.upper().rstrip("E")
     require(key in RIG_SETTINGS, "controller", name, "'A1', 'A2', 'H' or 'INV'")
     opts = dict(RIG_SETTINGS[key])
     if key in ("A2", "INV"):
-        hyst = paper_hysteresis(PAPER_COEFFICIENTS.beta, kappa=params.kappa,
-                                interpolation="linear")
-        opts["stack"] = StackActuator(PAPER_GEOMETRY, PZT5H, PAPER_COEFFICIENTS, hyst)
+        opts["stack"] = StackActuator.paper(kappa=params.kappa)
     if key == "INV":
         opts.update(amp_gain=params.g_amp, u_limit=params.u_max_stack)
     return opts

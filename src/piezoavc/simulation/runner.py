@@ -23,6 +23,7 @@ sample by sample through the same compiled per-sample functions (identical signa
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -39,7 +40,7 @@ from piezoavc.simulation.plant import DisturbedPlant, Plant
 from piezoavc.simulation.result import SimulationResult
 from piezoavc.simulation.scenario import Scenario
 
-__all__ = ["ClosedLoop", "TAPER_FLOOR", "TAPER_STEPS", "simulate"]
+__all__ = ["SCENARIO_KEYWORDS", "ClosedLoop", "TAPER_FLOOR", "TAPER_STEPS", "simulate"]
 
 _CAUSES = {
     K.ST_VOLTAGE: "command beyond the actuator voltage range",
@@ -201,8 +202,9 @@ def make_design(plant, scenario: Scenario, *, seed: int = 0, path=None):
                   reference_amplitude=x_amp, identify=ident, path=path, seed=seed)
 
 
-_SCENARIO_KEYS = ("f0", "x0", "n_harmonics", "seconds", "taper", "settle", "measure", "band",
-                  "average")
+SCENARIO_KEYWORDS = tuple(f.name for f in dataclasses.fields(Scenario)
+                       if f.init and f.name != "fs")
+"""Scenario fields ``simulate`` takes as keywords (``fs`` is the plant's)."""
 
 
 def simulate(
@@ -214,6 +216,7 @@ def simulate(
     divergence_db: float = 20.0,
     seed: int = 0,
     path=None,
+    e_off: np.ndarray | None = None,
     **options: Any,
 ) -> SimulationResult:
     """Adapt, taper, freeze, settle, measure; and the control-off run (module docstring).
@@ -237,6 +240,10 @@ def simulate(
         Seed of the secondary-path identification.
     path
         A :class:`~piezoavc.control.path.PathModel` to build from instead of identifying.
+    e_off
+        The control-off error of this plant (reset, ``u = 0``) over the run's samples, when
+        the caller already has it (several controllers on one plant and scenario); otherwise
+        it is computed.
     **options
         Controller options (``mu``, ``n_taps``, ``variant`` ...); unknown ones raise
         ``TypeError``.
@@ -249,7 +256,7 @@ def simulate(
     from piezoavc import __version__
     from piezoavc.control.base import get_controller
 
-    sc_over = {k: options.pop(k) for k in list(options) if k in _SCENARIO_KEYS}
+    sc_over = {k: options.pop(k) for k in list(options) if k in SCENARIO_KEYWORDS}
     if scenario is None:
         fs = plant.fs if plant is not None else 2500.0
         scenario = Scenario(fs=fs, **sc_over)
@@ -283,8 +290,9 @@ def simulate(
     loop = ClosedLoop(plant, ctrl, divergence_db=divergence_db)
     sc = scenario
     n_taper = sc.n_taper if hasattr(ctrl, "set_step_scale") else 0
+    live = getattr(ctrl, "live_weights", None)
     n_avg = 0
-    if getattr(ctrl, "live_weights", None) is not None and sc.n_average:
+    if live is not None and sc.n_average:
         # FIR weights: whole periods of ``scenario.average``; H: at least its own window
         # (several Gauss-Newton iterates, ``average_samples``)
         n_avg = max(sc.n_average, int(getattr(ctrl, "average_samples", 0)))
@@ -303,8 +311,7 @@ def simulate(
             u_parts.append(uj)
             e_parts.append(ej)
         ctrl.set_step_scale(1.0)
-    live = getattr(ctrl, "live_weights", None)
-    if live is not None and n_avg:
+    if n_avg:
         # Polyak average over whole periods of f0: the periodic weight jitter of the last
         # adapting samples cancels, so the frozen level does not depend on the instant
         acc = np.zeros_like(live)
@@ -322,9 +329,12 @@ def simulate(
     u = np.concatenate(u_parts)
     e = np.concatenate(e_parts)
     wall = time.perf_counter() - t0
-    off = plant.copy()
-    off.reset()
-    e_off = off.run(np.zeros(u.size))
+    if e_off is None:
+        off = plant.copy()
+        off.reset()
+        e_off = off.run(np.zeros(u.size))
+    require(np.shape(e_off) == u.shape, "e_off", f"{np.size(e_off)} samples",
+            f"the run's {u.size} samples")
     meas = e[-n_meas:]
     n_rep = sc.n_harmonics
     warnings: list[str] = []

@@ -97,8 +97,10 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
         path = identify_path(Rig(params, seed=seed), seed=seed, f0=params.f0,
                              n_harmonics=n_h)
         paths[seed] = path
+        e_off = None  # one control-off run per seed: the same rig, noise and length
         for c in controllers:
-            r = run_experiment(c, params, seed=seed, seconds=seconds, path=path)
+            r = run_experiment(c, params, seed=seed, seconds=seconds, path=path, e_off=e_off)
+            e_off = r.e_off
             runs[c].append(r)
             if progress is not None:
                 progress(c, seed, r)

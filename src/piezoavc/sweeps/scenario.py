@@ -129,8 +129,9 @@ def _simulate(rp, plant, seed: int):
 
     kw = rp.simulate_kwargs()
     name = kw.pop("controller")
-    keys = ("f0", "x0", "n_harmonics", "seconds", "settle", "measure")
-    sc = Scenario(fs=plant.fs, **{k: kw.pop(k) for k in keys if k in kw})
+    from piezoavc.simulation.runner import SCENARIO_KEYWORDS
+
+    sc = Scenario(fs=plant.fs, **{k: kw.pop(k) for k in SCENARIO_KEYWORDS if k in kw})
     loop_kw = {k: kw.pop(k) for k in ("divergence_db", "compiled") if k in kw}
     if rp.f_ref_offset == 0.0:
         return simulate(name, plant, sc, seed=seed, **loop_kw, **kw)
