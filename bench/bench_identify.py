@@ -7,25 +7,16 @@ Targets (issue 3): the one-period 150 Hz P-E fit under 2 s and the stack-coeffic
 from __future__ import annotations
 
 import os
-import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _timing import best_of  # noqa: E402
 
 from piezoavc.actuator import StackActuator, paper_hysteresis  # noqa: E402
 from piezoavc.identification import average_cycles, fit_preisach, fit_stack, synthesize  # noqa: E402
 from piezoavc.identification.fit import simulate_periodic  # noqa: E402
 from piezoavc.identification.forc import fit_forc, synthesize_forc  # noqa: E402
-
-
-def best_of(f, k=3):
-    ts = []
-    for _ in range(k):
-        t0 = time.perf_counter()
-        out = f()
-        ts.append(time.perf_counter() - t0)
-    return min(ts), out
 
 
 def main() -> None:

@@ -10,23 +10,14 @@ Run: ``PYTHONPATH=src python bench/bench_identify_fine.py``.
 from __future__ import annotations
 
 import os
-import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _timing import best_of  # noqa: E402
 
 from piezoavc.hysteresis import PreisachModel  # noqa: E402
 from piezoavc.identification.fit import fit_preisach, simulate_periodic  # noqa: E402
-
-
-def best_of(f, k=3):
-    ts = []
-    for _ in range(k):
-        t0 = time.perf_counter()
-        out = f()
-        ts.append(time.perf_counter() - t0)
-    return min(ts), out
 
 
 def main() -> None:

@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from _timing import best_of
 
 from piezoavc.identification.layouts import write_layout
 from piezoavc.identification.measurements import Measurement, load_measurement
@@ -50,15 +50,6 @@ def legacy_read_csv(path: Path) -> dict:
     out = {h: data[:, i] for i, h in enumerate(header)}
     out.update(meta)
     return out
-
-
-def best_of(f, k=3):
-    ts = []
-    for _ in range(k):
-        t0 = time.perf_counter()
-        out = f()
-        ts.append(time.perf_counter() - t0)
-    return min(ts), out
 
 
 def main() -> None:

@@ -6,7 +6,7 @@ functions, under ``if TYPE_CHECKING``) and every ``importlib.import_module("piez
 with a literal name is resolved to the module it names.  An import from a package of a
 *higher* layer than the importer's is a violation.
 
-Layers, lowest first (``../shared/STYLE.md``; the brief of issue 10):
+Layers, lowest first (the house style; issue 10):
 
 0. ``materials``, ``errors``, ``_numba``, ``_log``, ``_limits`` (range checks), ``_progress``
    (progress bars, compile notice) and the root ``piezoavc/__init__`` (version only)
