@@ -46,6 +46,7 @@ __all__ = [
     "SPEC_TAGS",
     "CoefficientsSection",
     "FieldSource",
+    "HardwareSection",
     "MaterialSection",
     "PiezoavcConfig",
     "PreisachSection",
@@ -584,12 +585,103 @@ class ScenarioSection(_Section):
         return Scenario(**self.model_dump())
 
 
+class HardwareSection(_Section):
+    """A sound card or DAQ in the loop: device, channel map, calibration, safety limits.
+
+    Read by the hardware backends (:mod:`piezoavc.realtime`) and the served virtual rig;
+    the commands are DAC volts, the error and reference ADC volts (docs/hardware.md).
+    Channels are numbered from 1 (the card's first input/output).
+    """
+
+    device: str = _field(
+        "", unit="-", allowed="a device name (part of it) or index; empty: the default device",
+        description="Audio/DAQ device (piezoavc devices lists them).",
+        default_source=("docs/hardware.md: the system's default device", "ASSUMED"),
+    )
+    reference_channel: int = _field(
+        1, unit="-", allowed="an integer >= 1", ge=1, description="Input channel of the "
+        "reference (shaker drive or base accelerometer).",
+        default_source=("docs/hardware.md: wiring, input 1 = reference", "ASSUMED"),
+    )
+    error_channel: int = _field(
+        2, unit="-", allowed="an integer >= 1", ge=1,
+        description="Input channel of the error (payload accelerometer).",
+        default_source=("docs/hardware.md: wiring, input 2 = error", "ASSUMED"),
+    )
+    command_channel: int = _field(
+        1, unit="-", allowed="an integer >= 1", ge=1,
+        description="Output channel of the command (to the amplifier).",
+        default_source=("docs/hardware.md: wiring, output 1 = command", "ASSUMED"),
+    )
+    reference_v_per_fs: float = _field(
+        2.0, unit="V", allowed=_POSITIVE, gt=0,
+        description="Reference input: volts at full scale (1.0 of the card).",
+        default_source=("the served rig's reference scale (docs/hardware.md)", "ASSUMED"),
+    )
+    error_v_per_fs: float = _field(
+        10.0, unit="V", allowed=_POSITIVE, gt=0,
+        description="Error input: volts at full scale.",
+        default_source=("the virtual rig's ADC range, 10 V (docs §13)", "ASSUMED"),
+    )
+    command_v_per_fs: float = _field(
+        10.0, unit="V", allowed=_POSITIVE, gt=0,
+        description="Command output: volts at full scale.",
+        default_source=("the virtual rig's DAC range, 10 V (docs §13)", "ASSUMED"),
+    )
+    command_limit: float = _field(
+        10.0, unit="V", allowed=_POSITIVE, gt=0,
+        description="Watchdog: |command| beyond this ramps down and stops (exit 3).",
+        default_source=("the virtual rig's DAC range, 10 V (docs §13)", "ASSUMED"),
+    )
+    slew_limit: float = _field(
+        2.0e4, unit="V/s", allowed=_POSITIVE, gt=0,
+        description="Watchdog: a command step beyond slew_limit / fs per sample stops.",
+        default_source=("docs/hardware.md: safety limits (measured A1/A2/H runs x 5)",
+                        "ASSUMED"),
+    )
+    runaway_db: float = _field(
+        20.0, unit="dB", allowed=_POSITIVE, gt=0,
+        description="Watchdog: error energy of a 0.1 s window this far above the first.",
+        default_source=("the closed loop's divergence threshold (docs §10.5)", "ASSUMED"),
+    )
+    max_xruns_per_s: int = _field(
+        5, unit="1/s", allowed="an integer >= 1", ge=1,
+        description="Watchdog: this many device xruns or late blocks within 1 s stop.",
+        default_source=("docs/hardware.md: what to do on xruns", "ASSUMED"),
+    )
+    dead_input_s: float = _field(
+        0.5, unit="s", allowed=_POSITIVE, gt=0,
+        description="Watchdog: an error input flat for this long is dead (disconnected).",
+        default_source=("docs/hardware.md: safety limits", "ASSUMED"),
+    )
+    dead_input_v: float = _field(
+        1.0e-6, unit="V", allowed=_POSITIVE, gt=0,
+        description="Watchdog: error rms below this over dead_input_s is a dead input.",
+        default_source=("below any card's noise floor (piezoavc calibrate measures it)",
+                        "ASSUMED"),
+    )
+    ramp: float = _field(
+        0.1, unit="s", allowed=_POSITIVE, gt=0,
+        description="Ramp of the command to zero on a stop or a watchdog trip.",
+        default_source=("docs/hardware.md: safety limits", "ASSUMED"),
+    )
+
+    @model_validator(mode="after")
+    def _distinct_inputs(self) -> HardwareSection:
+        if self.reference_channel == self.error_channel:
+            raise _FieldError("error_channel", self.error_channel,
+                              f"an input other than reference_channel = "
+                              f"{self.reference_channel}")
+        return self
+
+
 SECTIONS: dict[str, type[_Section]] = {
     "material": MaterialSection,
     "stack": StackSection,
     "preisach": PreisachSection,
     "coefficients": CoefficientsSection,
     "scenario": ScenarioSection,
+    "hardware": HardwareSection,
 }
 """Value sections of a configuration, in file order, mapped to their models."""
 
@@ -626,6 +718,7 @@ class PiezoavcConfig(BaseModel):
     preisach: PreisachSection
     coefficients: CoefficientsSection
     scenario: ScenarioSection = Field(default_factory=ScenarioSection)
+    hardware: HardwareSection = Field(default_factory=HardwareSection)
     control: dict[str, dict[str, Any]] = Field(
         default_factory=dict,
         description="Controller options: [control.A1] mu = ..., checked against the "

@@ -9,7 +9,16 @@
   shutdown that ramps the command to zero.
 """
 
-from piezoavc.realtime.backend import Backend, VirtualRigBackend
+from piezoavc.realtime.backend import (
+    Backend,
+    BackendPlant,
+    BackendSettings,
+    VirtualRigBackend,
+    backend_names,
+    make_backend,
+    register_backend,
+)
 from piezoavc.realtime.runner import RealtimeRunner, RunLog
 
-__all__ = ["Backend", "RealtimeRunner", "RunLog", "VirtualRigBackend"]
+__all__ = ["Backend", "BackendPlant", "BackendSettings", "RealtimeRunner", "RunLog",
+           "VirtualRigBackend", "backend_names", "make_backend", "register_backend"]

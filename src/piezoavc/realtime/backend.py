@@ -16,23 +16,38 @@ A backend moves blocks of samples between the controller and the plant.  Timing 
 
 The latency is known, so the controllers compensate it (their ``latency`` option, e.g.
 :func:`~piezoavc.simulation.rig.rig_controller`: the secondary-path model gets
-``z^-latency``).  For the deterministic
-disturbance causality is no constraint (paper §4): the control filter can have any phase.
+``z^-latency``), or a path identified *through* the backend (:class:`BackendPlant`) holds it.
+For the deterministic disturbance causality is no constraint (paper §4): the control filter
+can have any phase.
 
-A DAQ backend is one small class with ``fs``, ``block``, ``latency``, ``start``, ``read``,
-``write``, ``stop`` (``stop`` must leave the output at 0 V).
+Timing and fault counters, read by the runner after every :meth:`Backend.write`:
+
+``paced``
+    True if the backend runs in wall-clock time (a device, or the paced virtual rig).
+``missed``
+    Blocks whose commands arrived after the device needed them (so far).
+``xruns``
+    Device over/underruns reported by the driver (so far; 0 for the virtual rig).
+``last_lateness``
+    Write time of the last block minus its deadline, s (NaN when not paced).
+
+A new DAQ backend is one class with these members plus ``from_settings`` and one
+:func:`register_backend` line (docs/hardware.md describes an nidaqmx one).
 """
 
 from __future__ import annotations
 
+import math
 import time
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from piezoavc.errors import require
+from piezoavc.errors import ParameterError, require
 
-__all__ = ["Backend", "VirtualRigBackend"]
+__all__ = ["BACKENDS", "Backend", "BackendPlant", "BackendSettings", "VirtualRigBackend",
+           "backend_names", "make_backend", "register_backend"]
 
 
 @runtime_checkable
@@ -42,12 +57,16 @@ class Backend(Protocol):
     fs: float
     block: int
     latency: int
+    paced: bool
+    missed: int
+    xruns: int
+    last_lateness: float
 
     def start(self) -> None:
         """Open the device / reset the plant; the output starts at 0 V."""
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
-        """The next block ``(x, e)``: reference (-) and error (ADC V), each shape (block,)."""
+        """The next block ``(x, e)``: reference (ADC V or -) and error (ADC V), shape (block,)."""
 
     def write(self, u: np.ndarray) -> None:
         """Queue the commands (DAC V, shape (block,)) computed for the block just read."""
@@ -56,6 +75,72 @@ class Backend(Protocol):
         """Close; the output is left at 0 V."""
 
 
+@dataclass(frozen=True)
+class BackendSettings:
+    """What every backend is built from (the ``run``/``calibrate``/``identify`` options).
+
+    Attributes
+    ----------
+    fs
+        Sampling rate, Hz (the card runs at it; the controllers run at it).
+    block
+        Samples per block.
+    latency
+        Command latency, samples (None: the backend's default).
+    paced
+        Wall-clock pacing (virtual rig; a device is always paced).
+    hardware
+        The ``[hardware]`` section (:class:`~piezoavc.config.schema.HardwareSection`).
+    rig
+        Rig parameters of the virtual backend (:class:`~piezoavc.simulation.rig.RigParams`).
+    seed
+        Noise seed of the virtual rig.
+    """
+
+    fs: float
+    block: int = 10
+    latency: int | None = None
+    paced: bool = False
+    hardware: Any = None
+    rig: Any = None
+    seed: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+BACKENDS: dict[str, Any] = {}
+"""Registry: backend name -> class with ``from_settings(settings) -> Backend``."""
+
+
+def register_backend(name: str):
+    """Class decorator: register a backend class under ``name`` (``run --backend name``)."""
+
+    def deco(cls):
+        BACKENDS[name] = cls
+        return cls
+
+    return deco
+
+
+def backend_names() -> list[str]:
+    """Registered backend names."""
+    _load_builtin()
+    return sorted(BACKENDS)
+
+
+def make_backend(name: str, settings: BackendSettings) -> Backend:
+    """The backend ``name`` built from ``settings`` (ParameterError naming the allowed ones)."""
+    _load_builtin()
+    if name not in BACKENDS:
+        raise ParameterError(f"backend={name!r} is invalid: allowed "
+                             f"{', '.join(sorted(BACKENDS))}")
+    return BACKENDS[name].from_settings(settings)
+
+
+def _load_builtin() -> None:
+    import piezoavc.realtime.sounddevice_backend  # noqa: F401
+
+
+@register_backend("virtual")
 class VirtualRigBackend:
     """The virtual rig (:class:`~piezoavc.simulation.rig.Rig`) behind the :class:`Backend` API.
 
@@ -81,7 +166,11 @@ class VirtualRigBackend:
         Number of blocks whose commands arrived after their deadline (paced mode only): the
         DAC must play the first command of a block at ``(jB + latency) T + tau_c`` after the
         start; a late block is still played (the virtual DAC waits), and counted here.
+    xruns
+        Always 0 (no device).
     """
+
+    xruns = 0
 
     def __init__(self, rig, *, block: int = 10, latency: int | None = None,
                  paced: bool = False) -> None:
@@ -96,6 +185,18 @@ class VirtualRigBackend:
         self.paced = bool(paced)
         self.tau_c = rig.params.tau_c_fraction / self.fs
         self._started = False
+        self.missed = 0
+        self.last_lateness = math.nan
+
+    @classmethod
+    def from_settings(cls, s: BackendSettings) -> VirtualRigBackend:
+        """An in-process :class:`~piezoavc.simulation.rig.Rig` (``s.rig``, ``s.seed``)."""
+        from piezoavc.simulation.rig import Rig, RigParams
+
+        params = s.rig if s.rig is not None else RigParams()
+        require(abs(params.fs - s.fs) <= 1e-9 * s.fs, "fs", s.fs,
+                f"the rig's rate {params.fs:g} Hz")
+        return cls(Rig(params, seed=s.seed), block=s.block, latency=s.latency, paced=s.paced)
 
     def start(self) -> None:
         """Reset the rig; zeros queued for the first ``latency`` samples."""
@@ -106,7 +207,7 @@ class VirtualRigBackend:
         self._adc = np.zeros(1)  # ADC samples not yet read, from sample n_read on (ADC(0) = 0)
         self._j = 0
         self.missed = 0
-        self.lateness: list[float] = []
+        self.last_lateness = math.nan
         self._t0 = None  # the clock starts with the first read (sample 0 acquired then)
         self._started = True
 
@@ -148,7 +249,7 @@ class VirtualRigBackend:
         if self.paced:
             deadline = self._t0 + (self._j * self.block + self.latency) / self.fs + self.tau_c
             late = time.perf_counter() - deadline
-            self.lateness.append(late)
+            self.last_lateness = late
             if late > 0:
                 self.missed += 1
         self._cmd = np.concatenate([self._cmd, u])
@@ -163,6 +264,81 @@ class VirtualRigBackend:
     def __repr__(self) -> str:
         return (f"VirtualRigBackend(block={self.block}, latency={self.latency}, "
                 f"paced={self.paced})")
+
+
+class BackendPlant:
+    """A backend as a loop plant, for the identification and the calibration.
+
+    What :func:`~piezoavc.control.secondary_path.identify_path` and
+    :func:`~piezoavc.realtime.calibrate.calibrate` drive: ``fs``, ``u_max``, ``run``,
+    ``quiet``, the excitation level.
+
+    :meth:`run` opens the backend, plays the commands block by block (zeros after them until
+    the last response is in) and returns the error each command produced in the closed loop's
+    convention (``e[n]`` is the error the controller adapts with at ``n + 1``): the latency of
+    the backend is part of the path.  On hardware the disturbance must be off (shaker
+    stopped) while it identifies: :meth:`quiet` cannot switch it off, it returns this plant.
+
+    Parameters
+    ----------
+    backend
+        A :class:`Backend`.
+    u_max
+        Command limit, DAC V.
+    identification_std
+        Excitation std of an identification, DAC V (the safe level; docs/hardware.md).
+    """
+
+    def __init__(self, backend: Backend, *, u_max: float, identification_std: float = 0.2,
+                 settle: float = 0.2) -> None:
+        self.backend = backend
+        self.fs = float(backend.fs)
+        self.u_max = float(u_max)
+        self.identification_std = float(identification_std)
+        self.settle = float(settle)
+        self.counters: dict[str, int] = {"missed": 0, "xruns": 0}
+
+    @property
+    def identification_clip(self) -> float:
+        """Excitation clip, DAC V (3 sigma, within the command limit)."""
+        return min(3 * self.identification_std, self.u_max)
+
+    def reset(self) -> None:
+        """Nothing to reset (the next :meth:`run` opens the backend afresh)."""
+
+    def quiet(self, *, seed: int = 0) -> BackendPlant:
+        """The same plant (the disturbance of a real rig is switched off by hand)."""
+        return self
+
+    def run(self, u: np.ndarray, *, return_reference: bool = False):
+        """Play ``u`` (DAC V) after ``settle`` s of zeros; the errors it produced (ADC V)."""
+        u = np.asarray(u, dtype=float).ravel()
+        require(bool(np.all(np.isfinite(u))) and float(np.max(np.abs(u), initial=0.0))
+                <= self.u_max, "u", "the excitation", f"finite and within +-{self.u_max:g} V")
+        be = self.backend
+        B = be.block
+        n_lead = int(math.ceil(self.settle * self.fs / B)) * B
+        drive = np.concatenate([np.zeros(n_lead), u])
+        n_tail = be.latency + 4 * B + int(self.fs * 0.05)
+        n_blocks = int(math.ceil((drive.size + 1 + n_tail) / B))
+        drive = np.concatenate([drive, np.zeros(n_blocks * B - drive.size)])
+        xs = np.empty(n_blocks * B)
+        es = np.empty(n_blocks * B)
+        be.start()
+        try:
+            for j in range(n_blocks):
+                x, e = be.read()
+                xs[j * B:(j + 1) * B] = x
+                es[j * B:(j + 1) * B] = e
+                be.write(drive[j * B:(j + 1) * B])
+        finally:
+            be.stop()
+        self.counters = {"missed": int(be.missed), "xruns": int(be.xruns)}
+        y = es[n_lead + 1: n_lead + 1 + u.size]
+        return (y, xs[n_lead: n_lead + u.size]) if return_reference else y
+
+    def __repr__(self) -> str:
+        return f"BackendPlant({self.backend!r})"
 
 
 def _shaker(rig, n0: int, n: int) -> np.ndarray:

@@ -1,23 +1,34 @@
 """Block runner: any streaming controller through any :class:`~piezoavc.realtime.backend.Backend`.
 
-Loop per block: ``x, e = backend.read()``; for every sample ``u[i] = controller.step(x[i],
-e[i])``; ``backend.write(u)``; log the block.  The per-block controller time (wall clock) and
-the backend's deadline misses are recorded.
+Loop per block: ``x, e = backend.read()``; ``u = loop.process(x, e)`` through the one closed
+loop (:meth:`piezoavc.simulation.runner.ClosedLoop.process`: the same per-sample stepping and
+divergence monitor as ``simulate``); the watchdog; ``backend.write(u)``; log the block.
+
+Watchdog (limits from the ``[hardware]`` section,
+:class:`~piezoavc.config.schema.HardwareSection`): the loop's monitor stops on a command
+beyond ``command_limit``, a non-finite command or error and an error energy ``runaway_db``
+above the first 0.1 s window; the runner adds a command step beyond ``slew_limit / fs``, an
+error input flat (rms below ``dead_input_v``) for ``dead_input_s``, and ``max_xruns_per_s``
+device xruns or late blocks within one second.  A trip holds the last good command, ramps it
+to zero over ``ramp`` s and stops with ``stop_reason = "watchdog: <cause>"`` (the CLI exits 3).
 
 Stopping (:meth:`RealtimeRunner.stop`, SIGINT or SIGTERM while :meth:`RealtimeRunner.run` is
 active, or the end of the requested duration): the controller is frozen, the command is ramped
 linearly to zero over ``ramp`` seconds, zeros are written until the latency queue holds only
-zeros, the backend is stopped, and the log is flushed.  The result folder then holds
+zeros, the backend is stopped, and the log is flushed.  Memory stays constant in the run
+length: every block goes to disk as it comes, and the log's arrays are views of those files.
+The result folder holds
 
 ``signals.bin``
     float64 records ``(x, e, u)`` per sample, appended and flushed as the blocks come
-    (readable after a crash: ``np.fromfile(path).reshape(-1, 3)``);
-``blocks.csv``
-    one line per block: index, wall time (s), controller time (s), phase;
+    (readable while the run goes and after a crash: ``np.fromfile(path).reshape(-1, 3)``);
+``blocks.bin`` / ``blocks.csv``
+    one record / line per block: index, wall time (s), controller time (s), lateness (s),
+    late blocks and device xruns so far, phase;
 ``run.json``
-    settings, controller name, stop reason, timing statistics (written last);
+    settings, controller name, stop reason, timing, late blocks and xruns (written last);
 ``signals.npz``
-    the same signals as arrays (written on a clean stop).
+    the same signals as arrays (runs up to :data:`NPZ_MAX_SAMPLES` samples).
 
 The loop itself never touches the disk: blocks go through a queue to a writer thread that
 appends and flushes them (a write or flush that blocks on the file system for tens of ms would
@@ -33,6 +44,7 @@ import math
 import queue
 import signal
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -41,9 +53,17 @@ from typing import Any
 
 import numpy as np
 
+from piezoavc.errors import DivergenceError
 from piezoavc.realtime import _os
 
-__all__ = ["RealtimeRunner", "RunLog"]
+__all__ = ["NPZ_MAX_SAMPLES", "RealtimeRunner", "RunLog", "Watchdog", "read_blocks",
+           "read_signals"]
+
+NPZ_MAX_SAMPLES = 4_000_000
+"""Longest run (samples; 27 min at 2.5 kHz) that also gets ``signals.npz``."""
+
+BLOCK_FIELDS = ("block", "wall_s", "controller_s", "lateness_s", "missed", "xruns")
+"""Columns of ``blocks.bin`` (float64 records)."""
 
 
 @dataclass(eq=False)
@@ -61,9 +81,12 @@ class RunLog:
     missed
         Blocks written after their deadline.
     stop_reason
-        ``"duration"``, ``"stop()"``, ``"SIGINT"``, ``"SIGTERM"`` or ``"error: ..."``.
+        ``"duration"``, ``"stop()"``, ``"SIGINT"``, ``"SIGTERM"``, ``"watchdog: ..."`` or
+        ``"error: ..."``.
     info
         Settings (block, latency, fs, controller, ramp ...).
+    xruns
+        Device over/underruns reported by the driver.
     """
 
     x: np.ndarray
@@ -74,6 +97,12 @@ class RunLog:
     missed: int
     stop_reason: str
     info: dict[str, Any] = field(default_factory=dict)
+    xruns: int = 0
+
+    @property
+    def fault(self) -> bool:
+        """True if the run stopped on a watchdog trip or an error."""
+        return self.stop_reason.startswith(("watchdog", "error"))
 
     def timing(self) -> dict[str, float]:
         """Controller time per block and per sample: mean, p99, max (s)."""
@@ -89,7 +118,8 @@ class RunLog:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (no signals)."""
         d = {"n_samples": int(self.u.size), "missed_deadlines": int(self.missed),
-             "stop_reason": self.stop_reason, "timing": self.timing(), "info": self.info}
+             "xruns": int(self.xruns), "stop_reason": self.stop_reason,
+             "timing": self.timing(), "info": self.info}
         if self.lateness.size:
             d["lateness_max_s"] = float(self.lateness.max())
             d["late_episodes"] = self.late_episodes()
@@ -129,6 +159,54 @@ class RunLog:
                  "max_late_s": float(self.lateness[r].max())} for r in runs]
 
 
+class Watchdog:
+    """The runner's checks beyond the loop monitor (module docstring), block by block.
+
+    Parameters
+    ----------
+    limits
+        The ``[hardware]`` section (``slew_limit``, ``dead_input_s``, ``dead_input_v``,
+        ``max_xruns_per_s``).
+    fs, block
+        Sampling rate (Hz) and block length (samples).
+    """
+
+    def __init__(self, limits, fs: float, block: int) -> None:
+        self.slew = float(limits.slew_limit) / fs  # V per sample
+        self.slew_limit = float(limits.slew_limit)
+        self.dead_v = float(limits.dead_input_v)
+        self.dead_s = float(limits.dead_input_s)
+        n_dead = max(1, int(math.ceil(limits.dead_input_s * fs / block)))
+        n_x = max(1, int(math.ceil(fs / block)))  # blocks in 1 s
+        self.max_x = int(limits.max_xruns_per_s)
+        self._ms = np.full(n_dead, np.inf)  # mean square of e per block (ring)
+        self._xr = np.zeros(n_x)  # xruns + late blocks per block (ring)
+        self._j = 0
+        self._last = (0, 0)
+        self.u_prev = 0.0
+
+    def check(self, e: np.ndarray, u: np.ndarray, missed: int, xruns: int) -> str | None:
+        """The cause of a trip for this block, or None."""
+        j = self._j
+        self._j += 1
+        du = np.abs(np.diff(u, prepend=self.u_prev))
+        if du.size and float(du.max()) > self.slew:
+            return (f"command slew {float(du.max()):.4g} V per sample beyond slew_limit "
+                    f"{self.slew_limit:g} V/s ({self.slew:.4g} V per sample)")
+        self._ms[j % self._ms.size] = float(np.mean(e * e)) if e.size else np.inf
+        if j + 1 >= self._ms.size and math.sqrt(float(self._ms.mean())) < self.dead_v:
+            return (f"dead error input: rms {math.sqrt(float(self._ms.mean())):.3g} V below "
+                    f"dead_input_v {self.dead_v:g} V for {self.dead_s:g} s (disconnected?)")
+        self._xr[j % self._xr.size] = (missed - self._last[0]) + (xruns - self._last[1])
+        self._last = (missed, xruns)
+        if float(self._xr.sum()) >= self.max_x:
+            return (f"repeated xruns or late blocks: {int(self._xr.sum())} within 1 s "
+                    f"(max_xruns_per_s {self.max_x})")
+        if u.size:
+            self.u_prev = float(u[-1])
+        return None
+
+
 class RealtimeRunner:
     """Drive ``controller`` through ``backend`` block by block (see the module docstring).
 
@@ -137,15 +215,17 @@ class RealtimeRunner:
     backend
         A :class:`~piezoavc.realtime.backend.Backend`.
     controller
-        Any streaming controller (``step(x, e_prev) -> u``, ``freeze()``).
+        Any streaming controller (``step(x, e_prev) -> u``, ``freeze()``); taken as it is
+        (not reset).
     out
-        Result folder (created); None: log in memory only.
+        Result folder (created); None: log in memory only (through a temporary folder).
     ramp
-        Ramp-down duration, s.
+        Ramp-down duration, s (None: ``limits.ramp``).
     handle_signals
         Install SIGINT/SIGTERM handlers during :meth:`run` (main thread only).
-    u_limit
-        Commands are clipped to +-u_limit (DAC V) before they are written.
+    limits
+        The watchdog's ``[hardware]`` section (default
+        :class:`~piezoavc.config.schema.HardwareSection`).
     rt_priority
         Paced backends only: run the loop under ``SCHED_FIFO`` at this priority and with
         all memory locked (:mod:`piezoavc.realtime._os`), if the OS permits; None: neither.
@@ -153,18 +233,19 @@ class RealtimeRunner:
     """
 
     def __init__(self, backend, controller, *, out: str | Path | None = None,
-                 ramp: float = 0.1, handle_signals: bool = True,
-                 u_limit: float = 10.0, rt_priority: int | None = 50) -> None:
+                 ramp: float | None = None, handle_signals: bool = True, limits=None,
+                 rt_priority: int | None = 50) -> None:
+        from piezoavc.config.schema import HardwareSection
+
         self.backend = backend
         self.controller = controller
         self.out = Path(out) if out is not None else None
-        self.ramp = float(ramp)
+        self.limits = limits if limits is not None else HardwareSection()
+        self.ramp = float(self.limits.ramp if ramp is None else ramp)
         self.handle_signals = bool(handle_signals)
-        self.u_limit = float(u_limit)
         self.rt_priority = rt_priority
         self._stop = threading.Event()
         self._reason = ""
-        self.freeze_at: int | None = None
 
     def stop(self, reason: str = "stop()") -> None:
         """Request a clean stop (thread- and signal-safe); :meth:`run` ramps down and returns."""
@@ -180,37 +261,55 @@ class RealtimeRunner:
         ``freeze_after`` (s) freezes the controller's adaptation from then on (measurement with
         frozen weights).  ``progress(block_index, n_blocks)`` is called after every block.
         """
-        be, ctrl = self.backend, self.controller
+        if self.out is None:
+            with tempfile.TemporaryDirectory(prefix="piezoavc-run-") as tmp:
+                log = self._run(Path(tmp), seconds, freeze_after, progress, keep=False)
+        else:
+            self.out.mkdir(parents=True, exist_ok=True)
+            log = self._run(self.out, seconds, freeze_after, progress, keep=True)
+        self.log = log
+        return log
+
+    def _run(self, out: Path, seconds, freeze_after, progress, *, keep: bool) -> RunLog:
+        from piezoavc.realtime.backend import BackendPlant
+        from piezoavc.simulation.runner import ClosedLoop
+
+        be, ctrl, lim = self.backend, self.controller, self.limits
         B, fs = be.block, be.fs
+        loop = ClosedLoop(BackendPlant(be, u_max=lim.command_limit), ctrl, reset=False,
+                          divergence_db=lim.runaway_db)
+        dog = Watchdog(lim, fs, B)
         n_blocks = int(math.ceil(seconds * fs / B))
         freeze_block = None if freeze_after is None else int(freeze_after * fs // B)
         old = {}
         if self.handle_signals and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old[sig] = signal.signal(sig, self._on_signal)
-        files = self._open_files()
-        xs, es, us, cts = [], [], [], []
+        files = _LogWriter(out)
         ramp_n = max(1, int(round(self.ramp * fs)))
         ramp_left = None  # samples left in the ramp once stopping
         flush_left = None  # blocks of zeros still to write
+        hold = None  # the last good command, ramped to zero after a watchdog trip
         frozen = False
         self._warm_up(ctrl, B)
+        paced = bool(be.paced)
         os_info: dict[str, Any] = {"mlockall": False, "sched_fifo": None}
         old_sched = None
-        if self.rt_priority is not None and getattr(be, "paced", False):
+        if self.rt_priority is not None and paced:
             os_info["mlockall"] = _os.lock_memory()
             old_sched = _os.set_fifo(self.rt_priority)
             os_info["sched_fifo"] = self.rt_priority if old_sched is not None else None
         old_switch = sys.getswitchinterval()
-        if getattr(be, "paced", False):
+        if paced:
             sys.setswitchinterval(1e-4)
             os_info["gil_switch_interval_s"] = 1e-4
         gc_was_enabled = gc.isenabled()
         gc.disable()
         t_start = time.perf_counter()
-        be.start()
+        k_ramp = np.arange(B)
         j = 0
         try:
+            be.start()
             while True:
                 if ramp_left is None and (self._stop.is_set() or j >= n_blocks):
                     if not self._stop.is_set():
@@ -222,38 +321,49 @@ class RealtimeRunner:
                 if freeze_block is not None and j == freeze_block and not frozen:
                     ctrl.freeze()
                     frozen = True
-                x, e = be.read()
+                try:
+                    x, e = be.read()
+                except OSError as exc:  # the device delivers nothing: nothing to ramp
+                    self._reason = f"watchdog: {exc}"
+                    break
                 t0 = time.perf_counter()
-                u = np.empty(B)
+                cause = None
                 if flush_left is not None:
-                    u[:] = 0.0
+                    u = np.zeros(B)
+                elif hold is not None:
+                    u = np.full(B, hold)
                 else:
-                    for i in range(B):
-                        u[i] = ctrl.step(float(x[i]), float(e[i]))
+                    try:
+                        u = loop.process(x, e)
+                    except DivergenceError as exc:
+                        cause = exc.cause
+                        u = np.full(B, dog.u_prev)
                 ct = time.perf_counter() - t0
                 phase = "run"
+                if cause is None and hold is None and flush_left is None:
+                    cause = dog.check(e, u, be.missed, be.xruns)
+                if cause is not None:  # trip: hold the last good command, ramp it down
+                    self._reason = f"watchdog: {cause}"
+                    self._stop.set()
+                    hold = dog.u_prev
+                    u = np.full(B, hold)
+                    ramp_left = ramp_n
+                    if not frozen:
+                        ctrl.freeze()
+                        frozen = True
                 if ramp_left is not None and flush_left is None:
                     phase = "ramp"
-                    k = np.arange(B)
-                    g = np.clip((ramp_left - k) / ramp_n, 0.0, 1.0)
-                    u *= g
+                    u *= np.clip((ramp_left - k_ramp) / ramp_n, 0.0, 1.0)
                     ramp_left -= B
                     if ramp_left <= 0:
                         flush_left = int(math.ceil(be.latency / B)) + 1
                 elif flush_left is not None:
                     phase = "flush"
                     flush_left -= 1
-                np.clip(u, -self.u_limit, self.u_limit, out=u)
-                if not np.all(np.isfinite(u)):
-                    u[:] = 0.0
-                    self._reason = self._reason or "error: non-finite command"
-                    self._stop.set()
+                np.clip(u, -lim.command_limit, lim.command_limit, out=u)
                 be.write(u)
-                xs.append(x)
-                es.append(e)
-                us.append(u)
-                cts.append(ct)
-                self._log_block(files, j, time.perf_counter() - t_start, ct, x, e, u, phase)
+                files.put((j, time.perf_counter() - t_start, ct, be.last_lateness, be.missed,
+                           be.xruns, x, e, u, phase))
                 if progress is not None:
                     progress(j, n_blocks)
                 j += 1
@@ -274,21 +384,16 @@ class RealtimeRunner:
                     _os.unlock_memory()
                 for sig, h in old.items():
                     signal.signal(sig, h)
-                log = RunLog(
-                    x=np.concatenate(xs) if xs else np.zeros(0),
-                    e=np.concatenate(es) if es else np.zeros(0),
-                    u=np.concatenate(us) if us else np.zeros(0),
-                    controller_time=np.asarray(cts, dtype=float),
-                    lateness=np.asarray(getattr(be, "lateness", []), dtype=float),
-                    missed=int(getattr(be, "missed", 0)), stop_reason=self._reason or "?",
-                    info={"block": B, "latency": be.latency, "fs": fs,
-                          "paced": bool(getattr(be, "paced", False)),
-                          "controller": getattr(ctrl, "name", type(ctrl).__name__),
-                          "seconds_requested": seconds, "ramp_s": self.ramp,
-                          "freeze_after_s": freeze_after, "n_blocks": j, "os": os_info,
-                          "wall_s": time.perf_counter() - t_start})
-                self._close_files(files, log)
-        self.log = log
+                files.close()
+                info = {"block": B, "latency": be.latency, "fs": fs, "paced": paced,
+                        "backend": repr(be),
+                        "controller": getattr(ctrl, "name", type(ctrl).__name__),
+                        "seconds_requested": seconds, "ramp_s": self.ramp,
+                        "freeze_after_s": freeze_after, "n_blocks": j, "os": os_info,
+                        "wall_s": time.perf_counter() - t_start,
+                        "limits": lim.model_dump()}
+                log = _read_log(out, info, be, self._reason or "?", keep=keep)
+                self._write_results(out, log, keep=keep)
         return log
 
     @staticmethod
@@ -306,34 +411,59 @@ class RealtimeRunner:
     def _on_signal(self, signum, frame) -> None:
         self.stop(signal.Signals(signum).name)
 
-    # ---- logging ----------------------------------------------------------------------------
-    def _open_files(self) -> _LogWriter | None:
-        if self.out is None:
-            return None
-        self.out.mkdir(parents=True, exist_ok=True)
-        return _LogWriter(self.out)
-
     @staticmethod
-    def _log_block(files, j, t, ct, x, e, u, phase) -> None:
-        if files is not None:
-            files.put((j, t, ct, x, e, u, phase))
-
-    def _close_files(self, files, log: RunLog) -> None:
-        if files is None:
+    def _write_results(out: Path, log: RunLog, *, keep: bool) -> None:
+        if not keep:
             return
-        files.close()
-        np.savez(self.out / "signals.npz", x=log.x, e=log.e, u=log.u,
-                 controller_time=log.controller_time, lateness=log.lateness)
-        (self.out / "run.json").write_text(json.dumps(log.to_dict(), indent=2) + "\n")
+        if log.u.size <= NPZ_MAX_SAMPLES:
+            np.savez(out / "signals.npz", x=log.x, e=log.e, u=log.u,
+                     controller_time=log.controller_time, lateness=log.lateness)
+        (out / "run.json").write_text(json.dumps(log.to_dict(), indent=2) + "\n")
+
+
+def read_signals(folder: str | Path) -> np.ndarray:
+    """``signals.bin`` of a run folder as a read-only (n, 3) array ``(x, e, u)``.
+
+    Memory-mapped, so readable while the run goes.
+    """
+    path = Path(folder) / "signals.bin"
+    n = path.stat().st_size // 24
+    if n == 0:
+        return np.zeros((0, 3))
+    return np.memmap(path, dtype=np.float64, mode="r", shape=(n, 3))
+
+
+def read_blocks(folder: str | Path) -> np.ndarray:
+    """``blocks.bin`` of a run folder as a read-only (n, 6) array (:data:`BLOCK_FIELDS`)."""
+    path = Path(folder) / "blocks.bin"
+    n = path.stat().st_size // (8 * len(BLOCK_FIELDS))
+    if n == 0:
+        return np.zeros((0, len(BLOCK_FIELDS)))
+    return np.memmap(path, dtype=np.float64, mode="r", shape=(n, len(BLOCK_FIELDS)))
+
+
+def _read_log(out: Path, info: dict, be, reason: str, *, keep: bool) -> RunLog:
+    sig = read_signals(out)
+    blk = read_blocks(out)
+    if not keep:  # the temporary folder goes: copy into memory
+        sig, blk = np.array(sig), np.array(blk)
+    late = blk[:, 3] if info["paced"] else np.zeros(0)
+    return RunLog(x=sig[:, 0], e=sig[:, 1], u=sig[:, 2], controller_time=blk[:, 2],
+                  lateness=late, missed=int(be.missed), stop_reason=reason, info=info,
+                  xruns=int(be.xruns))
 
 
 class _LogWriter:
-    """Appends the logged blocks to ``signals.bin`` / ``blocks.csv`` from a writer thread."""
+    """Appends the logged blocks to the run's files from a writer thread.
+
+    ``signals.bin``, ``blocks.bin`` and ``blocks.csv``: the loop never waits for the disk.
+    """
 
     def __init__(self, out: Path) -> None:
         self._sig = open(out / "signals.bin", "wb")  # noqa: SIM115
+        self._bin = open(out / "blocks.bin", "wb")  # noqa: SIM115
         self._blk = open(out / "blocks.csv", "w")  # noqa: SIM115
-        self._blk.write("block,wall_s,controller_s,phase\n")
+        self._blk.write(",".join(BLOCK_FIELDS) + ",phase\n")
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._work, name="piezoavc-log", daemon=True)
         self._thread.start()
@@ -347,11 +477,13 @@ class _LogWriter:
                 item = self._q.get()
                 if item is None:
                     break
-                j, t, ct, x, e, u, phase = item
+                j, t, ct, late, missed, xruns, x, e, u, phase = item
                 np.column_stack([x, e, u]).astype(np.float64).tofile(self._sig)
-                self._blk.write(f"{j},{t:.6f},{ct:.9f},{phase}\n")
+                np.array([j, t, ct, late, missed, xruns], dtype=np.float64).tofile(self._bin)
+                self._blk.write(f"{j},{t:.6f},{ct:.9f},{late:.6g},{missed},{xruns},{phase}\n")
                 if self._q.empty():
                     self._sig.flush()
+                    self._bin.flush()
                     self._blk.flush()
         except (OSError, ValueError) as exc:  # disk full, file closed: reported by close()
             self.error: Exception | None = exc
@@ -363,6 +495,7 @@ class _LogWriter:
         self._q.put(None)
         self._thread.join()
         self._sig.close()
+        self._bin.close()
         self._blk.close()
         if self.error is not None:
             raise OSError(f"run log: writing failed: {self.error}") from self.error

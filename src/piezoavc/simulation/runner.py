@@ -68,6 +68,9 @@ class ClosedLoop:
         control-off level, since control starts from zero) by this many dB.
     window
         Window of the energy monitor, s.
+    reset
+        Reset the plant and the controller now (False: take both as they are, e.g. a
+        hardware backend and a controller restored from a saved state).
 
     Raises
     ------
@@ -76,7 +79,7 @@ class ClosedLoop:
     """
 
     def __init__(self, plant, controller, *, divergence_db: float = 20.0,
-                 window: float = 0.1) -> None:
+                 window: float = 0.1, reset: bool = True) -> None:
         fs_c = getattr(controller, "fs", None)
         if fs_c is not None and abs(float(fs_c) - plant.fs) > 1e-9 * plant.fs:
             raise ParameterError(f"controller.fs={float(fs_c):g} is invalid: the plant runs at "
@@ -86,12 +89,18 @@ class ClosedLoop:
         self.controller = controller
         n_win = max(1, int(round(window * plant.fs)))
         self.mp = np.array([plant.u_max, float(n_win), 10.0 ** (divergence_db / 10.0)])
-        self.reset()
+        if reset:
+            self.reset()
+        else:
+            self._restart_monitor()
 
     def reset(self) -> None:
         """Plant at rest, controller initial, sample counter 0."""
         self.plant.reset()
         self.controller.reset()
+        self._restart_monitor()
+
+    def _restart_monitor(self) -> None:
         self.mon = np.zeros(K.MON_SIZE)
         self.lstate = np.zeros(1)
         self.n = 0
@@ -122,6 +131,32 @@ class ClosedLoop:
             status, k = self._compiled(x, u, e)
         else:
             status, k = self._streaming(x, u, e)
+        self._settle(status, k, u, e)
+        return u, e
+
+    def process(self, x: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """One block of a backend: references ``x`` and measured errors ``e`` in, commands out.
+
+        The same stepping and monitoring as :meth:`run` (one code path), with the errors
+        measured instead of produced by a plant's ``step``: ``e[k]`` is the error the
+        controller adapts with at sample ``k`` (the :class:`~piezoavc.realtime.backend.Backend`
+        timing contract) and is monitored with ``u[k]``.
+
+        Raises
+        ------
+        DivergenceError
+            As :meth:`run`; ``exc.u`` holds the commands before the fault.
+        """
+        x = np.asarray(x, dtype=float)
+        e_in = np.asarray(e, dtype=float)
+        u = np.zeros(x.size)
+        e_log = np.zeros(x.size)
+        status, k = self._streaming(x, u, e_log, e_in)
+        self._settle(status, k, u, e_log)
+        return u
+
+    def _settle(self, status: int, k: int, u: np.ndarray, e: np.ndarray) -> None:
+        """Advance the sample counter; raise :class:`DivergenceError` on a monitor stop."""
         if status != K.ST_DONE:
             sample = self.n + (k - 1 if status == K.ST_ENERGY else k)
             self.n += k
@@ -131,8 +166,7 @@ class ClosedLoop:
                 f"{10 * math.log10(self.mp[2]):g} dB)", sample=sample, cause=_CAUSES[status])
             exc.u, exc.e = u[:k], e[:k]  # type: ignore[attr-defined]
             raise exc
-        self.n += n
-        return u, e
+        self.n += u.size
 
     def _compiled(self, ab, u, e):
         dp: DisturbedPlant = self.plant
@@ -157,17 +191,25 @@ class ClosedLoop:
         dp.n += int(k)
         return int(st), int(k)
 
-    def _streaming(self, x, u, e):
-        step, pstep = self.controller.step, self.plant.step
+    def _streaming(self, x, u, e, e_in=None):
+        """Sample by sample: the one stepping and monitoring path.
+
+        ``e_in`` None: the plant's ``step`` makes each error; given: the measured error of
+        each sample (:meth:`process`).
+        """
+        step = self.controller.step
+        pstep = self.plant.step if e_in is None else None
         mon, mp, monitor = self.mon, self.mp, K.monitor
         u_max = mp[0]
         e_prev = self.lstate[0]
         for k in range(x.size):
+            if pstep is None:
+                e_prev = e_in[k]
             uk = step(x[k], e_prev)
             if not math.isfinite(uk) or abs(uk) > u_max:
                 self.lstate[0] = e_prev
                 return int(monitor(mon, mp, uk, 0.0)), k
-            ek = pstep(uk)
+            ek = pstep(uk) if pstep is not None else e_prev
             code = int(monitor(mon, mp, uk, ek))
             u[k], e[k] = uk, ek
             e_prev = ek

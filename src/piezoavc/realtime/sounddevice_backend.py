@@ -1,0 +1,251 @@
+"""A sound card (PortAudio through ``sounddevice``) as a real-time backend.
+
+JACK, ALSA, CoreAudio and WASAPI devices alike: one full-duplex stream at the controllers'
+rate ``fs``.  The PortAudio callback only moves samples between the device and two
+preallocated ring buffers indexed by the absolute sample number (no buffer is allocated
+there and nothing in it can block); the runner's thread does the control:
+
+* input: the callback copies every input frame to ``in_ring[n % N]`` and advances ``n_in``;
+  :meth:`SoundDeviceBackend.read` waits until the next block is complete and returns the
+  reference and error channels in volts (``reference_v_per_fs``, ``error_v_per_fs``);
+* output: :meth:`SoundDeviceBackend.write` puts the block's commands (DAC V, divided by
+  ``command_v_per_fs``, clipped to full scale) at ``out_ring[(n + latency) % N]``; the
+  callback plays output sample ``m`` from ``out_ring[m % N]`` if it has been written, else
+  zero (a *late* sample, counted), so the latency never drifts: the command computed for
+  input sample ``n`` always leaves the card at output sample ``n + latency``.
+
+The card's own round trip (converters, driver buffers; on JACK one period per feedback loop)
+comes on top of ``latency``; ``piezoavc calibrate`` measures the total and a path identified
+through this backend (:class:`~piezoavc.realtime.backend.BackendPlant`) contains it.
+
+Counters per block (the runner logs them): ``missed`` (blocks with at least one late sample),
+``xruns`` (PortAudio status flags: input overflow, output underflow ... reported to the
+callback).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+from piezoavc.errors import ParameterError, require
+from piezoavc.realtime.backend import BackendSettings, register_backend
+
+__all__ = ["SoundDeviceBackend", "list_devices"]
+
+RING = 1 << 16
+"""Ring-buffer length, samples (26 s at 2.5 kHz, 1.4 s at 48 kHz)."""
+
+
+def _sd():
+    try:
+        import sounddevice
+    except (ImportError, OSError) as exc:  # OSError: PortAudio library not found
+        raise ParameterError(f"backend='sounddevice' is invalid here: {exc}; allowed after "
+                             "'pip install sounddevice' and the PortAudio library "
+                             "(Debian: apt-get install libportaudio2)") from None
+    return sounddevice
+
+
+def list_devices() -> list[dict]:
+    """The PortAudio devices: index, name, host API, input/output channels, default rate."""
+    sd = _sd()
+    apis = sd.query_hostapis()
+    return [{"index": i, "name": d["name"], "hostapi": apis[d["hostapi"]]["name"],
+             "inputs": int(d["max_input_channels"]), "outputs": int(d["max_output_channels"]),
+             "default_samplerate": float(d["default_samplerate"])}
+            for i, d in enumerate(sd.query_devices())]
+
+
+def _find_device(name: str) -> int | None:
+    """The device index for ``name`` (index or part of the name); None: the default."""
+    if name == "":
+        return None
+    devs = list_devices()
+    if name.isdigit() and int(name) < len(devs):
+        return int(name)
+    hits = [d for d in devs if name.lower() in d["name"].lower()]
+    if not hits:
+        raise ParameterError(f"hardware.device={name!r} is invalid: allowed one of "
+                             f"{', '.join(repr(d['name']) for d in devs) or '(no devices)'}")
+    return int(hits[0]["index"])
+
+
+@register_backend("sounddevice")
+class SoundDeviceBackend:
+    """A full-duplex sound-card stream (see the module docstring).
+
+    Parameters
+    ----------
+    hardware
+        The ``[hardware]`` section: device, channel map, volts per full scale.
+    fs
+        Sampling rate, Hz (the card must support it; the controllers run at it).
+    block
+        Samples per block ``B`` of the runner.
+    latency
+        Command latency added by the output ring, samples (default ``3 B``).
+    timeout
+        :meth:`read` gives up after this many seconds without a complete block (a stopped
+        device), s.
+    """
+
+    paced = True
+
+    def __init__(self, hardware, *, fs: float, block: int = 10, latency: int | None = None,
+                 timeout: float = 2.0) -> None:
+        require(isinstance(block, int) and block >= 1, "block", block, "an integer >= 1")
+        lat = 3 * block if latency is None else latency
+        require(isinstance(lat, int) and lat >= block - 1, "latency", lat,
+                f"an integer >= block - 1 = {block - 1}")
+        require(lat + 2 * block < RING // 2, "latency", lat, f"< {RING // 2 - 2 * block}")
+        self.hw = hardware
+        self.fs = float(fs)
+        self.block = block
+        self.latency = lat
+        self.timeout = float(timeout)
+        self.n_in_ch = max(hardware.reference_channel, hardware.error_channel)
+        self.n_out_ch = hardware.command_channel
+        self._ri, self._ei = hardware.reference_channel - 1, hardware.error_channel - 1
+        self._ci = hardware.command_channel - 1
+        # preallocated for the callback: rings and the counters it writes
+        self._in = np.zeros((RING, self.n_in_ch), dtype=np.float32)
+        self._out = np.zeros(RING, dtype=np.float32)
+        self._written = np.full(RING, -1, dtype=np.int64)  # sample index held by _out[i]
+        self._ix = np.arange(RING, dtype=np.int64)
+        self._cnt = np.zeros(4, dtype=np.int64)  # n_in, n_out played, late samples, xruns
+        self._ready = threading.Event()
+        self._stream = None
+        self.missed = 0
+        self.xruns = 0
+        self.last_lateness = math.nan
+        self.device_latency_s: tuple[float, float] | None = None
+
+    @classmethod
+    def from_settings(cls, s: BackendSettings) -> SoundDeviceBackend:
+        """The card of ``s.hardware`` at ``s.fs``."""
+        from piezoavc.config.schema import HardwareSection
+
+        hw = s.hardware if s.hardware is not None else HardwareSection()
+        return cls(hw, fs=s.fs, block=s.block, latency=s.latency)
+
+    # ---- the callback: moves samples only ----------------------------------------------------
+    def _callback(self, indata, outdata, frames, time_info, status) -> None:
+        c = self._cnt
+        if status:
+            c[3] += 1
+        n_in = int(c[0])
+        i0 = n_in % RING
+        k = min(frames, RING - i0)
+        self._in[i0:i0 + k] = indata[:k]
+        if k < frames:
+            self._in[:frames - k] = indata[k:]
+        c[0] = n_in + frames
+        m0 = int(c[1])
+        j0 = m0 % RING
+        k = min(frames, RING - j0)
+        out = outdata[:, self._ci]
+        w = self._written
+        if w[j0] == m0 and w[(j0 + frames - 1) % RING] == m0 + frames - 1:
+            out[:k] = self._out[j0:j0 + k]
+            if k < frames:
+                out[k:] = self._out[:frames - k]
+        else:  # some samples not written in time: play zeros there, never shift
+            for i in range(frames):
+                j = (j0 + i) % RING
+                if w[j] == m0 + i:
+                    out[i] = self._out[j]
+                else:
+                    out[i] = 0.0
+                    c[2] += 1
+        c[1] = m0 + frames
+        self._ready.set()
+
+    # ---- Backend ------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Open the full-duplex stream; zeros for the first ``latency`` output samples."""
+        sd = _sd()
+        dev = _find_device(self.hw.device)
+        self._cnt[:] = 0
+        self._written[:] = -1
+        self._out[:self.latency] = 0.0
+        self._written[:self.latency] = self._ix[:self.latency]
+        self._j = 0
+        self._late_seen = 0
+        self.missed = 0
+        self.xruns = 0
+        self.last_lateness = math.nan
+        self._ready.clear()
+        try:
+            self._stream = sd.Stream(samplerate=self.fs, blocksize=0, device=(dev, dev),
+                                     channels=(self.n_in_ch, self.n_out_ch), dtype="float32",
+                                     callback=self._callback, latency="low",
+                                     prime_output_buffers_using_stream_callback=False)
+        except sd.PortAudioError as exc:
+            raise ParameterError(f"hardware.device={self.hw.device!r} at fs={self.fs:g} Hz "
+                                 f"with {self.n_in_ch} in / {self.n_out_ch} out is invalid: "
+                                 f"{exc}; allowed a device and rate it supports (piezoavc "
+                                 "devices)") from None
+        self.device_latency_s = tuple(float(v) for v in self._stream.latency)
+        self._stream.start()
+        self._t0 = time.perf_counter()
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        """Reference and error of the next block, V (waits for the callback)."""
+        B = self.block
+        need = (self._j + 1) * B
+        t_end = time.perf_counter() + self.timeout
+        while self._cnt[0] < need:
+            self._ready.wait(0.01)
+            self._ready.clear()
+            if time.perf_counter() > t_end:
+                raise OSError(f"sound card: no input for {self.timeout:g} s (device stopped "
+                              "or disconnected)")
+        n0 = self._j * B
+        if self._cnt[0] - n0 > RING - B:
+            self.xruns += 1  # the runner fell a whole ring behind: input overwritten
+        idx = self._ix[n0 % RING: n0 % RING + B] if n0 % RING + B <= RING else \
+            (np.arange(n0, n0 + B) % RING)
+        blk = self._in[idx]
+        x = blk[:, self._ri].astype(float) * self.hw.reference_v_per_fs
+        e = blk[:, self._ei].astype(float) * self.hw.error_v_per_fs
+        return x, e
+
+    def write(self, u: np.ndarray) -> None:
+        """Queue the block's commands (DAC V) for output samples ``jB + latency ...``."""
+        u = np.asarray(u, dtype=float).ravel()
+        B = self.block
+        require(u.size == B, "u", f"{u.size} samples", f"one block of {B}")
+        m0 = self._j * B + self.latency
+        played = int(self._cnt[1])
+        # deadline: the callback plays sample m0 once `played` passes it
+        self.last_lateness = (played - m0) / self.fs
+        v = np.clip(u / self.hw.command_v_per_fs, -1.0, 1.0).astype(np.float32)
+        idx = np.arange(m0, m0 + B)
+        self._out[idx % RING] = v
+        self._written[idx % RING] = idx
+        late = int(self._cnt[2])
+        if late > self._late_seen or played > m0:
+            self.missed += 1
+            self._late_seen = late
+        self.xruns = int(self._cnt[3])
+        self._j += 1
+
+    def stop(self) -> None:
+        """Zeros out, close the stream (the card's output is then silent)."""
+        if self._stream is not None:
+            self._out[:] = 0.0
+            self._written[:] = -2
+            try:
+                time.sleep(min(0.1, 4 * self.latency / self.fs))
+                self._stream.stop()
+                self._stream.close()
+            finally:
+                self._stream = None
+
+    def __repr__(self) -> str:
+        return (f"SoundDeviceBackend(device={self.hw.device!r}, fs={self.fs:g}, "
+                f"block={self.block}, latency={self.latency})")
