@@ -34,6 +34,7 @@ from pydantic import (
 )
 
 from piezoavc.errors import ConfigError, ParameterError
+from piezoavc.realtime.limits import Limits
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from piezoavc.actuator.stack import FerroCoefficients, StackActuator, StackGeometry
@@ -585,12 +586,16 @@ class ScenarioSection(_Section):
         return Scenario(**self.model_dump())
 
 
+_LIMITS = Limits()
+
+
 class HardwareSection(_Section):
     """A sound card or DAQ in the loop: device, channel map, calibration, safety limits.
 
     Read by the hardware backends (:mod:`piezoavc.realtime`) and the served virtual rig;
     the commands are DAC volts, the error and reference ADC volts (docs/hardware.md).
-    Channels are numbered from 1 (the card's first input/output).
+    Channels are numbered from 1 (the card's first input/output).  The safety limits'
+    defaults are :class:`piezoavc.realtime.limits.Limits`'.
     """
 
     device: str = _field(
@@ -629,39 +634,39 @@ class HardwareSection(_Section):
         default_source=("the virtual rig's DAC range, 10 V (docs §13)", "ASSUMED"),
     )
     command_limit: float = _field(
-        10.0, unit="V", allowed=_POSITIVE, gt=0,
+        _LIMITS.command_limit, unit="V", allowed=_POSITIVE, gt=0,
         description="Watchdog: |command| beyond this ramps down and stops (exit 3).",
         default_source=("the virtual rig's DAC range, 10 V (docs §13)", "ASSUMED"),
     )
     slew_limit: float = _field(
-        2.0e4, unit="V/s", allowed=_POSITIVE, gt=0,
+        _LIMITS.slew_limit, unit="V/s", allowed=_POSITIVE, gt=0,
         description="Watchdog: a command step beyond slew_limit / fs per sample stops.",
         default_source=("docs/hardware.md: safety limits (measured A1/A2/H runs x 5)",
                         "ASSUMED"),
     )
     runaway_db: float = _field(
-        20.0, unit="dB", allowed=_POSITIVE, gt=0,
+        _LIMITS.runaway_db, unit="dB", allowed=_POSITIVE, gt=0,
         description="Watchdog: error energy of a 0.1 s window this far above the first.",
         default_source=("the closed loop's divergence threshold (docs §10.5)", "ASSUMED"),
     )
     max_xruns_per_s: int = _field(
-        5, unit="1/s", allowed="an integer >= 1", ge=1,
+        _LIMITS.max_xruns_per_s, unit="1/s", allowed="an integer >= 1", ge=1,
         description="Watchdog: this many device xruns or late blocks within 1 s stop.",
         default_source=("docs/hardware.md: what to do on xruns", "ASSUMED"),
     )
     dead_input_s: float = _field(
-        0.5, unit="s", allowed=_POSITIVE, gt=0,
+        _LIMITS.dead_input_s, unit="s", allowed=_POSITIVE, gt=0,
         description="Watchdog: an error input flat for this long is dead (disconnected).",
         default_source=("docs/hardware.md: safety limits", "ASSUMED"),
     )
     dead_input_v: float = _field(
-        1.0e-6, unit="V", allowed=_POSITIVE, gt=0,
+        _LIMITS.dead_input_v, unit="V", allowed=_POSITIVE, gt=0,
         description="Watchdog: error rms below this over dead_input_s is a dead input.",
         default_source=("below any card's noise floor (piezoavc calibrate measures it)",
                         "ASSUMED"),
     )
     ramp: float = _field(
-        0.1, unit="s", allowed=_POSITIVE, gt=0,
+        _LIMITS.ramp, unit="s", allowed=_POSITIVE, gt=0,
         description="Ramp of the command to zero on a stop or a watchdog trip.",
         default_source=("docs/hardware.md: safety limits", "ASSUMED"),
     )

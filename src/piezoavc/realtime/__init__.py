@@ -1,24 +1,34 @@
-"""Real-time control loop: an I/O backend interface, virtual-rig backends and a block runner.
+"""Real-time control loop: backends, a block runner, calibration and a served rig.
 
 * :mod:`piezoavc.realtime.backend` -- the :class:`Backend` protocol (read a block of reference
-  and error samples, write a block of commands, a known latency) and the virtual-rig backend,
-  paced in wall-clock time or as fast as possible.  A DAQ backend is one small class with the
-  same five members.
+  and error samples, write a block of commands, a known latency, timing counters), the
+  backend registry (``run --backend NAME``), the in-process virtual-rig backend and
+  :class:`BackendPlant` (a backend as a loop plant).
+* :mod:`piezoavc.realtime.sounddevice_backend` -- a sound card through PortAudio.
 * :mod:`piezoavc.realtime.runner` -- :class:`RealtimeRunner`: drives any streaming controller
-  through a backend with start/stop, a log of every block, SIGINT/SIGTERM handling and a clean
-  shutdown that ramps the command to zero.
+  through a backend with the one closed loop's stepping and monitor, a watchdog, a log
+  streamed to disk, SIGINT/SIGTERM handling and a ramp of the command to zero.
+* :mod:`piezoavc.realtime.calibrate` -- latency, gains, noise floor and the secondary path
+  through any backend.
+* :mod:`piezoavc.realtime.served_rig` -- the virtual rig as a JACK client.
+* :mod:`piezoavc.realtime.limits` -- the watchdog's limits.
+
+The names below are imported on first use (``import piezoavc.realtime.limits`` stays light).
 """
 
-from piezoavc.realtime.backend import (
-    Backend,
-    BackendPlant,
-    BackendSettings,
-    VirtualRigBackend,
-    backend_names,
-    make_backend,
-    register_backend,
-)
-from piezoavc.realtime.runner import RealtimeRunner, RunLog
+from importlib import import_module
 
-__all__ = ["Backend", "BackendPlant", "BackendSettings", "RealtimeRunner", "RunLog",
-           "VirtualRigBackend", "backend_names", "make_backend", "register_backend"]
+_NAMES = {
+    "Backend": "backend", "BackendPlant": "backend", "BackendSettings": "backend",
+    "VirtualRigBackend": "backend", "backend_names": "backend", "make_backend": "backend",
+    "register_backend": "backend", "RealtimeRunner": "runner", "RunLog": "runner",
+    "Limits": "limits",
+}
+
+__all__ = sorted(_NAMES)
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        return getattr(import_module(f"piezoavc.realtime.{_NAMES[name]}"), name)
+    raise AttributeError(f"module 'piezoavc.realtime' has no attribute {name!r}")

@@ -55,6 +55,7 @@ import numpy as np
 
 from piezoavc.errors import DivergenceError
 from piezoavc.realtime import _os
+from piezoavc.realtime.limits import limits_dict
 
 __all__ = ["NPZ_MAX_SAMPLES", "RealtimeRunner", "RunLog", "Watchdog", "read_blocks",
            "read_signals"]
@@ -224,8 +225,8 @@ class RealtimeRunner:
     handle_signals
         Install SIGINT/SIGTERM handlers during :meth:`run` (main thread only).
     limits
-        The watchdog's ``[hardware]`` section (default
-        :class:`~piezoavc.config.schema.HardwareSection`).
+        The watchdog's limits: a :class:`~piezoavc.realtime.limits.Limits` (the default) or
+        the ``[hardware]`` section of the configuration.
     rt_priority
         Paced backends only: run the loop under ``SCHED_FIFO`` at this priority and with
         all memory locked (:mod:`piezoavc.realtime._os`), if the OS permits; None: neither.
@@ -235,12 +236,12 @@ class RealtimeRunner:
     def __init__(self, backend, controller, *, out: str | Path | None = None,
                  ramp: float | None = None, handle_signals: bool = True, limits=None,
                  rt_priority: int | None = 50) -> None:
-        from piezoavc.config.schema import HardwareSection
+        from piezoavc.realtime.limits import Limits
 
         self.backend = backend
         self.controller = controller
         self.out = Path(out) if out is not None else None
-        self.limits = limits if limits is not None else HardwareSection()
+        self.limits = limits if limits is not None else Limits()
         self.ramp = float(self.limits.ramp if ramp is None else ramp)
         self.handle_signals = bool(handle_signals)
         self.rt_priority = rt_priority
@@ -391,7 +392,7 @@ class RealtimeRunner:
                         "seconds_requested": seconds, "ramp_s": self.ramp,
                         "freeze_after_s": freeze_after, "n_blocks": j, "os": os_info,
                         "wall_s": time.perf_counter() - t_start,
-                        "limits": lim.model_dump()}
+                        "limits": limits_dict(lim)}
                 log = _read_log(out, info, be, self._reason or "?", keep=keep)
                 self._write_results(out, log, keep=keep)
         return log

@@ -126,11 +126,9 @@ class SoundDeviceBackend:
 
     @classmethod
     def from_settings(cls, s: BackendSettings) -> SoundDeviceBackend:
-        """The card of ``s.hardware`` at ``s.fs``."""
-        from piezoavc.config.schema import HardwareSection
-
-        hw = s.hardware if s.hardware is not None else HardwareSection()
-        return cls(hw, fs=s.fs, block=s.block, latency=s.latency)
+        """The card of ``s.hardware`` (the ``[hardware]`` section) at ``s.fs``."""
+        require(s.hardware is not None, "hardware", None, "the [hardware] section")
+        return cls(s.hardware, fs=s.fs, block=s.block, latency=s.latency)
 
     # ---- the callback: moves samples only ----------------------------------------------------
     def _callback(self, indata, outdata, frames, time_info, status) -> None:

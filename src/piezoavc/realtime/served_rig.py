@@ -1,0 +1,216 @@
+"""The virtual rig served as a JACK client: a simulated isolator behind a real audio server.
+
+``piezoavc rig serve --jack`` runs :class:`~piezoavc.simulation.rig.Rig` in its own process as
+a JACK client with one input port ``command`` and two output ports ``reference`` and
+``error``.  The JACK server paces it: every period (``frames`` samples) the process callback
+reads the command block (full scale -> DAC V through ``hardware.command_v_per_fs``), runs the
+rig over it and writes the ADC samples (V -> full scale through ``hardware.error_v_per_fs``)
+and the shaker drive (``hardware.reference_v_per_fs``).  So ``calibrate``, ``identify path``
+and ``run --backend sounddevice`` work against a simulated isolator through a real server,
+exactly as against a card whose converters are wired to a rig.
+
+Wiring: the server connects itself to the ports of the clients whose names match ``peer``
+(PortAudio's JACK client is ``PortAudio``): its ``error``/``reference`` to the peer's input
+``hardware.error_channel``/``reference_channel`` and the peer's output ``command_channel``
+to its ``command``, and takes those peer ports off the system ports (a real card's
+converters are not in the loop).  It checks every 20 ms, so a stream that is reopened is
+wired again at once.
+
+Reported latency (``status`` file and stdout): ``rig_delay_samples`` is the rig's own
+whole-sample delay ``D`` at the harmonics (the A2-d model of a path identified on the
+in-process rig, :meth:`~piezoavc.control.path.PathModel.gain_delay`, the function
+``calibrate`` uses), and ``latency_samples = D + period``: a loop through two JACK clients has
+one cycle break, so the peer gets the error one period after the command it wrote.  A peer's
+round trip is then its own output latency plus ``latency_samples``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from piezoavc.errors import ParameterError
+
+__all__ = ["RigServer", "jack_running", "rig_delay_samples"]
+
+
+def jack_running() -> bool:
+    """True if a JACK server answers (without starting one)."""
+    try:
+        import jack
+    except (ImportError, OSError):
+        return False
+    try:
+        c = jack.Client("piezoavc-probe", no_start_server=True)
+    except jack.JackError:
+        return False
+    c.close()
+    return True
+
+
+def rig_delay_samples(params, *, f0: float, n_harmonics: int = 4, seed: int = 0) -> int:
+    """The rig's whole-sample delay ``D`` at the harmonics of ``f0`` (module docstring)."""
+    from piezoavc.control.secondary_path import identify_path
+    from piezoavc.simulation.rig import Rig
+
+    path = identify_path(Rig(params, seed=seed), n_taps=128, f0=f0, n_harmonics=n_harmonics,
+                         seed=seed)
+    return int(path.gain_delay(f0, n_harmonics)[1])
+
+
+class RigServer:
+    """The rig as a JACK client (module docstring).
+
+    Parameters
+    ----------
+    params
+        :class:`~piezoavc.simulation.rig.RigParams` (its ``fs`` must be the server's rate).
+    hardware
+        The ``[hardware]`` section: channel map and volts per full scale of the peer card.
+    seed, shaker
+        Noise seed; shaker on/off (off for a path identification, like the in-process
+        rig's quiet copy).
+    peer
+        Regular expression of the JACK client names to wire to.
+    name
+        This client's name.
+    """
+
+    def __init__(self, params, hardware, *, seed: int = 0, shaker: bool = True,
+                 peer: str = "PortAudio", name: str = "piezoavc-rig") -> None:
+        import jack
+
+        from piezoavc.simulation.rig import Rig
+
+        try:
+            self.client = jack.Client(name, no_start_server=True)
+        except jack.JackError:
+            raise ParameterError("--jack is invalid here: no JACK server is running; allowed "
+                                 "with a server started (e.g. jackd -d dummy -r 2500 -p 10)"
+                                 ) from None
+        fs = float(self.client.samplerate)
+        if abs(fs - params.fs) > 1e-9 * params.fs:
+            self.client.close()
+            raise ParameterError(f"rig.fs={params.fs:g} is invalid: the JACK server runs at "
+                                 f"{fs:g} Hz; allowed {fs:g}")
+        self.params = params
+        self.hw = hardware
+        self.peer = re.compile(peer)
+        self.rig = Rig(params, seed=seed, shaker=shaker)
+        self.shaker = bool(shaker)
+        self.rig.copy().run(np.zeros(64))  # compile before the server calls us
+        self.period = int(self.client.blocksize)
+        self._u = np.zeros(max(self.period, 1) * 8)
+        self.xruns = 0
+        self.periods = 0
+        self.max_process_s = 0.0
+        self._cmd = self.client.inports.register("command")
+        self._ref = self.client.outports.register("reference")
+        self._err = self.client.outports.register("error")
+        self.client.set_process_callback(self._process)
+        self.client.set_xrun_callback(self._xrun)
+        self._stop = threading.Event()
+
+    # ---- JACK callbacks ---------------------------------------------------------------------
+    def _process(self, frames: int) -> None:
+        t0 = time.perf_counter()
+        u = self._u[:frames]
+        u[:] = self._cmd.get_array()
+        u *= self.hw.command_v_per_fs
+        np.clip(u, -self.rig.u_max, self.rig.u_max, out=u)
+        ref = self.rig.reference(frames) if self.shaker else None
+        e = self.rig.run(u)
+        self._err.get_array()[:] = e / self.hw.error_v_per_fs
+        out = self._ref.get_array()
+        if ref is None:
+            out[:] = 0.0
+        else:
+            out[:] = ref / self.hw.reference_v_per_fs
+        self.periods += 1
+        self.max_process_s = max(self.max_process_s, time.perf_counter() - t0)
+
+    def _xrun(self, delay_usecs: float) -> None:
+        self.xruns += 1
+
+    # ---- wiring -----------------------------------------------------------------------------
+    def _wire(self) -> None:
+        c, hw = self.client, self.hw
+        peers = {p.name.split(":", 1)[0] for p in c.get_ports(is_audio=True)
+                 if self.peer.match(p.name.split(":", 1)[0])}
+        for peer in peers:
+            ins = sorted((p for p in c.get_ports(f"^{re.escape(peer)}:", is_input=True,
+                                                 is_audio=True)), key=lambda p: p.name)
+            outs = sorted((p for p in c.get_ports(f"^{re.escape(peer)}:", is_output=True,
+                                                  is_audio=True)), key=lambda p: p.name)
+            want = []
+            if len(ins) >= hw.error_channel:
+                want.append((self._err, ins[hw.error_channel - 1]))
+            if len(ins) >= hw.reference_channel:
+                want.append((self._ref, ins[hw.reference_channel - 1]))
+            if len(outs) >= hw.command_channel:
+                want.append((outs[hw.command_channel - 1], self._cmd))
+            for src, dst in want:
+                for other in c.get_all_connections(dst if dst is not self._cmd else src):
+                    if other.name.startswith("system:"):
+                        a, b = (other, dst) if dst is not self._cmd else (src, other)
+                        try:
+                            c.disconnect(a, b)
+                        except Exception:  # noqa: BLE001 - gone meanwhile
+                            pass
+                if dst.name not in {p.name for p in c.get_all_connections(src)}:
+                    try:
+                        c.connect(src, dst)
+                    except Exception:  # noqa: BLE001 - the peer closed meanwhile
+                        pass
+
+    def status(self) -> dict[str, Any]:
+        """What the server reports: rates, period, delays, counters."""
+        return {"fs": float(self.client.samplerate), "period": self.period,
+                "rig_delay_samples": self.rig_delay, "latency_samples":
+                self.rig_delay + self.period, "shaker": self.shaker, "f0": self.params.f0,
+                "xruns": self.xruns, "periods": self.periods,
+                "max_process_s": self.max_process_s,
+                "period_s": self.period / float(self.client.samplerate),
+                "ports": [self._cmd.name, self._ref.name, self._err.name]}
+
+    def serve(self, seconds: float = 0.0, *, status_path: str | Path | None = None,
+              on_ready=None) -> dict[str, Any]:
+        """Activate, wire peers every 20 ms, until ``seconds`` (0: until :meth:`stop`)."""
+        self.rig_delay = rig_delay_samples(self.params, f0=self.params.f0)
+        self.client.activate()
+        t_end = math.inf if seconds <= 0 else time.monotonic() + seconds
+        last = 0.0
+        try:
+            if on_ready is not None:
+                on_ready(self.status())
+            while not self._stop.is_set() and time.monotonic() < t_end:
+                self._wire()
+                now = time.monotonic()
+                if status_path is not None and now - last > 1.0:
+                    _write_json(Path(status_path), self.status())
+                    last = now
+                self._stop.wait(0.02)
+        finally:
+            st = self.status()
+            self.client.deactivate()
+            self.client.close()
+            if status_path is not None:
+                _write_json(Path(status_path), st)
+        return st
+
+    def stop(self) -> None:
+        """End :meth:`serve` (thread- and signal-safe)."""
+        self._stop.set()
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(path)
