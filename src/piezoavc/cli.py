@@ -483,6 +483,10 @@ def reproduce_table1_cmd(
 
 
 _RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezoavc rig show`).")
+_BACKEND_HELP = ("I/O backend: virtual (the rig in this process) or sounddevice (a sound "
+                 "card through PortAudio: JACK, ALSA, CoreAudio, WASAPI; see docs/hardware.md).")
+_CONFIG_HELP = ("Configuration TOML over the paper preset: [hardware] (device, channels, volts "
+                "per full scale, safety limits), [scenario] (f0, fs), [control.NAME], [rig].")
 
 
 @app.command("simulate")
@@ -606,20 +610,36 @@ def report_cmd(
 
 @app.command("rig")
 def rig_cmd(
-    action: str = typer.Argument("show", help="show: print the rig preset with its sources."),
+    action: str = typer.Argument("show", help="show: print the rig preset with its sources; "
+                                 "serve: run the rig as a JACK client (--jack)."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    jack: bool = typer.Option(False, "--jack", help="serve: as a JACK client (ports command "
+                              "in; reference and error out), paced by the JACK server."),
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False),
+    seconds: float = typer.Option(0.0, "--seconds", help="serve: stop after this long, s "
+                                  "(0: until Ctrl-C / SIGTERM)."),
+    status: Path | None = typer.Option(None, "--status", dir_okay=False,
+                                       help="serve: keep a status JSON here (latency, xruns)."),
+    shaker: bool = typer.Option(True, "--shaker/--no-shaker", help="serve: the shaker (the "
+                                "disturbance) on or off (off to identify the path)."),
+    seed: int = typer.Option(0, "--seed", help="serve: sensor-noise seed."),
+    peer: str = typer.Option("PortAudio", "--peer", help="serve: JACK clients to wire to "
+                             "(regular expression of the client name)."),
 ) -> None:
-    """Print the virtual rig's parameters (the preset, or the preset + --rig file)."""
+    """Print the virtual rig's parameters, or serve it as a JACK client."""
     from piezoavc.simulation.rig import RigParams, rig_preset
 
-    if action != "show":
-        raise ValueError(f"action={action!r} is invalid: allowed 'show'")
+    if action not in ("show", "serve"):
+        raise ValueError(f"action={action!r} is invalid: allowed 'show' or 'serve'")
     from piezoavc.simulation.rig import Rig
 
     p = RigParams.from_toml(rig_file)
     from piezoavc._limits import check_rig
 
     check_rig(p, str(rig_file) if rig_file is not None else "the rig preset")
+    if action == "serve":
+        _rig_serve(p, jack, config, seconds, status, shaker, seed, peer)
+        return
     src = rig_preset()["sources"]
     rig = Rig(p, noise=False)
     for k, v in p.to_dict().items():
@@ -634,6 +654,33 @@ def rig_cmd(
         typer.echo(f"# derived: {k} = {v:.6g}")
     typer.echo(f"# derived: k_s0 = {rig.k_s0:.6g} N/m, chain_delay = "
                f"{p.chain_delay * p.fs:.3f} samples, A2-d delay D = {p.chain_delay_samples}")
+
+
+def _rig_serve(params, jack: bool, config, seconds, status, shaker, seed, peer) -> None:
+    import signal
+
+    from piezoavc._limits import check
+    from piezoavc.config import load_config
+
+    if not jack:
+        raise ValueError("--jack=False is invalid: allowed rig serve --jack (the only server)")
+    check("--seconds", seconds, lo=0.0, unit="s")
+    from piezoavc.realtime.served_rig import RigServer
+
+    cfg = load_config(config)
+    server = RigServer(params, cfg.hardware, seed=seed, shaker=shaker, peer=peer)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: server.stop())
+
+    def ready(st):
+        typer.echo(f"rig serve: JACK client {st['ports']} at {st['fs']:g} Hz, period "
+                   f"{st['period']} samples, rig delay D = {st['rig_delay_samples']} samples, "
+                   f"latency reported {st['latency_samples']} samples (D + one period), "
+                   f"shaker {'on' if st['shaker'] else 'off'}", err=True)
+
+    st = server.serve(seconds, status_path=status, on_ready=ready)
+    typer.echo(f"rig serve: {st['periods']} periods, {st['xruns']} xruns, max process "
+               f"{1e3 * st['max_process_s']:.2f} ms of {1e3 * st['period_s']:.2f} ms")
 
 
 @reproduce_app.command("experiment")
@@ -693,16 +740,49 @@ def _rig_params(rig_file: Path | None, f0: float | None, fs: float | None):
     return replace(params, **changes) if changes else params
 
 
+
+
+def _hardware_setup(backend: str, config: Path | None, rig_file: Path | None, block: int,
+                    latency: int | None, realtime: bool, seed: int, seconds: float):
+    """The configuration, the rig parameters and the backend of a hardware command."""
+    from piezoavc._limits import check, check_rig
+    from piezoavc.config import load_config
+    from piezoavc.realtime.backend import backend_names
+    from piezoavc.studies.hardware import backend_from_config
+
+    if backend not in backend_names():
+        raise ValueError(f"backend={backend!r} is invalid: allowed "
+                         f"{', '.join(repr(b) for b in backend_names())}")
+    cfg = load_config(config)
+    params = (check_rig(_rig_params(rig_file, None, None), str(rig_file)) if rig_file
+              else check_rig(cfg.build_rig_params(), str(config) if config else
+                             "the rig preset"))
+    fs = params.fs if backend == "virtual" else cfg.scenario.fs
+    max_block = min(1000, int(seconds * fs))
+    check("--block", block, lo=1, hi=max(1, max_block), integer=True, unit="samples",
+          hint=f"at most 1000 and at most the run, {seconds:g} s x {fs:g} Hz")
+    check("--latency", latency, lo=max(0, block - 1), hi=max(block - 1, 10 * block),
+          integer=True, unit="samples")
+    be = backend_from_config(backend, cfg, block=block, latency=latency, paced=realtime,
+                             seed=seed, rig_params=params)
+    return cfg, params, be
+
+
 @app.command("run")
 def run_cmd(
-    backend: str = typer.Option("virtual", "--backend", help="I/O backend: virtual."),
-    realtime: bool = typer.Option(False, "--realtime/--fast", help="Pace in wall-clock time."),
+    backend: str = typer.Option("virtual", "--backend", help=_BACKEND_HELP),
+    realtime: bool = typer.Option(False, "--realtime/--fast", help="Pace in wall-clock time "
+                                  "(a sound card is always paced)."),
     controller: str = typer.Option("A2", "--controller",
                                    help="A1, A2, H or INV (inverse Preisach + FxLMS)."),
     seconds: float = typer.Option(60.0, "--seconds", help="Run time, s."),
     block: int = typer.Option(10, "--block", help="Samples per block."),
     latency: int | None = typer.Option(None, "--latency", help="Command latency, samples "
                                        "(default 3 x block)."),
+    path_file: Path | None = typer.Option(
+        None, "--path", dir_okay=False, help="path.json of `piezoavc identify path --backend "
+        "...` (required with a sound card): the controller is built from it."),
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False),
     out: Path | None = typer.Option(None, "--out", "-o", help="Result folder (log).",
                                     file_okay=False),
     force: bool = _FORCE_OPTION,
@@ -711,62 +791,161 @@ def run_cmd(
     fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
     allow_long: bool = _ALLOW_LONG,
 ) -> None:
-    """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
-    from piezoavc._limits import check, check_rig, check_seconds
-    from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
-    from piezoavc.simulation.rig import Rig, RigParams, rig_controller
+    """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly.
 
-    if backend != "virtual":
-        raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
+    A watchdog (limits in [hardware]) ramps down and exits 3 on a command beyond
+    command_limit, a slew beyond slew_limit, a non-finite value, a runaway error, repeated
+    xruns or a dead input.  Signals stream to disk (signals.bin, readable while running).
+    """
+    from piezoavc._limits import check, check_seconds
+    from piezoavc.realtime import RealtimeRunner
+
     check_seconds(seconds, allow_long=allow_long)
     check("--seed", seed, lo=0, integer=True)
-    params = check_rig(RigParams.from_toml(rig_file),
-                       str(rig_file) if rig_file is not None else "the rig preset")
-    max_block = min(1000, int(seconds * params.fs))
-    check("--block", block, lo=1, hi=max(1, max_block), integer=True, unit="samples",
-          hint=f"at most 1000 and at most the run, {seconds:g} s x {params.fs:g} Hz")
-    check("--latency", latency, lo=max(0, block - 1), hi=max(block - 1, 10 * block),
-          integer=True, unit="samples")
-    rig = Rig(params, seed=seed)
+    cfg, params, be = _hardware_setup(backend, config, rig_file, block, latency, realtime,
+                                      seed, seconds)
     _compile_notice()
-    be = VirtualRigBackend(rig, block=block, latency=latency, paced=realtime)
-    ctrl = rig_controller(controller, rig, latency=be.latency, seed=seed,
-                          **({"mu": 0.05 / (1.0 + be.latency / 10.0)}
-                             if controller.upper().rstrip("E") in ("A1", "A2") else {}))
+    f0 = params.f0 if backend == "virtual" else cfg.scenario.f0
+    if path_file is not None:
+        from piezoavc.simulation.rig import rig_scenario
+        from piezoavc.studies.hardware import load_path, path_controller
+
+        n_h = rig_scenario(params).n_harmonics
+        ctrl, _ = path_controller(controller, load_path(path_file), cfg, be, f0=f0,
+                                  n_harmonics=n_h, rig_params=params)
+    elif backend == "virtual":
+        from piezoavc.simulation.rig import Rig, rig_controller
+        from piezoavc.studies.hardware import delayed_step
+
+        ctrl = rig_controller(controller, Rig(params, seed=seed), latency=be.latency,
+                              seed=seed, **({"mu": delayed_step(0.05, be.latency)}
+                                            if controller.upper().rstrip("E") in ("A1", "A2")
+                                            else {}))
+    else:
+        raise ValueError(f"--path=None is invalid with --backend {backend}: allowed the "
+                         "path.json of `piezoavc identify path --backend ...` (docs/hardware.md)")
     if out is None:
-        out = Path(f"run-{ctrl.name}-{'paced' if realtime else 'fast'}")
+        out = Path(f"run-{ctrl.name}-{'paced' if be.paced else 'fast'}")
     from piezoavc._progress import progress_bar
     from piezoavc.studies._output import staged_output
 
     with staged_output(out, "run") as tmp, \
             progress_bar(None, f"run {ctrl.name}", unit="block") as bar:  # log: whole or none
+        typer.echo(f"run: log while running in {tmp}/signals.bin, blocks.csv", err=True)
+
         def progress(j, n_blocks):
             bar.total = n_blocks
             bar.update(1)
 
-        log = RealtimeRunner(be, ctrl, out=tmp).run(seconds, progress=progress)
+        log = RealtimeRunner(be, ctrl, out=tmp, limits=cfg.hardware).run(
+            seconds, progress=progress)
         if fmt is _SignalFormat.netcdf:
             from piezoavc.export import write_signals
 
             write_signals(log, tmp, seed=seed)
         t = log.timing()
         levels = _first_last_levels(log.e, min(log.e.size, int(round(seconds * be.fs))),
-                                    be.fs, rig.params.f0)
+                                    be.fs, f0)
         eps = log.late_episodes() if log.lateness.size else []
         stalls = (f" in {len(eps)} episode(s), worst "
                   f"{1e3 * max(x['max_late_s'] for x in eps):.1f} ms late" if eps else "")
         line = (f"{ctrl.name}: {log.u.size / be.fs:.1f} s, stop: {log.stop_reason}, missed "
-                f"deadlines: {log.missed}{stalls}; controller time per block mean "
-                f"{t['block_mean_s'] * 1e6:.0f} us, p99 {t['block_p99_s'] * 1e6:.0f} us, max "
-                f"{t['block_max_s'] * 1e6:.0f} us ({t['sample_mean_s'] * 1e6:.1f} us/sample, "
+                f"deadlines: {log.missed}{stalls}, xruns: {log.xruns}; controller time per "
+                f"block mean {t['block_mean_s'] * 1e6:.0f} us, p99 "
+                f"{t['block_p99_s'] * 1e6:.0f} us, max {t['block_max_s'] * 1e6:.0f} us "
+                f"({t['sample_mean_s'] * 1e6:.1f} us/sample, "
                 f"{100 * t['sample_mean_s'] * be.fs:.2f} % of T); {levels}")
-        _write_run_summary(tmp, log, line, realtime=realtime, block=block,
+        _write_run_summary(tmp, log, line, realtime=be.paced, block=block,
                            latency=be.latency)
     typer.echo(f"{line}; log in {out}")
-    if log.stop_reason.startswith("error"):
-        cause = log.stop_reason.removeprefix("error:").strip()
+    if log.fault:
+        cause = log.stop_reason.split(":", 1)[1].strip()
         typer.echo(f"error: the run stopped on a fault ({cause}); log in {out}", err=True)
         raise typer.Exit(EXIT_DIVERGED)
+
+
+@app.command("devices")
+def devices_cmd() -> None:
+    """List the sound-card devices PortAudio sees (for [hardware] device = ...)."""
+    from piezoavc.realtime.sounddevice_backend import list_devices
+
+    devs = list_devices()
+    typer.echo("| index | name | host API | inputs | outputs | default rate (Hz) |")
+    typer.echo("|---|---|---|---|---|---|")
+    for d in devs:
+        typer.echo(f"| {d['index']} | {d['name']} | {d['hostapi']} | {d['inputs']} | "
+                   f"{d['outputs']} | {d['default_samplerate']:g} |")
+    if not devs:
+        typer.echo("no devices (is the JACK server / sound card there?)", err=True)
+
+
+def _hardware_measure(kind: str, backend: str, config, rig_file, block, latency, seed, out,
+                      force, excitation, seconds, f0):
+    from piezoavc._limits import check
+    from piezoavc.simulation.rig import rig_scenario
+    from piezoavc.studies._output import staged_output
+
+    check("--seconds", seconds, lo=0.5, hi=600.0, unit="s")
+    cfg, params, be = _hardware_setup(backend, config, rig_file, block, latency, True, seed,
+                                      seconds)
+    f0 = f0 if f0 is not None else (params.f0 if backend == "virtual" else cfg.scenario.f0)
+    check("--f0", f0, lo=0.0, lo_open=True, hi=be.fs / 2, unit="Hz")
+    n_h = rig_scenario(params).n_harmonics
+    n = int(round(seconds * be.fs))
+    _compile_notice()
+    from piezoavc.studies import hardware as hwst
+
+    study = hwst.calibrate_study if kind == "calibrate" else hwst.identify_path_study
+    with staged_output(out, kind) as tmp:
+        res = study(be, cfg, tmp, f0=f0, n_harmonics=n_h, excitation=excitation,
+                    n_samples=n, seed=seed)
+    typer.echo(f"{res['line']}; wrote {out}")
+
+
+_EXCITATION = typer.Option(0.2, "--excitation", help="Excitation std, DAC V (safe level: at "
+                           "most command_limit / 3; clipped at 3 sigma).")
+
+
+@app.command("calibrate")
+def calibrate_cmd(
+    backend: str = typer.Option("virtual", "--backend", help=_BACKEND_HELP),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder.", file_okay=False),
+    force: bool = _FORCE_OPTION,
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False),
+    seconds: float = typer.Option(4.0, "--seconds", help="Excitation length, s."),
+    excitation: float = _EXCITATION,
+    f0: float | None = typer.Option(None, "--f0", help="Frequency of the harmonics the gains "
+                                    "are read at, Hz (default [scenario] f0)."),
+    block: int = typer.Option(10, "--block", help="Samples per block."),
+    latency: int | None = typer.Option(None, "--latency", help="Backend latency, samples."),
+    seed: int = typer.Option(0, "--seed", help="Excitation seed."),
+    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+) -> None:
+    """Round-trip latency (samples), channel gains and noise floor through a backend."""
+    _hardware_measure("calibrate", backend, config, rig_file, block, latency, seed, out,
+                      force, excitation, seconds, f0)
+
+
+@identify_app.command("path")
+def identify_path_cmd(
+    backend: str = typer.Option("virtual", "--backend", help=_BACKEND_HELP),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (path.json).",
+                             file_okay=False),
+    force: bool = _FORCE_OPTION,
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False),
+    seconds: float = typer.Option(8.0, "--seconds", help="Excitation length, s."),
+    excitation: float = _EXCITATION,
+    f0: float | None = typer.Option(None, "--f0", help="Disturbance frequency, Hz (default "
+                                    "[scenario] f0)."),
+    block: int = typer.Option(10, "--block", help="Samples per block (use the run's)."),
+    latency: int | None = typer.Option(None, "--latency", help="Backend latency, samples (use "
+                                       "the run's)."),
+    seed: int = typer.Option(0, "--seed", help="Excitation seed."),
+    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+) -> None:
+    """Secondary path command -> error through a backend (disturbance off!) -> path.json."""
+    _hardware_measure("identify path", backend, config, rig_file, block, latency, seed, out,
+                      force, excitation, seconds, f0)
 
 
 def _write_run_summary(tmp: Path, log, line: str, *, realtime: bool, block: int,

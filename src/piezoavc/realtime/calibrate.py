@@ -61,7 +61,10 @@ def identify_through(plant: BackendPlant, *, f0: float, n_harmonics: int, n_taps
 
 def calibrate(plant: BackendPlant, *, f0: float, n_harmonics: int = 4, n_taps: int | None = None,
               n_samples: int = 10_000, seed: int = 0) -> dict[str, Any]:
-    """Latency, channel gains and noise floor through ``plant`` (module docstring)."""
+    """Latency, channel gains and noise floor through ``plant`` (module docstring).
+
+    The returned dict holds the identified FIR under ``"_h"`` (for a figure; not a result).
+    """
     be = plant.backend
     taps = n_taps if n_taps is not None else be.latency + 4 * be.block + 128
     floor = noise_floor(plant)
@@ -79,4 +82,5 @@ def calibrate(plant: BackendPlant, *, f0: float, n_harmonics: int = 4, n_taps: i
         "xruns": path.info["xruns"], "backend": repr(be),
         "device_latency_s": list(getattr(be, "device_latency_s", None) or []),
         "round_trip_s": (d + 1) / plant.fs if math.isfinite(d) else float("nan"),
+        "_h": path.h.tolist(),
     }

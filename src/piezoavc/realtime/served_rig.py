@@ -16,6 +16,10 @@ to its ``command``, and takes those peer ports off the system ports (a real card
 converters are not in the loop).  It checks every 20 ms, so a stream that is reopened is
 wired again at once.
 
+Frame ``k`` of the ``error`` port is the ADC sample at ``k T``: the rig returns the sample at
+``(k + 1) T`` for the command of frame ``k``, so it goes out one frame later (``ADC(0) = 0``),
+as in the in-process :class:`~piezoavc.realtime.backend.VirtualRigBackend`.
+
 Reported latency (``status`` file and stdout): ``rig_delay_samples`` is the rig's own
 whole-sample delay ``D`` at the harmonics (the A2-d model of a path identified on the
 in-process rig, :meth:`~piezoavc.control.path.PathModel.gain_delay`, the function
@@ -108,6 +112,7 @@ class RigServer:
         self.rig.copy().run(np.zeros(64))  # compile before the server calls us
         self.period = int(self.client.blocksize)
         self._u = np.zeros(max(self.period, 1) * 8)
+        self._carry = 0.0  # the ADC sample of the next frame (ADC(0) = 0, as in-process)
         self.xruns = 0
         self.periods = 0
         self.max_process_s = 0.0
@@ -126,8 +131,11 @@ class RigServer:
         u *= self.hw.command_v_per_fs
         np.clip(u, -self.rig.u_max, self.rig.u_max, out=u)
         ref = self.rig.reference(frames) if self.shaker else None
-        e = self.rig.run(u)
-        self._err.get_array()[:] = e / self.hw.error_v_per_fs
+        e = self.rig.run(u)  # e[k]: the ADC sample at (k + 1) T, so frame k + 1
+        err = self._err.get_array()
+        err[0] = self._carry
+        err[1:] = e[:-1] / self.hw.error_v_per_fs
+        self._carry = e[-1] / self.hw.error_v_per_fs
         out = self._ref.get_array()
         if ref is None:
             out[:] = 0.0
@@ -183,7 +191,11 @@ class RigServer:
     def serve(self, seconds: float = 0.0, *, status_path: str | Path | None = None,
               on_ready=None) -> dict[str, Any]:
         """Activate, wire peers every 20 ms, until ``seconds`` (0: until :meth:`stop`)."""
+        import sys
+
         self.rig_delay = rig_delay_samples(self.params, f0=self.params.f0)
+        old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(1e-4)  # the JACK thread never waits 5 ms for the GIL
         self.client.activate()
         t_end = math.inf if seconds <= 0 else time.monotonic() + seconds
         last = 0.0
@@ -201,6 +213,7 @@ class RigServer:
             st = self.status()
             self.client.deactivate()
             self.client.close()
+            sys.setswitchinterval(old_switch)
             if status_path is not None:
                 _write_json(Path(status_path), st)
         return st

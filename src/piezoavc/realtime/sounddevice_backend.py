@@ -26,6 +26,7 @@ callback).
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 
@@ -188,6 +189,8 @@ class SoundDeviceBackend:
                                  f"{exc}; allowed a device and rate it supports (piezoavc "
                                  "devices)") from None
         self.device_latency_s = tuple(float(v) for v in self._stream.latency)
+        self._old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(1e-4)  # the audio thread never waits 5 ms for the GIL
         self._stream.start()
         self._t0 = time.perf_counter()
 
@@ -243,6 +246,7 @@ class SoundDeviceBackend:
                 self._stream.close()
             finally:
                 self._stream = None
+                sys.setswitchinterval(self._old_switch)
 
     def __repr__(self) -> str:
         return (f"SoundDeviceBackend(device={self.hw.device!r}, fs={self.fs:g}, "

@@ -1,0 +1,198 @@
+"""Hardware in the loop: backends from the configuration, calibrate, identify path, controllers.
+
+Orchestration and writers of ``piezoavc calibrate``, ``piezoavc identify path`` and the
+hardware side of ``piezoavc run`` (docs/hardware.md, "commands in order"):
+
+1. :func:`calibrate_study` -> ``calibration.json``: round-trip latency, channel gains, noise
+   floor (:func:`piezoavc.realtime.calibrate.calibrate`);
+2. :func:`identify_path_study` -> ``path.json``: the secondary path through the backend with a
+   safe excitation level and its quality figures;
+3. :func:`path_controller`: ``run`` builds the controller from ``path.json`` (a
+   :class:`~piezoavc.control.base.Design` with the identified
+   :class:`~piezoavc.control.path.PathModel`), never from a model of the rig.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from piezoavc.errors import ParameterError, require
+
+__all__ = ["backend_from_config", "calibrate_study", "delayed_step", "identify_path_study",
+           "load_path", "path_controller", "reference_amplitude"]
+
+IDENT_TAPS_BEYOND_LATENCY = 128
+"""FIR taps of a path identified through a backend beyond its latency + 4 blocks."""
+
+
+def backend_from_config(name: str, cfg, *, block: int, latency: int | None, paced: bool,
+                        seed: int = 0, rig_params=None):
+    """The backend ``name`` with the configuration's ``[hardware]`` and rig parameters."""
+    from piezoavc.realtime.backend import BackendSettings, make_backend
+
+    params = rig_params if rig_params is not None else cfg.build_rig_params()
+    fs = params.fs if name == "virtual" else cfg.scenario.fs
+    return make_backend(name, BackendSettings(fs=fs, block=block, latency=latency,
+                                              paced=paced or name != "virtual",
+                                              hardware=cfg.hardware, rig=params, seed=seed))
+
+
+def _plant(be, cfg, excitation: float):
+    from piezoavc.realtime.backend import BackendPlant
+
+    lim = cfg.hardware.command_limit
+    require(0 < excitation <= lim / 3, "--excitation", excitation,
+            f"0 < std <= command_limit / 3 = {lim / 3:g} V (3 sigma clip within the limit)")
+    return BackendPlant(be, u_max=lim, identification_std=excitation)
+
+
+def _taps(be) -> int:
+    return int(be.latency + 4 * be.block + IDENT_TAPS_BEYOND_LATENCY)
+
+
+def _plot_path(path, out: Path, title: str, mark: int | None = None) -> str:
+    from piezoavc.plotting.style import new_figure, save
+
+    fig, (a1, a2) = new_figure(1, 2, figsize=(8, 3))
+    a1.plot(np.arange(path.h.size), path.h, lw=0.8)
+    if mark is not None:
+        a1.axvline(mark, color="C3", lw=0.8, ls="--", label=f"latency D = {mark} samples")
+        a1.legend(fontsize=8)
+    a1.set_xlabel("tap (samples)")
+    a1.set_ylabel("error V per command V")
+    f = np.linspace(0, path.fs / 2, 512)[1:]
+    a2.semilogy(f, np.maximum(np.abs(path.response(f)), 1e-12), lw=0.8)
+    a2.set_xlabel("frequency (Hz)")
+    a2.set_ylabel("|H| (V/V)")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    return save(fig, out / "path.png")
+
+
+def calibrate_study(be, cfg, out: Path, *, f0: float, n_harmonics: int, excitation: float,
+                    n_samples: int, seed: int = 0) -> dict[str, Any]:
+    """Latency, gains and noise floor through ``be``; writes ``calibration.json`` + figure."""
+    from piezoavc.realtime.calibrate import calibrate
+
+    plant = _plant(be, cfg, excitation)
+    res = calibrate(plant, f0=f0, n_harmonics=n_harmonics, n_taps=_taps(be),
+                    n_samples=n_samples, seed=seed)
+    res["hardware"] = cfg.hardware.model_dump()
+    from piezoavc.control.path import PathModel
+
+    fig = _plot_path(PathModel(np.asarray(res.pop("_h")), be.fs), out,
+                     "command -> error through the backend (identified FIR)",
+                     mark=res["latency_samples"])
+    (out / "calibration.json").write_text(json.dumps(res, indent=2) + "\n")
+    nf = res["noise_floor"]
+    line = (f"calibrate: latency {res['latency_samples']} samples "
+            f"({1e3 * res['round_trip_s']:.2f} ms round trip, backend latency "
+            f"{res['backend_latency']}), gain {res['gain']:.4g} V/V, |H| at "
+            + "/".join(f"{m:.3g}" for m in res["magnitude"])
+            + f" V/V, noise floor error {nf['error_rms_v']:.3g} V rms, reference "
+            f"{nf['reference_rms_v']:.3g} V rms; late blocks {res['late_blocks']}, xruns "
+            f"{res['xruns']}")
+    _summary(out, "calibrate", line, ["calibration.json", fig])
+    res["line"] = line
+    return res
+
+
+def identify_path_study(be, cfg, out: Path, *, f0: float, n_harmonics: int,
+                        excitation: float, n_samples: int, seed: int = 0) -> dict[str, Any]:
+    """The secondary path through ``be``; writes ``path.json`` (quality inside) + figure."""
+    from piezoavc.realtime.calibrate import identify_through
+
+    plant = _plant(be, cfg, excitation)
+    path = identify_through(plant, f0=f0, n_harmonics=n_harmonics, n_taps=_taps(be),
+                            n_samples=n_samples, seed=seed)
+    g, d = path.gain_delay(f0, n_harmonics)
+    data = path.to_dict()
+    data["info"].update({"f0": f0, "n_harmonics": n_harmonics, "gain": float(g),
+                         "delay_samples": int(d)})
+    (out / "path.json").write_text(json.dumps(data, indent=2) + "\n")
+    fig = _plot_path(path, out, f"secondary path through the backend (fit "
+                     f"{path.info['fit_percent']:.1f} %)", mark=int(d))
+    i = path.info
+    line = (f"identify path: {path.n_taps} taps at {path.fs:g} Hz through {be!r}, "
+            f"excitation {i['std']:g} V rms (clip {i['clip']:g} V), fit "
+            f"{i['fit_percent']:.2f} %, residual {i['residual_db']:.1f} dB, delay {d} samples, "
+            "phase at " + "/".join(f"{p:.1f}" for p in i["phase_deg"]) + " deg; late blocks "
+            f"{i['late_blocks']}, xruns {i['xruns']}")
+    _summary(out, "identify path", line, ["path.json", fig])
+    return {"path": path, "line": line, "gain": g, "delay": d}
+
+
+def load_path(file: str | Path):
+    """The :class:`~piezoavc.control.path.PathModel` of a ``path.json``."""
+    from piezoavc.control.path import PathModel
+
+    file = Path(file)
+    try:
+        data = json.loads(file.read_text())
+        return PathModel(np.asarray(data["h"], dtype=float), float(data["fs"]),
+                         dict(data.get("info", {})))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ParameterError(f"--path={str(file)!r} is invalid ({exc}): allowed a path.json "
+                             "written by piezoavc identify path") from None
+
+
+def reference_amplitude(be, cfg, f0: float, seconds: float = 0.4) -> float:
+    """The reference's amplitude at ``f0`` with the command at zero (V), through ``be``."""
+    from piezoavc.analysis.harmonics import harmonic_amplitudes
+
+    plant = _plant(be, cfg, min(0.2, cfg.hardware.command_limit / 3))
+    n = int(round(seconds * be.fs))
+    _, x = plant.run(np.zeros(n), return_reference=True)
+    return float(harmonic_amplitudes(x, be.fs, f0, 1)[0])
+
+
+def path_controller(name: str, path, cfg, be, *, f0: float, n_harmonics: int,
+                    rig_params=None, options: dict[str, Any] | None = None):
+    """Controller ``name`` from an identified path (the latency is inside the path)."""
+    from piezoavc.control.base import Design, get_controller
+    from piezoavc.simulation.rig import rig_options
+
+    path.check_rate(be.fs, what="backend")
+    lat = path.info.get("backend_latency")
+    if lat is not None and (int(lat) != be.latency or int(path.info.get("block", be.block))
+                            != be.block):
+        raise ParameterError(f"--latency={be.latency} / --block={be.block} is invalid: the path "
+                             f"was identified with latency {lat} and block "
+                             f"{path.info.get('block')}; allowed those (the latency is part "
+                             "of the path)")
+    x_amp = reference_amplitude(be, cfg, f0)
+    require(x_amp > 0 and math.isfinite(x_amp), "reference", x_amp,
+            f"a reference at {f0:g} Hz on input {cfg.hardware.reference_channel} (shaker on?)")
+    design = Design(f0=f0, fs=be.fs, n_harmonics=n_harmonics, reference_amplitude=x_amp,
+                    path=path)
+    key = name.upper().rstrip("E")
+    params = rig_params if rig_params is not None else cfg.build_rig_params()
+    opts = rig_options(key, params)
+    if "mu" in opts and key != "H":
+        opts["mu"] = delayed_step(opts["mu"], path.gain_delay(f0, n_harmonics)[1])
+    opts.update(cfg.control_options(key))
+    opts.update(options or {})
+    ctrl = get_controller(key)(design, **opts)
+    return ctrl, x_amp
+
+
+def delayed_step(mu: float, delay: int) -> float:
+    """The FxLMS step for a loop with ``delay`` samples of latency: ``mu / (1 + delay / 10)``.
+
+    A delayed update is stable only for a step that shrinks with the delay (the standard
+    delayed-LMS bound, roughly ``mu < 1 / delay`` in normalised units); at 10 samples of
+    delay the step is halved, as the virtual backend's default (3 blocks of 10) was tuned.
+    """
+    return float(mu) / (1.0 + max(0, int(delay)) / 10.0)
+
+
+def _summary(out: Path, title: str, line: str, files: list[str | None]) -> None:
+    listed = ", ".join(f"`{f}`" for f in files if f)
+    (out / "summary.md").write_text(f"# piezoavc {title}\n\n{line}.\n\nFiles: {listed}.\n",
+                                    encoding="utf-8")
