@@ -621,7 +621,8 @@ def rig_cmd(
     status: Path | None = typer.Option(None, "--status", dir_okay=False,
                                        help="serve: keep a status JSON here (latency, xruns)."),
     shaker: bool = typer.Option(True, "--shaker/--no-shaker", help="serve: the shaker (the "
-                                "disturbance) on or off (off to identify the path)."),
+                                "disturbance) on or off at the start (off to identify the "
+                                "path); SIGUSR1 switches it."),
     seed: int = typer.Option(0, "--seed", help="serve: sensor-noise seed."),
     peer: str = typer.Option("PortAudio", "--peer", help="serve: JACK clients to wire to "
                              "(regular expression of the client name)."),
@@ -671,6 +672,7 @@ def _rig_serve(params, jack: bool, config, seconds, status, shaker, seed, peer) 
     server = RigServer(params, cfg.hardware, seed=seed, shaker=shaker, peer=peer)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: server.stop())
+    signal.signal(signal.SIGUSR1, lambda *_: server.set_shaker(not server.shaker))
 
     def ready(st):
         typer.echo(f"rig serve: JACK client {st['ports']} at {st['fs']:g} Hz, period "

@@ -286,14 +286,16 @@ class RealtimeRunner:
         if self.handle_signals and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old[sig] = signal.signal(sig, self._on_signal)
-        files = _LogWriter(out)
+        paced = bool(be.paced)
+        writer_prio = (max(1, self.rt_priority - 10) if self.rt_priority is not None and paced
+                       else None)
+        files = _LogWriter(out, rt_priority=writer_prio)
         ramp_n = max(1, int(round(self.ramp * fs)))
         ramp_left = None  # samples left in the ramp once stopping
         flush_left = None  # blocks of zeros still to write
         hold = None  # the last good command, ramped to zero after a watchdog trip
         frozen = False
         self._warm_up(ctrl, B)
-        paced = bool(be.paced)
         os_info: dict[str, Any] = {"mlockall": False, "sched_fifo": None}
         old_sched = None
         if self.rt_priority is not None and paced:
@@ -460,7 +462,8 @@ class _LogWriter:
     ``signals.bin``, ``blocks.bin`` and ``blocks.csv``: the loop never waits for the disk.
     """
 
-    def __init__(self, out: Path) -> None:
+    def __init__(self, out: Path, *, rt_priority: int | None = None) -> None:
+        self._prio = rt_priority
         self._sig = open(out / "signals.bin", "wb")  # noqa: SIM115
         self._bin = open(out / "blocks.bin", "wb")  # noqa: SIM115
         self._blk = open(out / "blocks.csv", "w")  # noqa: SIM115
@@ -473,6 +476,8 @@ class _LogWriter:
         self._q.put(item)
 
     def _work(self) -> None:
+        if self._prio is not None:  # never preempted by other processes while it holds the GIL
+            _os.set_fifo(self._prio)
         try:
             while True:
                 item = self._q.get()

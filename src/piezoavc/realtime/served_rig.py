@@ -64,8 +64,8 @@ def rig_delay_samples(params, *, f0: float, n_harmonics: int = 4, seed: int = 0)
     from piezoavc.control.secondary_path import identify_path
     from piezoavc.simulation.rig import Rig
 
-    path = identify_path(Rig(params, seed=seed), n_taps=128, f0=f0, n_harmonics=n_harmonics,
-                         seed=seed)
+    path = identify_path(Rig(params, seed=seed), n_taps=128, n_samples=5000, f0=f0,
+                         n_harmonics=n_harmonics, seed=seed)
     return int(path.gain_delay(f0, n_harmonics)[1])
 
 
@@ -130,7 +130,7 @@ class RigServer:
         u[:] = self._cmd.get_array()
         u *= self.hw.command_v_per_fs
         np.clip(u, -self.rig.u_max, self.rig.u_max, out=u)
-        ref = self.rig.reference(frames) if self.shaker else None
+        ref = self.rig.reference(frames) if self.shaker else None  # flag read once per period
         e = self.rig.run(u)  # e[k]: the ADC sample at (k + 1) T, so frame k + 1
         err = self._err.get_array()
         err[0] = self._carry
@@ -143,6 +143,17 @@ class RigServer:
             out[:] = ref / self.hw.reference_v_per_fs
         self.periods += 1
         self.max_process_s = max(self.max_process_s, time.perf_counter() - t0)
+
+    def set_shaker(self, on: bool) -> None:
+        """Switch the shaker (the disturbance) on or off while serving (``SIGUSR1`` in the CLI).
+
+        The shaker force follows the rig's clock, so switching it back on resumes the same
+        disturbance phase; the reference port is zero while it is off.
+        """
+        from piezoavc.simulation import _rig_kernels as RK
+
+        self.rig.pf[RK.P_FSH] = self.params.f_shaker if on else 0.0
+        self.shaker = bool(on)
 
     def _xrun(self, delay_usecs: float) -> None:
         self.xruns += 1
@@ -194,8 +205,13 @@ class RigServer:
         import sys
 
         self.rig_delay = rig_delay_samples(self.params, f0=self.params.f0)
+        from piezoavc.realtime import _os
+
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(1e-4)  # the JACK thread never waits 5 ms for the GIL
+        # nor for this thread preempted by another process while it holds the GIL
+        old_sched = _os.set_fifo(40)
+        locked = _os.lock_memory()  # no page fault stalls the process callback
         self.client.activate()
         t_end = math.inf if seconds <= 0 else time.monotonic() + seconds
         last = 0.0
@@ -214,6 +230,9 @@ class RigServer:
             self.client.deactivate()
             self.client.close()
             sys.setswitchinterval(old_switch)
+            _os.restore_scheduler(old_sched)
+            if locked:
+                _os.unlock_memory()
             if status_path is not None:
                 _write_json(Path(status_path), st)
         return st
