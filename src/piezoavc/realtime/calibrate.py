@@ -10,7 +10,9 @@ simulation, with the backend's latency and the card's round trip inside it.
 
 * the **round-trip latency** in samples: the whole-sample delay ``D`` of the real gain and
   delay ``G z^-D`` that match the identified path at the harmonics of ``f0``
-  (:meth:`PathModel.gain_delay`, the A2-d model; on a loopback cable ``D`` is the peak tap);
+  (:meth:`PathModel.gain_delay`, the A2-d model; on a loopback cable ``D`` is the peak tap).
+  The harmonics fix ``D`` only modulo ``P = fs / gcd(f0, fs)`` samples (50 at 150 Hz and
+  2.5 kHz); of those candidates the one nearest the FIR's peak tap is taken;
   ``D`` counts from the command computed for sample ``n`` to the error sample it first
   changes, minus one (the closed loop's convention: ``D = 0`` is a per-sample loop);
 * the **channel gains**: the path's magnitude and phase at the harmonics (error V per
@@ -22,6 +24,7 @@ simulation, with the backend's latency and the card's round trip inside it.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -72,6 +75,9 @@ def calibrate(plant: BackendPlant, *, f0: float, n_harmonics: int = 4, n_taps: i
                             n_samples=n_samples, seed=seed)
     g, d = path.gain_delay(f0, n_harmonics)
     peak = int(np.argmax(np.abs(path.h)))
+    ratio = Fraction(plant.fs).limit_denominator(10**6) / Fraction(f0).limit_denominator(10**6)
+    period = int(ratio.numerator)  # samples after which every harmonic's phase repeats
+    d = int(d + period * round((peak - d) / period))
     return {
         "fs": plant.fs, "f0": f0, "block": be.block, "backend_latency": be.latency,
         "latency_samples": int(d), "peak_tap": peak, "gain": float(g),

@@ -164,10 +164,10 @@ class RigServer:
         peers = {p.name.split(":", 1)[0] for p in c.get_ports(is_audio=True)
                  if self.peer.match(p.name.split(":", 1)[0])}
         for peer in peers:
-            ins = sorted((p for p in c.get_ports(f"^{re.escape(peer)}:", is_input=True,
-                                                 is_audio=True)), key=lambda p: p.name)
-            outs = sorted((p for p in c.get_ports(f"^{re.escape(peer)}:", is_output=True,
-                                                  is_audio=True)), key=lambda p: p.name)
+            ins = sorted(c.get_ports(f"^{re.escape(peer)}:", is_input=True, is_audio=True),
+                         key=_port_order)
+            outs = sorted(c.get_ports(f"^{re.escape(peer)}:", is_output=True, is_audio=True),
+                          key=_port_order)
             want = []
             if len(ins) >= hw.error_channel:
                 want.append((self._err, ins[hw.error_channel - 1]))
@@ -240,6 +240,15 @@ class RigServer:
     def stop(self) -> None:
         """End :meth:`serve` (thread- and signal-safe)."""
         self._stop.set()
+
+
+def _port_order(port) -> tuple:
+    """Natural order of port names (``in_2`` < ``in_10``).
+
+    PortAudio numbers the ports of each new stream on (``in_2``, ``in_3`` ... ``in_10``), so
+    channel ``k`` is the ``k``-th in this order.
+    """
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", port.name))
 
 
 def _write_json(path: Path, data: dict) -> None:

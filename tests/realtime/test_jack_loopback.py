@@ -1,0 +1,52 @@
+"""A loopback through a real JACK server: calibrated command -> input, latency and gain.
+
+Oracle: a digital wire.  PortAudio's output 1 is connected to its input 2 through the JACK
+graph, which carries full scale to full scale: the error must be the command in volts scaled
+by ``error_v_per_fs / command_v_per_fs`` (2.5 V out, 4 V in: 1.6, so a calibration that is
+not applied, or applied twice, shows), delayed by the backend's latency plus one
+JACK period (the feedback loop's cycle break), minus the closed loop's one-sample
+convention (the error a command produced is the one the controller adapts with next).
+"""
+
+import numpy as np
+
+from piezoavc.config.schema import HardwareSection
+from piezoavc.realtime.backend import BackendPlant
+from piezoavc.realtime.calibrate import calibrate
+from piezoavc.realtime.sounddevice_backend import SoundDeviceBackend
+
+from .conftest import Wiring
+
+
+def test_loopback_calibrated_command_comes_back_with_the_latency_and_gain(jack_server, rng):
+    fs, period = jack_server
+    hw = HardwareSection(reference_channel=1, error_channel=2, command_channel=1,
+                         command_v_per_fs=2.5, error_v_per_fs=4.0)
+    be = SoundDeviceBackend(hw, fs=fs, block=8, latency=21)
+    wire = Wiring(out=hw.command_channel - 1, inp=hw.error_channel - 1)
+    try:
+        plant = BackendPlant(be, u_max=2.5, identification_std=0.3)
+        u = np.clip(rng.normal(0.0, 0.3, int(fs)), -0.9, 0.9)  # 1 s
+        y = plant.run(u)
+        expected = be.latency + period - 1
+        xc = [float(np.dot(y[k:], u[:u.size - k])) for k in range(3 * expected)]
+        lag = int(np.argmax(np.abs(xc)))
+        assert lag == expected, (lag, expected)
+        g_wire = hw.error_v_per_fs / hw.command_v_per_fs
+        back, sent = y[lag:], u[:u.size - lag]
+        ok = np.abs(back - g_wire * sent) <= 1e-6 * 4.0  # float32 through the server
+        # a sample that is not the scaled command is a late one the card played as zero
+        # (a loaded machine); it never shifts the stream
+        assert np.all(back[~ok] == 0.0)
+        assert ok.mean() > 0.98, ok.mean()
+        if (~ok).any():
+            assert plant.counters["missed"] > 0
+        gain = float(np.dot(back[ok], sent[ok]) / np.dot(sent[ok], sent[ok]))
+        assert abs(gain / g_wire - 1.0) < 1e-6, gain
+        # the calibration through the same loopback: the same latency and gain
+        res = calibrate(plant, f0=fs / 20, n_harmonics=2, n_samples=int(fs))
+        assert res["latency_samples"] == expected
+        assert abs(res["gain"] / g_wire - 1.0) < 1e-2
+        assert res["noise_floor"]["error_rms_v"] < 1e-6  # a wire in a dummy graph is silent
+    finally:
+        wire.close()
