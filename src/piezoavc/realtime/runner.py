@@ -340,6 +340,8 @@ class RealtimeRunner:
                         u = loop.process(x, e)
                     except DivergenceError as exc:
                         cause = exc.cause
+                        if exc.u.size:  # the good commands of this block before the fault
+                            dog.u_prev = float(exc.u[-1])
                         u = np.full(B, dog.u_prev)
                 ct = time.perf_counter() - t0
                 phase = "run"
