@@ -1,0 +1,102 @@
+"""End to end through a real JACK server: the virtual rig served in its own process.
+
+``piezoavc rig serve --jack`` runs the rig as a JACK client; ``calibrate``, ``identify path``
+and ``run --backend sounddevice`` reach it through PortAudio, the JACK graph and the server's
+dummy driver, as they would reach a real isolator through a sound card.  Oracles: the
+latency the server reports (its rig delay, found on the in-process rig, plus the JACK cycle
+break), the path identified on the in-process rig (same function, no server), and the
+control-off level of the served rig.  Short runs (a few seconds each); the 60 s figures of
+the issue are measured by hand (docs/hardware.md).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from piezoavc.analysis.harmonics import db, harmonic_amplitudes
+from piezoavc.cli import app
+
+SRC = Path(__file__).resolve().parents[2] / "src"
+
+
+@pytest.fixture(scope="module")
+def served(jack_server, tmp_path_factory):
+    """A served rig (shaker off at first); yields (process, status dict, folder)."""
+    d = tmp_path_factory.mktemp("served")
+    status = d / "status.json"
+    env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    proc = subprocess.Popen([sys.executable, "-m", "piezoavc", "rig", "serve", "--jack",
+                             "--no-shaker", "--status", str(status)], env=env,
+                            stderr=subprocess.PIPE, text=True)
+    t_end = time.monotonic() + 600  # a cold numba cache compiles the rig first
+    while not status.exists():
+        if proc.poll() is not None or time.monotonic() > t_end:
+            proc.kill()
+            pytest.fail(f"rig serve did not come up: {proc.stderr.read()}")
+        time.sleep(0.2)
+    # a looser xrun limit than the default: a loaded 2-core machine misses JACK periods
+    # now and then; the counts are reported and checked to be there, not to be zero
+    cfg = d / "hw.toml"
+    cfg.write_text("[hardware]\nmax_xruns_per_s = 100\n")
+    try:
+        yield proc, json.loads(status.read_text()), d, cfg
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def _cli(*args):
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    assert r.exit_code == 0, r.output
+    return r.output
+
+
+def test_calibrate_identify_and_control_through_jack(served):
+    from piezoavc.control.secondary_path import identify_path
+    from piezoavc.simulation.rig import Rig
+
+    proc, st, d, cfg = served
+    assert st["fs"] == 2500.0 and st["rig_delay_samples"] >= 0
+    # 1. calibrate: latency = the backend's (3 blocks) + what the served rig reports
+    _cli("calibrate", "--backend", "sounddevice", "--config", cfg, "--seconds", 2,
+         "--out", d / "cal")
+    cal = json.loads((d / "cal" / "calibration.json").read_text())
+    assert abs(cal["latency_samples"] - (cal["backend_latency"] + st["latency_samples"])) <= 1
+    assert cal["noise_floor"]["error_rms_v"] > 0 and "xruns" in cal
+    # 2. identify path: the in-process rig's path delayed by the transport (backend latency
+    # + one JACK period), within 10 deg at f0..4f0
+    _cli("identify", "path", "--backend", "sounddevice", "--config", cfg, "--seconds", 3,
+         "--out", d / "path")
+    info = json.loads((d / "path" / "path.json").read_text())["info"]
+    ref = identify_path(Rig(seed=0), n_taps=128, n_samples=7500, f0=150.0, n_harmonics=4)
+    f = 150.0 * np.arange(1, 5)
+    delay = cal["backend_latency"] + st["period"]
+    want = np.radians(ref.info["phase_deg"]) - 2 * np.pi * f * delay / 2500.0
+    diff = np.degrees(np.angle(np.exp(1j * (np.radians(info["phase_deg"]) - want))))
+    assert np.all(np.abs(diff) < 10.0), diff
+    # 3. the shaker on, A1 from path.json: >= 25 dB at 150 Hz against the control-off level
+    proc.send_signal(signal.SIGUSR1)
+    time.sleep(0.3)
+    out = _cli("run", "--backend", "sounddevice", "--controller", "A1", "--path",
+               d / "path" / "path.json", "--config", cfg, "--seconds", 5, "--out", d / "run")
+    meta = json.loads((d / "run" / "run.json").read_text())
+    assert meta["stop_reason"] == "duration", out
+    assert isinstance(meta["xruns"], int) and isinstance(meta["missed_deadlines"], int)
+    e = np.fromfile(d / "run" / "signals.bin").reshape(-1, 3)[:, 1]
+    n_lat = meta["info"]["latency"] + 2 * st["period"]  # commands are zero before this
+    off = harmonic_amplitudes(e[n_lat:n_lat + 500], 2500.0, 150.0, 1)[0]  # 30 periods
+    n_end = int(5 * 2500)
+    on = harmonic_amplitudes(e[n_end - 2500:n_end], 2500.0, 150.0, 1)[0]
+    att = float(db(off, on))
+    assert att >= 25.0, att
