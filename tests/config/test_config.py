@@ -90,6 +90,7 @@ SPEC_VALUES = {
     "scenario.average": 0.1,
     # the [hardware] defaults documented in docs/hardware.md (the served rig's scales)
     "hardware.device": "",
+    "hardware.card_rate": 0.0,
     "hardware.reference_channel": 1,
     "hardware.error_channel": 2,
     "hardware.command_channel": 1,

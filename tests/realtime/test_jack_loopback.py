@@ -50,3 +50,28 @@ def test_loopback_calibrated_command_comes_back_with_the_latency_and_gain(jack_s
         assert res["noise_floor"]["error_rms_v"] < 1e-6  # a wire in a dummy graph is silent
     finally:
         wire.close()
+
+
+def test_resampling_backend_keeps_the_level_in_band_and_adds_its_filter_delay(jack_server):
+    from piezoavc.analysis.harmonics import harmonic_amplitudes
+    from piezoavc.realtime.sounddevice_backend import RESAMPLE_TAPS_PER_R
+
+    card, period = jack_server
+    fs = card / 2  # controllers at half the card's rate: R = 2
+    hw = HardwareSection(card_rate=card, command_v_per_fs=2.0, error_v_per_fs=2.0)
+    be = SoundDeviceBackend(hw, fs=fs, block=5, latency=15)
+    wire = Wiring(out=0, inp=1)
+    try:
+        plant = BackendPlant(be, u_max=2.0)
+        f = fs / 10  # 10 samples a period, whole periods in the record
+        n = int(fs)
+        u = 0.5 * np.sin(2 * np.pi * f * np.arange(n) / fs)
+        y = plant.run(u)
+        a = harmonic_amplitudes(y[n // 2:], fs, f, 1)[0]
+        assert abs(a / 0.5 - 1.0) < 0.01, a  # the level at 0.2 fs/2 passes both filters
+        res = calibrate(plant, f0=fs / 25, n_harmonics=3, n_samples=n)
+        # each linear-phase filter delays (N - 1) / 2 card samples = TAPS_PER_R / 2 samples
+        want = be.latency + period // 2 + RESAMPLE_TAPS_PER_R - 1
+        assert abs(res["latency_samples"] - want) <= 1, (res["latency_samples"], want)
+    finally:
+        wire.close()

@@ -603,6 +603,11 @@ class HardwareSection(_Section):
         description="Audio/DAQ device (piezoavc devices lists them).",
         default_source=("docs/hardware.md: the system's default device", "ASSUMED"),
     )
+    card_rate: float = _field(
+        0.0, unit="Hz", allowed="0 (the card runs at [scenario] fs) or an integer multiple "
+        "of fs", ge=0, description="The card's sampling rate; the backend resamples to fs.",
+        default_source=("docs §15.4: the controllers' rate (no resampling)", "ASSUMED"),
+    )
     reference_channel: int = _field(
         1, unit="-", allowed="an integer >= 1", ge=1, description="Input channel of the "
         "reference (shaker drive or base accelerometer).",

@@ -38,7 +38,10 @@ from piezoavc.realtime.backend import BackendSettings, register_backend
 __all__ = ["SoundDeviceBackend", "list_devices"]
 
 RING = 1 << 16
-"""Ring-buffer length, samples (26 s at 2.5 kHz, 1.4 s at 48 kHz)."""
+"""Ring-buffer length, card samples (26 s at 2.5 kHz, 1.4 s at 48 kHz)."""
+
+RESAMPLE_TAPS_PER_R = 12
+"""FIR length of the resampling filters per unit of ``card_rate / fs``."""
 
 
 def _sd():
@@ -89,6 +92,13 @@ class SoundDeviceBackend:
         Samples per block ``B`` of the runner.
     latency
         Command latency added by the output ring, samples (default ``3 B``).
+    hardware.card_rate
+        The card's rate, Hz: 0 for ``fs`` or an integer multiple ``R fs`` (a 48 kHz card
+        under controllers at 2.4 kHz, R = 20).  The backend then low-passes and decimates
+        the inputs and interpolates the commands with linear-phase FIR filters of
+        :data:`RESAMPLE_TAPS_PER_R` ``R + 1`` taps (docs §15.4); their delay (about
+        ``RESAMPLE_TAPS_PER_R / 2`` control samples each way) is part of the path identified
+        through the backend.
     timeout
         :meth:`read` gives up after this many seconds without a complete block (a stopped
         device), s.
@@ -102,11 +112,23 @@ class SoundDeviceBackend:
         lat = 3 * block if latency is None else latency
         require(isinstance(lat, int) and lat >= block - 1, "latency", lat,
                 f"an integer >= block - 1 = {block - 1}")
-        require(lat + 2 * block < RING // 2, "latency", lat, f"< {RING // 2 - 2 * block}")
+        rate = float(hardware.card_rate) or float(fs)
+        R = int(round(rate / float(fs)))
+        require(R >= 1 and abs(R * float(fs) - rate) <= 1e-9 * rate, "hardware.card_rate",
+                rate, f"fs = {float(fs):g} Hz times an integer")
+        require((lat + 2 * block) * R < RING // 2, "latency", lat,
+                f"< {RING // 2 // R - 2 * block} at card_rate / fs = {R}")
         self.hw = hardware
         self.fs = float(fs)
+        self.card_rate = rate
+        self.R = R
         self.block = block
         self.latency = lat
+        self._Bc, self._Lc = block * R, lat * R  # block and latency at the card's rate
+        if R > 1:
+            from scipy.signal import firwin
+
+            self._fir = firwin(RESAMPLE_TAPS_PER_R * R + 1, 0.45 * fs, fs=rate)
         self.timeout = float(timeout)
         self.n_in_ch = max(hardware.reference_channel, hardware.error_channel)
         self.n_out_ch = hardware.command_channel
@@ -170,8 +192,12 @@ class SoundDeviceBackend:
         dev = _find_device(self.hw.device)
         self._cnt[:] = 0
         self._written[:] = -1
-        self._out[:self.latency] = 0.0
-        self._written[:self.latency] = self._ix[:self.latency]
+        self._out[:self._Lc] = 0.0
+        self._written[:self._Lc] = self._ix[:self._Lc]
+        if self.R > 1:
+            nz = self._fir.size - 1
+            self._zi_in = np.zeros((nz, 2))
+            self._zi_out = np.zeros(nz)
         self._j = 0
         self._late_seen = 0
         self.missed = 0
@@ -179,12 +205,12 @@ class SoundDeviceBackend:
         self.last_lateness = math.nan
         self._ready.clear()
         try:
-            self._stream = sd.Stream(samplerate=self.fs, blocksize=0, device=(dev, dev),
+            self._stream = sd.Stream(samplerate=self.card_rate, blocksize=0, device=(dev, dev),
                                      channels=(self.n_in_ch, self.n_out_ch), dtype="float32",
                                      callback=self._callback, latency="low",
                                      prime_output_buffers_using_stream_callback=False)
         except sd.PortAudioError as exc:
-            raise ParameterError(f"hardware.device={self.hw.device!r} at fs={self.fs:g} Hz "
+            raise ParameterError(f"hardware.device={self.hw.device!r} at {self.card_rate:g} Hz "
                                  f"with {self.n_in_ch} in / {self.n_out_ch} out is invalid: "
                                  f"{exc}; allowed a device and rate it supports (piezoavc "
                                  "devices)") from None
@@ -196,8 +222,8 @@ class SoundDeviceBackend:
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """Reference and error of the next block, V (waits for the callback)."""
-        B = self.block
-        need = (self._j + 1) * B
+        Bc = self._Bc
+        need = (self._j + 1) * Bc
         t_end = time.perf_counter() + self.timeout
         while self._cnt[0] < need:
             self._ready.wait(0.01)
@@ -205,28 +231,37 @@ class SoundDeviceBackend:
             if time.perf_counter() > t_end:
                 raise OSError(f"sound card: no input for {self.timeout:g} s (device stopped "
                               "or disconnected)")
-        n0 = self._j * B
-        if self._cnt[0] - n0 > RING - B:
+        n0 = self._j * Bc
+        if self._cnt[0] - n0 > RING - Bc:
             self.xruns += 1  # the runner fell a whole ring behind: input overwritten
-        idx = self._ix[n0 % RING: n0 % RING + B] if n0 % RING + B <= RING else \
-            (np.arange(n0, n0 + B) % RING)
-        blk = self._in[idx]
-        x = blk[:, self._ri].astype(float) * self.hw.reference_v_per_fs
-        e = blk[:, self._ei].astype(float) * self.hw.error_v_per_fs
-        return x, e
+        i0 = n0 % RING
+        idx = self._ix[i0:i0 + Bc] if i0 + Bc <= RING else np.arange(n0, n0 + Bc) % RING
+        blk = self._in[idx][:, [self._ri, self._ei]].astype(float)
+        if self.R > 1:  # anti-alias low-pass, then every R-th sample
+            from scipy.signal import lfilter
+
+            blk, self._zi_in = lfilter(self._fir, 1.0, blk, axis=0, zi=self._zi_in)
+            blk = blk[self.R - 1::self.R]
+        return blk[:, 0] * self.hw.reference_v_per_fs, blk[:, 1] * self.hw.error_v_per_fs
 
     def write(self, u: np.ndarray) -> None:
         """Queue the block's commands (DAC V) for output samples ``jB + latency ...``."""
         u = np.asarray(u, dtype=float).ravel()
-        B = self.block
+        B, Bc = self.block, self._Bc
         require(u.size == B, "u", f"{u.size} samples", f"one block of {B}")
-        m0 = self._j * B + self.latency
+        m0 = self._j * Bc + self._Lc
         played = int(self._cnt[1])
-        # deadline: the callback plays sample m0 once `played` passes it
-        self.last_lateness = (played - m0) / self.fs
-        v = np.clip(u / self.hw.command_v_per_fs, -1.0, 1.0).astype(np.float32)
-        idx = np.arange(m0, m0 + B)
-        self._out[idx % RING] = v
+        # deadline: the callback plays card sample m0 once `played` passes it
+        self.last_lateness = (played - m0) / self.card_rate
+        v = u / self.hw.command_v_per_fs
+        if self.R > 1:  # zero-stuff and interpolate (gain R keeps the level)
+            from scipy.signal import lfilter
+
+            up = np.zeros(Bc)
+            up[::self.R] = self.R * v
+            v, self._zi_out = lfilter(self._fir, 1.0, up, zi=self._zi_out)
+        idx = np.arange(m0, m0 + Bc)
+        self._out[idx % RING] = np.clip(v, -1.0, 1.0)
         self._written[idx % RING] = idx
         late = int(self._cnt[2])
         if late > self._late_seen or played > m0:
@@ -241,7 +276,7 @@ class SoundDeviceBackend:
             self._out[:] = 0.0
             self._written[:] = -2
             try:
-                time.sleep(min(0.1, 4 * self.latency / self.fs))
+                time.sleep(min(0.1, 4 * self._Lc / self.card_rate))
                 self._stream.stop()
                 self._stream.close()
             finally:
@@ -249,5 +284,6 @@ class SoundDeviceBackend:
                 sys.setswitchinterval(self._old_switch)
 
     def __repr__(self) -> str:
-        return (f"SoundDeviceBackend(device={self.hw.device!r}, fs={self.fs:g}, "
+        rate = f", card_rate={self.card_rate:g}" if self.R > 1 else ""
+        return (f"SoundDeviceBackend(device={self.hw.device!r}, fs={self.fs:g}{rate}, "
                 f"block={self.block}, latency={self.latency})")
