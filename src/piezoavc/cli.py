@@ -798,6 +798,12 @@ def run_cmd(
     A watchdog (limits in [hardware]) ramps down and exits 3 on a command beyond
     command_limit, a slew beyond slew_limit, a non-finite value, a runaway error, repeated
     xruns or a dead input.  Signals stream to disk (signals.bin, readable while running).
+
+    On a rig (docs/hardware.md): `piezoavc devices`; a config with [hardware] (device,
+    channels, volts per full scale, limits) and [scenario] f0/fs, checked by `piezoavc
+    config validate`; shaker off: `piezoavc calibrate --backend sounddevice --config C
+    --out cal` and `piezoavc identify path --backend sounddevice --config C --out path`;
+    shaker on: `piezoavc run --backend sounddevice --config C --path path/path.json`.
     """
     from piezoavc._limits import check, check_seconds
     from piezoavc.realtime import RealtimeRunner

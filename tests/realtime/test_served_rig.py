@@ -5,8 +5,8 @@ and ``run --backend sounddevice`` reach it through PortAudio, the JACK graph and
 dummy driver, as they would reach a real isolator through a sound card.  Oracles: the
 latency the server reports (its rig delay, found on the in-process rig, plus the JACK cycle
 break), the path identified on the in-process rig (same function, no server), and the
-control-off level of the served rig.  Short runs (a few seconds each); the 60 s figures of
-the issue are measured by hand (docs/hardware.md).
+control-off level of the rig model run in this process.  Short runs (a few seconds each);
+the 60 s figures of the issue are measured by hand (docs/hardware.md, §15.9).
 """
 
 import json
@@ -94,8 +94,9 @@ def test_calibrate_identify_and_control_through_jack(served):
     assert meta["stop_reason"] == "duration", out
     assert isinstance(meta["xruns"], int) and isinstance(meta["missed_deadlines"], int)
     e = np.fromfile(d / "run" / "signals.bin").reshape(-1, 3)[:, 1]
-    n_lat = meta["info"]["latency"] + 2 * st["period"]  # commands are zero before this
-    off = harmonic_amplitudes(e[n_lat:n_lat + 500], 2500.0, 150.0, 1)[0]  # 30 periods
+    # the control-off level: the same rig model in this process, in its steady state
+    e_off = Rig(seed=1).run(np.zeros(2 * 2500))[2500:]
+    off = harmonic_amplitudes(e_off, 2500.0, 150.0, 1)[0]
     n_end = int(5 * 2500)
     on = harmonic_amplitudes(e[n_end - 2500:n_end], 2500.0, 150.0, 1)[0]
     att = float(db(off, on))
