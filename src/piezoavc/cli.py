@@ -963,7 +963,7 @@ def _write_run_summary(tmp: Path, log, line: str, *, realtime: bool, block: int,
     from piezoavc.plotting.style import new_figure, save
 
     fig, ax = new_figure(figsize=(7, 3))
-    plot_run_log(log, ax=ax)
+    plot_run_log(_envelope_log(log), ax=ax)
     ax.set_title("error and command of the run (the command ramps down at the end)",
                  fontsize=9)
     fig_name = save(fig, tmp / "run_log.png")
@@ -973,6 +973,26 @@ def _write_run_summary(tmp: Path, log, line: str, *, realtime: bool, block: int,
         f"samples, command latency {latency} samples.", "", line + ".", "",
         f"Files: `run.json` (timing, late blocks, settings), the signals, `{fig_name}`.", ""]),
         encoding="utf-8")
+
+
+def _envelope_log(log, max_points: int = 200_000):
+    """The log itself, or for a long run its min/max envelope per chunk (same time axis)."""
+    import types
+
+    import numpy as np
+
+    n = int(log.u.size)
+    if n <= max_points:
+        return log
+    k = int(np.ceil(2 * n / max_points))  # samples per chunk; two points (min, max) each
+    m = n // k
+
+    def env(v):
+        c = np.asarray(v[:m * k]).reshape(m, k)
+        return np.column_stack([c.min(axis=1), c.max(axis=1)]).ravel()
+
+    info = dict(log.info, fs=2.0 * float(log.info.get("fs", 1.0)) / k)
+    return types.SimpleNamespace(e=env(log.e), u=env(log.u), info=info)
 
 
 def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:
