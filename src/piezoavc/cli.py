@@ -894,8 +894,8 @@ def _hardware_measure(kind: str, backend: str, config, rig_file, block, latency,
     from piezoavc.studies._output import staged_output
 
     check("--seconds", seconds, lo=0.5, hi=600.0, unit="s")
-    cfg, params, be = _hardware_setup(backend, config, rig_file, block, latency, True, seed,
-                                      seconds)
+    cfg, params, be = _hardware_setup(backend, config, rig_file, block, latency,
+                                      backend != "virtual", seed, seconds)
     f0 = f0 if f0 is not None else (params.f0 if backend == "virtual" else cfg.scenario.f0)
     check("--f0", f0, lo=0.0, lo_open=True, hi=be.fs / 2, unit="Hz")
     n_h = rig_scenario(params).n_harmonics
@@ -912,22 +912,28 @@ def _hardware_measure(kind: str, backend: str, config, rig_file, block, latency,
 
 _EXCITATION = typer.Option(0.2, "--excitation", help="Excitation std, DAC V (safe level: at "
                            "most command_limit / 3; clipped at 3 sigma).")
+_HW_BACKEND = typer.Option("virtual", "--backend", help=_BACKEND_HELP)
+_HW_CONFIG = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False)
+_HW_BLOCK = typer.Option(10, "--block", help="Samples per block (use the run's).")
+_HW_LATENCY = typer.Option(None, "--latency", help="Backend latency, samples (use the run's).")
+_HW_SEED = typer.Option(0, "--seed", help="Excitation seed.")
+_HW_RIG = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False)
 
 
 @app.command("calibrate")
 def calibrate_cmd(
-    backend: str = typer.Option("virtual", "--backend", help=_BACKEND_HELP),
+    backend: str = _HW_BACKEND,
     out: Path = typer.Option(..., "--out", "-o", help="Output folder.", file_okay=False),
     force: bool = _FORCE_OPTION,
-    config: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False),
+    config: Path | None = _HW_CONFIG,
     seconds: float = typer.Option(4.0, "--seconds", help="Excitation length, s."),
     excitation: float = _EXCITATION,
     f0: float | None = typer.Option(None, "--f0", help="Frequency of the harmonics the gains "
                                     "are read at, Hz (default [scenario] f0)."),
-    block: int = typer.Option(10, "--block", help="Samples per block."),
-    latency: int | None = typer.Option(None, "--latency", help="Backend latency, samples."),
-    seed: int = typer.Option(0, "--seed", help="Excitation seed."),
-    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    block: int = _HW_BLOCK,
+    latency: int | None = _HW_LATENCY,
+    seed: int = _HW_SEED,
+    rig_file: Path | None = _HW_RIG,
 ) -> None:
     """Round-trip latency (samples), channel gains and noise floor through a backend."""
     _hardware_measure("calibrate", backend, config, rig_file, block, latency, seed, out,
@@ -936,20 +942,19 @@ def calibrate_cmd(
 
 @identify_app.command("path")
 def identify_path_cmd(
-    backend: str = typer.Option("virtual", "--backend", help=_BACKEND_HELP),
+    backend: str = _HW_BACKEND,
     out: Path = typer.Option(..., "--out", "-o", help="Output folder (path.json).",
                              file_okay=False),
     force: bool = _FORCE_OPTION,
-    config: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False),
+    config: Path | None = _HW_CONFIG,
     seconds: float = typer.Option(8.0, "--seconds", help="Excitation length, s."),
     excitation: float = _EXCITATION,
     f0: float | None = typer.Option(None, "--f0", help="Disturbance frequency, Hz (default "
                                     "[scenario] f0)."),
-    block: int = typer.Option(10, "--block", help="Samples per block (use the run's)."),
-    latency: int | None = typer.Option(None, "--latency", help="Backend latency, samples (use "
-                                       "the run's)."),
-    seed: int = typer.Option(0, "--seed", help="Excitation seed."),
-    rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    block: int = _HW_BLOCK,
+    latency: int | None = _HW_LATENCY,
+    seed: int = _HW_SEED,
+    rig_file: Path | None = _HW_RIG,
 ) -> None:
     """Secondary path command -> error through a backend (disturbance off!) -> path.json."""
     _hardware_measure("identify path", backend, config, rig_file, block, latency, seed, out,

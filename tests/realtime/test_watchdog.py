@@ -137,3 +137,25 @@ def test_the_log_is_streamed_and_the_run_keeps_no_signal_in_memory(tmp_path):
     assert isinstance(log.u.base, np.memmap) or isinstance(log.u, np.memmap)
     assert (tmp_path / "run" / "signals.bin").stat().st_size == 24 * log.u.size
     assert meta["xruns"] == 0 and meta["missed_deadlines"] == 0
+
+
+def test_calibrate_identify_and_run_from_the_path_through_the_virtual_backend(tmp_path):
+    """The hardware commands on the in-process rig: the same chain without a server."""
+    from typer.testing import CliRunner
+
+    from piezoavc.cli import app
+
+    def cli(*a):
+        r = CliRunner().invoke(app, [str(x) for x in a])
+        assert r.exit_code == 0, r.output
+        return r.output
+
+    cli("calibrate", "--backend", "virtual", "--seconds", 1, "--out", tmp_path / "cal")
+    cal = json.loads((tmp_path / "cal" / "calibration.json").read_text())
+    # the virtual backend's latency + the rig's own delay (A2-d's D on the in-process path)
+    assert cal["latency_samples"] == 30 + Rig().params.chain_delay_samples
+    assert cal["noise_floor"]["reference_rms_v"] == 0.0  # measured with the shaker off
+    cli("identify", "path", "--backend", "virtual", "--seconds", 2, "--out", tmp_path / "p")
+    out = cli("run", "--backend", "virtual", "--path", tmp_path / "p" / "path.json",
+              "--controller", "A1", "--seconds", 3, "--out", tmp_path / "r")
+    assert "stop: duration" in out

@@ -232,7 +232,7 @@ class VirtualRigBackend:
             self._t0 = time.perf_counter()
         self._advance(n0 + B - 1)  # ADC(n0 + B - 1) needs the commands up to n0 + B - 2
         e, self._adc = self._adc[:B].copy(), self._adc[B:]
-        x = _shaker(self.rig, n0, B)
+        x = _shaker(self.rig, n0, B) if self.rig.shaker else np.zeros(B)  # no drive: no ref
         if self.paced:
             t_ready = self._t0 + (n0 + B - 1) / self.fs
             while True:
@@ -254,6 +254,11 @@ class VirtualRigBackend:
                 self.missed += 1
         self._cmd = np.concatenate([self._cmd, u])
         self._j += 1
+
+    def quiet(self, *, seed: int = 0) -> VirtualRigBackend:
+        """The same backend on the rig's quiet copy (shaker off; path identification)."""
+        return VirtualRigBackend(self.rig.quiet(seed=seed), block=self.block,
+                                 latency=self.latency, paced=self.paced)
 
     def stop(self) -> None:
         """Play out the queued commands, then leave the DAC at 0 V."""
@@ -307,8 +312,18 @@ class BackendPlant:
         """Nothing to reset (the next :meth:`run` opens the backend afresh)."""
 
     def quiet(self, *, seed: int = 0) -> BackendPlant:
-        """The same plant (the disturbance of a real rig is switched off by hand)."""
-        return self
+        """The plant with the disturbance off.
+
+        Through the backend's own ``quiet(seed=)`` (the virtual rig's shaker off) if it has
+        one, else this plant (a real rig's shaker is switched off by hand).
+        """
+        q = getattr(self.backend, "quiet", None)
+        if q is None:
+            return self
+        new = BackendPlant(q(seed=seed), u_max=self.u_max,
+                           identification_std=self.identification_std, settle=self.settle)
+        new.parent = self
+        return new
 
     def run(self, u: np.ndarray, *, return_reference: bool = False):
         """Play ``u`` (DAC V) after ``settle`` s of zeros; the errors it produced (ADC V)."""
@@ -334,6 +349,9 @@ class BackendPlant:
         finally:
             be.stop()
         self.counters = {"missed": int(be.missed), "xruns": int(be.xruns)}
+        parent = getattr(self, "parent", None)
+        if parent is not None:
+            parent.counters = self.counters
         y = es[n_lead + 1: n_lead + 1 + u.size]
         return (y, xs[n_lead: n_lead + u.size]) if return_reference else y
 

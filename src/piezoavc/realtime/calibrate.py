@@ -70,7 +70,7 @@ def calibrate(plant: BackendPlant, *, f0: float, n_harmonics: int = 4, n_taps: i
     """
     be = plant.backend
     taps = n_taps if n_taps is not None else be.latency + 4 * be.block + 128
-    floor = noise_floor(plant)
+    floor = noise_floor(plant.quiet(seed=seed))  # the disturbance off, as for the path
     path = identify_through(plant, f0=f0, n_harmonics=n_harmonics, n_taps=taps,
                             n_samples=n_samples, seed=seed)
     g, d = path.gain_delay(f0, n_harmonics)
