@@ -42,21 +42,16 @@ import numpy as np
 
 from piezoavc.errors import ParameterError
 
-__all__ = ["RigServer", "jack_running", "rig_delay_samples"]
+__all__ = ["RigServer", "rig_delay_samples"]
 
 
-def jack_running() -> bool:
-    """True if a JACK server answers (without starting one)."""
-    try:
-        import jack
-    except (ImportError, OSError):
-        return False
-    try:
-        c = jack.Client("piezoavc-probe", no_start_server=True)
-    except jack.JackError:
-        return False
-    c.close()
-    return True
+def _quiet_jack():
+    """The ``jack`` module with libjack's own messages off (the errors we raise say it)."""
+    import jack
+
+    jack.set_error_function(lambda msg: None)
+    jack.set_info_function(lambda msg: None)
+    return jack
 
 
 def rig_delay_samples(params, *, f0: float, n_harmonics: int = 4, seed: int = 0) -> int:
@@ -89,9 +84,13 @@ class RigServer:
 
     def __init__(self, params, hardware, *, seed: int = 0, shaker: bool = True,
                  peer: str = "PortAudio", name: str = "piezoavc-rig") -> None:
-        import jack
-
         from piezoavc.simulation.rig import Rig
+
+        try:
+            jack = _quiet_jack()
+        except (ImportError, OSError) as exc:
+            raise ParameterError(f"--jack is invalid here: {exc}; allowed after 'pip install "
+                                 "JACK-Client' and the JACK library (Debian: jackd2)") from None
 
         try:
             self.client = jack.Client(name, no_start_server=True)
