@@ -456,3 +456,27 @@ def test_one_file_holds_scenario_controller_options_and_rig(tmp_path):
     bad.write_text("[scenario]\nf0 = -1.0\n")
     with pytest.raises(ConfigError, match="scenario.f0"):
         load_config(bad)
+
+
+def test_hardware_section_is_validated_and_shown_with_sources(tmp_path) -> None:
+    from piezoavc.config import load_config
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[hardware]\ncommand_limit = -1.0\n")
+    with pytest.raises(ConfigError, match=r"hardware\.command_limit=-1.*> 0"):
+        load_config(bad)
+    bad.write_text("[hardware]\nerror_channel = 1\n")  # the reference's input too
+    with pytest.raises(ConfigError, match=r"hardware\.error_channel=1.*reference_channel"):
+        load_config(bad)
+    good = tmp_path / "lab.toml"
+    good.write_text('[hardware]\ndevice = "USB"\ncard_rate = 48000.0\n')
+    cfg = load_config(good)
+    assert cfg.hardware.card_rate == 48000.0 and cfg.sources["hardware.device"].tag == "USER"
+    text = cfg.to_toml()
+    assert 'device = "USB"' in text and "[ASSUMED] V | the virtual rig's DAC range" in text
+    assert load_config(_write(tmp_path / "rt.toml", text), preset=None).hardware == cfg.hardware
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
