@@ -103,3 +103,31 @@ def test_sweep_union_of_grids_and_config_fields(write_spec):
         {"run.controller": "H", "config.preisach.n": 31}]
     assert spec.config_overrides(runs[2].params) == {"preisach.n": 31}
     assert spec.swept == ("run.controller", "run.mu", "config.preisach.n")
+
+
+def test_a_run_takes_scenario_and_options_from_the_one_config(tmp_path, monkeypatch):
+    """``[scenario]``/``[control.NAME]`` of the sweep's config file apply under ``run.*``."""
+    import piezoavc.simulation.runner as runner
+    from piezoavc.sweeps.scenario import execute_run
+
+    (tmp_path / "cfg.toml").write_text(
+        "[scenario]\nf0 = 120.0\nfs = 3000.0\nseconds = 2.0\n"
+        "[control.A1]\nmu = 0.02\nn_taps = 64\n")
+    spec = parse_text('[sweep]\nconfig_file = "cfg.toml"\n[run]\nn_taps = 50\n'
+                      '[grid]\nrun.controller = ["A1"]\nrun.x0 = [2e-6]\n', base_dir=tmp_path)
+    seen = {}
+
+    def fake(name, plant, sc, **kw):
+        seen.update(name=name, fs=plant.fs, scenario=sc, **kw)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(runner, "simulate", fake)
+    from piezoavc.sweeps.runner import _context
+
+    r = spec.runs()[0]
+    row = execute_run(_context(spec), r.index, r.seed, r.params)
+    assert row["status"] == "error" and "stop here" in row["error"]
+    sc = seen["scenario"]
+    assert (sc.f0, sc.fs, sc.seconds, sc.x0) == (120.0, 3000.0, 2.0, 2e-6)
+    assert seen["fs"] == 3000.0
+    assert seen["mu"] == 0.02 and seen["n_taps"] == 50  # the run's option over the file's

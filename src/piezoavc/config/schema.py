@@ -771,18 +771,18 @@ class PiezoavcConfig(BaseModel):
         Raises
         ------
         ConfigError
-            An option the controller does not have (named with the allowed ones).
+            An option the controller does not have (named with the allowed ones), or a
+            value outside the option's schema.
         """
         opts = dict(self.control.get(name, {}))
         if not opts:
             return opts
-        from piezoavc.control.base import get_controller
+        from piezoavc.control.base import validate_options
 
-        allowed = getattr(get_controller(name), "options", ())
-        for key in opts:
-            if key not in allowed:
-                raise ConfigError(f"control.{name}.{key} is not an option of {name}: allowed "
-                                  + ", ".join(allowed))
+        try:
+            validate_options(name, opts, where=f"control.{name}.", data=True)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         return opts
 
     def build_rig_params(self, *, preset: str = "paper"):  # -> RigParams

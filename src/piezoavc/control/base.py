@@ -27,6 +27,12 @@ secondary path a user can measure (:class:`~piezoavc.control.path.PathModel`, id
 through the plant protocol on a simulated plant, the virtual rig or hardware alike) -- never
 from a simulator's internals.  Adding a controller is one module with a factory decorated
 with :func:`register` (and its test); :func:`_load_builtin` lists the built-in modules.
+
+A factory's keyword-only parameters are its options, and their annotations are their schema:
+:func:`register` validates every option value against it (type, and the ranges of
+:data:`Positive`, :data:`PositiveInt`, :data:`NonNegative`, :data:`NonNegativeInt`) before the
+factory runs, and the same check serves ``[control.NAME]`` of a configuration file and the
+``run.<option>`` values of a sweep (:func:`validate_options`), so an option is declared once.
 """
 
 from __future__ import annotations
@@ -35,14 +41,16 @@ import copy
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Annotated, Any, Protocol, get_type_hints, runtime_checkable
 
 import numpy as np
+from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 
 from piezoavc.errors import ParameterError
 
-__all__ = ["CONTROLLERS", "Controller", "ControllerState", "Design", "get_controller",
-           "register"]
+__all__ = ["CONTROLLERS", "Controller", "ControllerState", "Design", "NonNegative",
+           "NonNegativeInt", "Positive", "PositiveInt", "controller_names", "get_controller",
+           "register", "validate_options"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,6 +164,47 @@ class Design:
         return self._cache[key]
 
 
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+"""Option type: a finite number > 0."""
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+"""Option type: a finite number >= 0."""
+PositiveInt = Annotated[int, Field(ge=1)]
+"""Option type: an integer >= 1."""
+NonNegativeInt = Annotated[int, Field(ge=0)]
+"""Option type: an integer >= 0."""
+
+_STRICT = ConfigDict(strict=True, arbitrary_types_allowed=True)
+
+
+def _option_schema(factory: Callable[..., Any], names: list[str]) -> dict[str, TypeAdapter]:
+    """A validator per annotated option (an option without annotation is not checked)."""
+    hints = get_type_hints(factory, include_extras=True)
+    return {n: TypeAdapter(hints[n], config=_STRICT) for n in names
+            if n in hints and hints[n] is not Any}
+
+
+def _describe(adapter: TypeAdapter) -> str:
+    """The allowed values of an option, in words, from its JSON schema."""
+    try:
+        js = adapter.json_schema()
+    except Exception:  # noqa: BLE001 - arbitrary types have no JSON schema
+        return "a value of the annotated type"
+    alts = js.get("anyOf", [js])
+    words = []
+    for a in alts:
+        if "enum" in a or "const" in a:
+            words.append(" or ".join(repr(v) for v in a.get("enum", [a.get("const")])))
+            continue
+        t = {"number": "a number", "integer": "an integer", "boolean": "true/false",
+             "string": "a string", "null": "omitted"}.get(a.get("type", ""), "a value")
+        for key, sym in (("exclusiveMinimum", ">"), ("minimum", ">="),
+                         ("exclusiveMaximum", "<"), ("maximum", "<=")):
+            if key in a:
+                t += f" {sym} {a[key]:g}"
+        words.append(t)
+    return ", or ".join(words)
+
+
 CONTROLLERS: dict[str, Callable[..., Any]] = {}
 """Registry: controller name -> factory ``(design: Design, **options) -> Controller``."""
 
@@ -174,21 +223,59 @@ def register(name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
             raise TypeError(f"controller factory {name!r} must list its options explicitly "
                             "(no **kwargs)")
 
+        schema = _option_schema(factory, allowed)
+
+        def check_values(options: dict[str, Any], where: str) -> None:
+            for key, value in options.items():
+                if key in schema:
+                    try:
+                        schema[key].validate_python(value)
+                    except ValidationError:
+                        raise ParameterError(
+                            f"{where}{key}={value!r} is invalid: allowed "
+                            f"{_describe(schema[key])}") from None
+
         def checked(design: Design, **options: Any) -> Any:
             bad = sorted(set(options) - set(allowed))
             if bad:
                 raise TypeError(f"controller {name!r} got unknown option(s) "
                                 f"{', '.join(bad)}; allowed: {', '.join(allowed)}")
+            check_values(options, f"{name} option ")
             return factory(design, **options)
 
         checked.__name__ = factory.__name__
         checked.__doc__ = factory.__doc__
         checked.options = tuple(allowed)  # type: ignore[attr-defined]
         checked.factory = factory  # type: ignore[attr-defined]
+        checked.check_values = check_values  # type: ignore[attr-defined]
+        checked.data_options = tuple(schema)  # type: ignore[attr-defined]
         CONTROLLERS[name] = checked
         return checked
 
     return deco
+
+
+def validate_options(name: str, options: dict[str, Any], *, where: str = "",
+                     data: bool = False) -> None:
+    """Check option names and values of controller ``name`` without building it.
+
+    ``where`` prefixes the option in the message (``"control.A1."``, ``"run."``).  ``data``:
+    the values come from a file (TOML), so only options with a schema (numbers, strings,
+    booleans) are allowed, not objects such as a path model or a stack.
+
+    Raises
+    ------
+    ParameterError
+        An option the controller does not take, or a value outside its schema (one line
+        naming the option and the allowed values).
+    """
+    factory = get_controller(name)
+    allowed = factory.data_options if data else factory.options  # type: ignore[attr-defined]
+    for key in options:
+        if key not in allowed:
+            raise ParameterError(f"{where}{key} is not an option of {name}: allowed "
+                                 + ", ".join(allowed))
+    factory.check_values(options, where)  # type: ignore[attr-defined]
 
 
 def get_controller(name: str) -> Callable[..., Any]:

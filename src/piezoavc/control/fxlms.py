@@ -36,7 +36,14 @@ from typing import Any, Literal
 import numpy as np
 
 from piezoavc.control import _kernels as K
-from piezoavc.control.base import ArrayStateMixin, register
+from piezoavc.control.base import (
+    ArrayStateMixin,
+    NonNegative,
+    NonNegativeInt,
+    Positive,
+    PositiveInt,
+    register,
+)
 from piezoavc.errors import require, require_finite
 from piezoavc.hysteresis import _kernels as HK
 
@@ -274,10 +281,11 @@ def _step(design, path, mu, time_constant, margin):
 
 
 @register("A1")
-def make_a1(design, *, mu: float | None = None, time_constant: float = 0.05,
-            margin: float = 1.0, n_taps: int | None = None, leak: float = 0.0,
-            normalised: bool = True, h: Any = None, n_h: int = 100,
-            identification: Literal["ls", "lms", "linear"] = "ls", latency: int = 0) -> FxLMS:
+def make_a1(design, *, mu: Positive | None = None, time_constant: Positive = 0.05,
+            margin: Positive = 1.0, n_taps: PositiveInt | None = None,
+            leak: NonNegative = 0.0, normalised: bool = True, h: Any = None,
+            n_h: PositiveInt = 100, identification: Literal["ls", "lms", "linear"] = "ls",
+            latency: NonNegativeInt = 0) -> FxLMS:
     """A1: single-frequency FxLMS with an identified FIR ``H_hat`` (docs §10.3).
 
     Parameters
@@ -398,12 +406,13 @@ def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
 
 
 @register("A2")
-def make_a2(design, *, mu: float | None = None, time_constant: float = 0.05,
-            margin: float = 1.0, n_taps: int | None = None, leak: float = 0.0,
-            normalised: bool = True, variant: Literal["fir", "delayed", "literal"] = "fir",
-            u_g: float = 36.0, stack=None, gain: float | None = None,
-            delay: int | None = None, n_h: int = 100, latency: int = 0,
-            lowpass: bool | None = None, equalise: bool | None = None) -> FxLMS:
+def make_a2(design, *, mu: Positive | None = None, time_constant: Positive = 0.05,
+            margin: Positive = 1.0, n_taps: PositiveInt | None = None,
+            leak: NonNegative = 0.0, normalised: bool = True,
+            variant: Literal["fir", "delayed", "literal"] = "fir", u_g: Positive = 36.0,
+            stack=None, gain: float | None = None, delay: NonNegativeInt | None = None,
+            n_h: PositiveInt = 100, latency: NonNegativeInt = 0, lowpass: bool | None = None,
+            equalise: bool | None = None) -> FxLMS:
     """A2: harmonic-generator reference, real gain ``G`` (eq. 39), docs §10.4.
 
     Parameters

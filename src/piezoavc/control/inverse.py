@@ -40,7 +40,14 @@ import numpy as np
 from numba import njit
 
 from piezoavc.control import _kernels as K
-from piezoavc.control.base import ControllerState, register
+from piezoavc.control.base import (
+    ControllerState,
+    NonNegative,
+    NonNegativeInt,
+    Positive,
+    PositiveInt,
+    register,
+)
 from piezoavc.control.fxlms import FxLMS, FxLMSParams, _step, default_taps, with_latency
 from piezoavc.errors import require, require_positive
 from piezoavc.hysteresis import _kernels as HK
@@ -276,10 +283,11 @@ class InversePreisachFxLMS:
 
 
 @register("INV")
-def make_inv(design, *, mu: float | None = None, time_constant: float = 0.05,
-             margin: float = 1.0, n_taps: int | None = None, leak: float = 0.0, n_h: int = 100,
-             stack=None, amp_gain: float = 1.0, u_limit: float | None = None,
-             latency: int = 0) -> InversePreisachFxLMS:
+def make_inv(design, *, mu: Positive | None = None, time_constant: Positive = 0.05,
+             margin: Positive = 1.0, n_taps: PositiveInt | None = None,
+             leak: NonNegative = 0.0, n_h: PositiveInt = 100, stack=None,
+             amp_gain: Positive = 1.0, u_limit: Positive | None = None,
+             latency: NonNegativeInt = 0) -> InversePreisachFxLMS:
     """INV: inverse-Preisach linearisation + A1's linear FxLMS.
 
     Parameters

@@ -321,7 +321,7 @@ def _run_serial(ctx: dict[str, Any], todo: Iterable[RunSpec],
 def _failure_row(r: RunSpec, exc: BaseException) -> dict[str, Any]:
     from piezoavc.sweeps.scenario import _nan_metrics
 
-    n_rep = int(r.params.get("run.n_report", 5))
+    n_rep = int(r.params.get("run.n_harmonics") or 5)  # fixed n_harmonics: see execute_run
     return {"index": r.index, "seed": r.seed, **r.params, **_nan_metrics(n_rep),
             "status": "error", "error": f"{type(exc).__name__} on the worker: "
             f"{' '.join(str(exc).split())}", "wall_s": float("nan")}

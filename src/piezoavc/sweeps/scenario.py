@@ -47,11 +47,10 @@ def _base_config(preset: str | None, path: str | None):
     return load_config(path, preset=preset)
 
 
-def _plant(preset: str | None, path: str | None, overrides: tuple, fs: float, linear: bool):
+def _plant(cfg, fs: float, linear: bool):
     """A fresh plant per run (only the validated configuration is cached)."""
     from piezoavc.simulation.plant import Plant
 
-    cfg = _config(preset, path, overrides)
     return Plant(cfg.build_actuator(), fs=fs, linear=linear)
 
 
@@ -68,7 +67,7 @@ def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
     Parameters
     ----------
     ctx
-        ``{"preset", "config_file", "config", "run", "n_report"}``: the sweep's fixed
+        ``{"preset", "config_file", "config", "run"}``: the sweep's fixed
         settings (plain data, so it pickles to dask workers).
     index, seed
         Run index and its derived seed.
@@ -87,22 +86,23 @@ def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
 
     t0 = time.perf_counter()
     row: dict[str, Any] = {"index": int(index), "seed": int(seed), **dict(params)}
-    n_rep = int(ctx.get("n_report", 5))
+    n_rep = int(ctx.get("run", {}).get("n_harmonics") or params.get("run.n_harmonics") or 5)
     try:
         vals = dict(ctx.get("run", {}))
         vals.update({k[4:]: v for k, v in params.items() if k.startswith("run.")})
-        rp = RunParams.model_validate(vals)
-        n_rep = rp.n_report or n_rep
+        rp = RunParams.from_values(vals)
+        n_rep = int(rp.scenario.get("n_harmonics") or n_rep)
         over = dict(ctx.get("config", {}))
         over.update({k[7:]: v for k, v in params.items() if k.startswith("config.")})
-        plant = _plant(ctx.get("preset"), ctx.get("config_file"),
-                       tuple(sorted(over.items())), rp.fs, rp.linear)
+        cfg = _config(ctx.get("preset"), ctx.get("config_file"), tuple(sorted(over.items())))
+        sc = rp.scenario_over(cfg.build_scenario())
+        plant = _plant(cfg, sc.fs, rp.linear)
         # one BLAS thread, as on a dask worker: the secondary-path least squares then sums
         # in the same order in every backend (bit-identical rows)
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1):
-            res = _simulate(rp, plant, seed)
+            res = _simulate(rp, cfg, sc, plant, seed)
         row.update(_metrics(res, n_rep))
         row["status"] = "warning" if res.warnings else "ok"
         row["error"] = ""
@@ -121,18 +121,15 @@ def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
     return row
 
 
-def _simulate(rp, plant, seed: int):
+def _simulate(rp, cfg, sc, plant, seed: int):
+    """The run: ``[control.NAME]`` of the configuration, then the run's own options."""
     from piezoavc.control.base import get_controller
     from piezoavc.simulation.plant import DisturbedPlant
     from piezoavc.simulation.runner import make_design, simulate
-    from piezoavc.simulation.scenario import Scenario
 
-    kw = rp.simulate_kwargs()
-    name = kw.pop("controller")
-    from piezoavc.simulation.runner import SCENARIO_KEYWORDS
-
-    sc = Scenario(fs=plant.fs, **{k: kw.pop(k) for k in SCENARIO_KEYWORDS if k in kw})
-    loop_kw = {k: kw.pop(k) for k in ("divergence_db", "compiled") if k in kw}
+    name = rp.controller
+    kw = {**cfg.control_options(name), **rp.options}
+    loop_kw = {"divergence_db": rp.divergence_db, "compiled": rp.compiled}
     if rp.f_ref_offset == 0.0:
         return simulate(name, plant, sc, seed=seed, **loop_kw, **kw)
     f_ref = sc.f0 * (1.0 + rp.f_ref_offset)

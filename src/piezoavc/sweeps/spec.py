@@ -64,51 +64,108 @@ _TABLES = ("sweep", "run", "config", "grid", "random")
 
 
 class RunParams(BaseModel):
-    """``run.<name>`` parameters: arguments of one closed-loop run (SI units).
+    """``run.<name>`` parameters of one closed-loop run (SI units).
 
-    ``None`` means "the controller's default".  ``f_ref_offset`` is the relative offset of
-    the reference frequency from the disturbance frequency, ``f_ref = f0 (1 + f_ref_offset)``
-    (A1/A2 only; see :mod:`piezoavc.sweeps.scenario`).
+    Only the loop's own settings are declared here.  Every other ``run.<name>`` is either a
+    field of the configuration's ``[scenario]`` (``f0``, ``fs``, ``x0``, ``n_harmonics``,
+    ``seconds`` ..., validated by :class:`~piezoavc.config.schema.ScenarioSection`) or an
+    option of the run's controller (``mu``, ``n_taps``, ``n_controlled`` ..., names and values
+    checked against the registered factory's schema,
+    :func:`~piezoavc.control.base.validate_options`) -- the
+    same schema and the same check as ``[scenario]`` and ``[control.NAME]`` of a
+    configuration file, which also apply underneath (the sweep's ``config_file``).
+    ``f_ref_offset`` is the relative offset of the reference frequency from the disturbance
+    frequency, ``f_ref = f0 (1 + f_ref_offset)`` (see :mod:`piezoavc.sweeps.scenario`).
     """
 
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
-    controller: Literal["A1", "A2", "H", "INV"] = "A1"
-    seconds: float = Field(6.0, ge=1.0, description="adaptation time, s")
-    settle: float = Field(0.2, ge=0.0, description="frozen settling, s")
-    measure: float = Field(1.0, gt=0.0, description="frozen measurement, s")
-    f0: float = Field(150.0, gt=0.0, description="disturbance frequency, Hz")
-    x0: float = Field(1e-6, gt=0.0, le=1e-4, description="base displacement amplitude, m")
-    fs: float = Field(2500.0, gt=0.0, description="sampling rate, Hz")
+    controller: str = Field("A1", description="registered controller name")
     linear: bool = Field(False, description="hysteresis off (linear stack law)")
-    n_report: int | None = Field(None, ge=1, le=20, description="harmonics measured "
-                                 "(default: up to 5 below fs/2)")
     divergence_db: float = Field(20.0, gt=0.0, description="divergence threshold, dB")
     compiled: bool = True
     f_ref_offset: float = Field(0.0, ge=-0.2, le=0.2, description="reference frequency offset")
-    mu: float | None = Field(None, gt=0.0, description="step size (mu_bar; alpha for H)")
-    n_taps: int | None = Field(None, ge=1, description="FIR length n_W (A1/A2)")
-    n_h: int | None = Field(None, ge=1, description="identified secondary-path taps (A1)")
-    leak: float | None = Field(None, ge=0.0, description="leakage (A1/A2)")
-    identification: Literal["ls", "lms", "linear"] | None = None
-    variant: Literal["delayed", "literal"] | None = None
-    u_g: float | None = Field(None, gt=0.0, description="generator voltage amplitude (A2), V")
-    n_controlled: int | None = Field(None, ge=1, description="controlled harmonics (H)")
-    n_error: int | None = Field(None, ge=1, description="observed harmonics (H)")
-    rel_step: float | None = Field(None, gt=0.0)
-    min_step: float | None = Field(None, gt=0.0)
-    reidentify_every: int | None = Field(None, ge=0)
+    scenario: dict[str, Any] = Field(default_factory=dict,
+                                     description="[scenario] fields of this run")
+    options: dict[str, Any] = Field(default_factory=dict,
+                                    description="controller options of this run")
 
-    def simulate_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`~piezoavc.simulation.runner.simulate` (no plant)."""
-        skip = {"fs", "linear", "f_ref_offset"}
-        d = {k: v for k, v in self.model_dump().items() if k not in skip and v is not None}
-        if "n_report" in d:
-            d["n_harmonics"] = d.pop("n_report")
-        return d
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> RunParams:
+        """Split flat ``run.*`` values into loop settings, scenario fields and options.
+
+        Raises
+        ------
+        ConfigError
+            A name that is none of these (or an option the run's controller does not take).
+        """
+        loop = {k: v for k, v in values.items() if k in LOOP_FIELDS}
+        scen = {k: v for k, v in values.items() if k in SCENARIO_FIELDS}
+        opts = {k: v for k, v in values.items() if k not in loop and k not in scen}
+        try:
+            rp = cls.model_validate({**loop, "scenario": scen, "options": opts})
+        except ValidationError as exc:
+            err = exc.errors(include_url=False)[0]
+            name = str(err["loc"][0])
+            raise ConfigError(f"run.{name}={_fmt(values.get(name))} is invalid: allowed "
+                              f"{_allowed(name)} ({err['msg']})") from None
+        _check_controller(rp.controller)
+        allowed = _options(rp.controller)
+        for k in opts:
+            if k not in allowed:
+                raise ConfigError(f"run.{k} is not an option of {rp.controller} (nor a run "
+                                  f"or scenario parameter): allowed {_run_names(rp.controller)}")
+        from piezoavc.control.base import validate_options
+
+        try:
+            validate_options(rp.controller, opts, where="run.", data=True)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        return rp
+
+    def scenario_over(self, base):  # -> Scenario
+        """The run's :class:`~piezoavc.simulation.scenario.Scenario` over ``base``'s."""
+        return base.replace(**self.scenario) if self.scenario else base
 
 
-RUN_FIELDS = tuple(RunParams.model_fields)
+LOOP_FIELDS = tuple(f for f in RunParams.model_fields if f not in ("scenario", "options"))
+
+
+def _scenario_fields() -> tuple[str, ...]:
+    from piezoavc.config.schema import ScenarioSection
+
+    return tuple(ScenarioSection.model_fields)
+
+
+SCENARIO_FIELDS = _scenario_fields()
+
+
+def _check_controller(name: Any) -> None:
+    from piezoavc.control.base import controller_names
+
+    if name not in controller_names():
+        raise ConfigError(f"run.controller={_fmt(name)} is invalid: allowed "
+                          + ", ".join(controller_names()))
+
+
+def _options(controller: str) -> tuple[str, ...]:
+    from piezoavc.control.base import get_controller
+
+    return tuple(get_controller(controller).data_options)  # type: ignore[attr-defined]
+
+
+def _all_options() -> tuple[str, ...]:
+    from piezoavc.control.base import controller_names
+
+    out: list[str] = []
+    for name in controller_names():
+        out += [o for o in _options(name) if o not in out]
+    return tuple(out)
+
+
+def _run_names(controller: str | None = None) -> str:
+    opts = _all_options() if controller is None else _options(controller)
+    return ", ".join(f"run.{n}" for n in (*LOOP_FIELDS, *SCENARIO_FIELDS, *opts))
 
 
 class _Strict(BaseModel):
@@ -257,7 +314,7 @@ class SweepSpec:
         """The full :class:`RunParams` of a run (fixed values, then its swept ``run.*``)."""
         vals = dict(self.run)
         vals.update({k[4:]: v for k, v in params.items() if k.startswith("run.")})
-        return RunParams.model_validate(vals)
+        return RunParams.from_values(vals)
 
     def config_overrides(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """The configuration overrides of a run (fixed, then swept ``config.*``)."""
@@ -302,19 +359,40 @@ def _flatten(table: Mapping[str, Any], where: str, *, stop_at_dist: bool) -> dic
 
 
 def _check_run_value(where: str, name: str, value: Any) -> None:
-    if name not in RUN_FIELDS:
-        raise ConfigError(f"{where} is not a known run parameter: allowed "
-                          + ", ".join(f"run.{n}" for n in RUN_FIELDS))
+    """One ``run.<name>`` value: a loop setting, a scenario field or a controller option."""
+    if name == "controller":
+        try:
+            _check_controller(value)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}{str(exc).removeprefix('run.controller')}") from None
+        return
+    if name in LOOP_FIELDS:
+        model, field_name = RunParams, name
+    elif name in SCENARIO_FIELDS:
+        from piezoavc.config.schema import ScenarioSection
+
+        model, field_name = ScenarioSection, name
+    elif name in _all_options():
+        from piezoavc.control.base import controller_names, validate_options
+
+        owner = next(c for c in controller_names() if name in _options(c))
+        try:  # the option's schema (the same for every controller that takes it)
+            validate_options(owner, {name: value}, data=True)
+        except ValueError as exc:
+            raise ConfigError(f"{where}{str(exc).removeprefix(name)}") from None
+        return
+    else:
+        raise ConfigError(f"{where} is not a known run parameter: allowed {_run_names()}")
     try:
-        RunParams.model_validate({name: value})
+        model.model_validate({field_name: value})
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
-        raise ConfigError(f"{where}={_fmt(value)} is invalid: allowed {_allowed(name)} "
-                          f"({err['msg']})") from None
+        raise ConfigError(f"{where}={_fmt(value)} is invalid: allowed "
+                          f"{_allowed(name, model)} ({err['msg']})") from None
 
 
-def _allowed(name: str) -> str:
-    info = RunParams.model_fields[name]
+def _allowed(name: str, model: type[BaseModel] = RunParams) -> str:
+    info = model.model_fields[name]
     ann = info.annotation
     text = getattr(ann, "__name__", None) or str(ann).replace("typing.", "")
     bounds = []
@@ -514,9 +592,8 @@ def _check_runs(spec: SweepSpec) -> None:
     for r in spec.runs():
         try:
             spec.run_params(r.params)
-        except ValidationError as exc:  # pragma: no cover - single values were checked
-            raise ConfigError(f"run {r.run_id}: {exc.errors(include_url=False)[0]['msg']}") \
-                from None
+        except ConfigError as exc:
+            raise ConfigError(f"run {r.run_id}: {exc}") from None
 
 
 def load_spec(path: str | os.PathLike[str]) -> tuple[SweepSpec, str]:

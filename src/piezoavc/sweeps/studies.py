@@ -56,7 +56,7 @@ seed = 20261213
 
 [run]
 seconds = 6.0
-n_report = 3
+n_harmonics = 3
 
 [[grid]]
 run.controller = ["A1", "A2"]
@@ -90,7 +90,7 @@ seed = 20261215
 
 [run]
 seconds = 20.0
-n_report = 3
+n_harmonics = 3
 
 [[grid]]
 run.controller = ["A1", "A2", "H"]
