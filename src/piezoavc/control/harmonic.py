@@ -34,14 +34,53 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from piezoavc.control import _kernels as K
-from piezoavc.control.base import ArrayStateMixin, register
+from piezoavc.control.base import ArrayStateMixin, NonNegativeInt, Positive, PositiveInt, register
 from piezoavc.errors import require, require_finite, require_positive
 
-__all__ = ["HarmonicController", "HarmonicParams", "make_h"]
+__all__ = ["HarmonicController", "HarmonicParams", "folded_frequency", "line_count", "make_h"]
+
+
+def folded_frequency(k: int, f0: float, fs: float) -> float:
+    """The frequency in ``[0, fs/2]`` at which harmonic ``k`` of ``f0`` appears sampled, Hz.
+
+    A sampled sinusoid at ``k f0`` is the same sequence as one at ``|k f0 - m fs|`` for the
+    nearest integer ``m`` (aliasing); the demodulation and the command of harmonic ``k`` use
+    ``cos(k w0 T n)``, which is that sequence, so H drives and observes the folded line.
+    """
+    f = math.fmod(k * f0, fs)
+    return min(f, fs - f)
+
+
+def line_count(f0: float, fs: float, block: int, *, limit: int | None = None) -> int:
+    """The largest ``K`` such that harmonics ``1..K`` of f0 are separable lines.
+
+    At most ``limit`` (default: 64, or every harmonic below ``fs/2`` if there are more).
+
+    Harmonic ``k`` appears at :func:`folded_frequency` (above ``fs/2`` the stack's harmonics
+    fold back into the sampled error: at the paper's point, fs/f0 = 50/3, harmonics 1..24
+    land on the 24 distinct bins of the 50-sample period besides DC and fs/2).  The lines of
+    one block are separable when every folded line is at least one bin ``fs / B`` from every
+    other, and from its own mirror image about DC and fs/2 (``2 f`` and ``2 (fs/2 - f)`` at
+    least one bin): otherwise the Jacobian of H is singular (two equal lines; a line at DC or
+    fs/2 has no sine part) or ill-conditioned.
+    """
+    bin_hz = fs / block
+    tol = 1e-9 * bin_hz
+    if limit is None:
+        limit = max(64, int(math.ceil(fs / 2 / f0)))
+    lines: list[float] = []
+    for k in range(1, limit + 1):
+        f = folded_frequency(k, f0, fs)
+        if 2 * f < bin_hz - tol or 2 * (fs / 2 - f) < bin_hz - tol or any(
+                abs(f - g) < bin_hz - tol for g in lines):
+            return k - 1
+        lines.append(f)
+    return limit
 
 
 @dataclass(frozen=True)
@@ -104,11 +143,14 @@ class HarmonicParams:
                 "reidentify_every", self.reidentify_every, "an integer >= 0")
         f0 = require_positive("f0", self.f0)
         fs = require_positive("fs", self.fs)
-        require(self.n_error * f0 < fs / 2, "n_error", self.n_error,
-                f"n_error * f0 < fs / 2 = {fs / 2:g} Hz")
         require(self.oscillator in ("block", "continuous"), "oscillator", self.oscillator,
                 "'block' or 'continuous'")
         b = self.block_samples
+        if b is not None:
+            n_max = line_count(f0, fs, b)
+            require(self.n_error <= n_max, "n_error", self.n_error,
+                    f"<= {n_max}: the harmonics 1..N of f0 = {f0:g} Hz, folded into "
+                    f"0..fs/2 = {fs / 2:g} Hz, must be distinct lines of a {b}-sample block")
         if self.oscillator == "continuous":
             require(b is not None and b >= 2, "block", self.block, "an integer >= 2")
         else:
@@ -298,10 +340,11 @@ def near_whole_block(minimum: int, f0: float, fs: float) -> int:
 
 
 @register("H")
-def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
-           n_error: int | None = None, rel_step: float = 0.01, min_step: float = 0.5,
-           reg: float = 1e-9, reidentify_every: int = 10, block_time: float = 0.02,
-           oscillator: str = "continuous") -> HarmonicController:
+def make_h(design, *, mu: Positive | None = None, n_controlled: PositiveInt | None = None,
+           n_error: PositiveInt | None = None, rel_step: Positive = 0.01,
+           min_step: Positive = 0.5, reg: Positive = 1e-9,
+           reidentify_every: NonNegativeInt = 10, block_time: Positive = 0.02,
+           oscillator: Literal["continuous", "block"] = "continuous") -> HarmonicController:
     """Controller ``H`` for the design's operating point.
 
     Parameters
@@ -324,7 +367,12 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
         lines); lines H does not drive are not held down.  Measured on the paper plant, 20 s:
         with K = 3 the 5f0 line rises from below -250 dB to -12 dB re the off f0 and the
         total error RMS is 0.162 m/s^2 (A2: 0.078); K = 5 gives 0.083, K = 8 0.042 m/s^2,
-        with f0..3f0 below -240 dB.
+        with f0..3f0 below -240 dB.  ``K`` may go beyond ``fs / 2``: harmonic ``k`` is then
+        its folded line (:func:`folded_frequency`), up to :func:`line_count` separable
+        lines; what remains of the error at K = 8 are harmonics 9..16 folded back (to 1150,
+        1000 ... 100 Hz), and K = 16 / 24 give 0.011 / 0.008 m/s^2 at the paper's point
+        (f0..3f0 still below -150 / -110 dB; bench/bench_h_lines.py).  The default stops at
+        the 8th because one Jacobian identification takes ``8 K`` blocks.
     n_error
         ``N >= K``, observed harmonics (default ``K``).  Observing more lines than are driven
         makes the Gauss-Newton fixed point a compromise over lines whose response to the
@@ -341,13 +389,15 @@ def make_h(design, *, mu: float | None = None, n_controlled: int | None = None,
         the block holds whole periods) or ``"block"`` (the shortest whole-period tables).
     """
     f0, fs = design.f0, design.fs
-    n_max = max(1, int(math.ceil(fs / 2 / f0)) - 1)
-    k = int(min(n_max, max(design.n_harmonics, 8)) if n_controlled is None else n_controlled)
-    require(1 <= k <= n_max, "n_controlled", k, f"1 ... {n_max} (harmonics below fs/2 at "
-            f"f0 = {f0:g} Hz, fs = {fs:g} Hz)")
-    n = k if n_error is None else int(n_error)
     block = near_whole_block(max(int(round(require_positive("block_time", block_time) * fs)),
                                  int(math.ceil(3.0 * fs / f0))), f0, fs)
+    n_below = max(1, int(math.ceil(fs / 2 / f0)) - 1)  # harmonics below fs/2
+    n_max = max(1, line_count(f0, fs, block))  # separable lines, folded ones included
+    k = int(min(n_below, n_max, max(design.n_harmonics, 8)) if n_controlled is None
+            else n_controlled)
+    require(1 <= k <= n_max, "n_controlled", k, f"1 ... {n_max} (harmonics of f0 = {f0:g} Hz "
+            f"that are separable lines at fs = {fs:g} Hz, folded ones included)")
+    n = k if n_error is None else int(n_error)
     if oscillator == "block":
         block = None
     elif abs(block * f0 / fs - round(block * f0 / fs)) < 1e-9:
