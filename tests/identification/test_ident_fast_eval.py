@@ -46,17 +46,21 @@ def test_steady_loop_equals_the_model_up_to_a_constant(amp, a3, ph, m, norm):
     assert op.n_nodes <= 8 * m  # follows the data, not n^2
 
 
-@pytest.mark.parametrize("norm", ["infinite", "finite"])
-def test_fit_on_a_fine_grid_equals_the_table_fit(rng, norm):
+@pytest.mark.parametrize("norm, table, used", [("infinite", "auto", "exact"),
+                                               ("infinite", "weights", "weights"),
+                                               ("finite", "auto", "weights")])
+def test_fit_on_a_fine_grid_equals_the_table_fit(rng, norm, table, used):
     truth = PreisachModel.from_parameters(0.05, 2.2e-8, 3.6e4, 0.55, -E_MAX, E_MAX, 41,
                                           normalisation=norm, kappa=1.8)
     E = 2.4e5 * np.sin(2 * np.pi * np.arange(60) / 60)
     P = simulate_periodic(truth, E)
     P = P + 0.01 * np.std(P) * rng.standard_normal(P.size)
-    kw = {"n": 201, "kappa": 1.8, "normalisation": norm}
+    kw = {"n": 201, "kappa": 1.8, "normalisation": norm, "table": table}
     fast = fit_preisach((E, P), evaluation="record", **kw)
     slow = fit_preisach((E, P), evaluation="table", **kw)
     assert fast.success and slow.success
+    assert fast.fixed["table"] == slow.fixed["table"] == used
+    assert fast.model.parameters.get("table", used) == used
     for k in fast.parameters:
         # the same minimum: far inside the standard error, at the optimiser's tolerance
         assert abs(fast.parameters[k] - slow.parameters[k]) <= 1e-3 * slow.standard_errors[k]

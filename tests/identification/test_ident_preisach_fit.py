@@ -26,10 +26,9 @@ def _unseen(model_a, model_b):
 
 @pytest.fixture(scope="module")
 def truth():
-    # the fitted model class is the paper's discrete 51 x 51 cell-weight table
-    # (identification.fit records table="weights"); the package's continuous default is the
-    # exact-integral table, a different (converged) surface
-    return paper_hysteresis(table="weights")
+    # the fitted model class: the package's continuous default, the exact-integral Everett
+    # table (fit_preisach's table="auto" is the table the default plant uses)
+    return paper_hysteresis()
 
 
 def test_round_trip_paper_preset_one_percent_noise(truth):

@@ -136,8 +136,9 @@ def test_other_hysteresis_laws_predicted_within_3_percent(rng, generator):
 
 
 def _own_class_truth():
+    # the class fit_preisach fits by default: the exact-integral table (table="auto")
     hyst = PreisachModel.from_parameters(0.05, 2.2e-8, 3.6e4, 0.55, -E_MAX, E_MAX, 41,
-                                         normalisation="infinite", kappa=1.8)
+                                         normalisation="infinite", kappa=1.8, table="exact")
     return hyst, _stack(hyst)
 
 

@@ -94,7 +94,21 @@ def _build(params: dict[str, float], fixed: dict[str, Any]) -> Any:
     return PreisachModel.from_parameters(
         params["p_max"], params["chi"], params["e0"], params["c"], fixed["e_min"],
         fixed["e_max"], fixed["n"], normalisation=fixed["normalisation"], kappa=fixed["kappa"],
-        interpolation=fixed["interpolation"])
+        interpolation=fixed["interpolation"], table=fixed.get("table", "weights"))
+
+
+def resolve_table(table: str, interpolation: str, normalisation: str) -> str:
+    """``"auto"`` -> the table the configuration's default plant uses (docs §8.3b).
+
+    The exact Everett integral of the continuous surface for the continuous mode (it needs an
+    analytic density: the N-infinite normalisations), the paper's cell weights otherwise.
+    """
+    require(table in ("auto", "weights", "exact"), "table", table,
+            "'auto', 'weights' or 'exact'")
+    if table != "auto":
+        return table
+    exact_ok = interpolation == "linear" and normalisation in ("infinite", "infinite2")
+    return "exact" if exact_ok else "weights"
 
 
 def preisach_start_values(E: np.ndarray, P: np.ndarray, fixed: dict[str, Any],
@@ -155,6 +169,7 @@ def fit_preisach(
     nrmse_threshold: float = 0.05,
     max_nfev: int = 600,
     evaluation: Literal["record", "table"] = "record",
+    table: Literal["auto", "weights", "exact"] = "auto",
 ) -> FitResult:
     """Fit ``P_max, chi, E_0, c_w`` of eqs. (15)-(16) to a P-E loop by Levenberg-Marquardt.
 
@@ -186,6 +201,11 @@ def fit_preisach(
         the Everett values the loop reads (:mod:`~piezoavc.identification.fast_eval`,
         O(samples x n) instead of O(n^2) per evaluation, equal to rounding); ``"table"``:
         rebuild the whole weight and Everett tables per evaluation (the oracle).
+    table
+        The Everett table of the fitted model: ``"auto"`` (default) is the one the default
+        plant uses (:func:`resolve_table`: the exact integral of the continuous surface in
+        the continuous mode, converged on any grid; the cell weights for the relay mode),
+        so a fitted model simulates as it was fitted.
 
     Returns
     -------
@@ -218,7 +238,8 @@ def fit_preisach(
         e_min = -e_max
     fixed: dict[str, Any] = {"normalisation": normalisation, "kappa": float(kappa),
                              "e_min": float(e_min), "e_max": float(e_max), "n": int(n),
-                             "interpolation": interpolation, "table": "weights"}
+                             "interpolation": interpolation,
+                             "table": resolve_table(table, interpolation, normalisation)}
     notes: list[str] = [
         f"kappa held at {kappa:g}: (p_max, chi, kappa) -> (s p_max, s chi, kappa/s) leaves the "
         "model unchanged, so only kappa·p_max and kappa·chi are identified.",
@@ -239,8 +260,16 @@ def fit_preisach(
         from piezoavc.identification.fast_eval import ParametricEverett, RecordOperator
 
         op = RecordOperator(E, fixed["e_min"], fixed["e_max"], fixed["n"])
-        pe = ParametricEverett(op.node_i, op.node_j,
-                               grid_nodes(fixed["e_min"], fixed["e_max"], fixed["n"]))
+        nodes = grid_nodes(fixed["e_min"], fixed["e_max"], fixed["n"])
+        if fixed["table"] == "exact":
+            from piezoavc.hysteresis.weights import everett_exact
+
+            a_n, b_n = nodes[op.node_i], nodes[op.node_j]
+
+            def pe(**kw):
+                return everett_exact(a_n, b_n, **kw)
+        else:
+            pe = ParametricEverett(op.node_i, op.node_j, nodes)
 
         def evaluate(params: dict[str, float]) -> np.ndarray:
             from piezoavc.hysteresis.weights import _check_surface
