@@ -20,10 +20,9 @@ Layers, lowest first (the house style; issue 10):
 5. ``plotting``, ``config``, ``sweeps``, ``studies``, ``report`` (the edges)
 6. ``cli``, ``__main__``: nothing but the entry point imports the CLI.
 
-Imports within one layer are allowed.  :data:`KNOWN_VIOLATIONS` lists the violations the code
-has today (each an ``(importer, imported)`` module pair, with why it is there); the test passes
-with them and fails on any new one, and on any listed pair that no longer occurs (so the list
-shrinks as they are removed).
+Imports within one layer are allowed.  The only upward imports are :data:`FORWARDING`: the
+house style's result objects forwarding ``.plot()`` / ``to_dataframe()`` to the edges through
+function-local imports (listed pairs only; a listed pair that no longer occurs fails too).
 """
 
 from __future__ import annotations
@@ -48,18 +47,13 @@ LAYERS: tuple[frozenset[str], ...] = (
     frozenset({"cli", "__main__"}),
 )
 
-KNOWN_VIOLATIONS: frozenset[tuple[str, str]] = frozenset({
-    # simulation -> config (edge): the rig reads its TOML presets through the config loader
-    # and accepts a whole configuration file (function-local imports).
-    ("piezoavc.simulation.rig", "piezoavc.config.loader"),
-    ("piezoavc.simulation.rig", "piezoavc.config.schema"),
-    # simulation / identification -> plotting (edge): the result objects' .plot() forwards
-    # to plotting (function-local, the STYLE's "results -> plot functions" pattern).  Either
-    # move .plot to a plotting-side function or make this an explicit allowed exception.
+FORWARDING: frozenset[tuple[str, str]] = frozenset({
+    # The house style's "system objects -> result objects -> plot functions" pattern: a
+    # result object's .plot(ax=None) forwards to plotting and its to_dataframe()/to_xarray()
+    # to the export module, through a function-local import (so importing the core never
+    # loads matplotlib or pandas; tested below).  Allowed for these result modules only.
     ("piezoavc.simulation.result", "piezoavc.plotting.control"),
     ("piezoavc.identification.result", "piezoavc.plotting.identification"),
-    # identification -> export (edge): to_dataframe()/to_xarray() forward to the export module
-    # (function-local), the same results -> edge pattern as .plot().
     ("piezoavc.identification.measurements", "piezoavc.export"),
     ("piezoavc.identification.result", "piezoavc.export"),
     ("piezoavc.simulation.result", "piezoavc.export"),
@@ -158,14 +152,23 @@ def test_every_package_has_a_layer():
 
 
 def test_no_lower_layer_imports_a_higher_one():
+    new = sorted(_violations() - FORWARDING)
+    assert not new, "layer violations (importer, imported): " + ", ".join(map(str, new))
+
+
+def test_forwarding_exceptions_exist_and_are_function_local():
     found = _violations()
-    new = sorted(found - KNOWN_VIOLATIONS)
-    assert not new, "new layer violations (importer, imported): " + ", ".join(map(str, new))
-
-
-def test_known_violations_still_exist():
-    gone = sorted(KNOWN_VIOLATIONS - _violations())
-    assert not gone, f"remove these fixed entries from KNOWN_VIOLATIONS: {gone}"
+    gone = sorted(FORWARDING - found)
+    assert not gone, f"remove these entries from FORWARDING: {gone}"
+    for module, target in FORWARDING:
+        tree = ast.parse(MODULES[module].read_text("utf-8"))
+        top = set()
+        for node in tree.body:  # module-level statements only
+            if isinstance(node, ast.ImportFrom) and node.module:
+                top.add(node.module)
+            elif isinstance(node, ast.Import):
+                top.update(a.name for a in node.names)
+        assert target not in top, f"{module} imports {target} at module level"
 
 
 def _heavy_after_import(modules: list[str]) -> dict[str, list[str]]:

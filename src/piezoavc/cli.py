@@ -610,13 +610,13 @@ def rig_cmd(
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
 ) -> None:
     """Print the virtual rig's parameters (the preset, or the preset + --rig file)."""
-    from piezoavc.simulation.rig import RigParams, rig_preset
+    from piezoavc.config import load_rig, rig_preset
 
     if action != "show":
         raise ValueError(f"action={action!r} is invalid: allowed 'show'")
     from piezoavc.simulation.rig import Rig
 
-    p = RigParams.from_toml(rig_file)
+    p = load_rig(rig_file)
     from piezoavc._limits import check_rig
 
     check_rig(p, str(rig_file) if rig_file is not None else "the rig preset")
@@ -686,9 +686,9 @@ def _rig_params(rig_file: Path | None, f0: float | None, fs: float | None):
     """Rig parameters from the preset/user file, with ``--f0``/``--fs`` over them."""
     from dataclasses import replace
 
-    from piezoavc.simulation.rig import RigParams
+    from piezoavc.config import load_rig
 
-    params = RigParams.from_toml(rig_file)
+    params = load_rig(rig_file)
     changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
     return replace(params, **changes) if changes else params
 
@@ -713,14 +713,15 @@ def run_cmd(
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
     from piezoavc._limits import check, check_rig, check_seconds
+    from piezoavc.config import load_rig
     from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
-    from piezoavc.simulation.rig import Rig, RigParams, rig_controller
+    from piezoavc.simulation.rig import Rig, rig_controller
 
     if backend != "virtual":
         raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
     check_seconds(seconds, allow_long=allow_long)
     check("--seed", seed, lo=0, integer=True)
-    params = check_rig(RigParams.from_toml(rig_file),
+    params = check_rig(load_rig(rig_file),
                        str(rig_file) if rig_file is not None else "the rig preset")
     max_block = min(1000, int(seconds * params.fs))
     check("--block", block, lo=1, hi=max(1, max_block), integer=True, unit="samples",

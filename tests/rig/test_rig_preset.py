@@ -8,14 +8,15 @@ import pytest
 from typer.testing import CliRunner
 
 from piezoavc.cli import app
+from piezoavc.config import load_rig, rig_preset
 from piezoavc.errors import ConfigError
-from piezoavc.simulation.rig import RigParams, rig_preset
+from piezoavc.simulation.rig import RigParams
 
 TAGS = {"PAPER", "SPEC", "ASSUMED", "DERIVED", "CHANGED"}
 
 
 def test_preset_equals_the_dataclass_defaults():
-    assert RigParams.from_toml() == RigParams()
+    assert load_rig() == RigParams()
 
 
 def test_every_field_is_in_the_preset_with_a_tagged_source():
@@ -36,7 +37,7 @@ def test_every_field_is_in_the_preset_with_a_tagged_source():
 def test_user_file_overrides_a_subset(tmp_path):
     f = tmp_path / "my_rig.toml"
     f.write_text("[rig]\nrecon_order = 0\naa_order = 2\nc_s = 1483.0\n")
-    p = RigParams.from_toml(f)
+    p = load_rig(f)
     assert (p.recon_order, p.aa_order, p.c_s) == (0, 2, 1483.0)
     assert p.m_h == RigParams().m_h
 
@@ -53,7 +54,7 @@ def test_bad_rig_files_name_the_field(tmp_path, text, match):
     f = tmp_path / "bad.toml"
     f.write_text(text)
     with pytest.raises(ValueError, match=match):
-        RigParams.from_toml(f)
+        load_rig(f)
 
 
 def test_unknown_preset():

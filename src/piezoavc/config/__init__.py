@@ -21,7 +21,14 @@ Builders import the numerical layers lazily: ``cfg.material()`` (a
 Importing this package loads pydantic but neither numpy nor matplotlib.
 """
 
-from piezoavc.config.loader import available_presets, load_config, preset_text, read_toml
+from piezoavc.config.loader import (
+    available_presets,
+    load_config,
+    load_rig,
+    preset_text,
+    read_toml,
+    rig_preset,
+)
 from piezoavc.config.schema import (
     SECTIONS,
     SOURCE_TAGS,
@@ -49,6 +56,8 @@ __all__ = [
     "available_presets",
     "field_paths",
     "load_config",
+    "load_rig",
+    "rig_preset",
     "preset_text",
     "read_toml",
     "validate_config",

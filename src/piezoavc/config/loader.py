@@ -16,7 +16,8 @@ from typing import Any
 from piezoavc.config.schema import SECTIONS, PiezoavcConfig, validate_config
 from piezoavc.errors import ConfigError
 
-__all__ = ["available_presets", "load_config", "preset_text", "read_toml"]
+__all__ = ["available_presets", "load_config", "load_rig", "preset_text", "read_toml",
+           "rig_preset"]
 
 _PRESET_PACKAGE = "piezoavc.config"
 _PRESET_DIR = "presets"
@@ -27,7 +28,7 @@ def available_presets(folder: str = _PRESET_DIR) -> tuple[str, ...]:
     """Names of the built-in presets (``<folder>/<name>.toml`` shipped with the package).
 
     ``folder`` is ``"presets"`` (model configurations) or ``"rigs"`` (virtual rigs,
-    :meth:`piezoavc.simulation.rig.RigParams.from_toml`).
+    :func:`load_rig`).
     """
     here = resources.files(_PRESET_PACKAGE).joinpath(folder)
     return tuple(
@@ -157,3 +158,39 @@ def load_config(
         if provenance and isinstance(sources, Mapping):
             data["sources"] = {**sources, **provenance}
     return validate_config(data, where=where)
+
+
+def rig_preset(name: str = "paper") -> dict[str, Any]:
+    """The built-in rig preset ``name`` as parsed TOML (``{"rig": ..., "sources": ...}``)."""
+    import tomllib
+
+    return tomllib.loads(preset_text(name, folder="rigs"))
+
+
+def load_rig(path: str | os.PathLike[str] | None = None, *, preset: str = "paper",
+             overrides: Mapping[str, Any] | None = None):  # -> RigParams
+    """The rig preset with the ``[rig]`` table of the file ``path`` and ``overrides`` on top.
+
+    ``path`` is a rig file or a whole configuration file (its ``[rig]`` table is used, its
+    other sections are ignored here); the preset is ``config/rigs/<preset>.toml``.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or invalid TOML, a file without a ``[rig]`` table or with unknown keys
+        (the message names the key and lists the allowed ones).
+    ParameterError
+        A value out of range (named, with the allowed range).
+    """
+    from piezoavc.simulation.rig import RigParams
+
+    values: dict[str, Any] = {}
+    if path is not None:
+        user = read_toml(path)
+        extra = sorted(set(user) - {"rig", "sources", "control", *SECTIONS})
+        if "rig" not in user or extra:
+            raise ConfigError(f"{os.fspath(path)}: expected a [rig] table (in a rig file or a "
+                              f"whole configuration); found {sorted(user)}")
+        values = dict(user["rig"])
+    values.update(overrides or {})
+    return RigParams.from_mapping(values, base=rig_preset(preset)["rig"])

@@ -787,9 +787,9 @@ class PiezoavcConfig(BaseModel):
 
     def build_rig_params(self, *, preset: str = "paper"):  # -> RigParams
         """The rig preset with ``[rig]`` on top (:class:`~piezoavc.simulation.rig.RigParams`)."""
-        from piezoavc.simulation.rig import RigParams
+        from piezoavc.config.loader import load_rig
 
-        return RigParams.from_mapping(self.rig, preset=preset)
+        return load_rig(preset=preset, overrides=self.rig)
 
     # -- serialisation ------------------------------------------------------------------------
     def to_toml(self, *, sources: bool = True, header: str | None = None) -> str:

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -56,7 +55,7 @@ from piezoavc.analysis.harmonics import period_samples
 from piezoavc.errors import ConfigError, ParameterError, require, require_positive
 from piezoavc.simulation import _rig_kernels as RK
 
-__all__ = ["Rig", "RigParams", "RigRecord", "rig_preset", "shaker_reference"]
+__all__ = ["Rig", "RigParams", "RigRecord", "shaker_reference"]
 
 _G = 9.80665  # standard gravity, m/s^2 (unit conversions of the accelerometer data)
 _FILTER_TYPES = ("butterworth", "bessel")
@@ -355,35 +354,12 @@ class RigParams:
         return int(round(self.tau_c_fraction * self.oversampling))
 
     @classmethod
-    def from_toml(cls, path: str | Path | None = None, *, preset: str = "paper") -> RigParams:
-        """The rig preset with the ``[rig]`` table of the user file ``path`` on top.
+    def from_mapping(cls, values: Any, *, base: Any = None) -> RigParams:
+        """``base`` (a ``[rig]`` table; default: these defaults) with ``values`` on top.
 
-        The preset is ``piezoavc/config/rigs/<preset>.toml``; the user file may set any subset
-        of the fields.
-
-        Raises
-        ------
-        ConfigError
-            Unreadable or invalid TOML, a file without a ``[rig]`` table or with unknown keys
-            (the message names the key and lists the allowed ones).
-        ParameterError
-            A value out of range (named, with the allowed range).
-        """
-        from piezoavc.config.loader import read_toml
-        from piezoavc.config.schema import SECTIONS
-
-        if path is None:
-            return cls.from_mapping({}, preset=preset)
-        user = read_toml(path)
-        extra = sorted(set(user) - {"rig", "sources", "control", *SECTIONS})
-        if "rig" not in user or extra:
-            raise ConfigError(f"{path}: expected a [rig] table (in a rig file or a whole "
-                              f"configuration); found {sorted(user)}")
-        return cls.from_mapping(user["rig"], preset=preset)
-
-    @classmethod
-    def from_mapping(cls, values: Any, *, preset: str = "paper") -> RigParams:
-        """The rig preset with the fields of ``values`` (a ``[rig]`` table) on top.
+        The built-in preset and user files are read by the configuration layer
+        (:func:`piezoavc.config.load_rig`); the preset ``config/rigs/paper.toml`` equals the
+        defaults (tested).
 
         Raises
         ------
@@ -392,11 +368,13 @@ class RigParams:
         ParameterError
             A value out of range (named, with the allowed range).
         """
-        merged = dict(rig_preset(preset)["rig"])
         known = {f.name for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ConfigError(f"rig.{key} is unknown: allowed " + ", ".join(sorted(known)))
+        merged = dict(base or {})
+        for where in (merged, values):
+            for key in where:
+                if key not in known:
+                    raise ConfigError(f"rig.{key} is unknown: allowed "
+                                      + ", ".join(sorted(known)))
         merged.update(values)
         return cls(**merged)
 
@@ -408,15 +386,6 @@ class RigParams:
                         "c_e": self.c_e, "seat_deflection": self.seat_deflection,
                         "rig_gain": self.rig_gain}
         return d
-
-
-def rig_preset(name: str = "paper") -> dict[str, Any]:
-    """The built-in rig preset ``name`` as parsed TOML (``{"rig": ..., "sources": ...}``)."""
-    import tomllib
-
-    from piezoavc.config.loader import preset_text
-
-    return tomllib.loads(preset_text(name, folder="rigs"))
 
 
 def _lowpass(kind: str, order: int, f_c: float) -> tuple[np.ndarray, np.ndarray]:

@@ -74,9 +74,10 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     kw: dict[str, Any] = {} if mu is None else {"mu": mu}
     changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
     if plant == "rig":
-        from piezoavc.simulation.rig import Rig, RigParams, rig_options, rig_scenario
+        from piezoavc.config import load_rig
+        from piezoavc.simulation.rig import Rig, rig_options, rig_scenario
 
-        params = RigParams.from_toml(rig_file) if rig_file is not None \
+        params = load_rig(rig_file) if rig_file is not None \
             else cfg.build_rig_params()
         params = replace(params, **changes) if changes else params
         sc = rig_scenario(params, seconds=cfg.scenario.seconds if seconds is None
