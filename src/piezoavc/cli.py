@@ -483,6 +483,8 @@ def reproduce_table1_cmd(
 
 
 _RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezoavc rig show`).")
+_CONFIG_RIG_HELP = ("User TOML (the one configuration schema); this command reads its [rig] "
+                    "table, over the rig preset and under --rig.")
 
 
 @app.command("simulate")
@@ -521,9 +523,7 @@ def simulate_cmd(
               hi=(2500.0 if fs is None else fs) / 2, hi_open=True, unit="Hz",
               hint="below the Nyquist frequency fs/2")
     elif plant == "rig":
-        from piezoavc._limits import check_rig
-
-        check_rig(_rig_params(rig_file, f0, fs))
+        _rig_params(rig_file, f0, fs, config)
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.simulate import run_simulation
 
@@ -591,6 +591,8 @@ def report_cmd(
                                   "simulate, sweep ...).", file_okay=False),
     output: Path | None = typer.Option(None, "--output", help="HTML file (default "
                                        "FOLDER/report.html).", dir_okay=False),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --output that is "
+                               "not a report (default: refuse it; a report is replaced)."),
 ) -> None:
     """Write a self-contained HTML report (figures embedded) of a run folder."""
     from piezoavc.report import write_report
@@ -598,7 +600,7 @@ def report_cmd(
 
     check_run_folder(folder)
 
-    typer.echo(f"report: {write_report(folder, output=output)}")
+    typer.echo(f"report: {write_report(folder, output=output, force=force)}")
 
 
 # rig experiment and real-time loop ---------------------------------------------------
@@ -608,19 +610,22 @@ def report_cmd(
 def rig_cmd(
     action: str = typer.Argument("show", help="show: print the rig preset with its sources."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_RIG_HELP,
+                                       dir_okay=False),
 ) -> None:
-    """Print the virtual rig's parameters (the preset, or the preset + --rig file)."""
-    from piezoavc.simulation.rig import RigParams, rig_preset
+    """Print the virtual rig's parameters (preset, --config's [rig], --rig file)."""
+    from piezoavc.simulation.rig import Rig, rig_preset, rig_table
 
     if action != "show":
         raise ValueError(f"action={action!r} is invalid: allowed 'show'")
-    from piezoavc.simulation.rig import Rig
-
-    p = RigParams.from_toml(rig_file)
-    from piezoavc._limits import check_rig
-
-    check_rig(p, str(rig_file) if rig_file is not None else "the rig preset")
-    src = rig_preset()["sources"]
+    p = _rig_params(rig_file, config=config)
+    src = dict(rig_preset()["sources"])
+    if config is not None:
+        src.update({f"rig.{k}": {"tag": "USER", "source": str(config)}
+                    for k in _load("paper", config).rig})
+    if rig_file is not None:
+        src.update({f"rig.{k}": {"tag": "USER", "source": str(rig_file)}
+                    for k in rig_table(rig_file)})
     rig = Rig(p, noise=False)
     for k, v in p.to_dict().items():
         if k == "derived":
@@ -649,17 +654,19 @@ def reproduce_experiment_cmd(
     fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default: the "
                                     "rig's, 2500)."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_RIG_HELP,
+                                       dir_okay=False),
     allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """The §5 experiment on the virtual rig: A1e, A2e, H, INV (Fig 17, attenuation table)."""
-    from piezoavc._limits import check, check_rig, check_seconds
+    from piezoavc._limits import check, check_seconds
     from piezoavc.studies.experiment import run_experiment_study
 
     check("--seeds", seeds, lo=1, hi=100, integer=True)
     check_seconds(seconds, allow_long=allow_long)
     check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
     check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
-    params = check_rig(_rig_params(rig_file, f0, fs))
+    params = _rig_params(rig_file, f0, fs, config)
     from piezoavc._progress import progress_bar
 
     _compile_notice()
@@ -682,15 +689,20 @@ def reproduce_experiment_cmd(
             typer.echo(f"warning: {c}: {w}", err=True)
 
 
-def _rig_params(rig_file: Path | None, f0: float | None, fs: float | None):
-    """Rig parameters from the preset/user file, with ``--f0``/``--fs`` over them."""
-    from dataclasses import replace
+def _rig_params(rig_file: Path | None, f0: float | None = None, fs: float | None = None,
+                config: Path | None = None):
+    """The rig of a command, range-checked (the one path for every command).
 
+    Preset, ``[rig]`` of ``--config``, ``--rig``, then ``--f0``/``--fs``, each over the one
+    before (:meth:`~piezoavc.simulation.rig.RigParams.build`).
+    """
+    from piezoavc._limits import check_rig
     from piezoavc.simulation.rig import RigParams
 
-    params = RigParams.from_toml(rig_file)
-    changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
-    return replace(params, **changes) if changes else params
+    cfg = _load("paper", config) if config is not None else None
+    sources = [str(p) for p in (config, rig_file) if p is not None]
+    where = "the rig (" + " + ".join(["preset", *sources]) + ")"
+    return check_rig(RigParams.build(config=cfg, rig_file=rig_file, f0=f0, fs=fs), where)
 
 
 @app.command("run")
@@ -708,20 +720,21 @@ def run_cmd(
     force: bool = _FORCE_OPTION,
     seed: int = typer.Option(0, "--seed", help="Noise / identification seed."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_RIG_HELP,
+                                       dir_okay=False),
     fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
     allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly."""
-    from piezoavc._limits import check, check_rig, check_seconds
+    from piezoavc._limits import check, check_seconds
     from piezoavc.realtime import RealtimeRunner, VirtualRigBackend
-    from piezoavc.simulation.rig import Rig, RigParams, rig_controller
+    from piezoavc.simulation.rig import Rig, rig_controller
 
     if backend != "virtual":
         raise ValueError(f"backend={backend!r} is invalid: allowed 'virtual'")
     check_seconds(seconds, allow_long=allow_long)
     check("--seed", seed, lo=0, integer=True)
-    params = check_rig(RigParams.from_toml(rig_file),
-                       str(rig_file) if rig_file is not None else "the rig preset")
+    params = _rig_params(rig_file, config=config)
     max_block = min(1000, int(seconds * params.fs))
     check("--block", block, lo=1, hi=max(1, max_block), integer=True, unit="samples",
           hint=f"at most 1000 and at most the run, {seconds:g} s x {params.fs:g} Hz")
@@ -775,10 +788,10 @@ def _write_run_summary(tmp: Path, log, line: str, *, realtime: bool, block: int,
     from piezoavc.plotting.rig import plot_run_log
     from piezoavc.plotting.style import new_figure, save
 
-    fig, ax = new_figure(figsize=(7, 3))
+    fig, ax = new_figure(2, 1, figsize=(7, 4), sharex=True)
     plot_run_log(log, ax=ax)
-    ax.set_title("error and command of the run (the command ramps down at the end)",
-                 fontsize=9)
+    ax[0].set_title("range of the error and the command per 20 ms (the command ramps down "
+                    "at the end)", fontsize=9)
     fig_name = save(fig, tmp / "run_log.png")
     (tmp / "summary.md").write_text("\n".join([
         "# piezoavc run", "",

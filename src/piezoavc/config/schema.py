@@ -789,7 +789,7 @@ class PiezoavcConfig(BaseModel):
         """The rig preset with ``[rig]`` on top (:class:`~piezoavc.simulation.rig.RigParams`)."""
         from piezoavc.simulation.rig import RigParams
 
-        return RigParams.from_mapping(self.rig, preset=preset)
+        return RigParams.build(config=self, preset=preset)
 
     # -- serialisation ------------------------------------------------------------------------
     def to_toml(self, *, sources: bool = True, header: str | None = None) -> str:

@@ -12,10 +12,19 @@ from pathlib import Path
 import numpy as np
 
 from piezoavc.analysis.harmonics import db
-from piezoavc.plotting.style import label, new_figure, save, subplots
+from piezoavc.plotting.style import (
+    UNITS,
+    caption,
+    folded_harmonics_note,
+    label,
+    level_range,
+    new_figure,
+    save,
+    subplots,
+)
 
 __all__ = ["plot_error_envelope", "plot_error_spectrum", "plot_phi", "plot_weights",
-           "save_control_figures"]
+           "save_control_figures", "spectrum_caption"]
 
 
 def _spec_db(e: np.ndarray, fs: float, ref: float) -> tuple[np.ndarray, np.ndarray]:
@@ -25,20 +34,53 @@ def _spec_db(e: np.ndarray, fs: float, ref: float) -> tuple[np.ndarray, np.ndarr
     return f, db(X, ref)
 
 
-def plot_error_spectrum(res, ax=None):
-    """Error spectrum, control off and on (frozen steady state), dB re the off fundamental."""
-    if ax is None:
-        _, ax = subplots(figsize=(7, 3.5))
+def _plant(res) -> str:
+    return res.info.get("plant_description") or "plant"
+
+
+def _error_unit(res) -> str:
+    if res.info.get("error_unit"):
+        return res.info["error_unit"]
+    return UNITS["adc"] if _plant(res) == "virtual rig" else UNITS["acceleration"]
+
+
+def _spectra(res) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n = res.n_measure
     f, off = _spec_db(res.e_off[-n:], res.fs, res.reference)
     _, on = _spec_db(res.e[-n:], res.fs, res.reference)
-    ax.plot(f, off, lw=0.8, label="control off", color="0.5")
-    ax.plot(f, on, lw=0.8, label=f"{res.controller} (frozen)")
-    ax.set_ylim(max(min(on.min(), -150), -300) - 5, 10)
+    return f, off, on
+
+
+def spectrum_caption(results: Mapping[str, object]) -> str:
+    """What a reader of the error spectra asks: the clipped range and the lines between."""
+    res = next(iter(results.values()))
+    levels = [x for r in results.values() for x in _spectra(r)[1:]]
+    lo = min(level_range(*_spectra(r)[1:])[0] for r in results.values())
+    bottom = min(float(np.min(x)) for x in levels)
+    clipped = (f"levels below {lo:g} dB (down to {bottom:.0f} dB) are drawn at the bottom "
+               "edge. " if bottom < lo else "")
+    return (f"Frozen weights, the last {res.n_measure / res.fs:g} s; {clipped}"
+            + folded_harmonics_note(res.f0, res.fs))
+
+
+def plot_error_spectrum(res, ax=None):
+    """Error spectrum, control off and on (frozen steady state), dB re the off fundamental.
+
+    The level axis spans the useful range (:func:`~piezoavc.plotting.style.level_range`);
+    lines below it are drawn at its bottom edge.
+    """
+    if ax is None:
+        _, ax = subplots(figsize=(7, 3.5))
+    f, off, on = _spectra(res)
+    lo, hi = level_range(off, on)
+    ax.plot(f, np.maximum(off, lo), lw=0.8, label="control off", color="0.5")
+    ax.plot(f, np.maximum(on, lo), lw=0.8, label=f"{res.controller} (frozen)")
+    ax.set_ylim(lo - 2, hi)
+    ax.set_xlim(0, res.fs / 2)
     ax.set_xlabel(label("frequency", "frequency"))
     ax.set_ylabel(label("level", "level"))
-    ax.set_title(f"{res.controller}: error spectrum ({res.info.get('interpolation')})")
-    ax.legend(fontsize=8)
+    ax.set_title(f"{res.controller} on the {_plant(res)}: error spectrum", fontsize=10)
+    ax.legend(fontsize=8, loc="upper right")
     ax.grid(alpha=0.3)
     return ax
 
@@ -51,14 +93,18 @@ def plot_weights(res, ax=None):
     ax[0].plot(np.arange(w.size), w, ".-", lw=0.8)
     ax[0].set_xlabel("tap")
     ax[0].set_ylabel(label("w", "weights"))
-    ax[0].set_title(f"{res.controller}: control filter weights")
+    ax[0].set_title(f"{res.controller} on the {_plant(res)}: control filter weights",
+                    fontsize=10)
     W = np.abs(np.fft.rfft(w, 4096))
     f = np.fft.rfftfreq(4096, 1 / res.fs)
     ax[1].plot(f, db(np.maximum(W, 1e-300 + W.max() * 1e-15), W.max()))
     ax[1].set_xlabel(label("frequency", "frequency"))
     ax[1].set_ylabel("|W| (dB re max)")
-    for k in range(1, 8):
-        ax[1].axvline(k * res.f0, color="0.8", lw=0.5)
+    for k in range(1, int(res.fs / 2 // res.f0) + 1):
+        ax[1].axvline(k * res.f0, color="0.75", lw=0.6, ls=":")
+    ax[1].set_xlim(0, res.fs / 2)
+    ax[1].set_title(f"frequency response (dotted: harmonics of f0 = {res.f0:g} Hz)",
+                    fontsize=9)
     ax[1].grid(alpha=0.3)
     return ax
 
@@ -75,27 +121,36 @@ def plot_error_envelope(results: Mapping[str, object], ax=None):
         t = (np.arange(nb) + 0.5) * B / res.fs
         ax.semilogy(t, np.maximum(env, 1e-16), lw=0.8, label=name)
         ax.axvline(res.n_adapt / res.fs, color="0.7", lw=0.5)
+    res = next(iter(results.values()))
     ax.set_xlabel(label("time", "time_s"))
-    ax.set_ylabel(label("max |e| per block", "acceleration"))
-    ax.set_title("error envelope (vertical line: weights frozen)")
+    ax.set_ylabel(f"max |e| per 50 samples ({_error_unit(res)})")
+    ax.set_title(f"error envelope on the {_plant(res)} (vertical line: weights frozen)",
+                 fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return ax
 
 
-def plot_phi(res, ax=None):
-    """``|Phi|`` map of controller H: sensitivity of error harmonic n to gain k, dB."""
+def plot_phi(res, ax=None, *, span_db: float = 80.0):
+    """``|Phi|`` map of controller H: sensitivity of error harmonic n to gain k, dB.
+
+    The colour scale spans ``span_db`` below the largest entry; smaller entries (the DC
+    column, couplings the plant does not make) take the bottom colour.
+    """
     if ax is None:
         _, ax = subplots(figsize=(5, 3.5))
-    phi = res.phi
-    img = ax.imshow(db(np.maximum(phi, 1e-12), 1.0), aspect="auto", origin="lower",
-                    cmap="viridis")
-    ax.set_xlabel("error harmonic n")
+    phi = db(np.maximum(res.phi, 1e-300), 1.0)
+    top = float(np.max(phi))
+    img = ax.imshow(phi, aspect="auto", origin="lower", cmap="viridis",
+                    vmin=top - span_db, vmax=top)
+    ax.grid(False)  # grid lines at the ticks would cut every cell in half
+    ax.set_xlabel("error harmonic n (0: DC)")
     ax.set_ylabel("control harmonic k")
     ax.set_yticks(range(phi.shape[0]), [str(k + 1) for k in range(phi.shape[0])])
     ax.set_xticks(range(phi.shape[1]), [str(n) for n in range(phi.shape[1])])  # n = 0 is DC
-    ax.set_title("H: |Φ| (dB re 1 (m/s²)/V)")
-    ax.figure.colorbar(img, ax=ax, label="|Φ| (dB re 1 (m/s²)/V)")
+    ax.set_title("H: sensitivity |Φ| of error harmonic n to control harmonic k", fontsize=9)
+    ax.figure.colorbar(img, ax=ax, extend="min",
+                       label=f"|Φ| (dB re 1 ({_error_unit(res)})/V)")
     return ax
 
 
@@ -110,6 +165,7 @@ def save_control_figures(results: Mapping[str, object], out: Path, *,
     fig, axes = new_figure(len(results), 1, figsize=(7, 2.8 * len(results)), squeeze=False)
     for ax, res in zip(axes[:, 0], results.values(), strict=True):
         plot_error_spectrum(res, ax=ax)
+    caption(fig, spectrum_caption(results))
     names.append(save(fig, out / f"{prefix}fig14_error_spectra.png"))
     fx = {k: r for k, r in results.items() if getattr(r, "weights", None) is not None}
     if fx:

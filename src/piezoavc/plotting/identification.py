@@ -12,6 +12,11 @@ from piezoavc.plotting.style import label, new_figure, save, subplots
 __all__ = ["plot_fit", "plot_forc_diagram", "save_fit_figures"]
 
 
+_FIT_NAME = {"preisach": "Preisach fit (eqs. 15-16)", "forc": "FORC identification",
+             "stack": "stack model fit"}
+_MODEL_NAME = {"preisach": "Preisach model", "forc": "Preisach model from the FORC table"}
+
+
 def plot_fit(result: Any, ax: Any = None) -> Any:
     """Measured vs model P-E loop of a Preisach/FORC fit, or displacement-field for a stack fit."""
     if ax is None:
@@ -34,7 +39,7 @@ def plot_fit(result: Any, ax: Any = None) -> Any:
         closed = result.kind == "preisach"  # one period: close the loop
         fx = np.append(s["field"], s["field"][:1]) if closed else s["field"]
         fy = np.append(s["model"], s["model"][:1]) if closed else s["model"]
-        ax.plot(fx * 1e-5, fy * 1e3, "-", label=f"{result.kind} model")
+        ax.plot(fx * 1e-5, fy * 1e3, "-", label=_MODEL_NAME.get(result.kind, result.kind))
         if result.fixed.get("channel") == "displacement" or "equivalent" in str(
                 result.fixed.get("output", "")):
             ax.set_ylabel(label(r"polarization equivalent $\beta\delta/(n h d_{33})$",
@@ -44,7 +49,7 @@ def plot_fit(result: Any, ax: Any = None) -> Any:
     ax.set_xlabel(label("field $E_3$", "field"))
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title(f"{result.kind} fit: NRMSE {result.nrmse:.2%}")
+    ax.set_title(f"{_FIT_NAME.get(result.kind, result.kind)}: NRMSE {result.nrmse:.2%}")
     return ax
 
 
@@ -75,7 +80,12 @@ def plot_forc_diagram(model: Any, ax: Any = None) -> Any:
     tri = mtri.Triangulation(ec, ei)
     cs = ax.tricontourf(tri, z, levels=np.linspace(-lim, lim, 25), cmap="RdBu_r")
     ax.tricontour(tri, z, levels=[0.0], colors="k", linewidths=0.4)
-    ax.figure.colorbar(cs, ax=ax, label=label(r"Preisach density $\mu$", "C/m² per (V/m)²"))
+    from matplotlib.ticker import MaxNLocator
+
+    cb = ax.figure.colorbar(cs, ax=ax, label=label(r"Preisach density $\mu$",
+                                                   "C/m² per (V/m)²"))
+    cb.locator = MaxNLocator(7, symmetric=True)
+    cb.update_ticks()
     ax.set_xlabel(r"coercive field $E_c = (\alpha-\beta)/2$ (kV/mm)")
     ax.set_ylabel(r"interaction field $E_i = (\alpha+\beta)/2$ (kV/mm)")
     ax.set_xlim(0, None)

@@ -19,43 +19,73 @@ def _spec_dbv(e: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plot_experiment(runs: Mapping[str, object], *, fs: float = 2500.0, f0: float = 150.0,
-                    fmax: float = 1000.0):
+                    fmax: float | None = None, n_seeds: int = 1):
     """Error spectra control off / on (frozen), one panel per controller (Fig 17), dBV at ADC.
 
     ``runs`` maps a controller name to its
-    :class:`~piezoavc.simulation.result.SimulationResult` on the rig.
+    :class:`~piezoavc.simulation.result.SimulationResult` on the rig (one seed's run: the
+    panel titles give that seed's attenuations; ``n_seeds`` > 1 says so beside the mean
+    table of the summary).  ``fmax`` defaults to the Nyquist frequency.
     Returns a pyplot-free :class:`matplotlib.figure.Figure` (write it with
-    :func:`piezoavc.plotting.style.save` or ``fig.savefig``).
+    :func:`piezoavc.plotting.style.save`).
     """
+    from piezoavc.plotting.style import caption, folded_harmonics_note, level_range
+
     n = len(runs)
-    fig, axes = new_figure(n, 1, figsize=(7, 2.6 * n), sharex=True, squeeze=False)
-    for ax, (name, r) in zip(axes[:, 0], runs.items(), strict=True):
+    fmax = fs / 2 if fmax is None else fmax
+    fig, axes = new_figure(n, 1, figsize=(7, 2.5 * n + 0.6), sharex=True, squeeze=False)
+    spectra = {}
+    for name, r in runs.items():
         f, off = _spec_dbv(r.e_off[-r.n_measure:], fs)
         _, on = _spec_dbv(r.e[-r.n_measure:], fs)
-        ax.plot(f, off, lw=0.8, color="0.55", label="control off")
-        ax.plot(f, on, lw=0.8, label=f"{name} (frozen)")
+        spectra[name] = (f, off, on)
+    lo, hi = level_range(*(x for _, off, on in spectra.values() for x in (off, on)))
+    seeds = sorted({r.info.get("seed", 0) for r in runs.values()})
+    for ax, (name, r) in zip(axes[:, 0], runs.items(), strict=True):
+        f, off, on = spectra[name]
+        ax.plot(f, np.maximum(off, lo), lw=0.8, color="0.55", label="control off")
+        ax.plot(f, np.maximum(on, lo), lw=0.8, label=f"{name} (frozen)")
         att = r.harmonic_attenuation_db
         ax.set_title(f"{name}, seed {r.info.get('seed', 0)}: attenuation " + ", ".join(
             f"{f0 * (k + 1):g} Hz {a:.1f} dB" for k, a in enumerate(att)), fontsize=9)
         ax.set_ylabel(label("level", "dbv"))
         ax.set_xlim(0, fmax)
-        ax.set_ylim(-130, 0)
+        ax.set_ylim(lo - 2, hi)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel(label("frequency", "frequency"))
-    fig.tight_layout()
+    which = (f"One seed's run (seed {', '.join(map(str, seeds))}; the summary's table is the "
+             f"mean of {n_seeds} seeds)" if n_seeds > 1 else
+             f"Seed {', '.join(map(str, seeds))}")
+    bottom = min(float(np.min(x)) for _, off, on in spectra.values() for x in (off, on))
+    clipped = (f" Levels below {lo:g} dBV (down to {bottom:.0f}) are drawn at the bottom edge."
+               if bottom < lo else "")
+    caption(fig, f"{which}; frozen weights, the last second.{clipped} "
+            + folded_harmonics_note(f0, fs))
     return fig
 
 
-def plot_run_log(log, ax=None):
-    """Error and command of a real-time run against time."""
+def plot_run_log(log, ax=None, *, block: float = 0.02):
+    """Error (top) and command (bottom) of a real-time run: the range of each ``block`` s.
+
+    ``ax`` is a pair of axes (one is made without it).  Every sample is inside the band
+    drawn (min ... max per ``block``), so a long run stays legible.
+    """
     if ax is None:
-        _, ax = subplots(figsize=(7, 3))
+        _, ax = subplots(2, 1, figsize=(7, 4), sharex=True)
     fs = float(log.info.get("fs", 2500.0))
-    t = np.arange(log.e.size) / fs
-    ax.plot(t, log.u, lw=0.5, color="C1", label="u (V at the DAC)")
-    ax.plot(t, log.e, lw=0.5, color="C0", label="e (V at the ADC)")  # in front
-    ax.set_xlabel(label("time", "time_s"))
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    m = max(1, int(round(block * fs)))
+    for a, x, color, name in ((ax[0], log.e, "C0", "error e (V at the ADC)"),
+                              (ax[1], log.u, "C1", "command u (V at the DAC)")):
+        x = np.asarray(x, dtype=float)
+        nb = x.size // m
+        if nb == 0:
+            a.plot(np.arange(x.size) / fs, x, lw=0.6, color=color)
+        else:
+            blocks = x[: nb * m].reshape(nb, m)
+            t = (np.arange(nb) + 0.5) * m / fs
+            a.fill_between(t, blocks.min(1), blocks.max(1), color=color, lw=0, alpha=0.8)
+        a.set_ylabel(name, fontsize=8)
+        a.grid(alpha=0.3)
+    ax[1].set_xlabel(label("time", "time_s"))
     return ax

@@ -29,8 +29,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal
 
-__all__ = ["DPI", "FIGURE_FORMATS", "RC", "UNITS", "current_format", "figure_format", "label",
-           "new_figure", "save", "subplots"]
+__all__ = ["DPI", "FIGURE_FORMATS", "LEVEL_SPAN_DB", "RC", "UNITS", "caption", "current_format",
+           "figure_format", "folded_harmonics_note", "label", "level_range", "new_figure",
+           "save", "subplots"]
 
 FigureFormat = Literal["png", "svg", "pdf"]
 FIGURE_FORMATS: tuple[str, ...] = ("png", "svg", "pdf")
@@ -86,6 +87,60 @@ def label(quantity: str, unit: str | None = None) -> str:
     if not unit:
         return quantity
     return f"{quantity} ({UNITS.get(unit, unit)})"
+
+
+LEVEL_SPAN_DB = 120.0
+"""Largest span of a dB spectrum axis: levels further below its top are drawn at the bottom
+edge (a simulated plant's numerical floor near -300 dB would squash the useful range)."""
+
+
+def level_range(*levels: Any, span: float = LEVEL_SPAN_DB) -> tuple[float, float]:
+    """y-limits ``(lo, hi)`` of dB spectra: above the highest line, down to the noise floor.
+
+    ``hi`` is the highest level rounded up to 10 dB (with 3 dB room); ``lo`` is 10 dB below
+    the floor (the 2nd percentile of all levels), but at most ``span`` dB below ``hi``.  Plot
+    ``numpy.maximum(level, lo)`` so that lines below the range sit on the bottom edge.
+    """
+    import math
+
+    import numpy as np
+
+    v = np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in levels])
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return -span, 0.0
+    hi = 10.0 * math.ceil((float(v.max()) + 3.0) / 10.0)
+    floor = 10.0 * math.floor(float(np.percentile(v, 2)) / 10.0) - 10.0
+    return max(hi - span, floor), hi
+
+
+def folded_harmonics_note(f0: float, fs: float) -> str:
+    """Caption text for the lines between the harmonics of ``f0`` in a spectrum sampled at ``fs``.
+
+    A periodic signal sampled at ``fs`` has its harmonics above the Nyquist frequency folded
+    back to ``|k f0 - m fs|``: on the grid of ``gcd(f0, fs)`` when ``f0/fs`` is rational
+    (every 50 Hz at 150 Hz / 2.5 kHz).  Empty when ``f0`` divides ``fs`` (they land on
+    harmonics).
+    """
+    import math
+
+    g = math.gcd(round(f0 * 1000), round(fs * 1000)) / 1000
+    if g >= f0 * (1 - 1e-9):
+        return ""
+    grid = f" (every {g:g} Hz)" if g >= 1.0 else ""
+    return (f"Lines between the harmonics of f0{grid} are harmonics above fs/2 = {fs / 2:g} Hz "
+            "folded back by the sampling.")
+
+
+def caption(fig: Any, text: str, *, fontsize: float = 7.5) -> None:
+    """A caption under the axes of ``fig`` (wrapped to its width; ``tight_layout`` makes room)."""
+    import textwrap
+
+    if not text:
+        return
+    width = max(40, int(fig.get_figwidth() * 72 / (0.55 * fontsize)))
+    fig.supxlabel(textwrap.fill(" ".join(text.split()), width), fontsize=fontsize, x=0.01,
+                  ha="left", color="0.25")
 
 
 def _check_format(fmt: str) -> str:

@@ -2,9 +2,10 @@
 
 Every function takes the tidy results table of :func:`piezoavc.sweeps.runner.write_tables`
 (a pandas DataFrame) and writes figure files (PNG unless
-:func:`piezoavc.plotting.style.figure_format` says otherwise); rows with a status other than
-``"ok"`` are drawn as crosses at the bottom of the attenuation axes (diverged / failed), never
-silently dropped.
+:func:`piezoavc.plotting.style.figure_format` says otherwise).  Runs that diverged or failed
+have no level: they are drawn as crosses on the bottom edge of the axes (labelled, never at a
+level they did not reach) and never silently dropped; runs with a warning are drawn with
+hollow markers at their levels.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoavc.plotting.style import label, new_figure, save
+from piezoavc.plotting.style import caption, label, new_figure, save
 
 __all__ = ["save_amplitude_figures", "save_mismatch_figures", "save_step_size_figures",
            "save_sweep_overview"]
@@ -23,6 +24,11 @@ _COLORS = {"A1": "C0", "A2": "C1", "H": "C2"}
 
 
 def _save(fig, path: Path) -> str:
+    if getattr(fig, "_piezoavc_capped", False):
+        caption(fig, f"Attenuations above {ATTENUATION_CAP_DB:g} dB (a harmonic at the "
+                "simulation's numerical floor, near -290 dB re the control-off fundamental, "
+                "such as every harmonic but f0 of a run whose controller made no update) are "
+                f"drawn at {ATTENUATION_CAP_DB:g} dB.")
     return save(fig, path)
 
 
@@ -37,37 +43,93 @@ def _by_controller(df: Any):
             yield name, sub
 
 
-def _failed_marks(ax, x, ok, y_bottom: float, color: str) -> None:
-    bad = ~ok
+_NO_LEVEL = ("diverged", "failed")
+
+
+def _status(sub: Any) -> np.ndarray:
+    return sub["status"].astype(str).to_numpy()
+
+
+ATTENUATION_CAP_DB = 150.0
+"""Attenuations above this (a harmonic more than 150 dB below the control-off fundamental: the
+simulation's numerical floor, near -290 dB on the paper plant) are drawn at the cap."""
+
+
+def _plot_levels(ax, x, y, status, fmt: str, color: str, label: str | None = None,
+                 cap: float | None = None, **kw: Any) -> None:
+    """The runs with a level: a line through them, hollow markers on the warning runs.
+
+    With ``cap``, values above it are drawn at it and the figure's caption says so.
+    """
+    has = ~np.isin(status, _NO_LEVEL)
+    if cap is not None and np.any(y[has] > cap):
+        y = np.minimum(y, cap)
+        ax.figure._piezoavc_capped = True  # read by _save: a caption says so
+    ax.plot(x[has], y[has], fmt, color=color, label=label, **kw)
+    warn = has & (status == "warning")
+    if np.any(warn):
+        ax.plot(x[warn], y[warn], fmt[0], color=color, mfc="w", ms=8, mew=1.5,
+                label="warning (see summary)")
+
+
+def _no_level_marks(ax, x, status, color: str) -> None:
+    """Diverged / failed runs: crosses on the bottom edge of ``ax`` (no level to draw)."""
+    bad = np.isin(status, _NO_LEVEL)
     if np.any(bad):
-        ax.plot(x[bad], np.full(int(bad.sum()), y_bottom), "x", color=color, ms=7,
-                label="diverged / failed")
+        ax.plot(x[bad], np.full(int(bad.sum()), 0.02), "x", color=color, ms=8, mew=1.5,
+                transform=ax.get_xaxis_transform(), clip_on=False,
+                label="diverged / failed (no level)")
+
+
+def _log_ticks(ax) -> None:
+    """Major ticks labelled only: the minor labels of a short log axis overlap."""
+    from matplotlib.ticker import NullFormatter
+
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
+def _legend(ax, **kw: Any) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    seen: dict[str, Any] = {}
+    for h, lab in zip(handles, labels, strict=True):
+        seen.setdefault(lab, h)
+    if seen:
+        ax.legend(list(seen.values()), list(seen), **kw)
+
+
+_STEP_NAME = {"H": "Gauss-Newton factor α"}
 
 
 def save_step_size_figures(df: Any, out: Path) -> list[str]:
     """``step_size.png``: convergence time and final attenuation vs mu, a column per controller."""
     groups = list(_by_controller(df))
-    fig, axes = new_figure(2, len(groups), figsize=(4.2 * len(groups), 6.4), squeeze=False)
+    fig, axes = new_figure(2, len(groups), figsize=(4.2 * len(groups), 6.6), squeeze=False,
+                           sharex="col")
     for j, (name, sub) in enumerate(groups):
         sub = sub.sort_values("run.mu")
         x = sub["run.mu"].to_numpy(float)
-        ok = (sub["status"] == "ok").to_numpy()
+        st = _status(sub)
         c = _COLORS.get(name, "C3")
+        step = _STEP_NAME.get(name, "normalised step size μ̄")
         ax = axes[0, j]
-        ax.semilogx(x[ok], sub["convergence_time_s"].to_numpy(float)[ok], "o-", color=c)
+        _plot_levels(ax, x, sub["convergence_time_s"].to_numpy(float), st, "o-", c)
+        _no_level_marks(ax, x, st, "k")
+        ax.set_xscale("log")
         ax.set_ylabel(label("convergence time", "time_s"))
-        ax.set_title(f"{name}: " + ("Gauss-Newton factor alpha" if name == "H"
-                                     else "normalised step mu_bar"))
+        ax.set_title(f"{name}: {step}", fontsize=10)
         ax.grid(alpha=0.3, which="both")
         ax = axes[1, j]
         for k, ls in ((1, "o-"), (2, "s--"), (3, "^:")):
-            ax.semilogx(x[ok], sub[f"atten_h{k}_db"].to_numpy(float)[ok], ls, color=c,
-                        alpha=1.0 if k == 1 else 0.6, label=f"harmonic {k}")
-        _failed_marks(ax, x, ok, 0.0, "k")
-        ax.set_xlabel("mu")
+            _plot_levels(ax, x, sub[f"atten_h{k}_db"].to_numpy(float), st, ls, c,
+                         label=f"harmonic {k}", cap=ATTENUATION_CAP_DB,
+                         alpha=1.0 if k == 1 else 0.6)
+        _no_level_marks(ax, x, st, "k")
+        ax.set_xscale("log")
+        _log_ticks(ax)
+        ax.set_xlabel(step)
         ax.set_ylabel(label("attenuation, frozen", "level"))
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8)
+        _legend(ax, fontsize=8)
     fig.suptitle("Step size: convergence time and final attenuation")
     return [_save(fig, out / "step_size.png")]
 
@@ -78,19 +140,19 @@ def save_mismatch_figures(df: Any, out: Path) -> list[str]:
     for name, sub in _by_controller(df):
         sub = sub.sort_values("run.f_ref_offset")
         x = 100 * sub["run.f_ref_offset"].to_numpy(float)
-        ok = (sub["status"] == "ok").to_numpy()
+        st = _status(sub)
         c = _COLORS.get(name, "C3")
-        axes[0].plot(x[ok], sub["band_atten_h1_db"].to_numpy(float)[ok], "o-", color=c,
-                     label=name)
-        axes[1].plot(x[ok], sub["atten_h1_db"].to_numpy(float)[ok], "o-", color=c, label=name)
-        _failed_marks(axes[0], x, ok, 0.0, c)
-    axes[0].set_title("adapting: band +-25 Hz around f0, last second")
+        for ax, col in zip(axes, ("band_atten_h1_db", "atten_h1_db"), strict=True):
+            _plot_levels(ax, x, sub[col].to_numpy(float), st, "o-", c, label=name,
+                         cap=ATTENUATION_CAP_DB)
+            _no_level_marks(ax, x, st, c)
+    axes[0].set_title("adapting: band ±25 Hz around f0, last second")
     axes[1].set_title("frozen weights, exact bin at f0")
     for ax in axes:
         ax.set_xlabel(label("reference offset (f_ref − f0)/f0", "%"))
         ax.set_ylabel(label("attenuation of f0", "level"))
         ax.grid(alpha=0.3)
-        ax.legend()
+        _legend(ax, fontsize=8)
     fig.suptitle("Frequency mismatch between reference and disturbance")
     return [_save(fig, out / "frequency_mismatch.png")]
 
@@ -101,15 +163,17 @@ def save_amplitude_figures(df: Any, out: Path) -> list[str]:
     for name, sub in _by_controller(df):
         sub = sub.sort_values("run.x0")
         x = 1e6 * sub["run.x0"].to_numpy(float)
-        ok = (sub["status"] == "ok").to_numpy()
+        st = _status(sub)
         c = _COLORS.get(name, "C3")
-        axes[0].plot(x[ok], sub["atten_h1_db"].to_numpy(float)[ok], "o-", color=c, label=name)
+        _plot_levels(axes[0], x, sub["atten_h1_db"].to_numpy(float), st, "o-", c, label=name,
+                     cap=ATTENUATION_CAP_DB)
         for k, ls in ((2, "s--"), (3, "^:")):
-            axes[1].plot(x[ok], sub[f"atten_h{k}_db"].to_numpy(float)[ok], ls, color=c,
-                         label=f"{name} h{k}")
-        axes[2].plot(x[ok], sub["convergence_time_s"].to_numpy(float)[ok], "o-", color=c,
+            _plot_levels(axes[1], x, sub[f"atten_h{k}_db"].to_numpy(float), st, ls, c,
+                         label=f"{name}, harmonic {k}", cap=ATTENUATION_CAP_DB)
+        _plot_levels(axes[2], x, sub["convergence_time_s"].to_numpy(float), st, "o-", c,
                      label=name)
-        _failed_marks(axes[0], x, ok, 0.0, c)
+        for ax in axes:
+            _no_level_marks(ax, x, st, c)
     axes[0].set_title("fundamental")
     axes[1].set_title("harmonics 2 and 3")
     axes[2].set_title("convergence time")
@@ -119,7 +183,7 @@ def save_amplitude_figures(df: Any, out: Path) -> list[str]:
     for ax in axes:
         ax.set_xlabel(label("base amplitude X0", "amplitude_um"))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        _legend(ax, fontsize=8)
     fig.suptitle("Disturbance amplitude")
     return [_save(fig, out / "amplitude.png")]
 
@@ -133,13 +197,16 @@ def save_sweep_overview(df: Any, out: Path, *, swept: list[str]) -> list[str]:
     fig, axes = new_figure(1, len(num), figsize=(4.5 * len(num), 3.8), squeeze=False)
     for ax, c in zip(axes[0], num, strict=True):
         for name, sub in _by_controller(df):
-            ok = (sub["status"] == "ok").to_numpy()
-            ax.plot(sub[c].to_numpy(float)[ok], sub["atten_h1_db"].to_numpy(float)[ok], "o",
-                    color=_COLORS.get(name, "C3"), label=name, alpha=0.7)
+            st = _status(sub)
+            x = sub[c].to_numpy(float)
+            _plot_levels(ax, x, sub["atten_h1_db"].to_numpy(float), st, "o",
+                         _COLORS.get(name, "C3"), label=name, cap=ATTENUATION_CAP_DB,
+                         alpha=0.7)
+            _no_level_marks(ax, x, st, _COLORS.get(name, "C3"))
         ax.set_xlabel(c)
         ax.set_ylabel(label("attenuation of f0", "level"))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        _legend(ax, fontsize=8)
     return [_save(fig, out / "overview.png")]
 
 

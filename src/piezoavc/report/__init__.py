@@ -224,14 +224,50 @@ def render_report(folder: str | Path) -> str:
         body.append("<p class='meta'>Other files (not shown): "
                     + ", ".join(f"<code>{html.escape(n)}</code>" for n in others) + "</p>")
     return ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
-            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n"
+            f"{GENERATOR}<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n"
             + "\n".join(body) + "\n</body></html>\n")
 
 
-def write_report(folder: str | Path, *, output: str | Path | None = None) -> Path:
-    """Write the report of ``folder`` to ``output`` (default ``folder/report.html``)."""
-    text = render_report(folder)
+def write_report(folder: str | Path, *, output: str | Path | None = None,
+                 force: bool = False) -> Path:
+    """Write the report of ``folder`` to ``output`` (default ``folder/report.html``).
+
+    An existing ``output`` is replaced only when it is a report (its ``generator`` tag
+    names ``piezoavc report``) or with ``force``; otherwise :class:`ParameterError` (one
+    line) and nothing is written.  The file is written atomically (complete or absent).
+    """
+    import os
+    import tempfile
+
     path = Path(output) if output is not None else Path(folder) / "report.html"
-    path.write_text(text, encoding="utf-8")
+    if path.is_dir():
+        raise ParameterError(f"output={str(path)!r} is a folder: allowed an HTML file path")
+    if path.exists() and not force and not _is_report(path):
+        raise ParameterError(f"output={str(path)!r} exists and is not a piezoavc report: "
+                             "allowed a new file, a report written earlier, or --force to "
+                             "replace it")
+    text = render_report(folder)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     log.info("wrote %s (%d kB)", path, len(text) // 1024)
     return path
+
+
+GENERATOR = "<meta name='generator' content='piezoavc report'>"
+"""The tag that marks a file as a report this command wrote (and may replace)."""
+
+
+def _is_report(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(512)
+    except OSError:
+        return False
+    return GENERATOR.encode() in head

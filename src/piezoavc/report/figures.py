@@ -106,15 +106,17 @@ def _sweep(folder: Path) -> list[Figure]:
         for key, sub in sorted(groups.items()):
             sub = sorted(sub, key=lambda r: _float(r[x_col]))
             x = [_float(r[x_col]) for r in sub]
-            ok = [r.get("status", "ok") == "ok" for r in sub]
+            ok = [r.get("status", "ok") not in ("diverged", "failed") for r in sub]
             cols = [*harm, *(["convergence_time_s"] if n_panels > len(harm) else [])]
             for ax, col in zip(axes[0], cols, strict=True):
                 xs = [xi for xi, o in zip(x, ok, strict=True) if o]
                 ys = [_float(r[col]) for r, o in zip(sub, ok, strict=True) if o]
                 (line,) = ax.plot(xs, ys, "o-", ms=3.5, label=key)
-                bad = [xi for xi, o in zip(x, ok, strict=True) if not o]
-                if bad:
-                    ax.plot(bad, [0.0] * len(bad), "x", color=line.get_color(), ms=7)
+                bad = [xi for xi, r in zip(x, sub, strict=True)
+                       if r.get("status") in ("diverged", "failed")]
+                if bad:  # no level: on the bottom edge, not at a level never reached
+                    ax.plot(bad, [0.02] * len(bad), "x", color=line.get_color(), ms=7,
+                            transform=ax.get_xaxis_transform(), clip_on=False)
         positive = numeric and all(_float(r[x_col]) > 0 for r in rows)
         for ax, col in zip(axes[0], [*harm, "convergence_time_s"], strict=False):
             if col.startswith("atten_h"):
@@ -127,11 +129,14 @@ def _sweep(folder: Path) -> list[Figure]:
             if positive and max(_float(r[x_col]) for r in rows) / min(
                     _float(r[x_col]) for r in rows) > 20:
                 ax.set_xscale("log")
+                from matplotlib.ticker import NullFormatter
+
+                ax.xaxis.set_minor_formatter(NullFormatter())  # minor labels overlap
         axes[0][0].legend(fontsize=7)
         fig.suptitle(f"Sweep {man.get('name')}: attenuation vs {x_col}", fontsize=9.5)
         out.append((f"attenuation of harmonics 1-{len(harm)} and convergence time vs {x_col}, "
-                    "one line per group of the other swept parameters; crosses at 0: runs "
-                    "that diverged or failed", _png(fig)))
+                    "one line per group of the other swept parameters; crosses on the bottom "
+                    "edge: runs that diverged or failed (no level)", _png(fig)))
     return out
 
 

@@ -259,6 +259,9 @@ class LinearPlant:
         """``-D e^{j phi} / G(e^{j w0 T})``: the phasor of the command that cancels ``d``."""
         return -self.disturbance.phasor() / complex(self.response(self.f0)[0])
 
+    description = "linear (LTI) plant"
+    """The plant in a reader's words (figure titles, summaries)."""
+
     def __repr__(self) -> str:
         d = self.disturbance
         return (f"LinearPlant({type(self.system).__name__}, fs={self._fs:g}, order="

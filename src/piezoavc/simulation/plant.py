@@ -148,5 +148,13 @@ class DisturbedPlant:
         """The linear law's secondary path (:meth:`Plant.linear_fir`)."""
         return self.plant.linear_fir(n_taps)
 
+    @property
+    def description(self) -> str:
+        """The plant in a reader's words (figure titles, summaries)."""
+        if self.plant.linear:
+            return "linear stack law"
+        return ("continuous Preisach plant" if self.plant.interpolation == "linear"
+                else "relay-staircase Preisach plant")
+
     def __repr__(self) -> str:
         return f"DisturbedPlant({self.plant!r}, f0={self.f0:g}, x0={self.x0:g})"

@@ -56,7 +56,7 @@ from piezoavc.analysis.harmonics import period_samples
 from piezoavc.errors import ConfigError, ParameterError, require, require_positive
 from piezoavc.simulation import _rig_kernels as RK
 
-__all__ = ["Rig", "RigParams", "RigRecord", "rig_preset", "shaker_reference"]
+__all__ = ["Rig", "RigParams", "RigRecord", "rig_preset", "rig_table", "shaker_reference"]
 
 _G = 9.80665  # standard gravity, m/s^2 (unit conversions of the accelerometer data)
 _FILTER_TYPES = ("butterworth", "bessel")
@@ -369,17 +369,25 @@ class RigParams:
         ParameterError
             A value out of range (named, with the allowed range).
         """
-        from piezoavc.config.loader import read_toml
-        from piezoavc.config.schema import SECTIONS
+        return cls.from_mapping({} if path is None else rig_table(path), preset=preset)
 
-        if path is None:
-            return cls.from_mapping({}, preset=preset)
-        user = read_toml(path)
-        extra = sorted(set(user) - {"rig", "sources", "control", *SECTIONS})
-        if "rig" not in user or extra:
-            raise ConfigError(f"{path}: expected a [rig] table (in a rig file or a whole "
-                              f"configuration); found {sorted(user)}")
-        return cls.from_mapping(user["rig"], preset=preset)
+    @classmethod
+    def build(cls, *, config: Any = None, rig_file: str | Path | None = None,
+              f0: float | None = None, fs: float | None = None,
+              preset: str = "paper") -> RigParams:
+        """The one way a command builds its rig, each layer over the one before.
+
+        The preset, then ``[rig]`` of ``config`` (a loaded
+        :class:`~piezoavc.config.PiezoavcConfig`), then the ``[rig]`` table of ``rig_file``,
+        then ``f0``/``fs`` (Hz).
+
+        Raises as :meth:`from_toml` and :meth:`from_mapping`.
+        """
+        values: dict[str, Any] = dict(config.rig) if config is not None else {}
+        if rig_file is not None:
+            values.update(rig_table(rig_file))
+        values.update({k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None})
+        return cls.from_mapping(values, preset=preset)
 
     @classmethod
     def from_mapping(cls, values: Any, *, preset: str = "paper") -> RigParams:
@@ -408,6 +416,26 @@ class RigParams:
                         "c_e": self.c_e, "seat_deflection": self.seat_deflection,
                         "rig_gain": self.rig_gain}
         return d
+
+
+def rig_table(path: str | Path) -> dict[str, Any]:
+    """The ``[rig]`` table of the TOML file ``path`` (a rig file or a whole configuration).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or invalid TOML, or a file without a ``[rig]`` table or with unknown
+        sections.
+    """
+    from piezoavc.config.loader import read_toml
+    from piezoavc.config.schema import SECTIONS
+
+    user = read_toml(path)
+    extra = sorted(set(user) - {"rig", "sources", "control", *SECTIONS})
+    if "rig" not in user or extra:
+        raise ConfigError(f"{path}: expected a [rig] table (in a rig file or a whole "
+                          f"configuration); found {sorted(user)}")
+    return dict(user["rig"])
 
 
 def rig_preset(name: str = "paper") -> dict[str, Any]:
@@ -741,6 +769,9 @@ class Rig:
         """A fresh rig with ``dataclasses.replace(params, **changes)`` (same seed/switches)."""
         return Rig(replace(self.params, **changes), seed=self.seed, noise=self.noise,
                    shaker=self.shaker)
+
+    description = "virtual rig"
+    """The plant in a reader's words (figure titles, summaries)."""
 
     def __repr__(self) -> str:
         p = self.params

@@ -341,6 +341,8 @@ def simulate(
     info: dict[str, Any] = {"scenario": sc.to_dict(), "seed": seed, "version": __version__,
                             "compiled": compiled and loop.compiled_capable,
                             "plant": repr(plant), "wall_s": wall,
+                            "plant_description": getattr(plant, "description",
+                                                         type(plant).__name__),
                             "u_rms_frozen": float(np.sqrt(np.mean(u[-n_meas:] ** 2)))}
     info.update({k: getattr(plant, k) for k in ("error_unit", "command_unit")
                  if isinstance(getattr(plant, k, None), str)})

@@ -20,6 +20,7 @@ not use; library callers get the ``command`` they pass and ``force`` as a keywor
 
 from __future__ import annotations
 
+import contextlib
 import contextvars
 import json
 import os
@@ -33,8 +34,9 @@ from typing import Any
 
 from piezoavc.errors import ParameterError
 
-__all__ = ["MARKER", "check_file_output", "check_output", "check_run_folder", "remove_stale",
-           "run_identity", "staged_file", "staged_output", "write_json"]
+__all__ = ["MARKER", "check_file_output", "check_output", "check_owned_file",
+           "check_run_folder", "json_text", "remove_stale", "run_identity", "staged_file",
+           "staged_output", "write_json", "write_owned_file"]
 
 MARKER = ".piezoavc.json"
 """Name of the marker file a command writes into its output folder."""
@@ -291,6 +293,80 @@ def staged_file(path: str | Path, *, force: bool | None = None) -> Iterator[Path
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _sha256(path: Path) -> str | None:
+    import hashlib
+
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def check_owned_file(path: str | Path, out: str | Path, command: str, *,
+                     option: str = "json", force: bool | None = None) -> None:
+    """Refuse (one line) an existing single file ``path`` this command did not write.
+
+    For a file a folder-writing command writes beside its ``--out`` folder ``out`` (such as
+    ``--json``): an existing file may be replaced only with ``force``, or when the marker of
+    ``out`` names this command with the same options and records the file unchanged (its
+    SHA-256) - a re-run.  The destination must be writable.  Nothing is created or changed.
+    """
+    path = Path(path)
+    ident = _identity(command, force)
+    if path.is_dir():
+        raise ParameterError(f"{option}={str(path)!r} is a folder: allowed a file path")
+    if path.exists() and not ident["force"]:
+        marker = _read_marker(Path(out)) or {}
+        same_run = (marker.get("command"), marker.get("options")) == (ident["command"],
+                                                                     ident["options"])
+        recorded = (marker.get("files") or {}).get(str(path.resolve()))
+        if not (same_run and recorded is not None and recorded == _sha256(path)):
+            raise ParameterError(f"{option}={str(path)!r} exists and was not written by this "
+                                 "command: allowed a new file, the same command again, or "
+                                 "--force to replace it")
+    parent = _existing_parent(path)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError(f"{option}={str(path)!r} is not writable (no write permission "
+                             f"in {str(parent)!r}): allowed a folder you can write")
+
+
+def write_owned_file(path: str | Path, text: str, out: str | Path) -> None:
+    """Write ``text`` to ``path`` atomically and record it in the marker of ``out``.
+
+    The record (resolved path -> SHA-256) lets a re-run of the same command replace the file
+    (:func:`check_owned_file`); call it after the ``staged_output(out)`` block.
+    """
+    import hashlib
+
+    path, out = Path(path), Path(out)
+    _mkdir_parent(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    marker = _read_marker(out)
+    if marker is not None:
+        marker.setdefault("files", {})[str(path.resolve())] = hashlib.sha256(
+            text.encode("utf-8")).hexdigest()
+        write_json(out / MARKER, marker)
+
+
+def json_text(data: Any) -> str:
+    """``data`` as the indented JSON text :func:`write_json` writes (numpy values converted)."""
+
+    def default(o: Any) -> Any:
+        if hasattr(o, "tolist"):
+            return o.tolist()
+        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+    return json.dumps(data, indent=2, default=default) + "\n"
+
+
 _RUN_FILES = frozenset({"sweep.json", "experiment.json", "table1.json", "result.json",
                         "model.json", "fit_report.json", "summary.json", "run.json"})
 
@@ -318,10 +394,4 @@ def check_run_folder(folder: str | Path) -> Path:
 
 def write_json(path: Path, data: Any) -> None:
     """Write ``data`` as indented JSON (numpy scalars converted)."""
-
-    def default(o: Any) -> Any:
-        if hasattr(o, "tolist"):
-            return o.tolist()
-        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-    path.write_text(json.dumps(data, indent=2, default=default) + "\n")
+    path.write_text(json_text(data))

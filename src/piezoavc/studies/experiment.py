@@ -84,9 +84,18 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
     """
     from piezoavc import __version__
     from piezoavc.control.secondary_path import identify_path
-    from piezoavc.studies._output import check_output, staged_output, write_json
+    from piezoavc.studies._output import (
+        check_output,
+        check_owned_file,
+        json_text,
+        staged_output,
+        write_json,
+        write_owned_file,
+    )
 
     check_output(out, "reproduce experiment")
+    if json_path is not None:
+        check_owned_file(json_path, out, "reproduce experiment")
 
     params = params if params is not None else RigParams()
     runs: dict[str, list[Any]] = {c: [] for c in controllers}
@@ -133,23 +142,21 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
     with staged_output(out, "reproduce experiment") as tmp:
         write_json(tmp / "experiment.json", summary)
         _write_table(tmp / "attenuation.csv", summary, controllers, params)
-        (tmp / "summary.md").write_text(_markdown(summary, controllers, params))
         np.savez(tmp / "spectra.npz", **{
             f"{c}_seed{r.info['seed']}_{k}": v for c, rs in runs.items() for r in rs
             for k, v in (("e_off", r.e_off[-r.n_measure:]), ("e_on", r.e[-r.n_measure:]))})
+        fig_name = None
         if figures:
             from piezoavc.plotting.rig import plot_experiment
+            from piezoavc.plotting.style import save
 
             fig = plot_experiment({c: rs[0] for c, rs in runs.items()}, fs=params.fs,
-                                  f0=params.f0)
-            fig.savefig(tmp / "fig17_error_spectra.png", dpi=120)
-            import matplotlib.pyplot as plt
-
-            plt.close(fig)
+                                  f0=params.f0, n_seeds=len(seeds))
+            fig_name = save(fig, tmp / "fig17_error_spectra.png")
+        (tmp / "summary.md").write_text(_markdown(summary, controllers, params, fig_name))
     if json_path is not None:
-        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
-        write_json(Path(json_path), {c: {"attenuation_db": summary[c]["attenuation_db"]}
-                                     for c in controllers})
+        write_owned_file(json_path, json_text(
+            {c: {"attenuation_db": summary[c]["attenuation_db"]} for c in controllers}), out)
     return summary
 
 
@@ -205,7 +212,8 @@ def _order(n: int) -> str:
     return f"{n}{ {1: 'st', 2: 'nd', 3: 'rd'}.get(n, 'th') }-order"
 
 
-def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
+def _markdown(summary: dict[str, Any], controllers, params: RigParams,
+              fig_name: str | None = None) -> str:
     seeds = summary["settings"]["seeds"]
     keys = list(summary[controllers[0]]["attenuation_db"])
     heads = [f"{params.f0 * int(k):g} Hz" for k in keys]
@@ -247,8 +255,9 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams) -> str:
         f"{params.f_aa:g} Hz, chain delay {params.chain_delay * params.fs:.2f} samples, "
         f"{params.oversampling} RK4 substeps; f0 = {params.f0:g} Hz, fs = {params.fs:g} Hz.",
         "", "Files: `experiment.json` (everything, per seed), `attenuation.csv`, "
-        "`spectra.npz` (error signals), `fig17_error_spectra.png` (seed "
-        f"{seeds[0]}).", ""]
+        "`spectra.npz` (error signals of every seed)"
+        + (f", `{fig_name}` (the spectra of seed {seeds[0]} only; its panel titles give that "
+           "seed's attenuations, the table above the mean)" if fig_name else "") + ".", ""]
     return "\n".join(lines)
 
 

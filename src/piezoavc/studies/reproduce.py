@@ -16,7 +16,14 @@ import math
 from pathlib import Path
 from typing import Any
 
-from piezoavc.studies._output import check_output, staged_output, write_json
+from piezoavc.studies._output import (
+    check_output,
+    check_owned_file,
+    json_text,
+    staged_output,
+    write_json,
+    write_owned_file,
+)
 
 __all__ = ["PAPER_TABLE1", "reproduce_table1", "table1_markdown"]
 
@@ -141,6 +148,8 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
 
     mu = dict(mu or {})
     check_output(out, "reproduce table1")
+    if json_path is not None:
+        check_owned_file(json_path, out, "reproduce table1")
     _, cont = _run_all("linear", seconds, seed, mu)
     _, stair = _run_all("none", seconds, seed, mu)
     data: dict[str, Any] = {"reference": REFERENCE}
@@ -199,11 +208,7 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
             "Figures: " + ", ".join(figs), ""]
         (tmp / "summary.md").write_text("\n".join(summary))
     if json_path is not None:
-        jp = Path(json_path)
-        jp.parent.mkdir(parents=True, exist_ok=True)
-        tmpj = jp.with_name(jp.name + ".tmp")
-        write_json(tmpj, data)
-        tmpj.replace(jp)
+        write_owned_file(json_path, json_text(data), out)
     data["_markdown"] = md
     return data
 

@@ -44,7 +44,8 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     plant
         ``"paper"`` or ``"rig"`` (the same closed loop and protocol on both).
     rig_file
-        Rig TOML over the preset (``plant="rig"``).
+        Rig TOML over the preset and over ``config``'s ``[rig]`` (``plant="rig"``; the rig is
+        :meth:`RigParams.build <piezoavc.simulation.rig.RigParams.build>`).
     netcdf
         Also write the signals (``e``, ``u``, ``e_off`` over time in s, the harmonic levels,
         the weights) to ``signals.nc`` next to ``result.json``
@@ -55,8 +56,6 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     DivergenceError
         If the run diverges (the CLI turns it into exit code 3).
     """
-    from dataclasses import replace
-
     from piezoavc.control.base import get_controller
     from piezoavc.simulation.runner import paper_plant, simulate
 
@@ -72,20 +71,17 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     if seconds is not None:
         require(seconds > 0, "seconds", seconds, "> 0 s")
     kw: dict[str, Any] = {} if mu is None else {"mu": mu}
-    changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
     if plant == "rig":
         from piezoavc.simulation.rig import Rig, RigParams, rig_options, rig_scenario
 
-        params = RigParams.from_toml(rig_file) if rig_file is not None \
-            else cfg.build_rig_params()
-        params = replace(params, **changes) if changes else params
+        params = RigParams.build(config=cfg, rig_file=rig_file, f0=f0, fs=fs)
         sc = rig_scenario(params, seconds=cfg.scenario.seconds if seconds is None
                           else seconds)
         loop_plant = Rig(params, seed=seed)
         kw = {**rig_options(controller, params), **cfg.control_options(controller), **kw}
     else:
-        if seconds is not None:
-            changes["seconds"] = seconds
+        changes = {k: v for k, v in (("f0", f0), ("fs", fs), ("seconds", seconds))
+                   if v is not None}
         sc = cfg.build_scenario(**changes)
         loop_plant = paper_plant(sc, actuator=cfg.build_actuator() if config is not None
                                  else None)
