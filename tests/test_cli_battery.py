@@ -187,13 +187,13 @@ def test_measure_synth_never_overwrites_silently(tmp_path):
 
 
 # -- limits --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("value", ["inf", "nan", "-1", "0", "1e9"])
+@pytest.mark.parametrize("value", ["inf", "nan", "-1", "0", "1e5", "1e9"])
 @pytest.mark.parametrize("cmd", [["simulate", "--controller", "A1"], ["run"],
                                  ["reproduce", "table1"], ["reproduce", "experiment"]])
 def test_seconds_out_of_range(tmp_path, cmd, value):
     line = _unchanged(tmp_path, [*cmd, "--seconds", value, "--out", tmp_path / "o"],
                       "--seconds", "allowed")
-    if value == "1e9":
+    if value in ("1e5", "1e9"):
         assert "3600" in line and "--allow-long" in line
 
 
@@ -382,3 +382,67 @@ def test_sweep_refuses_a_foreign_folder_and_force_starts_over(tmp_path):
     assert r.exit_code == 0, r.output
     assert not (out / "notes.txt").exists() and (out / "runs" / "00000.json").is_file()
     assert _staging(tmp_path) == []
+
+
+# -- single-file outputs ---------------------------------------------------------------------
+def test_json_and_report_outputs_refuse_a_file_the_command_did_not_write(tmp_path):
+    foreign = tmp_path / "notes.json"
+    foreign.write_text('{"mine": true}')
+    for cmd in (["reproduce", "table1"], ["reproduce", "experiment", "--seeds", "1"]):
+        _unchanged(tmp_path, [*cmd, "--seconds", "1", "--out", tmp_path / "o", "--json",
+                              foreign], "json", str(foreign), "--force")
+    out = tmp_path / "sim"
+    assert _invoke(["simulate", "--controller", "A1", "--seconds", "1", "--out",
+                    out]).exit_code == 0
+    page = tmp_path / "page.html"
+    page.write_text("<html>my page</html>")
+    _unchanged(tmp_path, ["report", out, "--output", page], "output", str(page), "--force")
+    r = _invoke(["report", out, "--output", page, "--force"])
+    assert r.exit_code == 0, r.output
+    assert "piezoavc report" in page.read_text()
+    r = _invoke(["report", out, "--output", page])  # a report it wrote: replaced
+    assert r.exit_code == 0, r.output
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_rerun_replaces_its_own_json_but_not_an_edited_one(tmp_path):
+    js = tmp_path / "t1.json"
+    args = ["reproduce", "table1", "--seconds", "1", "--out", tmp_path / "t1", "--json", js]
+    assert _invoke(args).exit_code == 0
+    assert json.loads(js.read_text())["settings"]["seconds"] == 1.0
+    r = _invoke(args)  # the same command again: its own file
+    assert r.exit_code == 0, r.output
+    js.write_text(js.read_text().replace('"seconds": 1.0', '"seconds": 9.0'))
+    _unchanged(tmp_path, args, "json", str(js), "not written by this command")
+    r = _invoke([*args, "--force"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(js.read_text())["settings"]["seconds"] == 1.0
+
+
+# -- the rig of --config ------------------------------------------------------------------------
+def test_rig_commands_take_the_config_rig_table(tmp_path):
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text("[rig]\nf0 = 1500.0\n")  # above the rig's Nyquist frequency: refused
+    for cmd in (["rig", "show"], ["run", "--seconds", "1", "--out", tmp_path / "r"],
+                ["reproduce", "experiment", "--seconds", "1", "--out", tmp_path / "e"],
+                ["simulate", "--controller", "A1", "--plant", "rig", "--seconds", "1",
+                 "--out", tmp_path / "s"]):
+        _unchanged(tmp_path, [*cmd, "--config", cfg], "f0", "Nyquist", str(cfg))
+    cfg.write_text("[rig]\nf0 = 130.0\n")
+    out = tmp_path / "s"
+    r = _invoke(["simulate", "--controller", "A1", "--plant", "rig", "--seconds", "1",
+                 "--config", cfg, "--out", out])
+    assert r.exit_code == 0, r.output
+    assert json.loads((out / "result.json").read_text())["f0"] == 130.0
+    r = _invoke(["simulate", "--controller", "A1", "--plant", "rig", "--seconds", "1",
+                 "--config", cfg, "--f0", "120", "--out", tmp_path / "s2"])  # --f0 on top
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "s2" / "result.json").read_text())["f0"] == 120.0
+
+
+def test_unwritable_destination_is_one_line_even_for_root(tmp_path):
+    # /proc and /sys refuse new entries to every user, root included
+    _unchanged(tmp_path, ["simulate", "--controller", "A1", "--seconds", "1", "--out",
+                          "/proc/piezoavc-test/o"], "/proc/piezoavc-test/o")
+    _unchanged(tmp_path, ["reproduce", "table1", "--seconds", "1", "--out",
+                          "/sys/piezoavc-test"], "/sys/piezoavc-test", "not writable")

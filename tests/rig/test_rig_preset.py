@@ -72,3 +72,38 @@ def test_cli_rig_show_and_bad_file_leaves_no_output(tmp_path):
     r = CliRunner().invoke(app, ["reproduce", "experiment", "--out", str(out), "--rig", str(bad)])
     assert r.exit_code == 2 and "fs" in r.output
     assert not out.exists()
+
+
+def test_build_layers_preset_config_rig_file_then_f0_fs(tmp_path):
+    """One path for every command's rig: each layer over the one before (RigParams.build)."""
+    from piezoavc.config import load_config
+
+    cfg_file = tmp_path / "cfg.toml"
+    cfg_file.write_text("[rig]\nf0 = 130.0\naa_order = 2\nm_b = 0.7\n")
+    rig_file = tmp_path / "rig.toml"
+    rig_file.write_text("[rig]\naa_order = 3\n")
+    cfg = load_config(cfg_file)
+    base = RigParams()
+    p = RigParams.build(config=cfg)
+    assert (p.f0, p.aa_order, p.m_b, p.fs) == (130.0, 2, 0.7, base.fs)
+    assert cfg.build_rig_params() == p  # the schema's builder is the same path
+    p = RigParams.build(config=cfg, rig_file=rig_file)
+    assert (p.f0, p.aa_order, p.m_b) == (130.0, 3, 0.7)
+    p = RigParams.build(config=cfg, rig_file=rig_file, f0=120.0, fs=2000.0)
+    assert (p.f0, p.fs, p.aa_order, p.m_b) == (120.0, 2000.0, 3, 0.7)
+    assert RigParams.build() == base
+
+
+def test_cli_rig_show_reads_the_config_rig_table_and_names_its_source(tmp_path):
+    cfg_file = tmp_path / "cfg.toml"
+    cfg_file.write_text("[rig]\nm_b = 0.7\n")
+    r = CliRunner().invoke(app, ["rig", "show", "--config", str(cfg_file)])
+    assert r.exit_code == 0, r.output
+    line = next(ln for ln in r.output.splitlines() if ln.startswith("m_b = "))
+    assert line.startswith("m_b = 0.7") and "[USER]" in line and str(cfg_file) in line
+    rig_file = tmp_path / "rig.toml"
+    rig_file.write_text("[rig]\nm_b = 0.6\n")
+    r = CliRunner().invoke(app, ["rig", "show", "--config", str(cfg_file), "--rig",
+                                 str(rig_file)])
+    line = next(ln for ln in r.output.splitlines() if ln.startswith("m_b = "))
+    assert line.startswith("m_b = 0.6") and str(rig_file) in line
