@@ -73,6 +73,7 @@ def _harmonic_columns(columns: list[str], prefix: str) -> list[str]:
 # -- per kind -----------------------------------------------------------------------------------
 def _sweep(folder: Path) -> list[Figure]:
     from piezoavc.plotting.style import label, new_figure
+    from piezoavc.plotting.sweeps import ATTENUATION_CAP_DB as cap
 
     res = folder / "results.csv"
     if not res.is_file():
@@ -90,9 +91,9 @@ def _sweep(folder: Path) -> list[Figure]:
         others = [s for s in swept if s != x_col]
         groups: dict[str, list[dict[str, str]]] = {}
         for r in rows:
-            key = ", ".join(f"{s.split('.')[-1]}={r[s]}" for s in others) if others else "runs"
-            if group_col and group_col in others and len(others) == 1:
-                key = r[group_col]
+            given = [s for s in others if r[s] not in ("", "nan", "None")]
+            key = ", ".join(r[s] if s == group_col else f"{s.split('.')[-1]}={r[s]}"
+                            for s in given) or "runs"
             groups.setdefault(key, []).append(r)
         n_panels = len(harm) + (1 if "convergence_time_s" in rows[0] else 0)
         if n_panels == 0:
@@ -103,6 +104,7 @@ def _sweep(folder: Path) -> list[Figure]:
         axes = [list(grid.ravel()[:n_panels])]
         for extra in grid.ravel()[n_panels:]:
             extra.set_visible(False)
+        capped = False
         for key, sub in sorted(groups.items()):
             sub = sorted(sub, key=lambda r: _float(r[x_col]))
             x = [_float(r[x_col]) for r in sub]
@@ -111,6 +113,9 @@ def _sweep(folder: Path) -> list[Figure]:
             for ax, col in zip(axes[0], cols, strict=True):
                 xs = [xi for xi, o in zip(x, ok, strict=True) if o]
                 ys = [_float(r[col]) for r, o in zip(sub, ok, strict=True) if o]
+                if col.startswith("atten_h") and any(y > cap for y in ys):
+                    capped = True  # a harmonic at the numerical floor: drawn at the cap
+                    ys = [min(y, cap) for y in ys]
                 (line,) = ax.plot(xs, ys, "o-", ms=3.5, label=key)
                 bad = [xi for xi, r in zip(x, sub, strict=True)
                        if r.get("status") in ("diverged", "failed")]
@@ -125,7 +130,7 @@ def _sweep(folder: Path) -> list[Figure]:
             else:
                 ax.set_title("convergence time")
                 ax.set_ylabel(label("time", "time_s"))
-            ax.set_xlabel(x_col)
+            ax.set_xlabel(x_col.split(".")[-1])
             if positive and max(_float(r[x_col]) for r in rows) / min(
                     _float(r[x_col]) for r in rows) > 20:
                 ax.set_xscale("log")
@@ -133,10 +138,13 @@ def _sweep(folder: Path) -> list[Figure]:
 
                 ax.xaxis.set_minor_formatter(NullFormatter())  # minor labels overlap
         axes[0][0].legend(fontsize=7)
-        fig.suptitle(f"Sweep {man.get('name')}: attenuation vs {x_col}", fontsize=9.5)
+        fig.suptitle(f"Sweep {man.get('name')}: attenuation vs {x_col.split('.')[-1]}",
+                     fontsize=9.5)
+        note = (f"; attenuations above {cap:g} dB (a harmonic at the simulation's numerical "
+                "floor) drawn at the cap" if capped else "")
         out.append((f"attenuation of harmonics 1-{len(harm)} and convergence time vs {x_col}, "
                     "one line per group of the other swept parameters; crosses on the bottom "
-                    "edge: runs that diverged or failed (no level)", _png(fig)))
+                    f"edge: runs that diverged or failed (no level){note}", _png(fig)))
     return out
 
 
@@ -155,6 +163,16 @@ def _bars(ax: Any, groups: list[str], series: dict[str, list[float]],
     ax.set_xticks(range(len(groups)), groups)
     ax.axhline(0.0, color="0.3", lw=0.6)
     ax.legend(fontsize=7)
+
+
+def _floor_levels(series: dict[str, list[float]]) -> tuple[dict[str, list[float]], str]:
+    """Levels below -150 dB (the simulation's numerical floor) at -150, and a caption note."""
+    from piezoavc.plotting.sweeps import ATTENUATION_CAP_DB as cap
+
+    low = any(v < -cap for vals in series.values() for v in vals)
+    note = (f"; levels below -{cap:g} dB (the simulation's numerical floor, near -290 dB) "
+            f"drawn at -{cap:g} dB" if low else "")
+    return {k: [max(v, -cap) for v in vals] for k, vals in series.items()}, note
 
 
 def _experiment(folder: Path) -> list[Figure]:
@@ -199,11 +217,12 @@ def _simulate(folder: Path) -> list[Figure]:
     series = {name: [_float(r[col]) for r in rows] for name, col in
               (("control off", "off_db"), ("frozen weights", "level_db"),
                ("band, adapting", "band_level_db")) if col in rows[0]}
+    series, note = _floor_levels(series)
     fig, ax = new_figure(figsize=(6.5, 3.2))
     _bars(ax, groups, series)
     ax.set_ylabel(label("level", "level"))
     ax.set_title("closed-loop levels per harmonic")
-    return [("levels per harmonic", _png(fig))]
+    return [("levels per harmonic" + note, _png(fig))]
 
 
 def _reproduce(folder: Path) -> list[Figure]:
@@ -216,13 +235,16 @@ def _reproduce(folder: Path) -> list[Figure]:
     harm = [c for c in rows[0] if c.startswith("h") and c.endswith("_db")]
     plants = sorted({r["plant"] for r in rows})
     fig, axes = new_figure(1, len(plants), figsize=(4.6 * len(plants), 3.4), squeeze=False)
+    notes = set()
     for ax, plant in zip(axes[0], plants, strict=True):
         sub = [r for r in rows if r["plant"] == plant and r["measurement"] == "primary"]
-        _bars(ax, [f"{150 * int(c[1:-3])} Hz" for c in harm],
-              {r["algorithm"]: [_float(r[c]) for c in harm] for r in sub})
+        series, note = _floor_levels({r["algorithm"]: [_float(r[c]) for c in harm]
+                                      for r in sub})
+        notes.add(note)
+        _bars(ax, [f"{150 * int(c[1:-3])} Hz" for c in harm], series)
         ax.set_title(f"{plant} plant, frozen weights")
         ax.set_ylabel(label("level", "level"))
-    return [("Table 1 levels", _png(fig))]
+    return [("Table 1 levels" + max(notes, key=len), _png(fig))]
 
 
 def _identify(folder: Path) -> list[Figure]:
@@ -243,7 +265,9 @@ def _identify(folder: Path) -> list[Figure]:
     ax.set_yticks(range(len(names)), names)
     ax.set_xlabel("relative standard error (%)")
     ax.set_xscale("symlog", linthresh=1.0)
-    ax.set_title(f"{rep.get('kind', 'fit')}: parameter uncertainty (0: held fixed)")
+    kind = {"preisach": "Preisach fit", "forc": "FORC identification",
+            "stack": "stack model fit"}.get(rep.get("kind"), "fit")
+    ax.set_title(f"{kind}: parameter uncertainty (0: held fixed)")
     return [("parameter uncertainty", _png(fig))]
 
 
