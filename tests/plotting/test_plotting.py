@@ -48,7 +48,9 @@ def test_the_cli_selects_agg_for_itself():
 
 
 def test_no_module_selects_a_backend_or_its_own_dpi():
-    for path in [*PLOTTING.glob("*.py"), *(SRC / "piezoavc" / "report").glob("*.py")]:
+    # every module that writes figures: they all go through style.save (one dpi, one format)
+    for path in [*PLOTTING.glob("*.py"), *(SRC / "piezoavc" / "report").glob("*.py"),
+                 *(SRC / "piezoavc" / "studies").glob("*.py"), SRC / "piezoavc" / "cli.py"]:
         text = path.read_text(encoding="utf-8")
         assert "matplotlib.use(" not in text, path.name
         if path.name != "style.py":
@@ -160,3 +162,78 @@ def test_result_plot_in_a_jupyter_kernel_keeps_the_inline_backend():
     assert any("image/png" in o.get("data", {}) for o in nb.cells[1].outputs), kinds
     assert "sim figure Figure" in text and f"still {before}" in text
     assert any("image/png" in o.get("data", {}) for o in nb.cells[2].outputs), kinds
+
+
+def test_level_range_spans_the_useful_range_of_a_spectrum():
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    floor = -290.0 + rng.normal(0, 3, 2000)  # a simulation's numerical floor
+    lines = np.array([-3.0, -40.0, -75.0])
+    lo, hi = style.level_range(np.concatenate([floor, lines]))
+    assert hi >= lines.max() and hi - lo == style.LEVEL_SPAN_DB  # the floor is not drawn
+    noisy = -80.0 + rng.normal(0, 5, 2000)  # a rig: sensor noise near -80 dB
+    lo, hi = style.level_range(np.concatenate([noisy, lines]))
+    assert lo <= np.percentile(noisy, 2) and hi - lo < style.LEVEL_SPAN_DB  # floor visible
+
+
+def test_the_50_hz_lines_are_folded_harmonics_as_the_caption_says():
+    """The caption's claim, on the real rig: lines off the harmonics of f0 lie on the
+    gcd(f0, fs) grid, and vanish when f0 divides fs."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from piezoavc.analysis.harmonics import db, spectrum_amplitude
+    from piezoavc.simulation.rig import Rig, RigParams
+
+    f0 = 140.0  # away from the paper's 150 Hz
+    for fs, grid in ((2450.0, 70.0), (2520.0, None)):
+        note = style.folded_harmonics_note(f0, fs)
+        assert (f"every {grid:g} Hz" in note) if grid else note == ""
+        rig = Rig(replace(RigParams(), f0=f0, fs=fs), seed=0, noise=False)
+        e = rig.run(np.zeros(int(3 * fs)))[-int(fs):]
+        f, x = spectrum_amplitude(e, fs)
+        lines = f[db(x, x.max()) > -60.0]
+        step = grid or f0
+        assert np.allclose(lines / step, np.round(lines / step), atol=1e-6), lines
+        if grid:  # some lines fall between the harmonics: the caption is needed
+            assert np.any(np.abs(lines / f0 - np.round(lines / f0)) > 1e-6)
+
+
+def test_sweep_marks_runs_without_a_level_on_the_bottom_edge_not_at_0_db():
+    import numpy as np
+
+    from piezoavc.plotting.sweeps import _no_level_marks, _plot_levels
+
+    fig, ax = style.new_figure()
+    x = np.array([0.01, 0.1, 1.0])
+    status = np.array(["ok", "warning", "diverged"])
+    _plot_levels(ax, x, np.array([40.0, 30.0, np.nan]), status, "o-", "C0", label="A1")
+    _no_level_marks(ax, x, status, "k")
+    marks = [ln for ln in ax.lines if ln.get_label().startswith("diverged")]
+    assert len(marks) == 1 and list(marks[0].get_xdata()) == [1.0]
+    # y in axes coordinates (the bottom edge), whatever the data range
+    assert marks[0].get_transform() == ax.get_xaxis_transform()
+    hollow = [ln for ln in ax.lines if ln.get_label().startswith("warning")]
+    assert len(hollow) == 1 and list(hollow[0].get_ydata()) == [30.0]
+
+
+def test_phi_map_has_integer_ticks_and_a_labelled_colour_bar():
+    import types
+
+    import numpy as np
+
+    from piezoavc.plotting.control import plot_phi
+
+    phi = np.abs(np.random.default_rng(1).normal(size=(3, 4))) * 1e-2
+    phi[:, 0] = 1e-14  # the DC column: far below the useful range
+    res = types.SimpleNamespace(phi=phi, info={"plant_description": "virtual rig"})
+    fig, ax = style.new_figure()
+    plot_phi(res, ax=ax)
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0", "1", "2", "3"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["1", "2", "3"]
+    cbar = fig.axes[-1]
+    assert "|Φ|" in cbar.get_ylabel() and "V at the ADC" in cbar.get_ylabel()
+    lo, hi = ax.images[0].get_clim()
+    assert hi == np.max(20 * np.log10(phi)) and hi - lo == 80.0

@@ -256,8 +256,10 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams,
         f"{params.oversampling} RK4 substeps; f0 = {params.f0:g} Hz, fs = {params.fs:g} Hz.",
         "", "Files: `experiment.json` (everything, per seed), `attenuation.csv`, "
         "`spectra.npz` (error signals of every seed)"
-        + (f", `{fig_name}` (the spectra of seed {seeds[0]} only; its panel titles give that "
-           "seed's attenuations, the table above the mean)" if fig_name else "") + ".", ""]
+        + (f", `{fig_name}` (the spectra of seed {seeds[0]}" + (
+            " only; its panel titles give that seed's attenuations, the table above the mean "
+            f"of {len(seeds)} seeds)" if len(seeds) > 1 else ")") if fig_name else "") + ".",
+        ""]
     return "\n".join(lines)
 
 
