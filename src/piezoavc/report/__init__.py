@@ -236,9 +236,6 @@ def write_report(folder: str | Path, *, output: str | Path | None = None,
     names ``piezoavc report``) or with ``force``; otherwise :class:`ParameterError` (one
     line) and nothing is written.  The file is written atomically (complete or absent).
     """
-    import os
-    import tempfile
-
     path = Path(output) if output is not None else Path(folder) / "report.html"
     if path.is_dir():
         raise ParameterError(f"output={str(path)!r} is a folder: allowed an HTML file path")
@@ -246,16 +243,11 @@ def write_report(folder: str | Path, *, output: str | Path | None = None,
         raise ParameterError(f"output={str(path)!r} exists and is not a piezoavc report: "
                              "allowed a new file, a report written earlier, or --force to "
                              "replace it")
+    from piezoavc.studies._output import write_text_atomic
+
     text = render_report(folder)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)
     log.info("wrote %s (%d kB)", path, len(text) // 1024)
     return path
 

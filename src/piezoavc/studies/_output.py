@@ -36,7 +36,7 @@ from piezoavc.errors import ParameterError
 
 __all__ = ["MARKER", "check_file_output", "check_output", "check_owned_file",
            "check_run_folder", "json_text", "remove_stale", "run_identity", "staged_file",
-           "staged_output", "write_json", "write_owned_file"]
+           "staged_output", "write_json", "write_owned_file", "write_text_atomic"]
 
 MARKER = ".piezoavc.json"
 """Name of the marker file a command writes into its output folder."""
@@ -340,6 +340,17 @@ def write_owned_file(path: str | Path, text: str, out: str | Path) -> None:
 
     path, out = Path(path), Path(out)
     _mkdir_parent(path)
+    write_text_atomic(path, text)
+    marker = _read_marker(out)
+    if marker is not None:
+        marker.setdefault("files", {})[str(path.resolve())] = hashlib.sha256(
+            text.encode("utf-8")).hexdigest()
+        write_json(out / MARKER, marker)
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it: complete or absent."""
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
@@ -349,11 +360,6 @@ def write_owned_file(path: str | Path, text: str, out: str | Path) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-    marker = _read_marker(out)
-    if marker is not None:
-        marker.setdefault("files", {})[str(path.resolve())] = hashlib.sha256(
-            text.encode("utf-8")).hexdigest()
-        write_json(out / MARKER, marker)
 
 
 def json_text(data: Any) -> str:
