@@ -439,6 +439,7 @@ def test_rig_commands_take_the_config_rig_table(tmp_path):
                 ["simulate", "--controller", "A1", "--plant", "rig", "--seconds", "1",
                  "--out", tmp_path / "s"]):
         _unchanged(tmp_path, [*cmd, "--config", cfg], "f0", "Nyquist", str(cfg))
+    _unchanged(tmp_path, ["config", "validate", cfg], "f0", "Nyquist", str(cfg))
     cfg.write_text("[rig]\nf0 = 130.0\n")
     out = tmp_path / "s"
     r = _invoke(["simulate", "--controller", "A1", "--plant", "rig", "--seconds", "1",

@@ -227,7 +227,9 @@ def config_validate(
     for name in cfg.control:  # options against each controller's factory
         cfg.control_options(name)
     if cfg.rig:
-        cfg.build_rig_params()
+        from piezoavc._limits import check_rig
+
+        check_rig(cfg.build_rig_params(), f"the rig (preset + {file})")
     typer.echo(f"ok: {file} is a valid piezoavc configuration (preset {preset!r})")
 
 
