@@ -23,11 +23,13 @@ Importing this package loads pydantic but neither numpy nor matplotlib.
 
 from piezoavc.config.loader import (
     available_presets,
+    build_rig,
     load_config,
     load_rig,
     preset_text,
     read_toml,
     rig_preset,
+    rig_table,
 )
 from piezoavc.config.schema import (
     SECTIONS,
@@ -55,9 +57,11 @@ __all__ = [
     "StackSection",
     "available_presets",
     "field_paths",
+    "build_rig",
     "load_config",
     "load_rig",
     "rig_preset",
+    "rig_table",
     "preset_text",
     "read_toml",
     "validate_config",

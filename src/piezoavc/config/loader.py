@@ -16,8 +16,8 @@ from typing import Any
 from piezoavc.config.schema import SECTIONS, PiezoavcConfig, validate_config
 from piezoavc.errors import ConfigError
 
-__all__ = ["available_presets", "load_config", "load_rig", "preset_text", "read_toml",
-           "rig_preset"]
+__all__ = ["available_presets", "build_rig", "load_config", "load_rig", "preset_text",
+           "read_toml", "rig_preset", "rig_table"]
 
 _PRESET_PACKAGE = "piezoavc.config"
 _PRESET_DIR = "presets"
@@ -167,6 +167,23 @@ def rig_preset(name: str = "paper") -> dict[str, Any]:
     return tomllib.loads(preset_text(name, folder="rigs"))
 
 
+def rig_table(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The ``[rig]`` table of the TOML file ``path`` (a rig file or a whole configuration).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or invalid TOML, or a file without a ``[rig]`` table or with unknown
+        sections.
+    """
+    user = read_toml(path)
+    extra = sorted(set(user) - {"rig", "sources", "control", *SECTIONS})
+    if "rig" not in user or extra:
+        raise ConfigError(f"{os.fspath(path)}: expected a [rig] table (in a rig file or a "
+                          f"whole configuration); found {sorted(user)}")
+    return dict(user["rig"])
+
+
 def load_rig(path: str | os.PathLike[str] | None = None, *, preset: str = "paper",
              overrides: Mapping[str, Any] | None = None):  # -> RigParams
     """The rig preset with the ``[rig]`` table of the file ``path`` and ``overrides`` on top.
@@ -184,13 +201,22 @@ def load_rig(path: str | os.PathLike[str] | None = None, *, preset: str = "paper
     """
     from piezoavc.simulation.rig import RigParams
 
-    values: dict[str, Any] = {}
-    if path is not None:
-        user = read_toml(path)
-        extra = sorted(set(user) - {"rig", "sources", "control", *SECTIONS})
-        if "rig" not in user or extra:
-            raise ConfigError(f"{os.fspath(path)}: expected a [rig] table (in a rig file or a "
-                              f"whole configuration); found {sorted(user)}")
-        values = dict(user["rig"])
+    values = {} if path is None else rig_table(path)
     values.update(overrides or {})
     return RigParams.from_mapping(values, base=rig_preset(preset)["rig"])
+
+
+def build_rig(*, config: Any = None, rig_file: str | os.PathLike[str] | None = None,
+              f0: float | None = None, fs: float | None = None,
+              preset: str = "paper"):  # -> RigParams
+    """The one way a command builds its rig, each layer over the one before.
+
+    The preset, then ``[rig]`` of ``config`` (a loaded
+    :class:`~piezoavc.config.PiezoavcConfig`), then the ``[rig]`` table of ``rig_file``,
+    then ``f0``/``fs`` (Hz).  Raises as :func:`load_rig`.
+    """
+    values: dict[str, Any] = dict(config.rig) if config is not None else {}
+    if rig_file is not None:
+        values.update(rig_table(rig_file))
+    values.update({k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None})
+    return load_rig(preset=preset, overrides=values)
