@@ -520,17 +520,17 @@ def simulate_cmd(
     check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
     check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
     check("--seed", seed, lo=0, integer=True)
+    cfg = _load("paper", config) if config is not None else None
     if plant == "paper":
-        check("--f0", 150.0 if f0 is None else f0, lo=0.0, lo_open=True,
-              hi=(2500.0 if fs is None else fs) / 2, hi_open=True, unit="Hz",
-              hint="below the Nyquist frequency fs/2")
+        sc = (cfg or _load("paper", None)).scenario  # --f0/--fs over [scenario]
+        check("--f0", sc.f0 if f0 is None else f0, lo=0.0, lo_open=True,
+              hi=(sc.fs if fs is None else fs) / 2, hi_open=True, unit="Hz",
+              hint="below the Nyquist frequency fs/2 (fs from --fs or [scenario] fs)")
     elif plant == "rig":
         _rig_params(rig_file, f0, fs, config)
+    from piezoavc._progress import activity
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.simulate import run_simulation
-
-    cfg = _load("paper", config) if config is not None else None
-    from piezoavc._progress import activity
 
     _compile_notice()
     try:

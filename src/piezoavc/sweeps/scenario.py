@@ -114,7 +114,9 @@ def execute_run(ctx: Mapping[str, Any], index: int, seed: int,
         row.update(_nan_metrics(n_rep))
         row["status"] = "error"
         tb = traceback.extract_tb(exc.__traceback__)
-        at = f" (at {tb[-1].name}:{tb[-1].lineno})" if tb else ""
+        # a bad value is the user's (its message names the field); a bug gets its location
+        at = "" if isinstance(exc, ValueError) or not tb else \
+            f" (at {tb[-1].name}:{tb[-1].lineno})"
         msg = re.sub(r"\x1b\[[0-9;]*m", "", " ".join(str(exc).split()))
         row["error"] = f"{type(exc).__name__}: {msg[:2000]}{at}"
     row["wall_s"] = time.perf_counter() - t0
