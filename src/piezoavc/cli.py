@@ -227,7 +227,9 @@ def config_validate(
     for name in cfg.control:  # options against each controller's factory
         cfg.control_options(name)
     if cfg.rig:
-        cfg.build_rig_params()
+        from piezoavc._limits import check_rig
+
+        check_rig(cfg.build_rig_params(), f"the rig (preset + {file})")
     typer.echo(f"ok: {file} is a valid piezoavc configuration (preset {preset!r})")
 
 
@@ -487,6 +489,8 @@ _BACKEND_HELP = ("I/O backend: virtual (the rig in this process) or sounddevice 
                  "card through PortAudio: JACK, ALSA, CoreAudio, WASAPI; see docs/hardware.md).")
 _CONFIG_HELP = ("Configuration TOML over the paper preset: [hardware] (device, channels, volts "
                 "per full scale, safety limits), [scenario] (f0, fs), [control.NAME], [rig].")
+_CONFIG_RIG_HELP = ("User TOML (the one configuration schema); this command reads its [rig] "
+                    "table, over the rig preset and under --rig.")
 
 
 @app.command("simulate")
@@ -520,19 +524,17 @@ def simulate_cmd(
     check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
     check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
     check("--seed", seed, lo=0, integer=True)
+    cfg = _load("paper", config) if config is not None else None
     if plant == "paper":
-        check("--f0", 150.0 if f0 is None else f0, lo=0.0, lo_open=True,
-              hi=(2500.0 if fs is None else fs) / 2, hi_open=True, unit="Hz",
-              hint="below the Nyquist frequency fs/2")
+        sc = (cfg or _load("paper", None)).scenario  # --f0/--fs over [scenario]
+        check("--f0", sc.f0 if f0 is None else f0, lo=0.0, lo_open=True,
+              hi=(sc.fs if fs is None else fs) / 2, hi_open=True, unit="Hz",
+              hint="below the Nyquist frequency fs/2 (fs from --fs or [scenario] fs)")
     elif plant == "rig":
-        from piezoavc._limits import check_rig
-
-        check_rig(_rig_params(rig_file, f0, fs))
+        _rig_params(rig_file, f0, fs, config)
+    from piezoavc._progress import activity
     from piezoavc.errors import DivergenceError
     from piezoavc.studies.simulate import run_simulation
-
-    cfg = _load("paper", config) if config is not None else None
-    from piezoavc._progress import activity
 
     _compile_notice()
     try:
@@ -595,6 +597,8 @@ def report_cmd(
                                   "simulate, sweep ...).", file_okay=False),
     output: Path | None = typer.Option(None, "--output", help="HTML file (default "
                                        "FOLDER/report.html).", dir_okay=False),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --output that is "
+                               "not a report (default: refuse it; a report is replaced)."),
 ) -> None:
     """Write a self-contained HTML report (figures embedded) of a run folder."""
     from piezoavc.report import write_report
@@ -602,7 +606,7 @@ def report_cmd(
 
     check_run_folder(folder)
 
-    typer.echo(f"report: {write_report(folder, output=output)}")
+    typer.echo(f"report: {write_report(folder, output=output, force=force)}")
 
 
 # rig experiment and real-time loop ---------------------------------------------------
@@ -615,7 +619,9 @@ def rig_cmd(
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
     jack: bool = typer.Option(False, "--jack", help="serve: as a JACK client (ports command "
                               "in; reference and error out), paced by the JACK server."),
-    config: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP, dir_okay=False),
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_RIG_HELP + " serve: "
+                                       "also its [hardware] (volts per full scale, channels).",
+                                       dir_okay=False),
     seconds: float = typer.Option(0.0, "--seconds", help="serve: stop after this long, s "
                                   "(0: until Ctrl-C / SIGTERM)."),
     status: Path | None = typer.Option(None, "--status", dir_okay=False,
@@ -627,21 +633,26 @@ def rig_cmd(
     peer: str = typer.Option("PortAudio", "--peer", help="serve: JACK clients to wire to "
                              "(regular expression of the client name)."),
 ) -> None:
-    """Print the virtual rig's parameters, or serve it as a JACK client."""
-    from piezoavc.simulation.rig import RigParams, rig_preset
+    """Print the virtual rig's parameters (preset, --config's [rig], --rig file), or serve it.
+
+    serve --jack: the rig as a JACK client in this process (docs/hardware.md).
+    """
+    from piezoavc.config import rig_preset, rig_table
+    from piezoavc.simulation.rig import Rig
 
     if action not in ("show", "serve"):
         raise ValueError(f"action={action!r} is invalid: allowed 'show' or 'serve'")
-    from piezoavc.simulation.rig import Rig
-
-    p = RigParams.from_toml(rig_file)
-    from piezoavc._limits import check_rig
-
-    check_rig(p, str(rig_file) if rig_file is not None else "the rig preset")
+    p = _rig_params(rig_file, config=config)
     if action == "serve":
         _rig_serve(p, jack, config, seconds, status, shaker, seed, peer)
         return
-    src = rig_preset()["sources"]
+    src = dict(rig_preset()["sources"])
+    if config is not None:
+        src.update({f"rig.{k}": {"tag": "USER", "source": str(config)}
+                    for k in _load("paper", config).rig})
+    if rig_file is not None:
+        src.update({f"rig.{k}": {"tag": "USER", "source": str(rig_file)}
+                    for k in rig_table(rig_file)})
     rig = Rig(p, noise=False)
     for k, v in p.to_dict().items():
         if k == "derived":
@@ -698,17 +709,19 @@ def reproduce_experiment_cmd(
     fs: float | None = typer.Option(None, "--fs", help="Sampling rate, Hz (default: the "
                                     "rig's, 2500)."),
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
+    config: Path | None = typer.Option(None, "--config", help=_CONFIG_RIG_HELP,
+                                       dir_okay=False),
     allow_long: bool = _ALLOW_LONG,
 ) -> None:
     """The §5 experiment on the virtual rig: A1e, A2e, H, INV (Fig 17, attenuation table)."""
-    from piezoavc._limits import check, check_rig, check_seconds
+    from piezoavc._limits import check, check_seconds
     from piezoavc.studies.experiment import run_experiment_study
 
     check("--seeds", seeds, lo=1, hi=100, integer=True)
     check_seconds(seconds, allow_long=allow_long)
     check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
     check("--fs", fs, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
-    params = check_rig(_rig_params(rig_file, f0, fs))
+    params = _rig_params(rig_file, f0, fs, config)
     from piezoavc._progress import progress_bar
 
     _compile_notice()
@@ -731,15 +744,20 @@ def reproduce_experiment_cmd(
             typer.echo(f"warning: {c}: {w}", err=True)
 
 
-def _rig_params(rig_file: Path | None, f0: float | None, fs: float | None):
-    """Rig parameters from the preset/user file, with ``--f0``/``--fs`` over them."""
-    from dataclasses import replace
+def _rig_params(rig_file: Path | None, f0: float | None = None, fs: float | None = None,
+                config: Path | None = None):
+    """The rig of a command, range-checked (the one path for every command).
 
-    from piezoavc.simulation.rig import RigParams
+    Preset, ``[rig]`` of ``--config``, ``--rig``, then ``--f0``/``--fs``, each over the one
+    before (:func:`piezoavc.config.build_rig`).
+    """
+    from piezoavc._limits import check_rig
+    from piezoavc.config import build_rig
 
-    params = RigParams.from_toml(rig_file)
-    changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
-    return replace(params, **changes) if changes else params
+    cfg = _load("paper", config) if config is not None else None
+    sources = [str(p) for p in (config, rig_file) if p is not None]
+    where = "the rig (" + " + ".join(["preset", *sources]) + ")"
+    return check_rig(build_rig(config=cfg, rig_file=rig_file, f0=f0, fs=fs), where)
 
 
 
@@ -747,7 +765,7 @@ def _rig_params(rig_file: Path | None, f0: float | None, fs: float | None):
 def _hardware_setup(backend: str, config: Path | None, rig_file: Path | None, block: int,
                     latency: int | None, realtime: bool, seed: int, seconds: float):
     """The configuration, the rig parameters and the backend of a hardware command."""
-    from piezoavc._limits import check, check_rig
+    from piezoavc._limits import check
     from piezoavc.config import load_config
     from piezoavc.realtime.backend import backend_names
     from piezoavc.studies.hardware import backend_from_config
@@ -756,9 +774,7 @@ def _hardware_setup(backend: str, config: Path | None, rig_file: Path | None, bl
         raise ValueError(f"backend={backend!r} is invalid: allowed "
                          f"{', '.join(repr(b) for b in backend_names())}")
     cfg = load_config(config)
-    params = (check_rig(_rig_params(rig_file, None, None), str(rig_file)) if rig_file
-              else check_rig(cfg.build_rig_params(), str(config) if config else
-                             "the rig preset"))
+    params = _rig_params(rig_file, config=config)
     fs = params.fs if backend == "virtual" else cfg.scenario.fs
     max_block = min(1000, int(seconds * fs))
     check("--block", block, lo=1, hi=max(1, max_block), integer=True, unit="samples",
@@ -967,10 +983,10 @@ def _write_run_summary(tmp: Path, log, line: str, *, realtime: bool, block: int,
     from piezoavc.plotting.rig import plot_run_log
     from piezoavc.plotting.style import new_figure, save
 
-    fig, ax = new_figure(figsize=(7, 3))
-    plot_run_log(_envelope_log(log), ax=ax)
-    ax.set_title("error and command of the run (the command ramps down at the end)",
-                 fontsize=9)
+    fig, ax = new_figure(2, 1, figsize=(7, 4), sharex=True)
+    plot_run_log(log, ax=ax)
+    ax[0].set_title("range of the error and the command per 20 ms (the command ramps down "
+                    "at the end)", fontsize=9)
     fig_name = save(fig, tmp / "run_log.png")
     (tmp / "summary.md").write_text("\n".join([
         "# piezoavc run", "",
@@ -978,26 +994,6 @@ def _write_run_summary(tmp: Path, log, line: str, *, realtime: bool, block: int,
         f"samples, command latency {latency} samples.", "", line + ".", "",
         f"Files: `run.json` (timing, late blocks, settings), the signals, `{fig_name}`.", ""]),
         encoding="utf-8")
-
-
-def _envelope_log(log, max_points: int = 200_000):
-    """The log itself, or for a long run its min/max envelope per chunk (same time axis)."""
-    import types
-
-    import numpy as np
-
-    n = int(log.u.size)
-    if n <= max_points:
-        return log
-    k = int(np.ceil(2 * n / max_points))  # samples per chunk; two points (min, max) each
-    m = n // k
-
-    def env(v):
-        c = np.asarray(v[:m * k]).reshape(m, k)
-        return np.column_stack([c.min(axis=1), c.max(axis=1)]).ravel()
-
-    info = dict(log.info, fs=2.0 * float(log.info.get("fs", 1.0)) / k)
-    return types.SimpleNamespace(e=env(log.e), u=env(log.u), info=info)
 
 
 def _first_last_levels(e, n_run: int, fs: float, f0: float) -> str:

@@ -21,7 +21,16 @@ Builders import the numerical layers lazily: ``cfg.material()`` (a
 Importing this package loads pydantic but neither numpy nor matplotlib.
 """
 
-from piezoavc.config.loader import available_presets, load_config, preset_text, read_toml
+from piezoavc.config.loader import (
+    available_presets,
+    build_rig,
+    load_config,
+    load_rig,
+    preset_text,
+    read_toml,
+    rig_preset,
+    rig_table,
+)
 from piezoavc.config.schema import (
     SECTIONS,
     SOURCE_TAGS,
@@ -48,7 +57,11 @@ __all__ = [
     "StackSection",
     "available_presets",
     "field_paths",
+    "build_rig",
     "load_config",
+    "load_rig",
+    "rig_preset",
+    "rig_table",
     "preset_text",
     "read_toml",
     "validate_config",
