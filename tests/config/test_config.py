@@ -468,6 +468,9 @@ def test_hardware_section_is_validated_and_shown_with_sources(tmp_path) -> None:
     bad.write_text("[hardware]\nerror_channel = 1\n")  # the reference's input too
     with pytest.raises(ConfigError, match=r"hardware\.error_channel=1.*reference_channel"):
         load_config(bad)
+    bad.write_text("[hardware]\ncommand_v_per_fs = 5.0\n")  # the card clips below 10 V
+    with pytest.raises(ConfigError, match=r"hardware\.command_limit=10.*command_v_per_fs"):
+        load_config(bad)
     good = tmp_path / "lab.toml"
     good.write_text('[hardware]\ndevice = "USB"\ncard_rate = 48000.0\n')
     cfg = load_config(good)

@@ -21,7 +21,7 @@ from .conftest import Wiring
 def test_loopback_calibrated_command_comes_back_with_the_latency_and_gain(jack_server, rng):
     fs, period = jack_server
     hw = HardwareSection(reference_channel=1, error_channel=2, command_channel=1,
-                         command_v_per_fs=2.5, error_v_per_fs=4.0)
+                         command_v_per_fs=2.5, error_v_per_fs=4.0, command_limit=2.5)
     be = SoundDeviceBackend(hw, fs=fs, block=8, latency=21)
     wire = Wiring(out=hw.command_channel - 1, inp=hw.error_channel - 1)
     try:
@@ -58,7 +58,8 @@ def test_resampling_backend_keeps_the_level_in_band_and_adds_its_filter_delay(ja
 
     card, period = jack_server
     fs = card / 2  # controllers at half the card's rate: R = 2
-    hw = HardwareSection(card_rate=card, command_v_per_fs=2.0, error_v_per_fs=2.0)
+    hw = HardwareSection(card_rate=card, command_v_per_fs=2.0, error_v_per_fs=2.0,
+                         command_limit=2.0)
     be = SoundDeviceBackend(hw, fs=fs, block=5, latency=15)
     wire = Wiring(out=0, inp=1)
     try:

@@ -682,6 +682,10 @@ class HardwareSection(_Section):
             raise _FieldError("error_channel", self.error_channel,
                               f"an input other than reference_channel = "
                               f"{self.reference_channel}")
+        if self.command_limit > self.command_v_per_fs:  # the card would clip below the limit
+            raise _FieldError("command_limit", self.command_limit,
+                              f"<= command_v_per_fs = {self.command_v_per_fs:g} V (the card's "
+                              "full scale)")
         return self
 
 
