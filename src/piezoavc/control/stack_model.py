@@ -210,7 +210,8 @@ class Plant:
             i = int(np.argmax(bad))
             raise ParameterError(f"u[{i}]={u[i]:.6g} V is invalid: allowed |u| <= "
                                  f"{self.u_max:.6g} V (the actuator's voltage range)")
-        xbv = np.ascontiguousarray(np.broadcast_to(np.asarray(xb, dtype=float), u.shape))
+        xbv = np.empty(u.size)  # a writable copy: one kernel signature (see PreisachModel)
+        xbv[:] = xb
         out = np.empty(u.size)
         k = 0
         while k < u.size:

@@ -33,6 +33,26 @@ BLOCK = 1024
 """Samples per block; a memory must have room for BLOCK pushes before a block starts."""
 
 
+@njit(cache=True, **NO_REFCOUNT)
+def _locate_relay(v, upper, i, n, nodes):
+    """Relay-grid node index of ``v`` from the first guess ``i`` (see :func:`_locate`)."""
+    if i > n - 1:
+        i = n - 1
+    if i < 0:
+        i = 0
+    if upper:
+        while i + 1 < n and nodes[i + 1] <= v:
+            i += 1
+        while i > 0 and nodes[i] > v:
+            i -= 1
+    else:
+        while i < n - 1 and nodes[i] < v:
+            i += 1
+        while i > 0 and nodes[i - 1] >= v:
+            i -= 1
+    return i
+
+
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def _locate(mode, v, upper, e_min, inv_delta, n, nodes):
     """Grid position of an Everett-function argument.
@@ -45,21 +65,7 @@ def _locate(mode, v, upper, e_min, inv_delta, n, nodes):
     t = (v - e_min) * inv_delta
     i = int(t)
     if mode == RELAY:
-        if i > n - 1:
-            i = n - 1
-        if i < 0:
-            i = 0
-        if upper:
-            while i + 1 < n and nodes[i + 1] <= v:
-                i += 1
-            while i > 0 and nodes[i] > v:
-                i -= 1
-        else:
-            while i < n - 1 and nodes[i] < v:
-                i += 1
-            while i > 0 and nodes[i - 1] >= v:
-                i -= 1
-        return i, 0.0
+        return _locate_relay(v, upper, i, n, nodes), 0.0
     if i > n - 2:
         i = n - 2
     if i < 0:
@@ -155,6 +161,45 @@ def locate_fixed_end(mode, e_min, inv_delta, n, nodes, x, meta):
     meta[M_FF] = ff
 
 
+@njit(cache=True, **NO_REFCOUNT)
+def _reverse(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um, rising, v):
+    """A reversal: ``um`` becomes a new extremum ``x[Lm + 1]``, then wiping-out by ``v``.
+
+    Returns ``(Lm, fi, ff)``: the new top index and the grid position of ``x[Lm]``, the fixed
+    end of the new segment (whose direction is ``not rising``).  Called by :func:`_advance`
+    on the few samples where the input turns; kept out of line (see there).
+    """
+    Lm += 1
+    x[Lm] = um
+    if rising:  # um is a maximum
+        S[Lm] = S[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n, nodes, table)
+        while Lm >= 3 and v <= x[Lm - 1]:
+            Lm -= 2
+    else:  # um is a minimum
+        S[Lm] = S[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n, nodes, table)
+        while Lm >= 2 and v >= x[Lm - 1]:
+            Lm -= 2
+    fi, ff = _locate(mode, x[Lm], rising, e_min, inv_delta, n, nodes)
+    return Lm, fi, ff
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _wipe_out(mode, e_min, inv_delta, n, nodes, x, Lm, rising, v):
+    """Wiping-out along the current segment: drop the extremum pairs ``v`` passed.
+
+    Returns ``(Lm, fi, ff)`` as :func:`_reverse` does (the direction is unchanged).  The
+    caller has checked that at least one pair goes.
+    """
+    if rising:
+        while Lm >= 2 and v >= x[Lm - 1]:
+            Lm -= 2
+    else:
+        while Lm >= 3 and v <= x[Lm - 1]:
+            Lm -= 2
+    fi, ff = _locate(mode, x[Lm], not rising, e_min, inv_delta, n, nodes)
+    return Lm, fi, ff
+
+
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def _advance(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um, rising, fi, ff, v):
     """Memory update for one input ``v``: wiping-out, a new extremum, the new ``P_plus``.
@@ -165,42 +210,32 @@ def _advance(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um, rising, fi, 
     loop (:func:`run_kernel`) and the per-sample entry (:func:`preisach_step`); both are
     compiled without reference counting (:data:`piezoavc._numba.NO_REFCOUNT`), which is what
     lets the inlined helper run at full speed.
+
+    Only the common case (the input moves on along its segment) is inlined into the callers;
+    a reversal (:func:`_reverse`) and a wipe-out (:func:`_wipe_out`) are out-of-line calls.
+    The inlined body stays small, which keeps the compile time of every loop that inlines it
+    low (each inlined copy is typed and compiled again); the rare calls cost next to nothing.
     """
-    moved = False
     if rising:  # rising from the minimum x[Lm]
         if v >= um:
             um = v
-            while Lm >= 2 and v >= x[Lm - 1]:
-                Lm -= 2
-                moved = True
+            if Lm >= 2 and v >= x[Lm - 1]:
+                Lm, fi, ff = _wipe_out(mode, e_min, inv_delta, n, nodes, x, Lm, rising, v)
         else:  # reversal: um becomes a maximum
-            Lm += 1
-            x[Lm] = um
-            S[Lm] = S[Lm - 1] + _everett(mode, um, x[Lm - 1], e_min, inv_delta, n,
-                                         nodes, table)
+            Lm, fi, ff = _reverse(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um,
+                                  rising, v)
             um = v
-            while Lm >= 3 and v <= x[Lm - 1]:
-                Lm -= 2
             rising = False
-            moved = True
     else:  # falling from the maximum x[Lm]
         if v <= um:
             um = v
-            while Lm >= 3 and v <= x[Lm - 1]:
-                Lm -= 2
-                moved = True
+            if Lm >= 3 and v <= x[Lm - 1]:
+                Lm, fi, ff = _wipe_out(mode, e_min, inv_delta, n, nodes, x, Lm, rising, v)
         else:  # reversal: um becomes a minimum
-            Lm += 1
-            x[Lm] = um
-            S[Lm] = S[Lm - 1] - _everett(mode, x[Lm - 1], um, e_min, inv_delta, n,
-                                         nodes, table)
+            Lm, fi, ff = _reverse(mode, e_min, inv_delta, n, nodes, table, x, S, Lm, um,
+                                  rising, v)
             um = v
-            while Lm >= 2 and v >= x[Lm - 1]:
-                Lm -= 2
             rising = True
-            moved = True
-    if moved:
-        fi, ff = _locate(mode, x[Lm], not rising, e_min, inv_delta, n, nodes)
     vi, vf = _locate(mode, um, rising, e_min, inv_delta, n, nodes)
     if rising:
         p = S[Lm] + _everett_at(mode, vi, vf, fi, ff, table)

@@ -171,6 +171,10 @@ class PreisachModel:
         require(interpolation in _MODES, "interpolation", interpolation, "'none' or 'linear'")
         self._nodes = nodes
         self._nodes.setflags(write=False)
+        # the kernels get a writable copy: every kernel array argument is a writable
+        # C-contiguous float64 array, so each kernel compiles one signature (a read-only
+        # array is another numba type, and plants and controllers pass writable copies)
+        self._knodes = np.array(nodes)
         self._relay_table = np.tril(table)
         self._interpolation: Interpolation = interpolation
         self._mode = _MODES[interpolation]
@@ -247,7 +251,7 @@ class PreisachModel:
         with the state arrays of :meth:`kernel_state`.
         """
         npos, nneg, nmass, center = self._neutral
-        return (self._mode, self._e_min, self._inv_delta, self.n, self._nodes, self._table,
+        return (self._mode, self._e_min, self._inv_delta, self.n, self._knodes, self._table,
                 self._f_tot, npos, nneg, nmass, center)
 
     def kernel_state(self, capacity: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -409,7 +413,7 @@ class PreisachModel:
         """The model's Everett function ``F(alpha, beta)`` (C/m^2), vectorised."""
         a, b = np.broadcast_arrays(np.asarray(alpha, float), np.asarray(beta, float))
         out = np.empty(a.shape)
-        _kernels.everett_many(self._mode, self._e_min, self._inv_delta, self.n, self._nodes,
+        _kernels.everett_many(self._mode, self._e_min, self._inv_delta, self.n, self._knodes,
                               self._table, np.ascontiguousarray(a).ravel(),
                               np.ascontiguousarray(b).ravel(), out.reshape(-1))
         return out
@@ -471,12 +475,12 @@ class PreisachModel:
         self._meta[:] = 0.0
         self._meta[_kernels.M_L] = 1
         self._meta[_kernels.M_U] = self._e_min
-        _kernels.locate_fixed_end(self._mode, self._e_min, self._inv_delta, self.n, self._nodes,
+        _kernels.locate_fixed_end(self._mode, self._e_min, self._inv_delta, self.n, self._knodes,
                                   self._x, self._meta)
 
     def _relay_f(self, a: float, b: float) -> float:
         return float(_kernels._everett.py_func(self._mode, a, b, self._e_min, self._inv_delta,
-                                               self.n, self._nodes, self._table))
+                                               self.n, self._knodes, self._table))
 
     @property
     def state(self) -> PreisachState:
