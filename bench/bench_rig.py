@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from piezoavc.analysis.harmonics import harmonic_amplitudes
+from piezoavc.control import _kernels as CK
 from piezoavc.simulation import _rig_kernels as RK
 from piezoavc.simulation.rig import Rig, RigParams
 
@@ -45,6 +46,26 @@ def _kernel_before():
     return mod
 
 
+_STACK_BEFORE = {"P_FIELD": CK.PF_FIELD, "P_EMIN": CK.PF_EMIN, "P_EMAX": CK.PF_EMAX,
+                 "P_BETA": CK.PF_BETA, "P_HEIGHT": CK.PF_HEIGHT, "P_ASG": CK.PF_ASG,
+                 "P_BSG": CK.PF_BSG, "P_CSG": CK.PF_CSG, "P_ASE": CK.PF_ASE, "P_BSE": CK.PF_BSE,
+                 "P_CSE": CK.PF_CSE, "P_AS": CK.PF_AS, "P_BS": CK.PF_BS, "P_A": CK.PF_A,
+                 "P_B": CK.PF_B, "P_LINEAR": CK.PF_LINEAR}
+"""Where the stack constants of the old rig parameter layout now live (the stack's ``pf``)."""
+
+
+def _args_before(before, r):
+    """The arguments of the kernel before issue 10 for the rig ``r`` (its own layout)."""
+    spf = r._sargs[0]
+    p = np.zeros(before.P_SIZE)
+    for name in dir(before):
+        if name.startswith("P_") and name != "P_SIZE":
+            i = getattr(before, name)
+            p[i] = spf[_STACK_BEFORE[name]] if name in _STACK_BEFORE else r.pf[getattr(RK, name)]
+    return (p, r.ip, r._dr, r._aa, *r.hysteresis.kernel_args(), r.px, r.pS, r.pmeta,
+            np.empty(2), r.y, r.z, r.s)
+
+
 def speed_vs_before(seconds: float = 1.0, repeats: int = 15) -> None:
     """Whole-run rig kernel now vs before issue 10, and vs a refcounted build of today's body.
 
@@ -57,22 +78,27 @@ def speed_vs_before(seconds: float = 1.0, repeats: int = 15) -> None:
     refcounted_core = njit(RK._rig_core.py_func)  # today's body with reference counting
 
     def refcounted(*args):
-        r_y, r_z = args[19], args[20]
+        r_y, r_z = args[11], args[12]
         scratch = [np.empty(r_y.size) for _ in range(5)] + [np.empty(r_z.size)]
         return refcounted_core(*args, *scratch)
 
-    kernels = {"now (no refcount)": RK.rig_run, "today's body, refcounted": refcounted}
+    def today_args(r):
+        return (r.pf, r.ip, r._dr, r._aa, *r._sargs, r.px, r.pS, r.pmeta, r.y, r.z, r.s)
+
+    kernels = {"now (no refcount)": (RK.rig_run, today_args),
+               "today's body, refcounted": (refcounted, today_args)}
     before = _kernel_before()
     if before is not None:
-        kernels[f"before issue 10 ({BEFORE})"] = before.rig_run
+        kernels[f"before issue 10 ({BEFORE})"] = (before.rig_run,
+                                                  lambda r: _args_before(before, r))
 
     def run(kernel):
+        fn, args = kernel
         r = Rig()
         noise = r._noise_block(n)
         e, v = np.empty(n), np.empty(n)
         t = time.process_time()
-        st, k = kernel(r.pf, r.ip, r._dr, r._aa, *r._pargs, r.px, r.pS, r.pmeta, r.pbuf, r.y,
-                       r.z, r.s, u, e, v, noise, 0)
+        st, k = fn(*args(r), u, e, v, noise, 0)
         dt = time.process_time() - t
         assert st == RK.ST_DONE and k == n  # 4096 extrema of room: never full here
         return dt, e

@@ -23,8 +23,8 @@ def refcounted_core():
 
 def _kernel_inputs(rig, u):
     noise = rig._noise_block(u.size)
-    arrays = (rig.pf, rig.ip, rig._dr, rig._aa, *rig._pargs, rig.px, rig.pS, rig.pmeta,
-              rig.pbuf, rig.y, rig.z, rig.s)
+    arrays = (rig.pf, rig.ip, rig._dr, rig._aa, *rig._sargs, rig.px, rig.pS, rig.pmeta,
+              rig.y, rig.z, rig.s)
     return [a.copy() if isinstance(a, np.ndarray) else a for a in arrays], noise
 
 
@@ -34,7 +34,7 @@ def _run(core, rig, u):
     e, v = np.empty(u.size), np.empty(u.size)
     scratch = [np.empty(ny) for _ in range(5)] + [np.empty(nd)]
     status, k = core(*args, u, e, v, noise, 0, *scratch)
-    state = args[-7:]  # px, pS, pmeta, pbuf, y, z, s after the run
+    state = args[-6:]  # px, pS, pmeta, y, z, s after the run
     return status, k, e, v, state
 
 

@@ -55,7 +55,9 @@ PF_INVT2 = 16
 PF_LINEAR = 17
 PF_EMAX = 18
 PF_CENTER = 19  # weight of the (0, 0) relay (neutral in the demagnetised state)
-PF_SIZE = 20
+PF_A = 20  # A, B of the modulus denominator A P + B (eq. 8): the loaded stack of the rig
+PF_B = 21
+PF_SIZE = 22
 
 # status codes of the loops ----------------------------------------------------------------
 ST_DONE = 0
@@ -76,24 +78,29 @@ def plant_room(X, M):
 
 
 @njit(cache=True, inline="always", **_NORC)
-def stack_displacement(pf, p_pres, E):
-    """Free-stack extension ``delta = n h gamma3`` (m), docs §4.5 (sigma3 = 0)."""
-    P = p_pres - pf[PF_BETA] * E  # eq. (13)
-    n_g = (pf[PF_ASG] * P + pf[PF_BSG]) * P + pf[PF_CSG]
-    n_E = (pf[PF_ASE] * P + pf[PF_BSE]) * P + pf[PF_CSE]
-    n_0 = (pf[PF_AS] * P + pf[PF_BS]) * P
-    return pf[PF_HEIGHT] * (-(n_E * E + n_0) / n_g)
+def stack_sample(pf, nodes, table, X, S, M, N, E):
+    """The stack at the field ``E`` (V/m): one Preisach step and the stack law, docs §4.5.
 
+    The one per-sample stack law of the package: the plant and A2's generator
+    (:func:`plant_step`), the inverse (:func:`piezoavc.control.inverse.inverse_step`) and the
+    virtual rig (:mod:`piezoavc.simulation._rig_kernels`) all evaluate the stack here, on a
+    parameter vector ``pf`` of this layout (built by :func:`piezoavc.control.stack_model.
+    stack_params`).
 
-@njit(cache=True, inline="always", **_NORC)
-def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
-    """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
+    Returns ``(delta_free, n_g, P_tilde)``:
 
-    ``z = xb + delta(u)``; ``a = (z - 2 z(n-1) + z(n-2)) / T^2`` (docs §9.1-9.2), m/s^2.
-    The caller guarantees :func:`plant_room` and a voltage within the field range (the field
-    is clipped to ``[e_min, e_max]`` as a last guard).
+    * ``delta_free = n h gamma3_free`` (m), the extension of the free stack (``sigma3 = 0``),
+      ``gamma3_free = -(n_E E + n_0) / n_g``;
+    * ``n_g = A_sg P^2 + B_sg P + C_sg``, the numerator of the axial modulus
+      ``Y(P) = n_g / (A P + B)`` (eq. 8; docs §13.2);
+    * ``P_tilde = P_pres - beta E`` (eq. 13), C/m^2.
+
+    A loaded stack strains ``gamma3 = gamma3_free + sigma3 / Y(P)`` (eq. 8 solved for
+    ``gamma3``, :func:`piezoavc.actuator.stack.strain_nonlinear`): a strain source
+    ``delta_free`` in series with the stiffness ``S Y(P) / H``, which is how the rig uses it.
+    Hysteresis off (``PF_LINEAR``): ``P_tilde = 0`` (eq. 11).  Otherwise the field is clipped
+    to ``[e_min, e_max]`` and the caller guarantees :func:`plant_room`.
     """
-    E = pf[PF_FIELD] * u
     if pf[PF_LINEAR] != 0.0:
         p = pf[PF_BETA] * E
     else:
@@ -103,7 +110,23 @@ def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
             E = pf[PF_EMAX]
         p = HK.preisach_step(int(pf[PF_MODE]), pf[PF_EMIN], pf[PF_INVD], int(pf[PF_N]), nodes,
                              table, pf[PF_FTOT], N[0], N[1], N[2], pf[PF_CENTER], X, S, M, E)
-    z = xb + stack_displacement(pf, p, E)
+    P = p - pf[PF_BETA] * E  # eq. (13)
+    n_g = (pf[PF_ASG] * P + pf[PF_BSG]) * P + pf[PF_CSG]
+    n_E = (pf[PF_ASE] * P + pf[PF_BSE]) * P + pf[PF_CSE]
+    n_0 = (pf[PF_AS] * P + pf[PF_BS]) * P
+    return pf[PF_HEIGHT] * (-(n_E * E + n_0) / n_g), n_g, P
+
+
+@njit(cache=True, inline="always", **_NORC)
+def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
+    """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
+
+    ``z = xb + delta(u)`` (:func:`stack_sample`); ``a = (z - 2 z(n-1) + z(n-2)) / T^2``
+    (docs §9.1-9.2), m/s^2.  The caller guarantees :func:`plant_room` and a voltage within
+    the field range (the field is clipped to ``[e_min, e_max]`` as a last guard).
+    """
+    delta, _, _ = stack_sample(pf, nodes, table, X, S, M, N, pf[PF_FIELD] * u)
+    z = xb + delta
     a = (z - 2.0 * Z[0] + Z[1]) * pf[PF_INVT2]
     Z[1] = Z[0]
     Z[0] = z

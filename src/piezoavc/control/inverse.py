@@ -58,18 +58,7 @@ def _delta_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u):
         St[i] = S[i]
     for i in range(M.shape[0]):
         Mt[i] = M[i]
-    E = pf[K.PF_FIELD] * u
-    if pf[K.PF_LINEAR] != 0.0:
-        p = pf[K.PF_BETA] * E
-    else:
-        if E < pf[K.PF_EMIN]:
-            E = pf[K.PF_EMIN]
-        elif E > pf[K.PF_EMAX]:
-            E = pf[K.PF_EMAX]
-        p = HK.preisach_step(int(pf[K.PF_MODE]), pf[K.PF_EMIN], pf[K.PF_INVD], int(pf[K.PF_N]),
-                             nodes, table, pf[K.PF_FTOT], N[0], N[1], N[2], pf[K.PF_CENTER],
-                             Xt, St, Mt, E)
-    return K.stack_displacement(pf, p, E)
+    return K.stack_sample(pf, nodes, table, Xt, St, Mt, N, pf[K.PF_FIELD] * u)[0]
 
 
 @njit(cache=True)

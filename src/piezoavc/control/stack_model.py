@@ -10,9 +10,9 @@ Signal chain per sample ``n`` (docs §9.1-9.2, §4.5)::
     delta = n h gamma3(E3, P_tilde)  (docs §4.5, sigma3 = 0),  z = x_b + delta
     a(n) = (z(n) - 2 z(n-1) + z(n-2)) / T^2     (backward second difference)
 
-The Preisach operator is evaluated by the compiled memory-curve kernel of
-:mod:`piezoavc.control._kernels` on the model's public Everett table, starting from the
-model's public state (tested equal to :meth:`PreisachModel.run` sample for sample).
+The stack (Preisach operator and law) is evaluated by the one per-sample stack kernel,
+:func:`piezoavc.control._kernels.stack_sample`, on the model's public Everett table, starting
+from the model's public state (tested equal to :meth:`PreisachModel.run` sample for sample).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 from piezoavc.control import _kernels as K
 from piezoavc.errors import ParameterError, require, require_positive
 
-__all__ = ["Plant", "PlantParams", "PreisachMode"]
+__all__ = ["Plant", "PlantParams", "PreisachMode", "stack_params"]
 
 PreisachMode = Literal["linear", "none"]
 
@@ -58,6 +58,40 @@ class PlantParams:
                 "'linear' or 'none'")
         if self.kappa != "match":
             object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
+
+
+def stack_params(actuator, model, *, fs: float = 1.0, linear: bool = False) -> tuple:
+    """Kernel arguments ``(pf, nodes, table, N)`` of a stack for :func:`K.stack_sample`.
+
+    ``pf`` holds the field per volt ``field_sign / h``, the Preisach constants of ``model``
+    (a :class:`~piezoavc.hysteresis.PreisachModel`), ``beta``, the height and the reduced
+    constants of eq. (10) of ``actuator`` (a :class:`~piezoavc.actuator.StackActuator`),
+    ``fs^2`` (1/s^2, for the plant's second difference) and the hysteresis-off switch;
+    ``N`` (3, k) are the model's neutral cells.  The one builder of the stack's kernel
+    parameters: the plant and the virtual rig (:class:`piezoavc.simulation.rig.Rig`) use it.
+    """
+    g = actuator.geometry
+    k = actuator.constants
+    (mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
+     center) = model.kernel_args()
+    pf = np.zeros(K.PF_SIZE)
+    pf[K.PF_MODE] = mode
+    pf[K.PF_EMIN] = e_min
+    pf[K.PF_EMAX] = model.e_max
+    pf[K.PF_INVD] = inv_delta
+    pf[K.PF_N] = n
+    pf[K.PF_FTOT] = f_tot
+    pf[K.PF_CENTER] = center
+    pf[K.PF_FIELD] = g.field_sign / g.layer_thickness
+    pf[K.PF_BETA] = actuator.coefficients.beta
+    pf[K.PF_HEIGHT] = g.height
+    pf[K.PF_ASE], pf[K.PF_BSE], pf[K.PF_CSE] = k.A_sE, k.B_sE, k.C_sE
+    pf[K.PF_AS], pf[K.PF_BS] = k.A_s, k.B_s
+    pf[K.PF_ASG], pf[K.PF_BSG], pf[K.PF_CSG] = k.A_sg, k.B_sg, k.C_sg
+    pf[K.PF_A], pf[K.PF_B] = k.A, k.B
+    pf[K.PF_INVT2] = fs**2
+    pf[K.PF_LINEAR] = 1.0 if linear else 0.0
+    return pf, nodes, table, np.ascontiguousarray(np.vstack([npos, nneg, nmass]))
 
 
 class Plant:
@@ -101,33 +135,11 @@ class Plant:
         self.fs = require_positive("fs", fs)
         self.linear = bool(linear)
         self.actuator = actuator
-        g = actuator.geometry
-        k = actuator.constants
         model = hyst.copy()
         model.reset()  # demagnetised (docs §8.3)
         self.interpolation = model.interpolation
-        (mode, e_min, inv_delta, n, nodes, table, f_tot, npos, nneg, nmass,
-         center) = model.kernel_args()
-        self.table = table
-        self.nodes = nodes
-        self.N = np.ascontiguousarray(np.vstack([npos, nneg, nmass]))
-        pf = np.zeros(K.PF_SIZE)
-        pf[K.PF_MODE] = mode
-        pf[K.PF_EMIN] = e_min
-        pf[K.PF_EMAX] = model.e_max
-        pf[K.PF_INVD] = inv_delta
-        pf[K.PF_N] = n
-        pf[K.PF_FTOT] = f_tot
-        pf[K.PF_CENTER] = center
-        pf[K.PF_FIELD] = g.field_sign / g.layer_thickness
-        pf[K.PF_BETA] = actuator.coefficients.beta
-        pf[K.PF_HEIGHT] = g.height
-        pf[K.PF_ASE], pf[K.PF_BSE], pf[K.PF_CSE] = k.A_sE, k.B_sE, k.C_sE
-        pf[K.PF_AS], pf[K.PF_BS] = k.A_s, k.B_s
-        pf[K.PF_ASG], pf[K.PF_BSG], pf[K.PF_CSG] = k.A_sg, k.B_sg, k.C_sg
-        pf[K.PF_INVT2] = self.fs**2
-        pf[K.PF_LINEAR] = 1.0 if self.linear else 0.0
-        self.pf = pf
+        self.pf, self.nodes, self.table, self.N = stack_params(actuator, model, fs=self.fs,
+                                                              linear=self.linear)
         u_lo, u_hi = actuator.voltage_range
         self.u_max = float(min(abs(u_lo), abs(u_hi)))
         self._X0, self._S0, self._M0 = model.kernel_state(4 * model.n + 64)

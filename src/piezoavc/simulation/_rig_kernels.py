@@ -37,7 +37,8 @@ import numpy as np
 from numba import njit
 
 from piezoavc._numba import NO_REFCOUNT
-from piezoavc.hysteresis._kernels import M_L, preisach_step
+from piezoavc.control import _kernels as CK
+from piezoavc.hysteresis._kernels import M_L
 
 # ---- parameter vector layout (float64[P_SIZE]) ------------------------------------------------
 P_MB, P_KB, P_CB = 0, 1, 2
@@ -50,12 +51,12 @@ P_DMID, P_VMAX = 19, 20  # midpoint feed-through of the drive chain (V/V); stack
 P_SA, P_GC = 21, 22
 P_ADC_LSB, P_ADC_MAX, P_DAC_LSB, P_DAC_MAX = 23, 24, 25, 26
 P_T, P_DT = 27, 28
-P_FIELD, P_EMIN, P_EMAX, P_BETA, P_HEIGHT, P_AREA = 29, 30, 31, 32, 33, 34
-P_ASG, P_BSG, P_CSG, P_ASE, P_BSE, P_CSE = 35, 36, 37, 38, 39, 40
-P_AS, P_BS, P_A, P_B = 41, 42, 43, 44
-P_PERIOD = 45  # samples per integer number of shaker periods (0: no wrap of the time base)
-P_LINEAR = 46  # 1: hysteresis off (P_tilde = 0)
-P_SIZE = 47
+P_AREA = 29  # stack cross-section, m^2
+P_PERIOD = 30  # samples per integer number of shaker periods (0: no wrap of the time base)
+P_SIZE = 31
+# the stack's own constants (field per volt, Preisach, law, hysteresis switch) are a stack
+# parameter vector ``spf`` of the plant's layout (:func:`piezoavc.control.stack_model.
+# stack_params`), evaluated by the package's one stack kernel (:func:`CK.stack_sample`)
 
 # ---- integer parameters (int64[I_SIZE]) -------------------------------------------------------
 I_OS, I_TAU = 0, 1
@@ -149,30 +150,27 @@ def _deriv(c, aa, fsh, y, dy, f_act, ks, na):
 
 
 @njit(cache=True, inline="always")
-def _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS, pmeta, pbuf, V):
-    """``(f_act, k_s)`` held over a substep, from the clipped amplifier output ``V`` (V)."""
+def _stack(p, spf, snodes, stable, sN, px, pS, pmeta, V):
+    """``(f_act, k_s)`` held over a substep, from the clipped amplifier output ``V`` (V).
+
+    The stack is the package's one per-sample stack law (:func:`CK.stack_sample`, docs §4.5) on
+    the field of the clipped voltage: its free extension ``delta_free`` in series with the
+    stiffness ``k_s = S Y(P) / H``, ``Y = n_g / (A P + B)`` (eq. 8, docs §13.2), and the
+    preload's share ``F_pre (k_s / k_s0 - 1)`` (docs §13.3).
+    """
     vmax = p[P_VMAX]
     vc = V
     if vc > vmax:
         vc = vmax
     if vc < -vmax:
         vc = -vmax
-    E = p[P_FIELD] * vc
-    if E < p[P_EMIN]:
-        E = p[P_EMIN]
-    if E > p[P_EMAX]:
-        E = p[P_EMAX]
-    if p[P_LINEAR] != 0.0:
-        P = 0.0
-    else:
-        P = preisach_step(pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm,
-                          px, pS, pmeta, E) - p[P_BETA] * E
-    ng = (p[P_ASG] * P + p[P_BSG]) * P + p[P_CSG]
-    nE = (p[P_ASE] * P + p[P_BSE]) * P + p[P_CSE]
-    n0 = (p[P_AS] * P + p[P_BS]) * P
-    gamma3 = -(nE * E + n0) / ng  # docs §4.5, free stack
-    dfree = p[P_HEIGHT] * gamma3
-    ks = p[P_AREA] * ng / (p[P_A] * P + p[P_B]) / p[P_HEIGHT]  # S Y(P) / H
+    E = spf[CK.PF_FIELD] * vc
+    if E < spf[CK.PF_EMIN]:
+        E = spf[CK.PF_EMIN]
+    if E > spf[CK.PF_EMAX]:
+        E = spf[CK.PF_EMAX]
+    dfree, ng, P = CK.stack_sample(spf, snodes, stable, px, pS, pmeta, sN, E)
+    ks = p[P_AREA] * ng / (spf[CK.PF_A] * P + spf[CK.PF_B]) / spf[CK.PF_HEIGHT]  # S Y(P) / H
     f_act = ks * dfree + p[P_FPRE] * (ks / p[P_KS0] - 1.0)
     return f_act, ks
 
@@ -187,13 +185,15 @@ def _drive_out(dr, col, z):
 
 
 @njit(cache=True)
-def rig_run(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
-            pmeta, pbuf, y, z, s, u, e_out, v_out, noise, k0):
+def rig_run(p, ip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s, u, e_out, v_out,
+            noise, k0):
     """Advance the rig over the commands ``u[k0:]`` (DAC volts, one per control sample).
 
     ``dr`` is the drive chain ``[A_d | B_d | C_mid | C_v]`` (n_d rows; ``A_d``, ``B_d`` the
     exact one-substep map, ``C_mid`` the midpoint output map, ``C_v`` the output map) and
-    ``aa`` the anti-alias filter ``[A_a | B_a | C_a]``.
+    ``aa`` the anti-alias filter ``[A_a | B_a | C_a]``; ``spf, snodes, stable, sN`` the
+    stack's kernel parameters (:func:`piezoavc.control.stack_model.stack_params`) and
+    ``px, pS, pmeta`` its Preisach memory.
 
     For every sample ``k``: integrate ``[nT, (n+1)T]`` with the DAC holding the previous
     command until ``tau_c`` and ``u[k]`` (quantised) after it, then write the ADC sample at
@@ -207,15 +207,15 @@ def rig_run(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm
     ny = y.shape[0]
     nd = z.shape[0]
     work = np.empty(5 * ny + nd)  # the one allocation: RK4 stages and the drive-chain update
-    return _rig_core(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px,
-                     pS, pmeta, pbuf, y, z, s, u, e_out, v_out, noise, k0, work[:ny],
+    return _rig_core(p, ip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s, u, e_out,
+                     v_out, noise, k0, work[:ny],
                      work[ny:2 * ny], work[2 * ny:3 * ny], work[3 * ny:4 * ny],
                      work[4 * ny:5 * ny], work[5 * ny:])
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _rig_core(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
-              pmeta, pbuf, y, z, s, u, e_out, v_out, noise, k0, k1, k2, k3, k4, yt, zt):
+def _rig_core(p, ip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s, u, e_out, v_out,
+              noise, k0, k1, k2, k3, k4, yt, zt):
     """The body of :func:`rig_run`, compiled without reference counting.
 
     ``k1`` .. ``k4``, ``yt`` (float64[len(y)]) and ``zt`` (float64[len(z)]) are scratch
@@ -251,8 +251,7 @@ def _rig_core(p, ip, dr, aa, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, p
             ud = s[S_UHELD]
             na = noise[k * os_ + j]
             vmid = _drive_out(dr, c_mid, z) + dmid * ud
-            f_act, ks = _stack(p, pm, pe, pi, pn, pnodes, ptab, pft, pnp, pnn, pnm, pcm, px, pS,
-                               pmeta, pbuf, vmid)
+            f_act, ks = _stack(p, spf, snodes, stable, sN, px, pS, pmeta, vmid)
             t = t0 + j * dt
             f_mid = _shaker_force(p, t + 0.5 * dt)  # stages 2 and 3 share their time
             _deriv(c, aa, _shaker_force(p, t), y, k1, f_act, ks, na)

@@ -537,8 +537,9 @@ class Rig:
 
     def __init__(self, params: RigParams | None = None, *, seed: int = 0, noise: bool = True,
                  shaker: bool = True) -> None:
-        from piezoavc.actuator import PAPER_COEFFICIENTS, StackConstants, paper_hysteresis
+        from piezoavc.actuator import PAPER_COEFFICIENTS, StackActuator, paper_hysteresis
         from piezoavc.actuator import PAPER_GEOMETRY as geo
+        from piezoavc.control.stack_model import stack_params
         from piezoavc.materials import PZT5H
 
         self.params = p = params if params is not None else RigParams()
@@ -547,7 +548,8 @@ class Rig:
         self.shaker = bool(shaker)
         self.hysteresis = paper_hysteresis(PAPER_COEFFICIENTS.beta, kappa=p.kappa,
                                            interpolation="linear")
-        k = StackConstants.from_model(PZT5H, PAPER_COEFFICIENTS)
+        stack = StackActuator(geo, PZT5H, PAPER_COEFFICIENTS)
+        k = stack.constants
         self.constants = k
         H = geo.height
         ks0 = p.stack_area * k.axial_modulus(0.0) / H
@@ -573,18 +575,12 @@ class Rig:
         pf[RK.P_DAC_LSB] = 2 * p.dac_range / 2**p.dac_bits
         pf[RK.P_DAC_MAX] = p.dac_range
         pf[RK.P_T], pf[RK.P_DT] = T, T / p.oversampling
-        pf[RK.P_FIELD] = geo.field_sign / geo.layer_thickness
-        pf[RK.P_EMIN], pf[RK.P_EMAX] = self.hysteresis.e_min, self.hysteresis.e_max
-        pf[RK.P_BETA] = PAPER_COEFFICIENTS.beta
-        pf[RK.P_HEIGHT], pf[RK.P_AREA] = H, p.stack_area
-        pf[RK.P_ASG], pf[RK.P_BSG], pf[RK.P_CSG] = k.A_sg, k.B_sg, k.C_sg
-        pf[RK.P_ASE], pf[RK.P_BSE], pf[RK.P_CSE] = k.A_sE, k.B_sE, k.C_sE
-        pf[RK.P_AS], pf[RK.P_BS], pf[RK.P_A], pf[RK.P_B] = k.A_s, k.B_s, k.A, k.B
+        pf[RK.P_AREA] = p.stack_area
         pf[RK.P_PERIOD] = period_samples(p.f0, p.fs, limit=100_000)
-        pf[RK.P_LINEAR] = 1.0 if p.linear_stack else 0.0
         self.pf = pf
         self.ip = np.array([p.oversampling, p.tau_substeps], dtype=np.int64)
-        self._pargs = self.hysteresis.kernel_args()
+        # the stack: the plant's kernel parameters, evaluated by the one stack kernel
+        self._sargs = stack_params(stack, self.hysteresis, linear=p.linear_stack)
         self.noise_sigma = math.sqrt(p.noise_psd * p.fs * p.oversampling / 2) if noise else 0.0
         self.reset()
 
@@ -593,7 +589,6 @@ class Rig:
         """Rest state, demagnetised stack, DAC at 0 V, noise generator re-seeded."""
         self.hysteresis.reset()
         self.px, self.pS, self.pmeta = self.hysteresis.kernel_state(4096)
-        self.pbuf = np.empty(2)
         self.y = np.zeros(RK.N_MECH + self._aa.shape[0])
         self.z = np.zeros(self._dr.shape[0])
         self.s = np.zeros(RK.S_SIZE)
@@ -623,8 +618,7 @@ class Rig:
 
         new = Rig.__new__(Rig)
         new.__dict__.update(self.__dict__)
-        for name in ("px", "pS", "pmeta", "pbuf", "y", "z", "s", "_noise", "_one", "_e1",
-                     "_v1"):
+        for name in ("px", "pS", "pmeta", "y", "z", "s", "_noise", "_one", "_e1", "_v1"):
             setattr(new, name, getattr(self, name).copy())
         new._rng = _copy.deepcopy(self._rng)
         new.hysteresis = self.hysteresis.copy()
@@ -646,7 +640,7 @@ class Rig:
         """The next ``n * OS`` noise samples (m/s^2), drawn in fixed chunks."""
         os_ = self.params.oversampling
         need = n * os_
-        if not self.noise:
+        if not self.noise or need == 0:
             return np.zeros(need)
         parts = []
         while need > 0:
@@ -674,9 +668,8 @@ class Rig:
         noise = self._noise_block(u.size)
         k = 0
         while k < u.size:
-            st, k = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._pargs, self.px,
-                               self.pS, self.pmeta, self.pbuf, self.y, self.z, self.s, u, e, v,
-                               noise, k)
+            st, k = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._sargs, self.px,
+                               self.pS, self.pmeta, self.y, self.z, self.s, u, e, v, noise, k)
             if st == RK.ST_ROOM:
                 self._grow()
         return RigRecord(e=e, v_stack=v, u=u) if record else e
@@ -698,9 +691,9 @@ class Rig:
         if not math.isfinite(b[0]):
             raise ParameterError(f"u={u!r} is invalid: allowed finite DAC volts")
         while True:
-            st, _ = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._pargs, self.px,
-                               self.pS, self.pmeta, self.pbuf, self.y, self.z, self.s, b,
-                               self._e1, self._v1, noise, 0)
+            st, _ = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._sargs, self.px,
+                               self.pS, self.pmeta, self.y, self.z, self.s, b, self._e1,
+                               self._v1, noise, 0)
             if st == RK.ST_DONE:
                 return float(self._e1[0])
             self._grow()
