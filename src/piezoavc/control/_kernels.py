@@ -166,6 +166,25 @@ def _dot(a, ia, b, ib, n):
     return s
 
 
+@njit(cache=True, fastmath={"reassoc"}, **_NORC)
+def _update_dot(w, c, g, r, ir, x, ix, n):
+    """``w <- c w - g r[ir:ir+n]``, then ``w . x[ix:ix+n]``, in one pass (see :func:`_dot`)."""
+    rv = r[ir:ir + n]
+    xv = x[ix:ix + n]
+    s = 0.0
+    if c != 1.0:
+        for k in range(n):
+            wk = c * w[k] - g * rv[k]
+            w[k] = wk
+            s += wk * xv[k]
+    else:
+        for k in range(n):
+            wk = w[k] - g * rv[k]
+            w[k] = wk
+            s += wk * xv[k]
+    return s
+
+
 @njit(cache=True, inline="always", **_NORC)
 def monitor(mon, mp, u, e):
     """Divergence monitor; returns a status code (``ST_*``).
@@ -235,19 +254,13 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     n_x = xbuf.shape[0] // 2
     pos = int(st[0])
     rpos = int(st[3])
-    if st[2] >= n_h + n_w - 1 and fp[FP_ADAPT] != 0.0:
+    adapt = st[2] >= n_h + n_w - 1 and fp[FP_ADAPT] != 0.0
+    if adapt:
         mu = fp[FP_MU]
         if fp[FP_NORM] != 0.0:
             mu = mu / (st[1] + fp[FP_EPS])
         g = mu * e_prev
         c = 1.0 - mu * fp[FP_LEAK]
-        rv = rbuf[rpos:rpos + n_w]  # a view: unit-stride, vectorisable update
-        if c != 1.0:
-            for i in range(n_w):
-                w[i] = c * w[i] - g * rv[i]
-        else:
-            for i in range(n_w):
-                w[i] -= g * rv[i]
     # new reference sample
     if ip[2] != 0:
         xr = fp[FP_GSCALE] * plant_step(gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
@@ -268,6 +281,10 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     xbuf[pos] = xr
     xbuf[pos + n_x] = xr
     r = _dot(h, 0, xbuf, pos, n_h)
+    if adapt:  # the update with the window before r(n) enters, then u with the new weights
+        u = _update_dot(w, c, g, rbuf, rpos, xbuf, pos, n_w)
+    else:
+        u = _dot(w, 0, xbuf, pos, n_w)
     rpos -= 1
     if rpos < 0:
         rpos = n_w - 1
@@ -281,7 +298,7 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
     st[0] = pos
     st[3] = rpos
     st[2] += 1.0
-    return _dot(w, 0, xbuf, pos, n_w)
+    return u
 
 
 @njit(cache=True, inline="always", **_NORC)

@@ -26,9 +26,15 @@ def base_motion(n_samples: int, *, f0: float = 150.0, fs: float = 2500.0, x0: fl
     negative times, so it is periodic from the first sample.  Returns arrays of length
     ``n_samples`` for ``n = start .. start + n_samples - 1``.
     """
-    n = np.arange(start - 2, start + int(n_samples), dtype=float)
-    x = x0 * np.sin(2 * math.pi * f0 * n / fs)
-    a = (x[2:] - 2 * x[1:-1] + x[:-2]) * fs**2
+    x = np.arange(start - 2, start + int(n_samples), dtype=float)
+    # x0 sin(2 pi f0 n / fs), in place (the same operations in the same order)
+    x *= 2 * math.pi * f0
+    x /= fs
+    np.sin(x, out=x)
+    x *= x0
+    a = x[2:] - 2 * x[1:-1]
+    a += x[:-2]
+    a *= fs**2
     return x[2:], a
 
 

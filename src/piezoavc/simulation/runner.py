@@ -115,13 +115,12 @@ class ClosedLoop:
             signals up to the stop.
         """
         n = int(n_samples)
-        x = self.plant.reference(n)
         u = np.zeros(n)
         e = np.zeros(n)
         if compiled and self.compiled_capable:
-            status, k = self._compiled(x, u, e)
+            status, k = self._compiled(u, e)
         else:
-            status, k = self._streaming(x, u, e)
+            status, k = self._streaming(self.plant.reference(n), u, e)
         if status != K.ST_DONE:
             sample = self.n + (k - 1 if status == K.ST_ENERGY else k)
             self.n += k
@@ -134,10 +133,14 @@ class ClosedLoop:
         self.n += n
         return u, e
 
-    def _compiled(self, ab, u, e):
+    def _compiled(self, u, e):
         dp: DisturbedPlant = self.plant
-        xb, _ = dp.base(u.size)
+        # one evaluation of the base motion: its acceleration is the reference (unless the
+        # reference is off the disturbance frequency); H takes no reference
+        xb, ab = dp.base(u.size)
         c = self.controller
+        if isinstance(c, FxLMS) and dp.f_ref != dp.f0:
+            ab = dp.reference(u.size)
         k = 0
         while True:
             p = dp.plant
