@@ -4,8 +4,8 @@
   (pipes, log files, tests), so redirected output stays clean; :func:`activity` is an
   elapsed-time ticker for a step whose length is unknown.
 * :func:`compile_notice` prints one line on stderr when the numba kernels are not cached yet
-  (a fresh install or edited sources): the first run then spends a minute or more
-  compiling, with nothing else on screen.  The check is cheap (no numba import): the
+  (a fresh install or edited sources): the first run then spends 20-30 s compiling,
+  with nothing else on screen.  The check is cheap (no numba import): the
   modules of the large kernels count as cached when their ``__pycache__`` (or
   ``NUMBA_CACHE_DIR``) holds a numba index file (``<module>.<function>-<line>.pyXY.nbi``)
   newer than the source.  It is a heuristic: a kernel first used later (another
@@ -138,7 +138,7 @@ def compile_notice(stream: Any = None) -> bool:
     if (os.environ.get("NUMBA_DISABLE_JIT") == "1" or not stream.isatty()
             or kernels_cached()):
         return False
-    stream.write("piezoavc: compiling the numba kernels for their first run (about 1-2 "
-                 "min on 2 cores, cached afterwards; later runs start in seconds) ...\n")
+    stream.write("piezoavc: compiling the numba kernels for their first run (about 20-30 "
+                 "s on 2 cores, cached afterwards; later runs start in seconds) ...\n")
     stream.flush()
     return True
