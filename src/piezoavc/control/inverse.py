@@ -89,16 +89,8 @@ def inverse_step(pf, nodes, table, X, S, M, N, Xt, St, Mt, target, sgn, u_lim, t
             if hi - lo < tol:
                 break
         u = 0.5 * (lo + hi)
-    # commit: one real operator step at the solution
-    E = pf[K.PF_FIELD] * u
-    if pf[K.PF_LINEAR] == 0.0:
-        if E < pf[K.PF_EMIN]:
-            E = pf[K.PF_EMIN]
-        elif E > pf[K.PF_EMAX]:
-            E = pf[K.PF_EMAX]
-        HK.preisach_step(int(pf[K.PF_MODE]), pf[K.PF_EMIN], pf[K.PF_INVD], int(pf[K.PF_N]),
-                         nodes, table, pf[K.PF_FTOT], N[0], N[1], N[2], pf[K.PF_CENTER],
-                         X, S, M, E)
+    # commit: one real step of the stack at the solution (its memory moves on)
+    K.stack_sample(pf, nodes, table, X, S, M, N, pf[K.PF_FIELD] * u)
     return u
 
 
