@@ -313,7 +313,9 @@ HP_REG = 3
 HP_ADAPT = 4
 HP_W0T = 5  # w0 T, rad per sample (continuous-phase oscillator)
 HP_CONT = 6  # 1: continuous-phase oscillator, 0: block tables
-HP_SIZE = 7
+HP_PH0 = 7  # oscillator phase at sample HP_N0, rad: phase(n) = PH0 + W0T (n - N0)
+HP_N0 = 8  # (a frequency tracker moves W0T and keeps the phase continuous; 0, 0 by default)
+HP_SIZE = 9
 HI_K = 0
 HI_N = 1
 HI_B = 2
@@ -438,7 +440,7 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
                 # continuous phase of the sample the error belongs to; the block need not
                 # hold whole periods (the bins are then approximate, and J is identified
                 # through the same demodulation)
-                ph = hp[HP_W0T] * (c - 1)
+                ph = hp[HP_PH0] + hp[HP_W0T] * ((c - 1) - hp[HP_N0])
                 g = 2.0 / B
                 acc[0] += e_prev / B
                 for m in range(1, N + 1):
@@ -484,7 +486,7 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
             _h_apply(ip, theta, theta_app, delta)
     u = 0.0
     if hp[HP_CONT] != 0.0:
-        ph = hp[HP_W0T] * c
+        ph = hp[HP_PH0] + hp[HP_W0T] * (c - hp[HP_N0])
         for k in range(K):
             u += (theta_app[2 * k] * math.cos((k + 1) * ph)
                   + theta_app[2 * k + 1] * math.sin((k + 1) * ph))

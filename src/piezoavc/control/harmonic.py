@@ -202,7 +202,7 @@ class HarmonicController(ArrayStateMixin):
         self.usin = np.ascontiguousarray(np.sin(k * w0T * j))
         self.werr = np.concatenate([[1.0], np.full(2 * N, 0.5)])
         self.hp = np.array([p.alpha, p.rel_step, p.min_step, p.reg, 1.0, w0T,
-                            1.0 if p.oscillator == "continuous" else 0.0])
+                            1.0 if p.oscillator == "continuous" else 0.0, 0.0, 0.0])
         self.reset()
 
     def reset(self) -> None:

@@ -55,7 +55,8 @@ P_ASG, P_BSG, P_CSG, P_ASE, P_BSE, P_CSE = 35, 36, 37, 38, 39, 40
 P_AS, P_BS, P_A, P_B = 41, 42, 43, 44
 P_PERIOD = 45  # samples per integer number of shaker periods (0: no wrap of the time base)
 P_LINEAR = 46  # 1: hysteresis off (P_tilde = 0)
-P_SIZE = 47
+P_PHI = 47  # shaker phase offset, rad (a drifting frequency sets W0 and PHI per sample)
+P_SIZE = 48
 
 # ---- integer parameters (int64[I_SIZE]) -------------------------------------------------------
 I_OS, I_TAU = 0, 1
@@ -82,8 +83,8 @@ def _quantise(v, lsb, vmax):
 
 @njit(cache=True, inline="always")
 def _shaker_force(p, t):
-    """Shaker force at time ``t`` (s), N."""
-    return p[P_FSH] * math.sin(p[P_W0] * t)
+    """Shaker force at time ``t`` (s), N: ``F sin(w0 t + phi)``."""
+    return p[P_FSH] * math.sin(p[P_W0] * t + p[P_PHI])
 
 
 @njit(cache=True, inline="always")

@@ -70,11 +70,16 @@ class DisturbedPlant:
         Frequency of the reference the controller gets, Hz (default ``f0``): a reference
         that is off the disturbance (the frequency-mismatch study) is the acceleration of a
         base motion of amplitude ``x0`` at ``f_ref``.
+    disturbance
+        A :class:`~piezoavc.simulation.disturbance.Disturbance` (a drifting frequency, an
+        amplitude modulation): the base motion is ``x0 env(n) sin(phi(n))`` and the
+        reference its acceleration (None: ``x0 sin(w0 n T)``).
     """
 
     def __init__(self, plant: Plant, *, f0: float = 150.0, x0: float = 1e-6,
-                 f_ref: float | None = None) -> None:
+                 f_ref: float | None = None, disturbance=None) -> None:
         self.plant = plant
+        self.disturbance = disturbance
         self.f0 = require_positive("f0", f0)
         self.f_ref = self.f0 if f_ref is None else require_positive("f_ref", f_ref)
         self.x0 = float(x0)
@@ -110,6 +115,8 @@ class DisturbedPlant:
 
     def base(self, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
         """Base displacement (m) and acceleration (m/s^2) for the next ``n_samples``."""
+        if self.disturbance is not None:
+            return self.disturbance.base(self.n, n_samples, self.x0)
         return base_motion(n_samples, f0=self.f0, fs=self.fs, x0=self.x0, start=self.n)
 
     def reference(self, n_samples: int) -> np.ndarray:
@@ -121,7 +128,10 @@ class DisturbedPlant:
 
     def step(self, u: float) -> float:
         """One sample: voltage ``u`` (V) -> platform acceleration (m/s^2)."""
-        xb = self.x0 * math.sin(2 * math.pi * self.f0 * self.n / self.fs)
+        if self.disturbance is not None:
+            xb = self.x0 * self.disturbance.at(self.n)[2]
+        else:
+            xb = self.x0 * math.sin(2 * math.pi * self.f0 * self.n / self.fs)
         self.n += 1
         return self.plant.step(u, xb)
 
@@ -142,7 +152,8 @@ class DisturbedPlant:
 
     def quiet(self, *, seed: int = 0) -> DisturbedPlant:
         """A reset copy with the base at rest (``seed`` unused: the plant has no noise)."""
-        return DisturbedPlant(self.plant.copy(), f0=self.f0, x0=0.0, f_ref=self.f_ref)
+        return DisturbedPlant(self.plant.copy(), f0=self.f0, x0=0.0, f_ref=self.f_ref,
+                              disturbance=self.disturbance)
 
     def linear_fir(self, n_taps: int = 100) -> np.ndarray:
         """The linear law's secondary path (:meth:`Plant.linear_fir`)."""

@@ -45,6 +45,9 @@ class SimulationResult:
     warnings
         What the run could not serve (e.g. H made no update): printed by the commands and
         written into every summary.
+    windows
+        A time-varying scenario's time-resolved levels
+        (:func:`piezoavc.simulation.robustness.run_windows`), or None.
     """
 
     controller: str
@@ -66,6 +69,7 @@ class SimulationResult:
     info: dict[str, Any] = field(default_factory=dict)
     scenario: Any = None
     warnings: list[str] = field(default_factory=list)
+    windows: dict[str, Any] | None = None
 
     @property
     def reference(self) -> float:
@@ -144,6 +148,8 @@ class SimulationResult:
              "warnings": list(self.warnings),
              "periodic_residual_m_s2": self.periodic_residual,
              "info": {k: v for k, v in self.info.items() if _plain(v)}}
+        if self.windows is not None:
+            d["windows"] = self.windows
         if self.weights is not None:
             d["weights"] = self.weights.tolist()
         if self.gains is not None:

@@ -194,6 +194,8 @@ def make_design(plant, scenario: Scenario, *, seed: int = 0, path=None):
 
     ref = plant.copy()
     ref.reset()
+    if getattr(ref, "sc", None) is not None and ref.sc.reference != "sine":
+        ref = ref.inner  # the synthesised reference gets the plant's sine amplitude
     x = ref.reference(scenario.n_measure)
     x_amp = float(harmonic_amplitudes(x, scenario.fs, scenario.f0, 1)[0])
     ident = functools.partial(identify_path, plant, f0=scenario.f0,
@@ -277,16 +279,21 @@ def simulate(
             and abs(f_plant - scenario.f0) > 1e-9 * scenario.f0):
         raise ParameterError(f"scenario.f0={scenario.f0:g} is invalid: the plant's disturbance "
                              f"is at {f_plant:g} Hz; allowed {f_plant:g}")
+    from piezoavc.simulation.disturbance import apply_scenario
+
+    plant = apply_scenario(plant, scenario)
     t0 = time.perf_counter()
     plant.reset()
     if isinstance(controller, str):
         design = make_design(plant, scenario, seed=seed, path=path)
         ctrl = get_controller(controller)(design, **options)
+        ctrl = _robust(ctrl, design, scenario, plant.u_max, seed)
     else:
         if options:
             raise ParameterError(f"options {sorted(options)} are invalid with a controller "
                                  "object: allowed none")
         ctrl = controller
+    core = getattr(ctrl, "core", ctrl)  # the controller inside a tracking/online wrapper
     loop = ClosedLoop(plant, ctrl, divergence_db=divergence_db)
     sc = scenario
     n_taper = sc.n_taper if hasattr(ctrl, "set_step_scale") else 0
@@ -346,6 +353,11 @@ def simulate(
                  if isinstance(getattr(plant, k, None), str)})
     info.update({k: v for k, v in options.items() if _plain(v)})
     cinfo = getattr(ctrl, "info", {})
+    windows = None
+    if not (sc.stationary and sc.ideal_sensor):
+        from piezoavc.simulation.robustness import run_windows
+
+        windows = run_windows(e, e_off, sc)
     for k, v in cinfo.items():
         if k == "secondary_path":
             from piezoavc.control.secondary_path import path_report
@@ -355,18 +367,18 @@ def simulate(
             info["_secondary_path"] = v
         elif _plain(v):
             info[k] = v
-    if hasattr(ctrl, "params") and hasattr(ctrl.params, "mu"):
-        info["mu"] = ctrl.params.mu
-    if isinstance(ctrl, HarmonicController):
-        info["mu"] = ctrl.params.alpha
-        info["n_identifications"] = ctrl.n_identifications
-        info["n_updates"] = ctrl.n_updates
-        info["block_samples"] = ctrl.B
-        if ctrl.n_updates == 0:
+    if hasattr(core, "params") and hasattr(core.params, "mu"):
+        info["mu"] = core.params.mu
+    if isinstance(core, HarmonicController):
+        info["mu"] = core.params.alpha
+        info["n_identifications"] = core.n_identifications
+        info["n_updates"] = core.n_updates
+        info["block_samples"] = core.B
+        if core.n_updates == 0:
             warnings.append(
                 f"H made no Gauss-Newton update in {sc.seconds:g} s (one Jacobian "
-                f"identification takes {ctrl.identification_time:.3g} s at block "
-                f"{ctrl.B} samples): its levels are the control-off levels")
+                f"identification takes {core.identification_time:.3g} s at block "
+                f"{core.B} samples): its levels are the control-off levels")
     per = period_samples(sc.f0, sc.fs)
     resid = (float(np.max(np.abs(meas[per:] - meas[:-per]))) if 0 < per < meas.size
              else float("nan"))
@@ -380,10 +392,17 @@ def simulate(
         band_amplitude=band_amplitudes(band_seg, sc.fs, sc.f0, n_rep,
                                        half_width=min(25.0, sc.f0 / 6)),
         periodic_residual=resid,
-        weights=ctrl.weights if hasattr(ctrl, "weights") else None,
-        gains=ctrl.gains if isinstance(ctrl, HarmonicController) else None,
-        phi=ctrl.phi_magnitude() if isinstance(ctrl, HarmonicController) else None,
-        e_off=e_off, info=info, scenario=sc, warnings=warnings)
+        weights=core.weights if hasattr(core, "weights") else None,
+        gains=core.gains if isinstance(core, HarmonicController) else None,
+        phi=core.phi_magnitude() if isinstance(core, HarmonicController) else None,
+        e_off=e_off, info=info, scenario=sc, warnings=warnings, windows=windows)
+
+
+def _robust(ctrl, design, scenario: Scenario, u_max: float, seed: int):
+    """The controller with the scenario's frequency tracking and online adaptation."""
+    from piezoavc.simulation.robustness import robust_controller
+
+    return robust_controller(ctrl, design, scenario, u_max=u_max, seed=seed)
 
 
 def _plain(v: Any) -> bool:

@@ -16,7 +16,14 @@ from typing import Any
 from piezoavc.analysis.harmonics import whole_periods
 from piezoavc.errors import require, require_positive
 
-__all__ = ["Scenario"]
+__all__ = ["DRIFTS", "REFERENCES", "TRACKING", "Scenario"]
+
+DRIFTS = ("none", "sine", "ramp", "step", "walk")
+"""Frequency-drift trajectories of :class:`Scenario`."""
+REFERENCES = ("sine", "tacho", "none")
+"""Reference types of :class:`Scenario`."""
+TRACKING = ("auto", "off", "pll", "notch")
+"""Frequency-tracking modes of :class:`Scenario`."""
 
 
 @dataclass(frozen=True)
@@ -53,6 +60,48 @@ class Scenario:
     average
         The FIR controllers' weights are averaged over the whole periods of f0 nearest this
         time at the end of the taper, s (0: no average).
+
+    Robustness scenarios (docs §10.5; :mod:`piezoavc.simulation.disturbance` generates them,
+    on the paper plant and on the rig; all off by default):
+
+    drift
+        Disturbance frequency trajectory ``f(t) = f0 (1 + delta(t))``: ``"none"``,
+        ``"sine"`` (``delta = A sin(2 pi f_m t)`` with ``f_m`` set so that the largest
+        ``|df/dt|`` is ``drift_rate``), ``"ramp"`` (a triangle between ``-A`` and ``A`` at
+        ``drift_rate``), ``"step"`` (``delta = A`` from ``drift_start``) or ``"walk"`` (a
+        random walk with rms rate ``drift_rate``, reflected at ``+-A``).  The disturbance
+        and the reference are then ``sin(phi(n))`` with ``phi = 2 pi integral f dt``.
+    drift_amplitude, drift_rate, drift_start
+        ``A`` (relative, -), the rate ``|df/dt|`` (Hz/s) and the start of the drift (s).
+    am_depth, am_frequency
+        Amplitude modulation ``1 + m sin(2 pi f_am t)`` of the disturbance: depth (-), Hz.
+    path_gain, path_delay, path_time, path_ramp
+        A change of the secondary path at ``path_time`` (s): the drive reaching the stack
+        is scaled by ``path_gain`` (-) and delayed by ``path_delay`` (s; ``-360 f0
+        path_delay`` deg at f0), reached at once (``path_ramp = 0``) or linearly over
+        ``path_ramp`` s (a drift).
+    snr
+        Sensor noise: white noise on the measured error whose power is ``snr`` dB below
+        that of the control-off f0 line (None: none).
+    quant_bits, quant_range
+        Quantisation of the measured error to ``quant_bits`` bits (0: off) over
+        ``+-quant_range`` times the control-off f0 amplitude.
+    reference
+        The controller's reference: ``"sine"`` (the plant's), ``"tacho"`` (a pulse train,
+        one pulse of a quarter period per period of the disturbance) or ``"none"``.
+    tracking
+        Frequency tracking of the controllers (:mod:`piezoavc.control.tracking`):
+        ``"auto"`` (off for a sine reference at constant frequency; otherwise a PLL on the
+        reference, or the adaptive notch on the error when there is no reference),
+        ``"off"``, ``"pll"`` or ``"notch"``.
+    window
+        Window of the time-resolved attenuation of a time-varying scenario, s.
+    disturbance_seed
+        Seed of the random walk and of the sensor noise.
+    online
+        Online adaptation of the controllers' path knowledge (:mod:`piezoavc.control.online`:
+        auxiliary-noise secondary-path modelling for A1/A2, Broyden Jacobian updates for H,
+        a supervisor restoring the last good state on a divergence).
     """
 
     f0: float = 150.0
@@ -65,6 +114,24 @@ class Scenario:
     measure: float = 1.0
     band: float | None = None
     average: float = 0.1
+    drift: str = "none"
+    drift_amplitude: float = 0.0
+    drift_rate: float = 1.0
+    drift_start: float = 0.0
+    am_depth: float = 0.0
+    am_frequency: float = 0.5
+    path_gain: float = 1.0
+    path_delay: float = 0.0
+    path_time: float = 0.0
+    path_ramp: float = 0.0
+    snr: float | None = None
+    quant_bits: int = 0
+    quant_range: float = 4.0
+    reference: str = "sine"
+    tracking: str = "auto"
+    window: float = 1.0
+    disturbance_seed: int = 0
+    online: bool = False
     _auto: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -95,8 +162,63 @@ class Scenario:
         require(self.taper + self.band + self.average <= self.seconds, "scenario.seconds",
                 self.seconds, f">= taper + band + average = "
                 f"{self.taper + self.band + self.average:g} s")
+        self._check_robustness()
         require(self.measure * f0 >= 1.0, "scenario.measure", self.measure,
                 f">= one period 1/f0 = {1 / f0:g} s")
+
+    def _check_robustness(self) -> None:
+        choices = {"drift": DRIFTS, "reference": REFERENCES, "tracking": TRACKING}
+        for name, allowed in choices.items():
+            v = getattr(self, name)
+            require(v in allowed, f"scenario.{name}", v, " | ".join(map(repr, allowed)))
+        a = float(self.drift_amplitude)
+        require(math.isfinite(a) and 0 <= a < 0.5, "scenario.drift_amplitude", a,
+                "0 <= A < 0.5 (relative)")
+        require(self.drift == "none" or a > 0, "scenario.drift_amplitude", a,
+                f"> 0 with drift = {self.drift!r}")
+        for name in ("drift_rate", "am_frequency", "quant_range", "window"):
+            require_positive(f"scenario.{name}", getattr(self, name))
+        for name in ("drift_start", "path_delay", "path_time", "path_ramp"):
+            v = float(getattr(self, name))
+            require(math.isfinite(v) and v >= 0, f"scenario.{name}", v,
+                    "a finite number >= 0 s")
+        m = float(self.am_depth)
+        require(math.isfinite(m) and 0 <= m < 1, "scenario.am_depth", m, "0 <= m < 1")
+        g = float(self.path_gain)
+        require(math.isfinite(g) and 0 < g <= 10, "scenario.path_gain", g, "0 < g <= 10")
+        require(self.path_delay * self.fs <= 1000, "scenario.path_delay", self.path_delay,
+                f"<= 1000 samples = {1000 / self.fs:g} s")
+        if self.snr is not None:
+            v = float(self.snr)
+            require(math.isfinite(v) and -20 <= v <= 200, "scenario.snr", v,
+                    "-20 ... 200 dB (or omitted: no sensor noise)")
+        b = self.quant_bits
+        require(isinstance(b, int) and not isinstance(b, bool) and 0 <= b <= 32,
+                "scenario.quant_bits", b, "an integer 0 ... 32 (0: off)")
+        require(isinstance(self.online, bool), "scenario.online", self.online, "true or false")
+        d = self.disturbance_seed
+        require(isinstance(d, int) and not isinstance(d, bool) and d >= 0,
+                "scenario.disturbance_seed", d, "an integer >= 0")
+
+    @property
+    def stationary(self) -> bool:
+        """True when nothing varies: constant f0 and amplitude, fixed path, ideal sensor."""
+        return (self.drift == "none" and self.am_depth == 0 and self.path_gain == 1.0
+                and self.path_delay == 0.0)
+
+    @property
+    def ideal_sensor(self) -> bool:
+        """True without sensor noise, quantisation or a reference other than the sine."""
+        return self.snr is None and self.quant_bits == 0 and self.reference == "sine"
+
+    @property
+    def tracker(self) -> str:
+        """The frequency tracking in use: ``"off"``, ``"pll"`` or ``"notch"``."""
+        if self.tracking != "auto":
+            return self.tracking
+        if self.reference == "none":
+            return "notch"
+        return "off" if self.reference == "sine" and self.drift == "none" else "pll"
 
     # ---- sample counts ----------------------------------------------------------------------
     def samples(self, seconds: float) -> int:

@@ -1,0 +1,87 @@
+"""Robustness runs: controllers under drift, path changes and sensor noise (docs §10.7).
+
+:func:`robust_controller`
+    Wraps a registry controller with the scenario's frequency tracking
+    (:class:`~piezoavc.control.tracking.TrackedController`) and, with ``scenario.online``,
+    its online adaptation (:mod:`piezoavc.control.online`: auxiliary-noise path modelling
+    for A1/A2, Broyden Jacobian updates for H, and the supervisor that restores the last
+    good state on a divergence).
+:func:`run_windows`
+    The time-resolved levels of a run: per window of ``scenario.window`` s the line
+    amplitudes at the instantaneous harmonics ``k phi(n)`` of the disturbance, on and off,
+    as dB re the window's control-off f0 (``level_db``) and as attenuation re the window's
+    control-off line (``atten_db``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from piezoavc.analysis.harmonics import db
+
+__all__ = ["robust_controller", "run_windows"]
+
+
+def robust_controller(ctrl, design, scenario, *, u_max: float, seed: int = 0):
+    """``ctrl`` with the tracking and online adaptation ``scenario`` asks for (module doc)."""
+    from piezoavc.control.harmonic import HarmonicController
+    from piezoavc.control.tracking import TrackedController, make_tracker
+
+    kind = scenario.tracker
+    if scenario.online:
+        from piezoavc.control.online import online_controller
+
+        ctrl = online_controller(ctrl, design, u_max=u_max, seed=seed)
+    if kind == "off":
+        if scenario.reference != "sine" and not isinstance(ctrl, HarmonicController):
+            from piezoavc.errors import ParameterError
+
+            raise ParameterError(f"scenario.tracking='off' is invalid with reference="
+                                 f"{scenario.reference!r}: allowed 'auto', 'pll' or 'notch' "
+                                 "(the FxLMS controllers need a sine reference)")
+        return ctrl
+    source = "reference" if scenario.reference != "none" else "error"
+    core = getattr(ctrl, "core", ctrl)
+    if (source == "reference" and scenario.reference == "sine" and kind == "pll"
+            and not isinstance(core, HarmonicController)):
+        return ctrl  # an FIR on the reference sine follows its frequency by itself
+    tracker = make_tracker(kind, design.f0, design.fs)
+    path_h = None
+    if source == "error":
+        path_h = design.secondary_path().h
+    return TrackedController(ctrl, tracker, source=source,
+                             amplitude=float(design.reference_amplitude), path_h=path_h)
+
+
+def run_windows(e: np.ndarray, e_off: np.ndarray, scenario) -> dict[str, Any]:
+    """Time-resolved levels of a run (module doc); plain lists, JSON-ready.
+
+    Returns ``{"t_s": window centres (s), "window_s", "frequency_hz": mean f per window,
+    "level_db": {k: [...]}, "atten_db": {k: [...]}}`` with ``k = "1" .. "n_harmonics"``.
+    """
+    from piezoavc.simulation.disturbance import Disturbance, window_levels
+
+    sc = scenario
+    n_win = max(1, int(round(sc.window * sc.fs)))
+    dist = Disturbance(sc)
+    n = min(e.size, e_off.size)
+    phase = dist.phase(0, n)
+    K = sc.n_harmonics
+    on = window_levels(e[:n], phase, n_window=n_win, n_harmonics=K)
+    off = window_levels(e_off[:n], phase, n_window=n_win, n_harmonics=K)
+    nw = on.shape[0]
+    f = dist.frequency(0, nw * n_win).reshape(nw, n_win).mean(axis=1) if nw else np.zeros(0)
+    ref = np.maximum(off[:, 0], 1e-300)
+    return {
+        "t_s": ((np.arange(nw) + 0.5) * n_win / sc.fs).tolist(),
+        "window_s": n_win / sc.fs,
+        "frequency_hz": f.tolist(),
+        "level_db": {str(k): [float(db(on[w, k - 1], ref[w])) for w in range(nw)]
+                     for k in range(1, K + 1)},
+        "off_level_db": {str(k): [float(db(off[w, k - 1], ref[w])) for w in range(nw)]
+                         for k in range(1, K + 1)},
+        "atten_db": {str(k): [float(db(max(off[w, k - 1], 1e-300), max(on[w, k - 1], 1e-300)))
+                              for w in range(nw)] for k in range(1, K + 1)},
+    }
