@@ -8,22 +8,34 @@
     ``s_hat`` is adapted by normalised LMS on ``f(n) = e(n) - s_hat . v(n)`` (the error's
     part the noise explains); the controller's filtered reference uses ``s_hat`` (copied
     into its ``h`` every ``copy_every`` samples).  The rest of the error (the residual
-    disturbance and the controller's own harmonics) is noise to this LMS: its step trades
-    tracking speed against misadjustment.
+    disturbance, the controller's harmonics) is noise to this LMS; the step is scaled by
+    ``min(1, P_y / P_f)``, the power of the model's output ``y = s_hat . v`` over that of
+    the modelling error (both over 1 s), so the model moves little while the error is
+    mostly not the noise's response (the variable-step idea of M. T. Akhtar, M. Abe and
+    M. Kawamata, "A new variable step size LMS algorithm-based method for improved online
+    secondary path modeling in active noise control systems", IEEE Trans. Audio Speech
+    Lang. Process. 14(2), 720-726, 2006, in a simpler form).  Measured on the paper plant
+    (A2, path step x0.6 and 1.11 ms at 10 s, docs §10.7): with ``-30 dB`` and a fixed
+    step 0.01 A2 does not converge (the disturbance drives the model); the variable step
+    with ``-20 dB`` and ``mu = 0.1`` follows the step.
 :class:`BroydenJacobian` (H)
     After each Gauss-Newton iteration the secant update of Broyden (C. G. Broyden, "A class
     of methods for solving nonlinear simultaneous equations", Math. Comp. 19, 577-593,
     1965), ``J <- J + beta (d_eps - J d_theta) d_theta^T / (d_theta^T d_theta)``, from the
     last two iterates' applied gains and measured error harmonics; steps smaller than
     ``min_step`` (command units) are skipped (their difference is noise), and pairs do not
-    span a re-identification.
+    span a re-identification.  The scheduled re-identifications of H are then off
+    (``reidentify=False``): the secant updates keep ``J``, and the supervisor asks for an
+    identification when the error shows a changed plant.
 :class:`Supervisor` (every controller)
     Divergence detection with safe recovery: every ``window`` s the error energy is compared
     with the first window's (control starts from zero, so that is the control-off level);
     the weights (FxLMS ``w``, H ``theta``) of the best window so far are kept.  A window
     ``trip_db`` above control-off, or a command beyond ``u_limit``, restores them (H then
-    identifies its Jacobian afresh); the loop's own divergence monitor (20 dB) stays the
-    last line.
+    identifies its Jacobian afresh); a window ``rise_db`` above the best one (once the
+    error is that far below control-off) marks a changed plant, and H identifies its
+    Jacobian at once instead of at its next scheduled identification.  The loop's own
+    divergence monitor (20 dB) stays the last line.
 """
 
 from __future__ import annotations
@@ -64,7 +76,7 @@ class OnlinePathModel(_Wrapper):
         An :class:`~piezoavc.control.fxlms.FxLMS` whose ``h`` is a full FIR path model
         (A1, A2 ``variant="fir"``); its ``h`` is the initial model.
     level_db
-        Auxiliary-noise std re the running command rms, dB (default -30).
+        Auxiliary-noise std re the running command rms, dB (default -20).
     floor
         Smallest noise std, command units.
     mu
@@ -73,8 +85,8 @@ class OnlinePathModel(_Wrapper):
         Noise seed.
     """
 
-    def __init__(self, inner, *, level_db: float = -30.0, floor: float = 0.05,
-                 mu: float = 0.01, seed: int = 0, copy_every: int = 16) -> None:
+    def __init__(self, inner, *, level_db: float = -20.0, floor: float = 0.05,
+                 mu: float = 0.1, seed: int = 0, copy_every: int = 16) -> None:
         require(level_db < 0, "level_db", level_db, "< 0 dB (below the command)")
         require(0 < mu < 2, "mu", mu, "0 < mu < 2")
         self.inner = inner
@@ -99,6 +111,8 @@ class OnlinePathModel(_Wrapper):
         self.inner.h[:] = self.h0
         self.s_hat = self.h0.copy()
         self.vbuf = np.zeros(self.h0.size)
+        self.p_y = 0.0
+        self.p_f = 0.0
         self.ms_u = 0.0
         self.k = 0
         self.rng = np.random.default_rng(self.seed + 31337)
@@ -108,8 +122,14 @@ class OnlinePathModel(_Wrapper):
         """Model update with ``e_prev``, the controller's step, the noise added."""
         vb = self.vbuf
         if self.k > 0:
-            f = e_prev - float(self.s_hat @ vb)
-            self.s_hat += self.mu * f / (float(vb @ vb) + 1e-30) * vb
+            y = float(self.s_hat @ vb)
+            f = e_prev - y
+            a = self.a_ms
+            self.p_y += a * (y * y - self.p_y)
+            self.p_f += a * (f * f - self.p_f)
+            # variable step: small while the error is mostly not the noise's response
+            mu = self.mu * min(1.0, self.p_y / (self.p_f + 1e-300))
+            self.s_hat += mu * f / (float(vb @ vb) + 1e-30) * vb
             if self.k % self.copy_every == 0:
                 self.inner.h[:] = self.s_hat
         u = self.inner.step(x, e_prev)
@@ -125,9 +145,11 @@ class OnlinePathModel(_Wrapper):
 class BroydenJacobian(_Wrapper):
     """H with Broyden's secant update of its Jacobian (module docstring)."""
 
-    def __init__(self, inner, *, beta: float = 0.5, min_step: float | None = None) -> None:
+    def __init__(self, inner, *, beta: float = 0.5, min_step: float | None = None,
+                 reidentify: bool = False) -> None:
         require(0 < beta <= 1, "beta", beta, "0 < beta <= 1")
         self.inner = inner
+        self.reidentify = bool(reidentify)
         self.beta = float(beta)
         self.min_step = float(inner.params.min_step if min_step is None else min_step)
         self.reset()
@@ -139,8 +161,10 @@ class BroydenJacobian(_Wrapper):
                 "n_broyden": self.n_broyden}
 
     def reset(self) -> None:
-        """Controller initial, no iterate pair."""
+        """Controller initial, no iterate pair; no scheduled re-identification."""
         self.inner.reset()
+        if not self.reidentify:
+            self.inner.ip[K.HI_M] = 0  # the secant updates keep J; the supervisor asks
         self.pair: tuple[np.ndarray, np.ndarray] | None = None
         self.n_seen = 0
         self.n_broyden = 0
@@ -170,8 +194,9 @@ class Supervisor(_Wrapper):
     """Divergence detection and safe recovery for any controller (module docstring)."""
 
     def __init__(self, inner, *, fs: float, u_limit: float, window: float = 0.1,
-                 trip_db: float = 12.0) -> None:
+                 trip_db: float = 12.0, rise_db: float = 20.0) -> None:
         self.inner = inner
+        self.rise = 10.0 ** (rise_db / 10.0)
         self.n_win = max(1, int(round(window * fs)))
         self.u_limit = float(u_limit)
         self.trip = 10.0 ** (trip_db / 10.0)
@@ -181,7 +206,8 @@ class Supervisor(_Wrapper):
     @property
     def info(self) -> dict:
         """The controller's info and the recoveries made."""
-        return {**getattr(self.inner, "info", {}), "recoveries": self.recoveries}
+        return {**getattr(self.inner, "info", {}), "recoveries": self.recoveries,
+                "plant_changes": self.changes}
 
     def _weights(self) -> np.ndarray:
         core = self.core
@@ -196,6 +222,7 @@ class Supervisor(_Wrapper):
         self.best = math.inf
         self.good = self._weights().copy()
         self.recoveries = 0
+        self.changes = 0
         self.recovery_samples: list[int] = []
         self.k = 0
 
@@ -207,6 +234,14 @@ class Supervisor(_Wrapper):
         self.recoveries += 1
         self.recovery_samples.append(self.k)
         self.acc, self.count = 0.0, 0
+
+    def _changed(self) -> None:
+        """The error rose ``rise_db`` above its best: the plant changed; H re-identifies."""
+        core = self.core
+        if hasattr(core, "theta") and core.hp[K.HP_ADAPT] != 0.0 and core.ip[K.HI_PHASE] == 1:
+            core.unfreeze()
+        self.changes += 1
+        self.best = math.inf  # the new best is found again under the changed plant
 
     def step(self, x: float, e_prev: float = 0.0) -> float:
         """Monitor ``e_prev``; the controller's step; restore on a trip."""
@@ -220,6 +255,8 @@ class Supervisor(_Wrapper):
                 self.ref = max(energy, 1e-300)
             elif energy > self.trip * self.ref:
                 self._recover()
+            elif energy > self.rise * self.best and self.best < self.ref / self.rise:
+                self._changed()
             elif energy < self.best:
                 self.best = energy
                 self.good = self._weights().copy()
@@ -230,13 +267,18 @@ class Supervisor(_Wrapper):
         return u
 
 
+ONLINE_OPTIONS: dict[str, float] = {"level_db": -20.0, "mu": 0.1}
+"""Auxiliary-noise level (dB re the command rms) and model step of :class:`OnlinePathModel`
+as :func:`online_controller` builds it."""
+
+
 def online_controller(ctrl, design, *, u_max: float, seed: int = 0):
     """``ctrl`` with online path knowledge and the supervisor (module docstring)."""
     from piezoavc.control.fxlms import FxLMS
     from piezoavc.control.harmonic import HarmonicController
 
     if isinstance(ctrl, FxLMS) and ctrl.h.size > 1 and np.count_nonzero(ctrl.h) > 1:
-        ctrl = OnlinePathModel(ctrl, seed=seed)
+        ctrl = OnlinePathModel(ctrl, seed=seed, **ONLINE_OPTIONS)
     elif isinstance(ctrl, HarmonicController):
         ctrl = BroydenJacobian(ctrl)
     return Supervisor(ctrl, fs=design.fs, u_limit=0.9 * u_max)
