@@ -1,23 +1,22 @@
 """Online path knowledge and a divergence supervisor for a path that changes (docs §10.7).
 
-:class:`OnlinePathModel` (A1, A2 with the FIR path model)
-    Eriksson's auxiliary-noise method (L. J. Eriksson and M. C. Allie, "Use of random noise
-    for on-line transducer modeling in an adaptive active attenuation system", J. Acoust.
-    Soc. Am. 85(2), 797-802, 1989): white noise ``v`` at ``level_db`` below the running rms
-    of the command (at least ``floor`` command units) is added to the command, and the FIR
-    ``s_hat`` is adapted by normalised LMS on ``f(n) = e(n) - s_hat . v(n)`` (the error's
-    part the noise explains); the controller's filtered reference uses ``s_hat`` (copied
-    into its ``h`` every ``copy_every`` samples).  The rest of the error (the residual
-    disturbance, the controller's harmonics) is noise to this LMS; the step is scaled by
-    ``min(1, P_y / P_f)``, the power of the model's output ``y = s_hat . v`` over that of
-    the modelling error (both over 1 s), so the model moves little while the error is
-    mostly not the noise's response (the variable-step idea of M. T. Akhtar, M. Abe and
-    M. Kawamata, "A new variable step size LMS algorithm-based method for improved online
-    secondary path modeling in active noise control systems", IEEE Trans. Audio Speech
-    Lang. Process. 14(2), 720-726, 2006, in a simpler form).  Measured on the paper plant
-    (A2, path step x0.6 and 1.11 ms at 10 s, docs §10.7): with ``-30 dB`` and a fixed
-    step 0.01 A2 does not converge (the disturbance drives the model); the variable step
-    with ``-20 dB`` and ``mu = 0.1`` follows the step.
+:class:`Supervisor` with path re-identification (A1, A2 with the FIR path model)
+    Identification from auxiliary noise, triggered by a changed plant: when the supervisor
+    (below) sees the error rise ``rise_db`` above its best window, or trips, the FxLMS
+    controller is frozen and a burst of white noise at the plant's identification level
+    (``std``, clipped at ``clip``: 10 % of the voltage range on the paper plant, about
+    11 dB below the command's rms at the paper's point) is added to the command for
+    ``id_time`` s; the FIR ``s_hat`` is the least-squares fit of the error on the noise's
+    ``n_h`` lags together with ``n_ref`` taps of the controller's own reference (which
+    span the periodic residual the frozen controller leaves: A1's f0, A2's harmonics), so
+    the disturbance does not bias the fit; then ``h <- s_hat`` and adaptation resumes.
+    Measured first, and dropped: Eriksson's continuous method (L. J. Eriksson and M. C.
+    Allie, J. Acoust. Soc. Am. 85(2), 797-802, 1989; noise at -20 / -30 dB re the
+    command, NLMS steps 0.003-0.3, with and without a variable step and a reference-driven
+    canceller of the residual) either did not follow the path step within 10 s or made A1
+    and A2 diverge on the paper plant: the stack's harmonics (A1's 3f0 at -6.6 dB re the
+    off f0) and the residual disturbance dominate the modelling error at any noise level
+    that leaves the control at >= 40 dB.
 :class:`BroydenJacobian` (H)
     After each Gauss-Newton iteration the secant update of Broyden (C. G. Broyden, "A class
     of methods for solving nonlinear simultaneous equations", Math. Comp. 19, 577-593,
@@ -48,7 +47,7 @@ import numpy as np
 from piezoavc.control import _kernels as K
 from piezoavc.errors import require
 
-__all__ = ["BroydenJacobian", "OnlinePathModel", "Supervisor", "online_controller"]
+__all__ = ["BroydenJacobian", "Supervisor", "online_controller"]
 
 
 class _Wrapper:
@@ -65,81 +64,6 @@ class _Wrapper:
     def core(self):
         """The controller inside (through further wrappers)."""
         return getattr(self.inner, "core", self.inner)
-
-
-class OnlinePathModel(_Wrapper):
-    """FxLMS with Eriksson's auxiliary-noise path modelling (module docstring).
-
-    Parameters
-    ----------
-    inner
-        An :class:`~piezoavc.control.fxlms.FxLMS` whose ``h`` is a full FIR path model
-        (A1, A2 ``variant="fir"``); its ``h`` is the initial model.
-    level_db
-        Auxiliary-noise std re the running command rms, dB (default -20).
-    floor
-        Smallest noise std, command units.
-    mu
-        Normalised LMS step of the model (-).
-    seed
-        Noise seed.
-    """
-
-    def __init__(self, inner, *, level_db: float = -20.0, floor: float = 0.05,
-                 mu: float = 0.1, seed: int = 0, copy_every: int = 16) -> None:
-        require(level_db < 0, "level_db", level_db, "< 0 dB (below the command)")
-        require(0 < mu < 2, "mu", mu, "0 < mu < 2")
-        self.inner = inner
-        self.level = 10.0 ** (level_db / 20.0)
-        self.level_db = float(level_db)
-        self.floor = float(floor)
-        self.mu = float(mu)
-        self.seed = int(seed)
-        self.copy_every = int(copy_every)
-        self.h0 = np.array(inner.h, dtype=float)
-        self.reset()
-
-    @property
-    def info(self) -> dict:
-        """The controller's info and the modelling settings."""
-        return {**getattr(self.inner, "info", {}), "online_path": "eriksson",
-                "aux_noise_db": self.level_db}
-
-    def reset(self) -> None:
-        """Initial model, empty noise history."""
-        self.inner.reset()
-        self.inner.h[:] = self.h0
-        self.s_hat = self.h0.copy()
-        self.vbuf = np.zeros(self.h0.size)
-        self.p_y = 0.0
-        self.p_f = 0.0
-        self.ms_u = 0.0
-        self.k = 0
-        self.rng = np.random.default_rng(self.seed + 31337)
-        self.a_ms = 1.0 / max(1.0, self.inner.fs or 2500.0)  # 1 s rms memory
-
-    def step(self, x: float, e_prev: float = 0.0) -> float:
-        """Model update with ``e_prev``, the controller's step, the noise added."""
-        vb = self.vbuf
-        if self.k > 0:
-            y = float(self.s_hat @ vb)
-            f = e_prev - y
-            a = self.a_ms
-            self.p_y += a * (y * y - self.p_y)
-            self.p_f += a * (f * f - self.p_f)
-            # variable step: small while the error is mostly not the noise's response
-            mu = self.mu * min(1.0, self.p_y / (self.p_f + 1e-300))
-            self.s_hat += mu * f / (float(vb @ vb) + 1e-30) * vb
-            if self.k % self.copy_every == 0:
-                self.inner.h[:] = self.s_hat
-        u = self.inner.step(x, e_prev)
-        self.ms_u += self.a_ms * (u * u - self.ms_u)
-        sigma = max(self.level * math.sqrt(self.ms_u), self.floor)
-        v = sigma * float(self.rng.standard_normal())
-        vb[1:] = vb[:-1]
-        vb[0] = v
-        self.k += 1
-        return u + v
 
 
 class BroydenJacobian(_Wrapper):
@@ -194,8 +118,16 @@ class Supervisor(_Wrapper):
     """Divergence detection and safe recovery for any controller (module docstring)."""
 
     def __init__(self, inner, *, fs: float, u_limit: float, window: float = 0.1,
-                 trip_db: float = 12.0, rise_db: float = 20.0) -> None:
+                 trip_db: float = 12.0, rise_db: float = 20.0, std: float = 0.0,
+                 clip: float = 0.0, id_time: float = 1.0, n_ref: int = 12,
+                 seed: int = 0) -> None:
         self.inner = inner
+        core = getattr(inner, "core", inner)
+        self.fir = hasattr(core, "h") and std > 0 and np.count_nonzero(core.h) > 1
+        self.std, self.clip = float(std), float(clip)
+        self.n_id = max(1, int(round(id_time * fs)))
+        self.n_ref = int(n_ref)
+        self.seed = int(seed)
         self.rise = 10.0 ** (rise_db / 10.0)
         self.n_win = max(1, int(round(window * fs)))
         self.u_limit = float(u_limit)
@@ -207,7 +139,7 @@ class Supervisor(_Wrapper):
     def info(self) -> dict:
         """The controller's info and the recoveries made."""
         return {**getattr(self.inner, "info", {}), "recoveries": self.recoveries,
-                "plant_changes": self.changes}
+                "plant_changes": self.changes, "path_reidentifications": self.n_reident}
 
     def _weights(self) -> np.ndarray:
         core = self.core
@@ -223,6 +155,9 @@ class Supervisor(_Wrapper):
         self.good = self._weights().copy()
         self.recoveries = 0
         self.changes = 0
+        self.n_reident = 0
+        self.id_k = -1  # >= 0: samples of the running path identification
+        self.rng = np.random.default_rng(self.seed + 4243)
         self.recovery_samples: list[int] = []
         self.k = 0
 
@@ -234,6 +169,45 @@ class Supervisor(_Wrapper):
         self.recoveries += 1
         self.recovery_samples.append(self.k)
         self.acc, self.count = 0.0, 0
+        self._start_identification()
+
+    def _start_identification(self) -> None:
+        if not self.fir or self.id_k >= 0 or self.core.fp[K.FP_ADAPT] == 0.0:
+            return
+        core = self.core
+        core.freeze()
+        n_h = core.h.size
+        self.id_k = 0
+        self.id_v = np.clip(self.std * self.rng.standard_normal(self.n_id + n_h),
+                            -self.clip, self.clip)
+        self.id_e = np.zeros(self.n_id)
+        self.id_x = np.zeros((self.n_id, self.n_ref))
+
+    def _identification_step(self, x: float, e_prev: float) -> float:
+        """One sample of the burst: record, command + noise; the fit at its end."""
+        core = self.core
+        n_h = core.h.size
+        k = self.id_k
+        if k > 0:
+            self.id_e[k - 1] = e_prev
+        u = self.inner.step(x, e_prev)  # frozen: the held weights on the new reference
+        if k < self.n_id:
+            pos = int(core.st[0])
+            self.id_x[k] = core.xbuf[pos: pos + self.n_ref]
+            self.id_k = k + 1
+            return u + float(self.id_v[n_h + k])
+        # the fit: e(n) = sum_i s_i v(n - i) + sum_j c_j x_ctrl(n - j) (+ a constant)
+        n = self.n_id
+        lags = np.lib.stride_tricks.sliding_window_view(self.id_v, n_h + 1)[:n, ::-1]
+        R = np.c_[lags[:, :n_h], self.id_x, np.ones(n)]
+        coef = np.linalg.lstsq(R, self.id_e, rcond=None)[0]
+        core.h[:] = coef[:n_h]
+        core.unfreeze()
+        self.id_k = -1
+        self.n_reident += 1
+        self.acc, self.count = 0.0, 0
+        self.best = math.inf
+        return u
 
     def _changed(self) -> None:
         """The error rose ``rise_db`` above its best: the plant changed; H re-identifies."""
@@ -241,10 +215,14 @@ class Supervisor(_Wrapper):
         if hasattr(core, "theta") and core.hp[K.HP_ADAPT] != 0.0 and core.ip[K.HI_PHASE] == 1:
             core.unfreeze()
         self.changes += 1
+        self._start_identification()
         self.best = math.inf  # the new best is found again under the changed plant
 
     def step(self, x: float, e_prev: float = 0.0) -> float:
         """Monitor ``e_prev``; the controller's step; restore on a trip."""
+        if self.id_k >= 0:
+            self.k += 1
+            return self._identification_step(x, e_prev)
         self.k += 1
         self.acc += e_prev * e_prev
         self.count += 1
@@ -267,18 +245,14 @@ class Supervisor(_Wrapper):
         return u
 
 
-ONLINE_OPTIONS: dict[str, float] = {"level_db": -20.0, "mu": 0.1}
-"""Auxiliary-noise level (dB re the command rms) and model step of :class:`OnlinePathModel`
-as :func:`online_controller` builds it."""
+def online_controller(ctrl, design, *, u_max: float, std: float, clip: float,
+                      seed: int = 0):
+    """``ctrl`` with online path knowledge and the supervisor (module docstring).
 
-
-def online_controller(ctrl, design, *, u_max: float, seed: int = 0):
-    """``ctrl`` with online path knowledge and the supervisor (module docstring)."""
-    from piezoavc.control.fxlms import FxLMS
+    ``std``, ``clip``: the plant's identification level (command units).
+    """
     from piezoavc.control.harmonic import HarmonicController
 
-    if isinstance(ctrl, FxLMS) and ctrl.h.size > 1 and np.count_nonzero(ctrl.h) > 1:
-        ctrl = OnlinePathModel(ctrl, seed=seed, **ONLINE_OPTIONS)
-    elif isinstance(ctrl, HarmonicController):
+    if isinstance(ctrl, HarmonicController):
         ctrl = BroydenJacobian(ctrl)
-    return Supervisor(ctrl, fs=design.fs, u_limit=0.9 * u_max)
+    return Supervisor(ctrl, fs=design.fs, u_limit=u_max, std=std, clip=clip, seed=seed)

@@ -58,7 +58,12 @@ class PhaseLockedLoop:
     f0, fs
         Free-running frequency and sampling rate, Hz.
     bandwidth
-        Loop natural frequency ``w_n / 2 pi``, Hz (default ``f0 / 50``).
+        Loop natural frequency ``w_n / 2 pi``, Hz (default ``f0 / 50``, at least 3 Hz and at
+        most ``f0 / 10``).
+    acquire
+        Acquisition time, s: the loop starts at 4x the bandwidth, which falls to the
+        bandwidth over this time (gear shifting); :attr:`locked` turns true after it once
+        the low-passed phase error is below 0.1 rad.
     lowpass
         Corner of the two one-pole low-passes of the phase detector, Hz (default ``f0 / 4``).
     span
@@ -66,15 +71,17 @@ class PhaseLockedLoop:
     """
 
     def __init__(self, f0: float, fs: float, *, bandwidth: float | None = None,
-                 lowpass: float | None = None, span: float = 0.2) -> None:
+                 lowpass: float | None = None, span: float = 0.2,
+                 acquire: float = 0.5) -> None:
         self.f0 = require_positive("f0", f0)
         self.fs = require_positive("fs", fs)
-        bw = f0 / 50.0 if bandwidth is None else require_positive("bandwidth", bandwidth)
+        bw = (min(max(3.0, f0 / 50.0), f0 / 10.0) if bandwidth is None
+              else require_positive("bandwidth", bandwidth))
         lp = f0 / 4.0 if lowpass is None else require_positive("lowpass", lowpass)
         require(lp < fs / 2, "lowpass", lp, f"< fs / 2 = {fs / 2:g} Hz")
-        wn = _TWO_PI * bw
-        self.kp = 2.0 * (1 / math.sqrt(2.0)) * wn  # rad/s per rad
-        self.ki = wn * wn  # rad/s^2 per rad
+        self.wn = _TWO_PI * bw
+        self.n_acq = max(1, int(round(require_positive("acquire", acquire) * fs)))
+        self.a_err = 1.0 - math.exp(-_TWO_PI * bw / fs)
         self.c = math.exp(-_TWO_PI * lp / fs)  # one-pole coefficient
         self.w_lo = _TWO_PI * f0 * (1 - span)
         self.w_hi = _TWO_PI * f0 * (1 + span)
@@ -86,6 +93,9 @@ class PhaseLockedLoop:
         self.w = _TWO_PI * self.f0
         self.integ = 0.0
         self.i1 = self.i2 = self.q1 = self.q2 = 0.0
+        self.k = 0
+        self.err_lp = math.pi
+        self.locked = False
 
     @property
     def frequency(self) -> float:
@@ -103,8 +113,14 @@ class PhaseLockedLoop:
         self.q2 = c * self.q2 + (1 - c) * self.q1
         err = math.atan2(self.q2, self.i2) if (self.i2 or self.q2) else 0.0
         T = 1.0 / self.fs
-        self.integ += self.ki * err * T
-        w = _TWO_PI * self.f0 + self.kp * err + self.integ
+        gear = 1.0 + 3.0 * max(0.0, 1.0 - self.k / self.n_acq)
+        wn = self.wn * gear
+        self.integ += wn * wn * err * T  # K_i = w_n^2
+        w = _TWO_PI * self.f0 + math.sqrt(2.0) * wn * err + self.integ  # K_p = 2 zeta w_n
+        self.k += 1
+        self.err_lp += self.a_err * (abs(err) - self.err_lp)
+        if not self.locked and self.k >= self.n_acq and self.err_lp < 0.1:
+            self.locked = True
         self.w = min(max(w, self.w_lo), self.w_hi)
         self.phase = math.fmod(self.phase + self.w * T, _TWO_PI)
 
@@ -142,6 +158,7 @@ class NotchFrequencyEstimator:
         self.P = 1e-12
         self.phase = 0.0
         self.y = 0.0
+        self.locked = True  # the oscillator follows the estimate from the first sample
 
     @property
     def frequency(self) -> float:
@@ -246,6 +263,8 @@ class TrackedController:
         else:
             tr.update(x)
         if self.is_h:
+            if not tr.locked:
+                return 0.0  # H starts once its time base is locked (its Jacobian needs it)
             hp, c = self.h_core.hp, int(self.h_core.ip[K.HI_COUNT])
             hp[K.HP_W0T] = _TWO_PI * tr.frequency / self.h_core.fs
             hp[K.HP_PH0] = ph

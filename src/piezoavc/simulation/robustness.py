@@ -3,9 +3,9 @@
 :func:`robust_controller`
     Wraps a registry controller with the scenario's frequency tracking
     (:class:`~piezoavc.control.tracking.TrackedController`) and, with ``scenario.online``,
-    its online adaptation (:mod:`piezoavc.control.online`: auxiliary-noise path modelling
-    for A1/A2, Broyden Jacobian updates for H, and the supervisor that restores the last
-    good state on a divergence).
+    its online adaptation (:mod:`piezoavc.control.online`: the supervisor that restores
+    the last good weights on a divergence and re-identifies A1's/A2's path from an
+    auxiliary-noise burst when the plant changes, Broyden Jacobian updates for H).
 :func:`run_windows`
     The time-resolved levels of a run: per window of ``scenario.window`` s the line
     amplitudes at the instantaneous harmonics ``k phi(n)`` of the disturbance, on and off,
@@ -24,7 +24,8 @@ from piezoavc.analysis.harmonics import db
 __all__ = ["robust_controller", "run_windows"]
 
 
-def robust_controller(ctrl, design, scenario, *, u_max: float, seed: int = 0):
+def robust_controller(ctrl, design, scenario, *, u_max: float, std: float = 0.0,
+                      clip: float = 0.0, seed: int = 0):
     """``ctrl`` with the tracking and online adaptation ``scenario`` asks for (module doc)."""
     from piezoavc.control.harmonic import HarmonicController
     from piezoavc.control.tracking import TrackedController, make_tracker
@@ -33,7 +34,7 @@ def robust_controller(ctrl, design, scenario, *, u_max: float, seed: int = 0):
     if scenario.online:
         from piezoavc.control.online import online_controller
 
-        ctrl = online_controller(ctrl, design, u_max=u_max, seed=seed)
+        ctrl = online_controller(ctrl, design, u_max=u_max, std=std, clip=clip, seed=seed)
     if kind == "off":
         if scenario.reference != "sine" and not isinstance(ctrl, HarmonicController):
             from piezoavc.errors import ParameterError

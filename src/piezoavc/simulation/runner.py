@@ -287,7 +287,7 @@ def simulate(
     if isinstance(controller, str):
         design = make_design(plant, scenario, seed=seed, path=path)
         ctrl = get_controller(controller)(design, **options)
-        ctrl = _robust(ctrl, design, scenario, plant.u_max, seed)
+        ctrl = _robust(ctrl, design, scenario, plant, seed)
     else:
         if options:
             raise ParameterError(f"options {sorted(options)} are invalid with a controller "
@@ -398,11 +398,13 @@ def simulate(
         e_off=e_off, info=info, scenario=sc, warnings=warnings, windows=windows)
 
 
-def _robust(ctrl, design, scenario: Scenario, u_max: float, seed: int):
+def _robust(ctrl, design, scenario: Scenario, plant, seed: int):
     """The controller with the scenario's frequency tracking and online adaptation."""
     from piezoavc.simulation.robustness import robust_controller
 
-    return robust_controller(ctrl, design, scenario, u_max=u_max, seed=seed)
+    return robust_controller(ctrl, design, scenario, u_max=plant.u_max,
+                             std=plant.identification_std, clip=plant.identification_clip,
+                             seed=seed)
 
 
 def _plain(v: Any) -> bool:
