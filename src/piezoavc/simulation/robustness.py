@@ -21,7 +21,61 @@ import numpy as np
 
 from piezoavc.analysis.harmonics import db
 
-__all__ = ["robust_controller", "run_windows"]
+__all__ = ["rig_run_scenario", "robust_controller", "run_windows", "window_metrics"]
+
+def _robust_fields() -> tuple[str, ...]:
+    import dataclasses
+
+    from piezoavc.simulation.scenario import Scenario
+
+    names = [f.name for f in dataclasses.fields(Scenario) if f.init]
+    return tuple(names[names.index("drift"):])
+
+
+ROBUST_FIELDS = _robust_fields()
+"""The scenario fields of this module (carried over onto the rig's scenario)."""
+
+
+def rig_run_scenario(params, scenario):
+    """The rig's scenario (its f0, fs, harmonics) with ``scenario``'s robustness fields.
+
+    The run lengths (``seconds``, ``settle``, ``measure``) are ``scenario``'s too.
+    """
+    from piezoavc.simulation.rig import rig_scenario
+
+    base = rig_scenario(params, seconds=scenario.seconds, settle=scenario.settle,
+                        measure=scenario.measure)
+    return base.replace(**{k: getattr(scenario, k) for k in ROBUST_FIELDS})
+
+
+def window_metrics(res) -> dict[str, Any]:
+    """Sweep-row metrics of a run's windows (adapting windows only).
+
+    ``win_min_h<k>_after5_db``, ``win_min_h<k>_after10_db``: the smallest attenuation at the
+    instantaneous ``k f0`` over the adapting windows that start at or after 5 s / 10 s;
+    ``win_level_max_h<k>_after5_db``: the largest level re the window's control-off f0;
+    ``win_final_h1_db``: the mean attenuation of the last three adapting windows;
+    ``windows_json``: the windows themselves.
+    """
+    import json
+
+    w = res.windows
+    t = np.asarray(w["t_s"])
+    half = w["window_s"] / 2
+    adapting = t + half <= res.n_adapt / res.fs + 1e-9
+    out: dict[str, Any] = {}
+    for k in w["atten_db"]:
+        a = np.asarray(w["atten_db"][k])
+        lv = np.asarray(w["level_db"][k])
+        for after in (5.0, 10.0):
+            m = adapting & (t - half >= after - 1e-9)
+            out[f"win_min_h{k}_after{after:g}_db"] = float(np.min(a[m])) if m.any() else np.nan
+        m = adapting & (t - half >= 5.0 - 1e-9)
+        out[f"win_level_max_h{k}_after5_db"] = float(np.max(lv[m])) if m.any() else np.nan
+    a1 = np.asarray(w["atten_db"]["1"])[adapting]
+    out["win_final_h1_db"] = float(np.mean(a1[-3:])) if a1.size else np.nan
+    out["windows_json"] = json.dumps(w)
+    return out
 
 
 def robust_controller(ctrl, design, scenario, *, u_max: float, std: float = 0.0,

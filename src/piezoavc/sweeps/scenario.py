@@ -130,6 +130,14 @@ def _simulate(rp, cfg, sc, plant, seed: int):
     name = rp.controller
     kw = {**cfg.control_options(name), **rp.options}
     loop_kw = {"divergence_db": rp.divergence_db, "compiled": rp.compiled}
+    if rp.plant == "rig":
+        from piezoavc.simulation.rig import Rig, rig_options
+        from piezoavc.simulation.robustness import rig_run_scenario
+
+        params = cfg.build_rig_params()
+        kw = {**rig_options(name, params), **kw}
+        return simulate(name, Rig(params, seed=seed), rig_run_scenario(params, sc),
+                        seed=seed, **loop_kw, **kw)
     if rp.f_ref_offset == 0.0:
         return simulate(name, plant, sc, seed=seed, **loop_kw, **kw)
     f_ref = sc.f0 * (1.0 + rp.f_ref_offset)
@@ -155,6 +163,10 @@ def _metrics(res, n_rep: int) -> dict[str, Any]:
     out["convergence_time_s"] = convergence_time(res.e[: res.n_adapt], res.e_off[: res.n_adapt],
                                                  fs=res.fs, f0=res.f0)
     out["periodic_residual"] = float(res.periodic_residual)
+    if res.windows is not None:
+        from piezoavc.simulation.robustness import window_metrics
+
+        out.update(window_metrics(res))
     return out
 
 

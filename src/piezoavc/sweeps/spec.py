@@ -85,6 +85,7 @@ class RunParams(BaseModel):
     divergence_db: float = Field(20.0, gt=0.0, description="divergence threshold, dB")
     compiled: bool = True
     f_ref_offset: float = Field(0.0, ge=-0.2, le=0.2, description="reference frequency offset")
+    plant: Literal["paper", "rig"] = Field("paper", description="paper plant or virtual rig")
     scenario: dict[str, Any] = Field(default_factory=dict,
                                      description="[scenario] fields of this run")
     options: dict[str, Any] = Field(default_factory=dict,
@@ -181,7 +182,7 @@ class SweepTable(_Strict):
     preset: str | None = "paper"
     config_file: str | None = None
     study: Literal["step-size", "frequency-mismatch", "amplitude",
-                   "operating-envelope"] | None = None
+                   "operating-envelope", "robustness"] | None = None
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,12 @@ study folder resumes and reports like any sweep) plus its figures (:func:`study_
     meaningful one here: frozen weights driven at ``f_ref`` do not cancel a line at ``f0``.
 ``amplitude``
     Base displacement amplitude X0 = 0.25 ... 2 um, A1, A2, H.
+``robustness``
+    Frequency drift +-2 % at 0.25-1 Hz/s with and without a reference, a secondary-path
+    step (gain x0.6, -60 deg at f0) with and without online adaptation, and sensor SNR
+    40-80 dB on the paper plant and the rig (:mod:`piezoavc.simulation.robustness`); the
+    figures show attenuation against time, drift rate and SNR, ``robustness.md`` the
+    issue's targets (:func:`robustness_markdown`).
 ``operating-envelope``
     f0 in {60, 100, 150, 250, 400} Hz x fs in {1, 2.5, 5, 10} kHz where f0 <= fs/6, A1, A2
     and H with their default options, 20 s adaptation, frozen measurement: the defaults must
@@ -24,8 +30,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["STUDY_SPECS", "envelope_checks", "envelope_markdown", "study_outputs",
-           "study_text"]
+__all__ = ["STUDY_SPECS", "envelope_checks", "envelope_markdown", "robustness_markdown",
+           "study_outputs", "study_text"]
 
 STUDY_SPECS: dict[str, str] = {
     "step-size": """\
@@ -112,6 +118,61 @@ run.controller = ["A1", "A2", "H"]
 run.fs = [10000.0]
 run.f0 = [60.0, 100.0, 150.0, 250.0, 400.0]
 """,
+    "robustness": """\
+[sweep]
+name = "robustness"
+study = "robustness"
+description = "Drift, a secondary-path step and sensor noise: attenuation vs time, drift rate, SNR."
+seed = 20261215
+
+[run]
+seconds = 20.0
+n_harmonics = 3
+
+# frequency drift +-2 % around f0 (sine), with the reference
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.drift = ["sine"]
+run.drift_amplitude = [0.02]
+run.drift_rate = [0.25, 0.5, 1.0]
+
+# A2 with a faster step (its normalised step is shared by its harmonics), H online
+[[grid]]
+run.controller = ["A2"]
+run.time_constant = [0.02]
+run.drift = ["sine"]
+run.drift_amplitude = [0.02]
+run.drift_rate = [0.25, 0.5, 1.0]
+
+[[grid]]
+run.controller = ["H"]
+run.online = [true]
+run.drift = ["sine"]
+run.drift_amplitude = [0.02]
+run.drift_rate = [0.25, 0.5, 1.0]
+
+# the same drift without a reference: frequency from the error (adaptive notch)
+[[grid]]
+run.controller = ["A1"]
+run.reference = ["none"]
+run.drift = ["sine"]
+run.drift_amplitude = [0.02]
+run.drift_rate = [0.25, 0.5, 1.0]
+
+# secondary-path step at 10 s: gain x0.6, phase -60 deg at f0 (a 1.11 ms delay)
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.online = [false, true]
+run.path_gain = [0.6]
+run.path_delay = [0.0011111111111111111]
+run.path_time = [10.0]
+
+# sensor noise, paper plant and rig
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.plant = ["paper", "rig"]
+run.snr = [40.0, 50.0, 60.0, 70.0, 80.0]
+""",
 }
 
 
@@ -123,8 +184,11 @@ def study_text(name: str, *, seconds: float | None = None) -> str:
         raise ParameterError(f"study={name!r} is invalid: allowed "
                              + ", ".join(repr(k) for k in STUDY_SPECS))
     text = STUDY_SPECS[name]
-    if seconds is not None:
-        text = text.replace("seconds = 6.0", f"seconds = {float(seconds)!r}")
+    if seconds is not None:  # the [run] table's adaptation time (a grid's own stays)
+        import re
+
+        text = re.sub(r"^seconds = [0-9.]+$", f"seconds = {float(seconds)!r}", text,
+                      count=1, flags=re.M)
     return text
 
 
@@ -143,6 +207,11 @@ def study_outputs(name: str, table: Any, out: str | Path) -> list[str]:
         figs = P.save_mismatch_figures(table, fig_dir)
     elif name == "amplitude":
         figs = P.save_amplitude_figures(table, fig_dir)
+    elif name == "robustness":
+        from piezoavc.plotting.robustness import save_robustness_figures
+
+        figs = save_robustness_figures(table, fig_dir)
+        (Path(out) / "robustness.md").write_text(robustness_markdown(table))
     elif name == "operating-envelope":
         checks = envelope_checks(table)
         checks.to_csv(Path(out) / "envelope.csv", index=False)
@@ -202,4 +271,79 @@ def envelope_markdown(checks: Any) -> str:
         lines.append(f"| {r['fs']:g} | {r['f0']:g} | {r['A1_f0_db']:.1f} | "
                      f"{r['A2_margin_2_db']:.1f} / {r['A2_margin_3_db']:.1f} | "
                      f"{r['H_min_db']:.1f} | {r['status']} | {'yes' if r['ok'] else 'NO'} |")
+    return "\n".join(lines) + "\n"
+
+
+def robustness_markdown(table: Any) -> str:
+    """The robustness study's targets as Markdown, each with its measured number."""
+    import numpy as np
+
+    def f(v):
+        return "n/a" if v is None or not np.isfinite(v) else f"{v:.1f}"
+
+    def who(r):
+        from piezoavc.plotting.robustness import _name
+
+        return _name(r)
+
+    lines = ["# Robustness study", "",
+             "Attenuation at the instantaneous f0 in 1 s windows while adapting (dB re the "
+             "window's control-off line); harmonic levels in dB re the control-off f0.", ""]
+    d = table[table.get("run.drift") == "sine"] if "run.drift" in table.columns else table[:0]
+    if len(d):
+        lines += ["## Drift +-2 % (sine)", "",
+                  "| run | rate (Hz/s) | status | worst f0 window after 5 s | after 10 s | "
+                  "largest 2f0 / 3f0 level after 5 s | target |", "|---|---|---|---|---|---|---|"]
+        for _, r in d.sort_values(["run.controller", "run.drift_rate"]).iterrows():
+            noref = r.get("run.reference") == "none"
+            a5, a10 = r.get("win_min_h1_after5_db"), r.get("win_min_h1_after10_db")
+            h2, h3 = r.get("win_level_max_h2_after5_db"), r.get("win_level_max_h3_after5_db")
+            if noref:
+                ok = a10 >= 20 and r.get("win_final_h1_db", np.nan) >= 25
+                tgt = ">= 20 dB after 10 s, steady >= 25 dB"
+            else:
+                ok = a5 >= 25 and (r["run.controller"] == "A1" or (h2 <= -10 and h3 <= -10))
+                tgt = ">= 25 dB after 5 s" + ("" if r["run.controller"] == "A1"
+                                             else "; 2f0, 3f0 <= -10 dB")
+            lines.append(f"| {who(r)} | {r['run.drift_rate']:g} | {r['status']} | {f(a5)} | "
+                         f"{f(a10)} | {f(h2)} / {f(h3)} | {tgt}: "
+                         f"{'pass' if ok else 'FAIL'} |")
+        lines.append("")
+    if "run.path_gain" in table.columns:
+        p = table[table["run.path_gain"].fillna(1.0) != 1.0]
+        if len(p):
+            lines += ["## Secondary-path step", "",
+                      "| run | status | before (dB) | worst after (dB) | first window within 3 dB "
+                      "of before (s after the step) |", "|---|---|---|---|---|"]
+            for _, r in p.iterrows():
+                before = worst = back = np.nan
+                if isinstance(r.get("windows_json"), str):
+                    import json
+
+                    w = json.loads(r["windows_json"])
+                    t = np.asarray(w["t_s"])
+                    a = np.asarray(w["atten_db"]["1"])
+                    ts = float(r["run.path_time"])
+                    pre = a[(t < ts) & (t > ts - 2)]
+                    post = (t > ts) & (t < float(r["run.seconds"]) if "run.seconds" in r
+                                       else t > ts)
+                    before = float(np.min(pre)) if pre.size else np.nan
+                    worst = float(np.min(a[post])) if post.any() else np.nan
+                    ok_t = t[post][a[post] >= before - 3] if post.any() else []
+                    back = float(ok_t[0] + w["window_s"] / 2 - ts) if len(ok_t) else np.nan
+                lines.append(f"| {who(r)} | {r['status']} | {f(before)} | {f(worst)} | "
+                             f"{f(back)} |")
+            lines.append("")
+    if "run.snr" in table.columns:
+        s = table[table["run.snr"].notna()]
+        if len(s):
+            lines += ["## Sensor SNR", "", "| plant | controller | " + " | ".join(
+                f"{v:g} dB" for v in sorted(s["run.snr"].unique())) + " |",
+                "|---|---|" + "---|" * s["run.snr"].nunique()]
+            for (pl, c), g in s.groupby(["run.plant", "run.controller"]):
+                g = g.sort_values("run.snr")
+                vals = [f(v) if st in ("ok", "warning") else st
+                        for v, st in zip(g["win_final_h1_db"], g["status"], strict=True)]
+                lines.append(f"| {pl} | {c} | " + " | ".join(vals) + " |")
+            lines.append("")
     return "\n".join(lines) + "\n"
