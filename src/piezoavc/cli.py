@@ -507,6 +507,10 @@ def simulate_cmd(
     seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
     fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
     allow_long: bool = _ALLOW_LONG,
+    scenario: list[str] = typer.Option([], "--scenario", help="A [scenario] field, "
+                                       "KEY=VALUE (repeatable; TOML values), e.g. "
+                                       "drift=sine, drift_amplitude=0.02, snr=60, "
+                                       "path_gain=0.6, reference=none, online=true."),
 ) -> None:
     """One closed-loop run (paper plant or rig); writes JSON, CSV, figures, summary."""
     from piezoavc._limits import check, check_seconds
@@ -528,6 +532,8 @@ def simulate_cmd(
     from piezoavc.studies.simulate import run_simulation
 
     cfg = _load("paper", config) if config is not None else None
+    if scenario:
+        cfg = _scenario_overrides(cfg, scenario)
     from piezoavc._progress import activity
 
     _compile_notice()
@@ -545,6 +551,27 @@ def simulate_cmd(
                + ", ".join(f"{int(k) * sc['f0']:g} Hz {v:.1f}" for k, v in lv.items()))
     for w in data.get("warnings", []):
         typer.echo(f"warning: {w}", err=True)
+
+
+def _scenario_overrides(cfg: Any, items: list[str]) -> Any:
+    """``cfg`` (default: the paper preset) with ``--scenario KEY=VALUE`` applied."""
+    import tomllib
+
+    from piezoavc.config import load_config
+    from piezoavc.errors import ConfigError
+
+    over: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--scenario {item!r} is invalid: allowed KEY=VALUE, e.g. snr=60")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word: a string (drift=sine)
+        over[f"scenario.{key}"] = value
+    return (cfg if cfg is not None else load_config()).with_overrides(over, source="--scenario")
 
 
 # sweeps and reports -----------------------------------------------------------------

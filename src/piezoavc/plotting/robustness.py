@@ -15,7 +15,7 @@ import numpy as np
 
 from piezoavc.plotting.style import label, new_figure, save
 
-__all__ = ["save_robustness_figures"]
+__all__ = ["save_robustness_figures", "save_window_figure"]
 
 _COLORS = {"A1": "C0", "A2": "C1", "H": "C2"}
 
@@ -144,3 +144,24 @@ def save_robustness_figures(df: Any, out: Path) -> list[str]:
         fig.suptitle("Attenuation against sensor noise")
         figs.append(save(fig, out / "robustness_snr.png"))
     return figs
+
+
+def save_window_figure(res, out: Path) -> str:
+    """``windows.png``: a run's attenuation (f0, 2f0, 3f0) and frequency in time windows."""
+    w = res.windows
+    fig, axes = new_figure(2, 1, figsize=(8, 6), sharex=True, squeeze=False)
+    ax = axes[0, 0]
+    for k in list(w["atten_db"])[:3]:
+        ax.plot(w["t_s"], w["level_db"][k], ".-", label=f"{k}f0 level")
+    ax.axvline(res.n_adapt / res.fs, color="0.5", ls=":", lw=0.8)
+    ax.set_ylabel(label("level in the window", "level"))
+    ax.set_title(f"{res.controller}: levels at the instantaneous harmonics "
+                 "(frozen after the dotted line)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax = axes[1, 0]
+    ax.plot(w["t_s"], w["frequency_hz"], ".-", color="C3")
+    ax.set_ylabel(label("mean disturbance frequency", "Hz"))
+    ax.set_xlabel(label("time, window centre", "time_s"))
+    ax.grid(alpha=0.3)
+    return save(fig, out / "windows.png")

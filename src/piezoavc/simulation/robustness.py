@@ -21,7 +21,8 @@ import numpy as np
 
 from piezoavc.analysis.harmonics import db
 
-__all__ = ["rig_run_scenario", "robust_controller", "run_windows", "window_metrics"]
+__all__ = ["rig_run_scenario", "robust_controller", "run_windows", "window_metrics",
+           "windows_markdown"]
 
 def _robust_fields() -> tuple[str, ...]:
     import dataclasses
@@ -140,3 +141,38 @@ def run_windows(e: np.ndarray, e_off: np.ndarray, scenario) -> dict[str, Any]:
         "atten_db": {str(k): [float(db(max(off[w, k - 1], 1e-300), max(on[w, k - 1], 1e-300)))
                               for w in range(nw)] for k in range(1, K + 1)},
     }
+
+
+def windows_markdown(res) -> list[str]:
+    """Summary lines of a run's time-resolved levels (the worst windows, the scenario)."""
+    m = window_metrics(res)
+    sc = res.scenario
+    parts = []
+    if sc.drift != "none":
+        parts.append(f"drift {sc.drift} +-{100 * sc.drift_amplitude:g} % at "
+                     f"{sc.drift_rate:g} Hz/s from {sc.drift_start:g} s")
+    if sc.am_depth:
+        parts.append(f"amplitude modulation {100 * sc.am_depth:g} % at {sc.am_frequency:g} Hz")
+    if sc.path_gain != 1.0 or sc.path_delay:
+        parts.append(f"secondary path x{sc.path_gain:g} and +{1e3 * sc.path_delay:.3g} ms "
+                     f"at {sc.path_time:g} s (ramp {sc.path_ramp:g} s)")
+    if sc.snr is not None:
+        parts.append(f"sensor SNR {sc.snr:g} dB re the control-off f0 line")
+    if sc.quant_bits:
+        parts.append(f"{sc.quant_bits}-bit quantisation over +-{sc.quant_range:g} x the off f0")
+    parts.append(f"reference {sc.reference}, tracking {sc.tracker}"
+                 + (", online adaptation" if sc.online else ""))
+    lines = ["## Time-resolved attenuation", "", "Scenario: " + "; ".join(parts) + ".", "",
+             f"Attenuation at the instantaneous f0 in {res.windows['window_s']:g} s windows "
+             "while adapting (windows.csv, windows.png): worst window after 5 s "
+             f"{_fmt(m['win_min_h1_after5_db'])}, after 10 s "
+             f"{_fmt(m['win_min_h1_after10_db'])}; mean of the last three "
+             f"{_fmt(m['win_final_h1_db'])}.", ""]
+    for k in list(res.windows["level_db"])[1:3]:
+        lines.append(f"Largest {k}f0 window level after 5 s: "
+                     f"{_fmt(m[f'win_level_max_h{k}_after5_db'])} re the control-off f0.")
+    return [*lines, ""]
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.1f} dB" if np.isfinite(v) else "n/a (the run is shorter)"

@@ -75,13 +75,14 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
     changes = {k: v for k, v in (("f0", f0), ("fs", fs)) if v is not None}
     if plant == "rig":
         from piezoavc.config import load_rig
-        from piezoavc.simulation.rig import Rig, rig_options, rig_scenario
+        from piezoavc.simulation.rig import Rig, rig_options
+        from piezoavc.simulation.robustness import rig_run_scenario
 
         params = load_rig(rig_file) if rig_file is not None \
             else cfg.build_rig_params()
         params = replace(params, **changes) if changes else params
-        sc = rig_scenario(params, seconds=cfg.scenario.seconds if seconds is None
-                          else seconds)
+        sc = rig_run_scenario(params, cfg.build_scenario(
+            **({} if seconds is None else {"seconds": seconds})))
         loop_plant = Rig(params, seed=seed)
         kw = {**rig_options(controller, params), **cfg.control_options(controller), **kw}
     else:
@@ -125,6 +126,15 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
             f"{res.error_rms:.4g} {unit} (control off {res.off_rms:.4g}): {tot:.1f} dB.", ""]
         if res.error_rms > res.off_rms:
             text += ["The controller **raises** the total vibration above control-off.", ""]
+        if res.windows is not None:
+            from piezoavc.simulation.robustness import windows_markdown
+
+            text += windows_markdown(res)
+            if figures:
+                from piezoavc.plotting.robustness import save_window_figure
+
+                figs.append(save_window_figure(res, tmp))
+            (tmp / "windows.csv").write_text(_windows_csv(res.windows))
         text += [f"**Warning:** {w}" for w in res.warnings]
         text += ["", "Figures: " + ", ".join(figs), ""]
         (tmp / "summary.md").write_text("\n".join(text))
@@ -133,3 +143,16 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
 
             write_signals(res, tmp)
     return data
+
+
+def _windows_csv(w: dict[str, Any]) -> str:
+    """The time-resolved levels as CSV: one row per window."""
+    keys = sorted(w["atten_db"], key=int)
+    head = ["t_s", "frequency_hz", *[f"atten_h{k}_db" for k in keys],
+            *[f"level_h{k}_db" for k in keys]]
+    rows = [",".join(head)]
+    for i, t in enumerate(w["t_s"]):
+        vals = [t, w["frequency_hz"][i], *[w["atten_db"][k][i] for k in keys],
+                *[w["level_db"][k][i] for k in keys]]
+        rows.append(",".join(f"{v:.6g}" for v in vals))
+    return "\n".join(rows) + "\n"
