@@ -579,7 +579,7 @@ class ScenarioSection(_Section):
 
     drift: Literal["none", "sine", "ramp", "step", "walk"] = _field(
         "none", unit="-", allowed="none | sine | ramp | step | walk",
-        description="Disturbance-frequency drift trajectory (docs §10.5).",
+        description="Disturbance-frequency drift trajectory (docs §10.8).",
         default_source=("paper: a fixed 150 Hz disturbance", "PAPER"),
     )
     drift_amplitude: float = _field(
@@ -648,7 +648,7 @@ class ScenarioSection(_Section):
     tracking: Literal["auto", "off", "pll", "notch"] = _field(
         "auto", unit="-", allowed="auto | off | pll | notch",
         description="Frequency tracking of the controllers.",
-        default_source=("docs §10.5: on where the frequency varies", "ASSUMED"),
+        default_source=("docs §10.8: on where the frequency varies", "ASSUMED"),
     )
     window: float = _field(
         1.0, unit="s", allowed=_POSITIVE, gt=0,

@@ -1,4 +1,4 @@
-"""Online path knowledge and a divergence supervisor for a path that changes (docs §10.7).
+"""Online path knowledge and a divergence supervisor for a path that changes (docs §10.8).
 
 :class:`Supervisor` with path re-identification (A1, A2 with the FIR path model)
     Identification from auxiliary noise, triggered by a changed plant: when the supervisor

@@ -1,4 +1,4 @@
-"""Frequency tracking: the controllers follow a drifting disturbance (docs §10.7).
+"""Frequency tracking: the controllers follow a drifting disturbance (docs §10.8).
 
 Two trackers, both updated once per sample with one input sample, both exposing the phase
 ``phase`` (rad) and frequency ``frequency`` (Hz) of the oscillator they drive:

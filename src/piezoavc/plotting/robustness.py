@@ -1,4 +1,4 @@
-"""Figures of the robustness study (``piezoavc sweep --study robustness``, docs §10.7).
+"""Figures of the robustness study (``piezoavc sweep --study robustness``, docs §10.8).
 
 Every function takes the tidy results table of a sweep whose rows carry the time-resolved
 windows (``windows_json``, :func:`piezoavc.simulation.robustness.window_metrics`); failed

@@ -1,4 +1,4 @@
-"""Disturbances that drift, plants that change, sensors that are not ideal (docs §10.5).
+"""Disturbances that drift, plants that change, sensors that are not ideal (docs §10.8).
 
 A :class:`~piezoavc.simulation.scenario.Scenario` describes them (``drift*``, ``am_*``,
 ``path_*``, ``snr``, ``quant_*``, ``reference``); this module turns them into signals:
@@ -239,6 +239,7 @@ class ScenarioPlant:
         self._ubuf[:] = 0.0
         self._rng = np.random.default_rng(self._seed)
         self.n = 0
+        self._true: list[float] = []
 
     def copy(self) -> ScenarioPlant:
         """Independent copy with the same state."""
@@ -249,6 +250,7 @@ class ScenarioPlant:
         new.inner = self.inner.copy()
         new._ubuf = self._ubuf.copy()
         new._rng = _copy.deepcopy(self._rng)
+        new._true = list(self._true)
         return new
 
     def quiet(self, *, seed: int = 0) -> ScenarioPlant:
@@ -333,7 +335,12 @@ class ScenarioPlant:
         v = self._drive(float(u))
         e = self._shaker_step(self.inner, self.n, v) if self._rig else self.inner.step(v)
         self.n += 1
+        self._true.append(e)
         return self._sense(e)
+
+    def true_error(self) -> np.ndarray:
+        """The errors before the sensor model (noise, quantisation) since the reset."""
+        return np.asarray(self._true)
 
     def run(self, u: np.ndarray) -> np.ndarray:
         """Measured errors for the commands ``u``."""
@@ -382,7 +389,7 @@ def apply_scenario(plant, scenario):
         only_disturbance = (scenario.path_gain == 1.0 and scenario.path_delay == 0.0
                             and scenario.ideal_sensor)
         return inner if only_disturbance else ScenarioPlant(inner, scenario, dist)
-    if isinstance(plant, Rig):
-        return ScenarioPlant(plant, scenario, dist)
+    if isinstance(plant, Rig):  # a copy: the wrapper drives the shaker's parameters
+        return ScenarioPlant(plant.copy(), scenario, dist)
     raise ParameterError(f"plant={plant!r} is invalid for a time-varying scenario: allowed "
                          "the paper plant (DisturbedPlant) or the rig")

@@ -1,4 +1,4 @@
-"""Robustness runs: controllers under drift, path changes and sensor noise (docs §10.7).
+"""Robustness runs: controllers under drift, path changes and sensor noise (docs §10.8).
 
 :func:`robust_controller`
     Wraps a registry controller with the scenario's frequency tracking
@@ -8,7 +8,8 @@
     auxiliary-noise burst when the plant changes, Broyden Jacobian updates for H).
 :func:`run_windows`
     The time-resolved levels of a run: per window of ``scenario.window`` s the line
-    amplitudes at the instantaneous harmonics ``k phi(n)`` of the disturbance, on and off,
+    amplitudes of the vibration (the error before the sensor's noise and quantisation) at
+    the instantaneous harmonics ``k phi(n)`` of the disturbance, on and off,
     as dB re the window's control-off f0 (``level_db``) and as attenuation re the window's
     control-off line (``atten_db``).
 """

@@ -336,10 +336,13 @@ def simulate(
     u = np.concatenate(u_parts)
     e = np.concatenate(e_parts)
     wall = time.perf_counter() - t0
+    off_true = None
     if e_off is None:
         off = plant.copy()
         off.reset()
         e_off = off.run(np.zeros(u.size))
+        if hasattr(off, "true_error"):
+            off_true = off.true_error()
     require(np.shape(e_off) == u.shape, "e_off", f"{np.size(e_off)} samples",
             f"the run's {u.size} samples")
     meas = e[-n_meas:]
@@ -357,7 +360,12 @@ def simulate(
     if not (sc.stationary and sc.ideal_sensor):
         from piezoavc.simulation.robustness import run_windows
 
-        windows = run_windows(e, e_off, sc)
+        # the vibration itself: a sensor's noise, which the controllers partly write into
+        # the plant (an LMS cancels the noise within its bandwidth at f0), is not in it
+        truth = getattr(plant, "true_error", None)
+        e_true = truth() if truth is not None else e
+        e_off_true = off_true if off_true is not None else e_off
+        windows = run_windows(e_true, e_off_true, sc)
     for k, v in cinfo.items():
         if k == "secondary_path":
             from piezoavc.control.secondary_path import path_report

@@ -61,7 +61,7 @@ class Scenario:
         The FIR controllers' weights are averaged over the whole periods of f0 nearest this
         time at the end of the taper, s (0: no average).
 
-    Robustness scenarios (docs §10.5; :mod:`piezoavc.simulation.disturbance` generates them,
+    Robustness scenarios (docs §10.8; :mod:`piezoavc.simulation.disturbance` generates them,
     on the paper plant and on the rig; all off by default):
 
     drift

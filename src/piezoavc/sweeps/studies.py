@@ -210,6 +210,7 @@ def study_outputs(name: str, table: Any, out: str | Path) -> list[str]:
     elif name == "robustness":
         from piezoavc.plotting.robustness import save_robustness_figures
 
+        table = _with_windows(table, Path(out))
         figs = save_robustness_figures(table, fig_dir)
         (Path(out) / "robustness.md").write_text(robustness_markdown(table))
     elif name == "operating-envelope":
@@ -274,6 +275,21 @@ def envelope_markdown(checks: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _with_windows(table: Any, out: Path) -> Any:
+    """The table with each run's ``windows_json`` (text; the tables keep numbers only)."""
+    import json
+
+    table = table.copy()
+    texts = []
+    for rid in table["run_id"]:
+        f = out / "runs" / f"{rid}.json"
+        row = json.loads(f.read_text()) if f.exists() else {}
+        v = row.get("windows_json")
+        texts.append(v if isinstance(v, str) else None)
+    table["windows_json"] = texts
+    return table
+
+
 def robustness_markdown(table: Any) -> str:
     """The robustness study's targets as Markdown, each with its measured number."""
     import numpy as np
@@ -325,8 +341,8 @@ def robustness_markdown(table: Any) -> str:
                     a = np.asarray(w["atten_db"]["1"])
                     ts = float(r["run.path_time"])
                     pre = a[(t < ts) & (t > ts - 2)]
-                    post = (t > ts) & (t < float(r["run.seconds"]) if "run.seconds" in r
-                                       else t > ts)
+                    post = t > ts
+                    post[-1] = False  # the last window is frozen
                     before = float(np.min(pre)) if pre.size else np.nan
                     worst = float(np.min(a[post])) if post.any() else np.nan
                     ok_t = t[post][a[post] >= before - 3] if post.any() else []
