@@ -119,7 +119,7 @@ class Supervisor(_Wrapper):
 
     def __init__(self, inner, *, fs: float, u_limit: float, window: float = 0.1,
                  trip_db: float = 12.0, rise_db: float = 20.0, std: float = 0.0,
-                 clip: float = 0.0, id_time: float = 1.0, n_ref: int = 12,
+                 clip: float = 0.0, id_time: float = 0.5, n_ref: int = 12,
                  seed: int = 0) -> None:
         self.inner = inner
         core = getattr(inner, "core", inner)

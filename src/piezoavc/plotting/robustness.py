@@ -72,6 +72,8 @@ def save_robustness_figures(df: Any, out: Path) -> list[str]:
     step = (df[df["run.path_gain"].fillna(1.0) != 1.0] if "run.path_gain" in df.columns
             else df.iloc[:0])
     snr = df[df["run.snr"].notna()] if "run.snr" in df.columns else df.iloc[:0]
+    if len(snr) and "run.path_gain" in snr.columns:
+        snr = snr[snr["run.path_gain"].fillna(1.0) == 1.0]
     panels = []
     if len(drift):
         fastest = drift[drift["run.drift_rate"] == drift["run.drift_rate"].max()]

@@ -167,6 +167,25 @@ run.path_gain = [0.6]
 run.path_delay = [0.0011111111111111111]
 run.path_time = [10.0]
 
+# the same step seen through a 60 dB sensor (levels that are not numerically perfect, so
+# "within 3 dB of before" means something); A2 also with its faster step
+[[grid]]
+run.controller = ["A1", "A2", "H"]
+run.online = [true]
+run.snr = [60.0]
+run.path_gain = [0.6]
+run.path_delay = [0.0011111111111111111]
+run.path_time = [10.0]
+
+[[grid]]
+run.controller = ["A2"]
+run.time_constant = [0.02]
+run.online = [true]
+run.snr = [60.0]
+run.path_gain = [0.6]
+run.path_delay = [0.0011111111111111111]
+run.path_time = [10.0]
+
 # sensor noise, paper plant and rig
 [[grid]]
 run.controller = ["A1", "A2", "H"]
@@ -329,8 +348,9 @@ def robustness_markdown(table: Any) -> str:
         p = table[table["run.path_gain"].fillna(1.0) != 1.0]
         if len(p):
             lines += ["## Secondary-path step", "",
-                      "| run | status | before (dB) | worst after (dB) | first window within 3 dB "
-                      "of before (s after the step) |", "|---|---|---|---|---|"]
+                      "| run | sensor SNR (dB) | status | before (dB) | worst after (dB) | "
+                      "first window within 3 dB of before (s after the step) |",
+                      "|---|---|---|---|---|---|"]
             for _, r in p.iterrows():
                 before = worst = back = np.nan
                 if isinstance(r.get("windows_json"), str):
@@ -347,11 +367,14 @@ def robustness_markdown(table: Any) -> str:
                     worst = float(np.min(a[post])) if post.any() else np.nan
                     ok_t = t[post][a[post] >= before - 3] if post.any() else []
                     back = float(ok_t[0] + w["window_s"] / 2 - ts) if len(ok_t) else np.nan
-                lines.append(f"| {who(r)} | {r['status']} | {f(before)} | {f(worst)} | "
-                             f"{f(back)} |")
+                snr = r.get("run.snr")
+                lines.append(f"| {who(r)} | {'-' if snr is None or not np.isfinite(snr) else snr}"
+                             f" | {r['status']} | {f(before)} | {f(worst)} | {f(back)} |")
             lines.append("")
     if "run.snr" in table.columns:
         s = table[table["run.snr"].notna()]
+        if "run.path_gain" in s.columns:
+            s = s[s["run.path_gain"].fillna(1.0) == 1.0]
         if len(s):
             lines += ["## Sensor SNR", "", "| plant | controller | " + " | ".join(
                 f"{v:g} dB" for v in sorted(s["run.snr"].unique())) + " |",
