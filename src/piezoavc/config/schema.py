@@ -585,60 +585,60 @@ class ScenarioSection(_Section):
     drift_amplitude: float = _field(
         0.0, unit="-", allowed="0 <= A < 0.5", ge=0, lt=0.5,
         description="Relative drift amplitude A: f in f0 (1 +- A).",
-        default_source=("no drift", "ASSUMED"),
+        default_source=("docs §10.8: no drift", "ASSUMED"),
     )
     drift_rate: float = _field(
         1.0, unit="Hz/s", allowed=_POSITIVE, gt=0,
         description="Largest |df/dt| of the drift (random walk: its rms).",
-        default_source=("issue 15: up to 1 Hz/s", "ASSUMED"),
+        default_source=("docs §10.8: drift rates up to 1 Hz/s", "ASSUMED"),
     )
     drift_start: float = _field(
         0.0, unit="s", allowed="a finite number >= 0", ge=0, description="Start of the drift.",
-        default_source=("from the start", "ASSUMED"),
+        default_source=("docs §10.8: from the start", "ASSUMED"),
     )
     am_depth: float = _field(
         0.0, unit="-", allowed="0 <= m < 1", ge=0, lt=1,
         description="Amplitude-modulation depth of the disturbance.",
-        default_source=("no modulation", "ASSUMED"),
+        default_source=("docs §10.8: no modulation", "ASSUMED"),
     )
     am_frequency: float = _field(
         0.5, unit="Hz", allowed=_POSITIVE, gt=0, description="Amplitude-modulation frequency.",
-        default_source=("a slow modulation", "ASSUMED"),
+        default_source=("docs §10.8: a slow modulation", "ASSUMED"),
     )
     path_gain: float = _field(
         1.0, unit="-", allowed="0 < g <= 10", gt=0, le=10,
         description="Gain factor of the secondary path from path_time on.",
-        default_source=("an unchanged path", "ASSUMED"),
+        default_source=("docs §10.8: an unchanged path", "ASSUMED"),
     )
     path_delay: float = _field(
         0.0, unit="s", allowed="a finite number >= 0", ge=0,
         description="Delay added to the secondary path from path_time on.",
-        default_source=("an unchanged path", "ASSUMED"),
+        default_source=("docs §10.8: an unchanged path", "ASSUMED"),
     )
     path_time: float = _field(
         0.0, unit="s", allowed="a finite number >= 0", ge=0,
         description="Time of the secondary-path change.",
-        default_source=("from the start", "ASSUMED"),
+        default_source=("docs §10.8: from the start", "ASSUMED"),
     )
     path_ramp: float = _field(
         0.0, unit="s", allowed="a finite number >= 0 (0: a step)", ge=0,
         description="Duration of a linear secondary-path drift (0: a step).",
-        default_source=("a step", "ASSUMED"),
+        default_source=("docs §10.8: a step", "ASSUMED"),
     )
     snr: float | None = _field(
         None, unit="dB", allowed="-20 ... 200 (omitted: no noise)", ge=-20, le=200,
         description="Sensor SNR re the control-off f0 line (white noise on the error).",
-        default_source=("an ideal sensor", "ASSUMED"),
+        default_source=("docs §10.8: an ideal sensor", "ASSUMED"),
     )
     quant_bits: int = _field(
         0, unit="bit", allowed="an integer 0 ... 32 (0: off)", ge=0, le=32,
         description="Quantisation of the measured error.",
-        default_source=("no quantisation", "ASSUMED"),
+        default_source=("docs §10.8: no quantisation", "ASSUMED"),
     )
     quant_range: float = _field(
         4.0, unit="-", allowed=_POSITIVE, gt=0,
         description="Quantiser full scale re the control-off f0 amplitude.",
-        default_source=("4x the control-off line", "ASSUMED"),
+        default_source=("docs §10.8: 4x the control-off line", "ASSUMED"),
     )
     reference: Literal["sine", "tacho", "none"] = _field(
         "sine", unit="-", allowed="sine | tacho | none",
@@ -653,18 +653,18 @@ class ScenarioSection(_Section):
     window: float = _field(
         1.0, unit="s", allowed=_POSITIVE, gt=0,
         description="Window of the time-resolved attenuation.",
-        default_source=("issue 15: every 1 s window", "ASSUMED"),
+        default_source=("docs §10.8: 1 s windows", "ASSUMED"),
     )
     disturbance_seed: int = _field(
         0, unit="-", allowed="an integer >= 0", ge=0,
         description="Seed of the random-walk drift and the sensor noise.",
-        default_source=("fixed", "ASSUMED"),
+        default_source=("docs §10.8: a fixed seed", "ASSUMED"),
     )
 
     online: bool = _field(
         False, unit="-", allowed="true | false",
         description="Online path modelling (A1, A2), Broyden Jacobian (H), supervisor.",
-        default_source=("the paper: offline identification", "PAPER"),
+        default_source=("docs §10.8: the paper identifies offline", "PAPER"),
     )
 
     def build(self):  # -> piezoavc.simulation.scenario.Scenario
