@@ -53,7 +53,8 @@ P_ADC_LSB, P_ADC_MAX, P_DAC_LSB, P_DAC_MAX = 23, 24, 25, 26
 P_T, P_DT = 27, 28
 P_AREA = 29  # stack cross-section, m^2
 P_PERIOD = 30  # samples per integer number of shaker periods (0: no wrap of the time base)
-P_SIZE = 31
+P_PHI = 31  # shaker phase offset, rad (a drifting frequency sets W0 and PHI per sample)
+P_SIZE = 32
 # the stack's own constants (field per volt, Preisach, law, hysteresis switch) are a stack
 # parameter vector ``spf`` of the plant's layout (:func:`piezoavc.control.stack_model.
 # stack_params`), evaluated by the package's one stack kernel (:func:`CK.stack_sample`)
@@ -83,8 +84,8 @@ def _quantise(v, lsb, vmax):
 
 @njit(cache=True, inline="always")
 def _shaker_force(p, t):
-    """Shaker force at time ``t`` (s), N."""
-    return p[P_FSH] * math.sin(p[P_W0] * t)
+    """Shaker force at time ``t`` (s), N: ``F sin(w0 t + phi)``."""
+    return p[P_FSH] * math.sin(p[P_W0] * t + p[P_PHI])
 
 
 @njit(cache=True, inline="always")

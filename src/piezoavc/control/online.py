@@ -1,0 +1,258 @@
+"""Online path knowledge and a divergence supervisor for a path that changes (docs §10.8).
+
+:class:`Supervisor` with path re-identification (A1, A2 with the FIR path model)
+    Identification from auxiliary noise, triggered by a changed plant: when the supervisor
+    (below) sees the error rise ``rise_db`` above its best window, or trips, the FxLMS
+    controller is frozen and a burst of white noise at the plant's identification level
+    (``std``, clipped at ``clip``: 10 % of the voltage range on the paper plant, about
+    11 dB below the command's rms at the paper's point) is added to the command for
+    ``id_time`` s; the FIR ``s_hat`` is the least-squares fit of the error on the noise's
+    ``n_h`` lags together with ``n_ref`` taps of the controller's own reference (which
+    span the periodic residual the frozen controller leaves: A1's f0, A2's harmonics), so
+    the disturbance does not bias the fit; then ``h <- s_hat`` and adaptation resumes.
+    Measured first, and dropped: Eriksson's continuous method (L. J. Eriksson and M. C.
+    Allie, J. Acoust. Soc. Am. 85(2), 797-802, 1989; noise at -20 / -30 dB re the
+    command, NLMS steps 0.003-0.3, with and without a variable step and a reference-driven
+    canceller of the residual) either did not follow the path step within 10 s or made A1
+    and A2 diverge on the paper plant: the stack's harmonics (A1's 3f0 at -6.6 dB re the
+    off f0) and the residual disturbance dominate the modelling error at any noise level
+    that leaves the control at >= 40 dB.
+:class:`BroydenJacobian` (H)
+    After each Gauss-Newton iteration the secant update of Broyden (C. G. Broyden, "A class
+    of methods for solving nonlinear simultaneous equations", Math. Comp. 19, 577-593,
+    1965), ``J <- J + beta (d_eps - J d_theta) d_theta^T / (d_theta^T d_theta)``, from the
+    last two iterates' applied gains and measured error harmonics; steps smaller than
+    ``min_step`` (command units) are skipped (their difference is noise), and pairs do not
+    span a re-identification.  The scheduled re-identifications of H are then off
+    (``reidentify=False``): the secant updates keep ``J``, and the supervisor asks for an
+    identification when the error shows a changed plant.
+:class:`Supervisor` (every controller)
+    Divergence detection with safe recovery: every ``window`` s the error energy is compared
+    with the first window's (control starts from zero, so that is the control-off level);
+    the weights (FxLMS ``w``, H ``theta``) of the best window so far are kept.  A window
+    ``trip_db`` above control-off, or a command beyond ``u_limit``, restores them (H then
+    identifies its Jacobian afresh); a window ``rise_db`` above the best one (once the
+    error is that far below control-off) marks a changed plant, and H identifies its
+    Jacobian at once instead of at its next scheduled identification.  The loop's own
+    divergence monitor (20 dB) stays the last line.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from piezoavc.control import _kernels as K
+from piezoavc.errors import require
+
+__all__ = ["BroydenJacobian", "Supervisor", "online_controller"]
+
+
+class _Wrapper:
+    """Forwarding base of the controller wrappers."""
+
+    inner: Any
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    @property
+    def core(self):
+        """The controller inside (through further wrappers)."""
+        return getattr(self.inner, "core", self.inner)
+
+
+class BroydenJacobian(_Wrapper):
+    """H with Broyden's secant update of its Jacobian (module docstring)."""
+
+    def __init__(self, inner, *, beta: float = 0.5, min_step: float | None = None,
+                 reidentify: bool = False) -> None:
+        require(0 < beta <= 1, "beta", beta, "0 < beta <= 1")
+        self.inner = inner
+        self.reidentify = bool(reidentify)
+        self.beta = float(beta)
+        self.min_step = float(inner.params.min_step if min_step is None else min_step)
+        self.reset()
+
+    @property
+    def info(self) -> dict:
+        """The controller's info and the number of secant updates."""
+        return {**getattr(self.inner, "info", {}), "online_jacobian": "broyden",
+                "n_broyden": self.n_broyden}
+
+    def reset(self) -> None:
+        """Controller initial, no iterate pair; no scheduled re-identification."""
+        self.inner.reset()
+        if not self.reidentify:
+            self.inner.ip[K.HI_M] = 0  # the secant updates keep J; the supervisor asks
+        self.pair: tuple[np.ndarray, np.ndarray] | None = None
+        self.n_seen = 0
+        self.n_broyden = 0
+
+    def step(self, x: float, e_prev: float = 0.0) -> float:
+        """The controller's step; a secant update after each Gauss-Newton iteration."""
+        c = self.inner
+        theta_used = c.theta_app.copy() if c.ip[K.HI_PHASE] == 1 else None
+        u = c.step(x, e_prev)
+        if c.n_updates != self.n_seen:
+            self.n_seen = c.n_updates
+            eps = c.last_eps.copy()
+            if self.pair is not None and theta_used is not None:
+                d_th = theta_used - self.pair[0]
+                if float(np.max(np.abs(d_th))) > self.min_step:
+                    d_eps = eps - self.pair[1]
+                    J = c.jac
+                    J += self.beta * np.outer(d_eps - J @ d_th, d_th) / float(d_th @ d_th)
+                    self.n_broyden += 1
+            self.pair = None if theta_used is None else (theta_used, eps)
+        if c.ip[K.HI_PHASE] == 0:
+            self.pair = None
+        return u
+
+
+class Supervisor(_Wrapper):
+    """Divergence detection and safe recovery for any controller (module docstring)."""
+
+    def __init__(self, inner, *, fs: float, u_limit: float, window: float = 0.1,
+                 trip_db: float = 12.0, rise_db: float = 20.0, std: float = 0.0,
+                 clip: float = 0.0, id_time: float = 0.5, n_ref: int = 12,
+                 seed: int = 0) -> None:
+        self.inner = inner
+        core = getattr(inner, "core", inner)
+        self.fir = hasattr(core, "h") and std > 0 and np.count_nonzero(core.h) > 1
+        self.std, self.clip = float(std), float(clip)
+        self.n_id = max(1, int(round(id_time * fs)))
+        self.n_ref = int(n_ref)
+        self.seed = int(seed)
+        self.rise = 10.0 ** (rise_db / 10.0)
+        self.n_win = max(1, int(round(window * fs)))
+        self.u_limit = float(u_limit)
+        self.trip = 10.0 ** (trip_db / 10.0)
+        self.trip_db = float(trip_db)
+        self.reset()
+
+    @property
+    def info(self) -> dict:
+        """The controller's info and the recoveries made."""
+        return {**getattr(self.inner, "info", {}), "recoveries": self.recoveries,
+                "plant_changes": self.changes, "path_reidentifications": self.n_reident}
+
+    def _weights(self) -> np.ndarray:
+        core = self.core
+        return core.theta if hasattr(core, "theta") else core.w
+
+    def reset(self) -> None:
+        """Controller initial, monitor empty."""
+        self.inner.reset()
+        self.acc = 0.0
+        self.count = 0
+        self.ref: float | None = None
+        self.best = math.inf
+        self.good = self._weights().copy()
+        self.recoveries = 0
+        self.changes = 0
+        self.n_reident = 0
+        self.id_k = -1  # >= 0: samples of the running path identification
+        self.rng = np.random.default_rng(self.seed + 4243)
+        self.recovery_samples: list[int] = []
+        self.k = 0
+
+    def _recover(self) -> None:
+        core = self.core
+        self._weights()[:] = self.good
+        if hasattr(core, "theta") and core.hp[K.HP_ADAPT] != 0.0:
+            core.unfreeze()  # a fresh Jacobian identification around the restored gains
+        self.recoveries += 1
+        self.recovery_samples.append(self.k)
+        self.acc, self.count = 0.0, 0
+        self._start_identification()
+
+    def _start_identification(self) -> None:
+        if not self.fir or self.id_k >= 0 or self.core.fp[K.FP_ADAPT] == 0.0:
+            return
+        core = self.core
+        core.freeze()
+        n_h = core.h.size
+        self.id_k = 0
+        self.id_v = np.clip(self.std * self.rng.standard_normal(self.n_id + n_h),
+                            -self.clip, self.clip)
+        self.id_e = np.zeros(self.n_id)
+        self.id_x = np.zeros((self.n_id, self.n_ref))
+
+    def _identification_step(self, x: float, e_prev: float) -> float:
+        """One sample of the burst: record, command + noise; the fit at its end."""
+        core = self.core
+        n_h = core.h.size
+        k = self.id_k
+        if k > 0:
+            self.id_e[k - 1] = e_prev
+        u = self.inner.step(x, e_prev)  # frozen: the held weights on the new reference
+        if k < self.n_id:
+            pos = int(core.st[0])
+            self.id_x[k] = core.xbuf[pos: pos + self.n_ref]
+            self.id_k = k + 1
+            return u + float(self.id_v[n_h + k])
+        # the fit: e(n) = sum_i s_i v(n - i) + sum_j c_j x_ctrl(n - j) (+ a constant)
+        n = self.n_id
+        lags = np.lib.stride_tricks.sliding_window_view(self.id_v, n_h + 1)[:n, ::-1]
+        R = np.c_[lags[:, :n_h], self.id_x, np.ones(n)]
+        coef = np.linalg.lstsq(R, self.id_e, rcond=None)[0]
+        core.h[:] = coef[:n_h]
+        core.unfreeze()
+        self.id_k = -1
+        self.n_reident += 1
+        self.acc, self.count = 0.0, 0
+        self.best = math.inf
+        return u
+
+    def _changed(self) -> None:
+        """The error rose ``rise_db`` above its best: the plant changed; H re-identifies."""
+        core = self.core
+        if hasattr(core, "theta") and core.hp[K.HP_ADAPT] != 0.0 and core.ip[K.HI_PHASE] == 1:
+            core.unfreeze()
+        self.changes += 1
+        self._start_identification()
+        self.best = math.inf  # the new best is found again under the changed plant
+
+    def step(self, x: float, e_prev: float = 0.0) -> float:
+        """Monitor ``e_prev``; the controller's step; restore on a trip."""
+        if self.id_k >= 0:
+            self.k += 1
+            return self._identification_step(x, e_prev)
+        self.k += 1
+        self.acc += e_prev * e_prev
+        self.count += 1
+        if self.count >= self.n_win:
+            energy = self.acc / self.count
+            self.acc, self.count = 0.0, 0
+            if self.ref is None:
+                self.ref = max(energy, 1e-300)
+            elif energy > self.trip * self.ref:
+                self._recover()
+            elif energy > self.rise * self.best and self.best < self.ref / self.rise:
+                self._changed()
+            elif energy < self.best:
+                self.best = energy
+                self.good = self._weights().copy()
+        u = self.inner.step(x, e_prev)
+        if not math.isfinite(u) or abs(u) > self.u_limit:
+            self._recover()
+            u = math.copysign(self.u_limit, u) if math.isfinite(u) else 0.0
+        return u
+
+
+def online_controller(ctrl, design, *, u_max: float, std: float, clip: float,
+                      seed: int = 0):
+    """``ctrl`` with online path knowledge and the supervisor (module docstring).
+
+    ``std``, ``clip``: the plant's identification level (command units).
+    """
+    from piezoavc.control.harmonic import HarmonicController
+
+    if isinstance(ctrl, HarmonicController):
+        ctrl = BroydenJacobian(ctrl)
+    return Supervisor(ctrl, fs=design.fs, u_limit=u_max, std=std, clip=clip, seed=seed)
