@@ -107,6 +107,22 @@ SPEC_VALUES = {
     "scenario.window": 1.0,
     "scenario.disturbance_seed": 0,
     "scenario.online": False,
+    # the [hardware] defaults documented in docs/hardware.md (the served rig's scales)
+    "hardware.device": "",
+    "hardware.card_rate": 0.0,
+    "hardware.reference_channel": 1,
+    "hardware.error_channel": 2,
+    "hardware.command_channel": 1,
+    "hardware.reference_v_per_fs": 2.0,
+    "hardware.error_v_per_fs": 10.0,
+    "hardware.command_v_per_fs": 10.0,
+    "hardware.command_limit": 10.0,
+    "hardware.slew_limit": 2.0e4,
+    "hardware.runaway_db": 20.0,
+    "hardware.max_xruns_per_s": 5,
+    "hardware.dead_input_s": 0.5,
+    "hardware.dead_input_v": 1.0e-6,
+    "hardware.ramp": 0.1,
     # docs §7
     "coefficients.d311": -4.96e12,
     "coefficients.d312": -3.82e12,
@@ -459,3 +475,30 @@ def test_one_file_holds_scenario_controller_options_and_rig(tmp_path):
     bad.write_text("[scenario]\nf0 = -1.0\n")
     with pytest.raises(ConfigError, match="scenario.f0"):
         load_config(bad)
+
+
+def test_hardware_section_is_validated_and_shown_with_sources(tmp_path) -> None:
+    from piezoavc.config import load_config
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[hardware]\ncommand_limit = -1.0\n")
+    with pytest.raises(ConfigError, match=r"hardware\.command_limit=-1.*> 0"):
+        load_config(bad)
+    bad.write_text("[hardware]\nerror_channel = 1\n")  # the reference's input too
+    with pytest.raises(ConfigError, match=r"hardware\.error_channel=1.*reference_channel"):
+        load_config(bad)
+    bad.write_text("[hardware]\ncommand_v_per_fs = 5.0\n")  # the card clips below 10 V
+    with pytest.raises(ConfigError, match=r"hardware\.command_limit=10.*command_v_per_fs"):
+        load_config(bad)
+    good = tmp_path / "lab.toml"
+    good.write_text('[hardware]\ndevice = "USB"\ncard_rate = 48000.0\n')
+    cfg = load_config(good)
+    assert cfg.hardware.card_rate == 48000.0 and cfg.sources["hardware.device"].tag == "USER"
+    text = cfg.to_toml()
+    assert 'device = "USB"' in text and "[ASSUMED] V | the virtual rig's DAC range" in text
+    assert load_config(_write(tmp_path / "rt.toml", text), preset=None).hardware == cfg.hardware
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
