@@ -515,6 +515,10 @@ def simulate_cmd(
     seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
     fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
     allow_long: bool = _ALLOW_LONG,
+    scenario: list[str] = typer.Option([], "--scenario", help="A [scenario] field, "
+                                       "KEY=VALUE (repeatable; TOML values), e.g. "
+                                       "drift=sine, drift_amplitude=0.02, snr=60, "
+                                       "path_gain=0.6, reference=none, online=true."),
 ) -> None:
     """One closed-loop run (paper plant or rig); writes JSON, CSV, figures, summary."""
     from piezoavc._limits import check, check_seconds
@@ -525,6 +529,8 @@ def simulate_cmd(
     check("--f0", f0, lo=0.0, lo_open=True, unit="Hz")
     check("--seed", seed, lo=0, integer=True)
     cfg = _load("paper", config) if config is not None else None
+    if scenario:
+        cfg = _scenario_overrides(cfg, scenario)
     if plant == "paper":
         sc = (cfg or _load("paper", None)).scenario  # --f0/--fs over [scenario]
         check("--f0", sc.f0 if f0 is None else f0, lo=0.0, lo_open=True,
@@ -551,6 +557,27 @@ def simulate_cmd(
                + ", ".join(f"{int(k) * sc['f0']:g} Hz {v:.1f}" for k, v in lv.items()))
     for w in data.get("warnings", []):
         typer.echo(f"warning: {w}", err=True)
+
+
+def _scenario_overrides(cfg: Any, items: list[str]) -> Any:
+    """``cfg`` (default: the paper preset) with ``--scenario KEY=VALUE`` applied."""
+    import tomllib
+
+    from piezoavc.config import load_config
+    from piezoavc.errors import ConfigError
+
+    over: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--scenario {item!r} is invalid: allowed KEY=VALUE, e.g. snr=60")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word: a string (drift=sine)
+        over[f"scenario.{key}"] = value
+    return (cfg if cfg is not None else load_config()).with_overrides(over, source="--scenario")
 
 
 # sweeps and reports -----------------------------------------------------------------
