@@ -351,6 +351,31 @@ def test_cold_kernel_cache_is_detected_from_the_index_files(tmp_path):
     assert not kernels_cached([src])
 
 
+def test_kernels_cached_in_numba_user_cache_count(tmp_path):
+    # a read-only installation: numba writes the index into its user-wide cache instead
+    from piezoavc._progress import kernels_cached
+
+    pkg = tmp_path / "site" / "piezoavc"
+    pkg.mkdir(parents=True)
+    src = pkg / "_kernels.py"
+    src.write_text("@njit(cache=True)\ndef f(x):\n    return x\n")
+    user = tmp_path / "user-cache"
+    assert not kernels_cached([src], user_cache=user)
+    other = user / "elsewhere_0123"  # another package's _kernels.py: not ours
+    other.mkdir(parents=True)
+    (other / "_kernels.f-1.py311.nbi").write_bytes(b"")
+    os.utime(other / "_kernels.f-1.py311.nbi", (time.time() + 5, time.time() + 5))
+    assert not kernels_cached([src], user_cache=user)
+    from numba.core.caching import _CacheLocator
+
+    where = user / _CacheLocator.get_suitable_cache_subpath(str(src))
+    where.mkdir(parents=True)
+    idx = where / "_kernels.f-1.py311.nbi"
+    idx.write_bytes(b"")
+    os.utime(idx, (time.time() + 5, time.time() + 5))
+    assert kernels_cached([src], user_cache=user)
+
+
 def test_compile_notice_is_one_line_on_a_terminal_only(monkeypatch):
     import io
 

@@ -111,11 +111,37 @@ def _kernel_modules() -> list[Path]:
     return mods
 
 
-def kernels_cached(modules: list[Path] | None = None) -> bool:
-    """Whether every kernel module has a numba cache index newer than its source."""
+def _user_cache_dir(src: Path, root: Path) -> Path | None:
+    """Where numba's user-wide cache (``root``) keeps the index of ``src``'s kernels.
+
+    numba uses it where the package's ``__pycache__`` is read-only: one folder per source
+    folder, named by numba's own locator.
+    """
+    try:
+        from numba.core.caching import _CacheLocator
+    except ImportError:  # pragma: no cover - a numba without the locator: not found
+        return None
+    return root / _CacheLocator.get_suitable_cache_subpath(str(src))
+
+
+def kernels_cached(modules: list[Path] | None = None, *,
+                   user_cache: Path | None = None) -> bool:
+    """Whether every kernel module has a numba cache index newer than its source.
+
+    The index is looked for where numba writes it: the module's ``__pycache__``,
+    ``NUMBA_CACHE_DIR``, or numba's user-wide cache (``user_cache``; default numba's, e.g.
+    ``~/.cache/numba``) for a read-only installation.
+    """
     extra = os.environ.get("NUMBA_CACHE_DIR")
+    if user_cache is None:
+        from numba.misc.appdirs import AppDirs
+
+        user_cache = Path(AppDirs(appname="numba", appauthor=False).user_cache_dir)
     for src in modules if modules is not None else _kernel_modules():
         dirs = [src.parent / "__pycache__"]
+        user = _user_cache_dir(src, user_cache)
+        if user is not None:
+            dirs.append(user)
         if extra:
             dirs += [p.parent for p in Path(extra).rglob(f"{src.stem}.*.nbi")]
         try:
