@@ -265,7 +265,8 @@ def actuator(
 
 
 # measure / identify (numerics in piezoavc.studies.identify, imported lazily) -----------------
-measure_app = typer.Typer(help="Synthetic bench measurements (SI columns).",
+measure_app = typer.Typer(help="Bench measurements (SI columns): synthetic, or played "
+                          "through a backend.",
                           no_args_is_help=True, rich_markup_mode=None)
 identify_app = typer.Typer(help="Identify models from measurements; writes model.json, a fit "
                            "report and figures into --out.", no_args_is_help=True,
@@ -961,6 +962,83 @@ _HW_BLOCK = typer.Option(10, "--block", help="Samples per block (use the run's).
 _HW_LATENCY = typer.Option(None, "--latency", help="Backend latency, samples (use the run's).")
 _HW_SEED = typer.Option(0, "--seed", help="Excitation seed.")
 _HW_RIG = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False)
+
+
+@measure_app.command("backend")
+def measure_backend_cmd(
+    programme: str = typer.Argument(..., help="vx (voltage-displacement cycles), pe (P-E "
+                                    "cycles, Sawyer-Tower on the reference input) or forc."),
+    backend: str = _HW_BACKEND,
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (measurement.csv).",
+                             file_okay=False),
+    force: bool = _FORCE_OPTION,
+    config: Path | None = _HW_CONFIG,
+    calibration: Path | None = typer.Option(
+        None, "--calibration", dir_okay=False, help="calibration.json of `piezoavc calibrate` "
+        "with the same backend settings: its round-trip latency is compensated."),
+    latency_samples: int | None = typer.Option(None, "--latency-samples", help="The "
+                                               "round-trip latency instead, samples."),
+    amplitude: float = typer.Option(..., "--amplitude", help="Voltage amplitude at the "
+                                    "stack, V."),
+    amplifier_gain: float = typer.Option(..., "--amplifier-gain", help="Stack volts per "
+                                         "command volt (V/V)."),
+    displacement_scale: float = typer.Option(..., "--displacement-scale", help="Sensor "
+                                             "scale of the error input, m/V."),
+    reference_scale: float = typer.Option(1.0, "--reference-scale", help="pe: Sawyer-Tower "
+                                          "volts per reference-input volt (V/V)."),
+    series_capacitance: float | None = typer.Option(None, "--series-capacitance",
+                                                    help="pe: the Sawyer-Tower capacitor, F."),
+    frequency: float = typer.Option(10.0, "--frequency", help="Sine frequency, Hz (a whole "
+                                    "number of samples per cycle is used)."),
+    n_cycles: int = typer.Option(8, "--cycles", help="Cycles, including the 2-cycle soft "
+                                 "start."),
+    block: int = _HW_BLOCK,
+    latency: int | None = _HW_LATENCY,
+    rig_file: Path | None = _HW_RIG,
+) -> None:
+    """Play an identification programme through a backend; write what `identify` reads.
+
+    Wiring (docs/hardware.md): command output -> amplifier -> stack; displacement sensor ->
+    error input; Sawyer-Tower capacitor -> reference input (pe).  Run `piezoavc calibrate`
+    first and pass its calibration.json (the shaker off).
+    """
+    from piezoavc._limits import check
+    from piezoavc.realtime.measure import PROGRAMMES
+    from piezoavc.studies._output import staged_output
+
+    if programme not in PROGRAMMES:
+        raise ValueError(f"programme={programme!r} is invalid: allowed "
+                         + ", ".join(PROGRAMMES))
+    if backend == "virtual":
+        raise ValueError("backend='virtual' is invalid for measure: the virtual rig has no "
+                         "displacement or charge sensor (its input is the accelerometer); "
+                         "allowed a sound card (sounddevice; a JACK loopback tests the wiring)")
+    check("--amplitude", amplitude, lo=0.0, lo_open=True, hi=1e4, unit="V")
+    check("--amplifier-gain", amplifier_gain, lo=0.0, lo_open=True, unit="V/V")
+    check("--displacement-scale", displacement_scale, lo=0.0, lo_open=True, unit="m/V")
+    check("--reference-scale", reference_scale, lo=0.0, lo_open=True, unit="V/V")
+    check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
+    check("--cycles", n_cycles, lo=3, hi=10_000, integer=True)
+    check("--latency-samples", latency_samples, lo=0, hi=100_000, integer=True)
+    if (calibration is None) == (latency_samples is None):
+        raise ValueError("--calibration/--latency-samples: give exactly one (the round-trip "
+                         "latency to compensate; piezoavc calibrate measures it)")
+    from piezoavc.studies import hardware as hwst
+
+    lat = hwst.calibrated_latency(calibration) if calibration is not None \
+        else int(latency_samples)  # type: ignore[arg-type]
+    cfg, _, be = _hardware_setup(backend, config, rig_file, block, latency,
+                                 backend != "virtual", 0, 1.0)
+    check("--frequency", frequency, lo=0.0, lo_open=True, hi=be.fs / 8, unit="Hz",
+          hint="at least 8 samples per cycle")
+    with staged_output(out, "measure backend") as tmp:
+        res = hwst.measure_study(be, cfg, tmp, kind=programme, amplitude=amplitude,
+                                 frequency=frequency, n_cycles=n_cycles,
+                                 amplifier_gain=amplifier_gain, latency_samples=lat,
+                                 displacement_scale=displacement_scale,
+                                 reference_scale=reference_scale,
+                                 series_capacitance=series_capacitance)
+    typer.echo(f"{res['line']}; wrote {out}")
 
 
 @app.command("calibrate")

@@ -9,7 +9,9 @@ hardware side of ``piezoavc run`` (docs/hardware.md, "commands in order"):
    safe excitation level and its quality figures;
 3. :func:`path_controller`: ``run`` builds the controller from ``path.json`` (a
    :class:`~piezoavc.control.base.Design` with the identified
-   :class:`~piezoavc.control.path.PathModel`), never from a model of the rig.
+   :class:`~piezoavc.control.path.PathModel`), never from a model of the rig;
+4. :func:`measure_study` -> ``measurement.csv``: an identification programme (V-x or P-E
+   cycles, FORC) played through the backend, in the format ``piezoavc identify`` reads.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from piezoavc.errors import ParameterError, require
 
 __all__ = ["backend_from_config", "calibrate_study", "delayed_step", "identify_path_study",
-           "load_path", "path_controller", "reference_amplitude"]
+           "load_path", "measure_study", "path_controller", "reference_amplitude"]
 
 IDENT_TAPS_BEYOND_LATENCY = 128
 """FIR taps of a path identified through a backend beyond its latency + 4 blocks."""
@@ -196,3 +198,79 @@ def _summary(out: Path, title: str, line: str, files: list[str | None]) -> None:
     listed = ", ".join(f"`{f}`" for f in files if f)
     (out / "summary.md").write_text(f"# piezoavc {title}\n\n{line}.\n\nFiles: {listed}.\n",
                                     encoding="utf-8")
+
+
+def calibrated_latency(path: Path) -> int:
+    """``latency_samples`` of a ``calibration.json`` (``piezoavc calibrate``)."""
+    from piezoavc.errors import ConfigError
+
+    try:
+        data = json.loads(Path(path).read_text("utf-8"))
+        lat = data["latency_samples"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{path}: not a calibration.json of piezoavc calibrate "
+                          f"({type(exc).__name__}: {exc})") from None
+    require(isinstance(lat, int) and lat >= 0, f"{path}: latency_samples", lat,
+            "an integer >= 0")
+    return int(lat)
+
+
+def measure_study(be, cfg, out: Path, *, kind: str, amplitude: float, frequency: float,
+                  n_cycles: int, amplifier_gain: float, latency_samples: int,
+                  displacement_scale: float, reference_scale: float | None,
+                  series_capacitance: float | None) -> dict[str, Any]:
+    """Play an identification programme through ``be``; ``measurement.csv`` + figure."""
+    from piezoavc.identification.layouts import write_layout
+    from piezoavc.identification.measurements import Measurement
+    from piezoavc.realtime.backend import BackendPlant
+    from piezoavc.realtime.measure import measure_through, programme
+
+    plant = BackendPlant(be, u_max=cfg.hardware.command_limit)
+    v, f_real = programme(kind, amplitude=amplitude, fs=be.fs, frequency=frequency,
+                          n_cycles=n_cycles)
+    cols = measure_through(plant, v, amplifier_gain=amplifier_gain,
+                           latency_samples=latency_samples,
+                           displacement_scale=displacement_scale,
+                           reference_scale=reference_scale if kind == "pe" else None)
+    meta: dict[str, float] = {}
+    if math.isfinite(f_real):
+        meta["frequency"] = f_real
+    if kind == "pe":
+        require(series_capacitance is not None and series_capacitance > 0,
+                "--series-capacitance", series_capacitance,
+                "the Sawyer-Tower capacitor, F > 0 (a P-E record needs it)")
+        meta["series_capacitance"] = float(series_capacitance)
+    # the record must be one the identification accepts (a clipped or flat input fails here)
+    Measurement.from_columns({**cols, **meta}, source="the recorded programme",
+                             uniform=True)
+    data, _ = write_layout(out / "measurement.csv", cols, "csv", metadata=meta)
+    fig = _plot_measurement(cols, out)
+    line = (f"measure {kind}: {v.size} samples at {be.fs:g} Hz through {be!r}, "
+            f"{amplitude:g} V at the stack" + (f", {f_real:g} Hz" if math.isfinite(f_real)
+                                             else "") +
+            f", latency {latency_samples} samples compensated; displacement "
+            f"{1e6 * float(np.ptp(cols['displacement'])):.4g} um peak to peak; late blocks "
+            f"{plant.counters['missed']}, xruns {plant.counters['xruns']}")
+    _summary(out, f"measure {kind}", line + f". Identify with `piezoavc identify "
+             f"{'preisach' if kind == 'pe' else 'forc' if kind == 'forc' else 'stack'} "
+             f"{data.name}`", [data.name, fig])
+    return {"line": line, "columns": cols, "file": data}
+
+
+def _plot_measurement(cols: dict[str, Any], out: Path) -> str:
+    from piezoavc.plotting.style import new_figure, save
+
+    fig, (a, b) = new_figure(1, 2, figsize=(9, 3.2))
+    t, v, x = cols["time"], cols["voltage"], 1e6 * np.asarray(cols["displacement"])
+    a.plot(t, v, lw=0.8, label="voltage (V)")
+    a2 = a.twinx()
+    a2.plot(t, x, lw=0.8, color="C1", label="displacement")
+    a.set_xlabel("time (s)")
+    a.set_ylabel("stack voltage (V)")
+    a2.set_ylabel("displacement (um)", color="C1")
+    a.set_title("programme and response", fontsize=9)
+    b.plot(v, x, lw=0.6)
+    b.set_xlabel("stack voltage (V)")
+    b.set_ylabel("displacement (um)")
+    b.set_title("voltage-displacement loop (latency compensated)", fontsize=9)
+    return save(fig, out / "measurement.png")
