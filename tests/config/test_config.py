@@ -110,6 +110,7 @@ SPEC_VALUES = {
     # the [hardware] defaults documented in docs/hardware.md (the served rig's scales)
     "hardware.device": "",
     "hardware.card_rate": 0.0,
+    "hardware.dc_block_hz": 0.0,
     "hardware.reference_channel": 1,
     "hardware.error_channel": 2,
     "hardware.command_channel": 1,

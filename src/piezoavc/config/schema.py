@@ -698,6 +698,12 @@ class HardwareSection(_Section):
         "of fs", ge=0, description="The card's sampling rate; the backend resamples to fs.",
         default_source=("docs §15.4: the controllers' rate (no resampling)", "ASSUMED"),
     )
+    dc_block_hz: float = _field(
+        0.0, unit="Hz", allowed="0 (off) or a corner frequency > 0 below fs/100", ge=0,
+        description="First-order DC blocker on both inputs (a DC-coupled card's offset; "
+        "an AC-coupled card's drift after a step); 0: off.",
+        default_source=("docs §15.1: cards are AC-coupled already; off", "ASSUMED"),
+    )
     reference_channel: int = _field(
         1, unit="-", allowed="an integer >= 1", ge=1, description="Input channel of the "
         "reference (shaker drive or base accelerometer).",

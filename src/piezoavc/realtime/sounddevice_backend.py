@@ -35,9 +35,22 @@ import numpy as np
 from piezoavc.errors import ParameterError, require
 from piezoavc.realtime.backend import BackendSettings, register_backend
 
-__all__ = ["SoundDeviceBackend", "list_devices"]
+__all__ = ["SoundDeviceBackend", "dc_blocker", "list_devices"]
 
 RING = 1 << 16
+
+
+def dc_blocker(f_c: float, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """First-order DC blocker ``g (1 - z^-1) / (1 - p z^-1)``, ``p = exp(-2 pi f_c / fs)``.
+
+    The matched-pole high-pass of an RC coupling with corner ``f_c`` (Hz), scaled by
+    ``g = (1 + p) / 2`` to unit gain at fs/2: zero gain at DC and ``|H| = 1 / sqrt(1 +
+    (f_c / f)^2)`` to ``O((f_c / fs)^2)`` in the band.  Returns ``(b, a)`` for
+    :func:`scipy.signal.lfilter`.
+    """
+    p = math.exp(-2.0 * math.pi * f_c / fs)
+    g = 0.5 * (1.0 + p)
+    return np.array([g, -g]), np.array([1.0, -p])
 """Ring-buffer length, card samples (26 s at 2.5 kHz, 1.4 s at 48 kHz)."""
 
 RESAMPLE_TAPS_PER_R = 12
@@ -125,6 +138,10 @@ class SoundDeviceBackend:
         self.block = block
         self.latency = lat
         self._Bc, self._Lc = block * R, lat * R  # block and latency at the card's rate
+        dc = float(getattr(hardware, "dc_block_hz", 0.0))
+        require(dc == 0.0 or 0.0 < dc < fs / 100.0, "hardware.dc_block_hz", dc,
+                f"0 (off) or 0 < f_c < fs/100 = {fs / 100.0:g} Hz")
+        self._dc = dc_blocker(dc, float(fs)) if dc > 0 else None
         if R > 1:
             from scipy.signal import firwin
 
@@ -198,6 +215,7 @@ class SoundDeviceBackend:
             nz = self._fir.size - 1
             self._zi_in = np.zeros((nz, 2))
             self._zi_out = np.zeros(nz)
+        self._zi_dc = np.zeros((1, 2))  # DC blocker state of the two inputs
         self._j = 0
         self._late_seen = 0
         self.missed = 0
@@ -242,6 +260,10 @@ class SoundDeviceBackend:
 
             blk, self._zi_in = lfilter(self._fir, 1.0, blk, axis=0, zi=self._zi_in)
             blk = blk[self.R - 1::self.R]
+        if self._dc is not None:  # at the controllers' rate, state kept across blocks
+            from scipy.signal import lfilter
+
+            blk, self._zi_dc = lfilter(*self._dc, blk, axis=0, zi=self._zi_dc)
         return blk[:, 0] * self.hw.reference_v_per_fs, blk[:, 1] * self.hw.error_v_per_fs
 
     def write(self, u: np.ndarray) -> None:
