@@ -73,3 +73,22 @@ class Wiring:
         self._stop.set()
         self._t.join()
         self.client.close()
+
+
+@pytest.fixture
+def wired_card(jack_server):
+    """``(hardware, backend, period)``: a sound-card backend whose command output 1 is wired
+    to its error input 2 in the JACK graph (2.5 V out, 4 V in full scale, so a calibration
+    that is not applied, or applied twice, shows); the wire is removed afterwards."""
+    from piezoavc.config.schema import HardwareSection
+    from piezoavc.realtime.sounddevice_backend import SoundDeviceBackend
+
+    fs, period = jack_server
+    hw = HardwareSection(reference_channel=1, error_channel=2, command_channel=1,
+                         command_v_per_fs=2.5, error_v_per_fs=4.0, command_limit=2.5)
+    be = SoundDeviceBackend(hw, fs=fs, block=8, latency=21)
+    wire = Wiring(out=hw.command_channel - 1, inp=hw.error_channel - 1)
+    try:
+        yield hw, be, period
+    finally:
+        wire.close()

@@ -18,38 +18,32 @@ from piezoavc.realtime.sounddevice_backend import SoundDeviceBackend
 from .conftest import Wiring
 
 
-def test_loopback_calibrated_command_comes_back_with_the_latency_and_gain(jack_server, rng):
-    fs, period = jack_server
-    hw = HardwareSection(reference_channel=1, error_channel=2, command_channel=1,
-                         command_v_per_fs=2.5, error_v_per_fs=4.0, command_limit=2.5)
-    be = SoundDeviceBackend(hw, fs=fs, block=8, latency=21)
-    wire = Wiring(out=hw.command_channel - 1, inp=hw.error_channel - 1)
-    try:
-        plant = BackendPlant(be, u_max=2.5, identification_std=0.3)
-        u = np.clip(rng.normal(0.0, 0.3, int(fs)), -0.9, 0.9)  # 1 s
-        y = plant.run(u)
-        expected = be.latency + period - 1
-        xc = [float(np.dot(y[k:], u[:u.size - k])) for k in range(3 * expected)]
-        lag = int(np.argmax(np.abs(xc)))
-        assert lag == expected, (lag, expected)
-        g_wire = hw.error_v_per_fs / hw.command_v_per_fs
-        back, sent = y[lag:], u[:u.size - lag]
-        ok = np.abs(back - g_wire * sent) <= 1e-6 * 4.0  # float32 through the server
-        # a sample that is not the scaled command is a late one the card played as zero
-        # (a loaded machine); it never shifts the stream
-        assert np.all(back[~ok] == 0.0)
-        assert ok.mean() > 0.98, ok.mean()
-        if (~ok).any():
-            assert plant.counters["missed"] > 0
-        gain = float(np.dot(back[ok], sent[ok]) / np.dot(sent[ok], sent[ok]))
-        assert abs(gain / g_wire - 1.0) < 1e-6, gain
-        # the calibration through the same loopback: the same latency and gain
-        res = calibrate(plant, f0=fs / 20, n_harmonics=2, n_samples=int(fs))
-        assert res["latency_samples"] == expected
-        assert abs(res["gain"] / g_wire - 1.0) < 1e-2
-        assert res["noise_floor"]["error_rms_v"] < 1e-6  # a wire in a dummy graph is silent
-    finally:
-        wire.close()
+def test_loopback_calibrated_command_comes_back_with_the_latency_and_gain(wired_card, rng):
+    hw, be, period = wired_card
+    fs = be.fs
+    plant = BackendPlant(be, u_max=2.5, identification_std=0.3)
+    u = np.clip(rng.normal(0.0, 0.3, int(fs)), -0.9, 0.9)  # 1 s
+    y = plant.run(u)
+    expected = be.latency + period - 1
+    xc = [float(np.dot(y[k:], u[:u.size - k])) for k in range(3 * expected)]
+    lag = int(np.argmax(np.abs(xc)))
+    assert lag == expected, (lag, expected)
+    g_wire = hw.error_v_per_fs / hw.command_v_per_fs
+    back, sent = y[lag:], u[:u.size - lag]
+    ok = np.abs(back - g_wire * sent) <= 1e-6 * 4.0  # float32 through the server
+    # a sample that is not the scaled command is a late one the card played as zero
+    # (a loaded machine); it never shifts the stream
+    assert np.all(back[~ok] == 0.0)
+    assert ok.mean() > 0.98, ok.mean()
+    if (~ok).any():
+        assert plant.counters["missed"] > 0
+    gain = float(np.dot(back[ok], sent[ok]) / np.dot(sent[ok], sent[ok]))
+    assert abs(gain / g_wire - 1.0) < 1e-6, gain
+    # the calibration through the same loopback: the same latency and gain
+    res = calibrate(plant, f0=fs / 20, n_harmonics=2, n_samples=int(fs))
+    assert res["latency_samples"] == expected
+    assert abs(res["gain"] / g_wire - 1.0) < 1e-2
+    assert res["noise_floor"]["error_rms_v"] < 1e-6  # a wire in a dummy graph is silent
 
 
 def test_resampling_backend_keeps_the_level_in_band_and_adds_its_filter_delay(jack_server):

@@ -9,42 +9,32 @@ calibration is compensated, and the record must load as a measurement ``identify
 import numpy as np
 import pytest
 
-from piezoavc.config.schema import HardwareSection
 from piezoavc.identification.measurements import Measurement
 from piezoavc.realtime.backend import BackendPlant
 from piezoavc.realtime.calibrate import calibrate
 from piezoavc.realtime.measure import measure_through, programme
-from piezoavc.realtime.sounddevice_backend import SoundDeviceBackend
-
-from .conftest import Wiring
 
 
-def test_programme_through_a_wire_is_recorded_aligned_and_calibrated(jack_server):
-    fs, period = jack_server
-    hw = HardwareSection(reference_channel=1, error_channel=2, command_channel=1,
-                         command_v_per_fs=2.5, error_v_per_fs=4.0, command_limit=2.5)
-    be = SoundDeviceBackend(hw, fs=fs, block=8, latency=21)
-    wire = Wiring(out=hw.command_channel - 1, inp=hw.error_channel - 1)
-    try:
-        plant = BackendPlant(be, u_max=2.5, identification_std=0.3)
-        lat = calibrate(plant, f0=fs / 20, n_harmonics=2, n_samples=int(fs))["latency_samples"]
-        gain, scale = 40.0, 2e-6  # amplifier V/V, sensor m/V
-        v, f_real = programme("vx", amplitude=60.0, fs=fs, frequency=25.0, n_cycles=5)
-        assert f_real == pytest.approx(fs / round(fs / 25.0))
-        cols = measure_through(plant, v, amplifier_gain=gain, latency_samples=lat,
-                               displacement_scale=scale)
-        g_wire = hw.error_v_per_fs / hw.command_v_per_fs
-        expected = scale * g_wire * v / gain
-        ok = np.abs(cols["displacement"] - expected) <= 1e-6 * 4.0 * scale
-        assert ok.mean() > 0.98, ok.mean()  # a late block plays as zero on a loaded machine
-        assert np.all(cols["displacement"][~ok] == 0.0)
-        # one sample of latency left uncompensated would show as a misfit everywhere
-        mis = np.abs(np.roll(cols["displacement"], 1) - expected) <= 1e-6 * 4.0 * scale
-        assert mis.mean() < 0.5
-        m = Measurement.from_columns({**cols, "frequency": f_real}, source="jack")
-        assert m.displacement is not None and m.time.size == v.size
-    finally:
-        wire.close()
+def test_programme_through_a_wire_is_recorded_aligned_and_calibrated(wired_card):
+    hw, be, _ = wired_card
+    fs = be.fs
+    plant = BackendPlant(be, u_max=2.5, identification_std=0.3)
+    lat = calibrate(plant, f0=fs / 20, n_harmonics=2, n_samples=int(fs))["latency_samples"]
+    gain, scale = 40.0, 2e-6  # amplifier V/V, sensor m/V
+    v, f_real = programme("vx", amplitude=60.0, fs=fs, frequency=25.0, n_cycles=5)
+    assert f_real == pytest.approx(fs / round(fs / 25.0))
+    cols = measure_through(plant, v, amplifier_gain=gain, latency_samples=lat,
+                           displacement_scale=scale)
+    g_wire = hw.error_v_per_fs / hw.command_v_per_fs
+    expected = scale * g_wire * v / gain
+    ok = np.abs(cols["displacement"] - expected) <= 1e-6 * 4.0 * scale
+    assert ok.mean() > 0.98, ok.mean()  # a late block plays as zero on a loaded machine
+    assert np.all(cols["displacement"][~ok] == 0.0)
+    # one sample of latency left uncompensated would show as a misfit everywhere
+    mis = np.abs(np.roll(cols["displacement"], 1) - expected) <= 1e-6 * 4.0 * scale
+    assert mis.mean() < 0.5
+    m = Measurement.from_columns({**cols, "frequency": f_real}, source="jack")
+    assert m.displacement is not None and m.time.size == v.size
 
 
 def test_measure_refuses_the_virtual_rig_and_a_missing_latency(tmp_path):
