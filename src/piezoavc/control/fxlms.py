@@ -420,7 +420,12 @@ def make_a2(design, *, mu: Positive | None = None, time_constant: Positive = 0.0
     design
         :class:`~piezoavc.control.base.Design`.
     mu, time_constant, margin, n_taps, leak, normalised
-        As for A1 (the default step uses the identified path).
+        As for A1 (the default step uses the identified path).  With the equaliser (the
+        default variant) the reference's ``n_harmonics`` lines share the normalised step, so
+        the default is ``n_harmonics`` times A1's for the same ``time_constant`` per line
+        (under the same stability cap); measured at 150 Hz, three harmonics, a +-2 % drift at
+        1 Hz/s: the shared step kept 24.2 dB in the worst 1 s window, the per-line step
+        32.7 dB (docs §10.4, §10.8).
     variant
         ``"fir"`` (default): the generator's output filtered by the identified FIR, as A1
         filters its reference.  ``"delayed"`` (A2-d, the paper's point): the real gain with
@@ -461,7 +466,14 @@ def make_a2(design, *, mu: Positive | None = None, time_constant: Positive = 0.0
     D = D if delay is None else int(delay)
     require(D >= 0, "delay", D, "an integer >= 0")
     h = {"fir": path.h, "delayed": np.r_[np.zeros(D), G], "literal": np.array([G])}[variant]
-    mu_bar, info = _step(design, path, mu, time_constant, margin)
+    eq = (variant == "fir") if equalise is None else bool(equalise)
+    # the equalised reference carries n_harmonics lines of equal power: the normalisation by
+    # |r|^2 shares the step between them, so each line converges n_harmonics times slower
+    # than mu_bar's time constant; the default step gives every line the time constant
+    # (still under the stability cap; docs §10.4)
+    n_lines = int(design.n_harmonics) if eq else 1
+    mu_bar, info = _step(design, path, mu, time_constant / n_lines, margin)
+    info["lines_sharing_the_step"] = n_lines
     if stack is None:
         from piezoavc.actuator import StackActuator
 
@@ -476,8 +488,7 @@ def make_a2(design, *, mu: Positive | None = None, time_constant: Positive = 0.0
     n_taps = default_taps(design.f0, design.fs) if n_taps is None else n_taps
     info["n_taps"] = n_taps
     sos = reference_filter(amps, path, f0=design.f0, fs=design.fs,
-                           lowpass=fir if lowpass is None else lowpass,
-                           equalise=fir if equalise is None else equalise)
+                           lowpass=fir if lowpass is None else lowpass, equalise=eq)
     info["reference_sections"] = 0 if sos is None else int(sos.shape[0])
     return FxLMS(h, FxLMSParams(n_taps=n_taps, mu=mu_bar, leak=leak, normalised=normalised),
                  generator=gen, generator_gain=u_g / x_amp, generator_scale=x_amp / amp,

@@ -366,9 +366,9 @@ def make_h(design, *, mu: Positive | None = None, n_controlled: PositiveInt | No
         command's lines into every other harmonic (and, above ``fs / 2``, into aliased
         lines); lines H does not drive are not held down.  Measured on the paper plant, 20 s:
         with K = 3 the 5f0 line rises from below -250 dB to -12 dB re the off f0 and the
-        total error RMS is 0.162 m/s^2 (A2: 0.078); K = 5 gives 0.083, K = 8 0.042 m/s^2,
-        with f0..3f0 below -240 dB.  ``K`` may go beyond ``fs / 2``: harmonic ``k`` is then
-        its folded line (:func:`folded_frequency`), up to :func:`line_count` separable
+        total error RMS is 0.162 m/s^2 (the default A2: 0.073); K = 5 gives 0.083, K = 8
+        0.042 m/s^2, with f0..3f0 below -240 dB.  ``K`` may go beyond ``fs / 2``: harmonic
+        ``k`` is then its folded line (:func:`folded_frequency`), up to :func:`line_count` separable
         lines; what remains of the error at K = 8 are harmonics 9..16 folded back (to 1150,
         1000 ... 100 Hz), and K = 16 / 24 give 0.011 / 0.008 m/s^2 at the paper's point
         (f0..3f0 still below -150 / -110 dB; bench/bench_h_lines.py).  The default stops at

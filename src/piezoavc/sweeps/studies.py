@@ -136,7 +136,7 @@ run.drift = ["sine"]
 run.drift_amplitude = [0.02]
 run.drift_rate = [0.25, 0.5, 1.0]
 
-# A2 with a faster step (its normalised step is shared by its harmonics), H online
+# A2 with a shorter per-line time constant (the stability cap then binds), H online
 [[grid]]
 run.controller = ["A2"]
 run.time_constant = [0.02]
