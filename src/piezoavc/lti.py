@@ -95,8 +95,14 @@ def _tf_taps(num: np.ndarray, den: np.ndarray, n: int) -> np.ndarray:
     return lfilter(b, den, delta)
 
 
-def _ss_taps(A: Any, B: Any, C: Any, D: Any, n: int) -> np.ndarray:
-    """Markov parameters ``D, CB, CAB, CA²B, ...`` of a SISO discrete state space."""
+def _siso(A: Any, B: Any, C: Any, D: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(A, B, C, D)`` of a SISO state space as C-contiguous arrays: (n, n), (n,), (n,), float.
+
+    Raises
+    ------
+    ParameterError
+        More than one input or output.
+    """
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     C = np.asarray(C, dtype=float).reshape(-1, A.shape[0])
@@ -104,11 +110,18 @@ def _ss_taps(A: Any, B: Any, C: Any, D: Any, n: int) -> np.ndarray:
     if B.shape[1] != 1 or C.shape[0] != 1:
         raise ParameterError(f"system is invalid: {C.shape[0]} outputs x {B.shape[1]} inputs; "
                              "allowed a single-input single-output system")
+    return (np.ascontiguousarray(A), np.ascontiguousarray(B[:, 0]),
+            np.ascontiguousarray(C[0]), float(D[0, 0]))
+
+
+def _ss_taps(A: Any, B: Any, C: Any, D: Any, n: int) -> np.ndarray:
+    """Markov parameters ``D, CB, CAB, CA²B, ...`` of a SISO discrete state space."""
+    A, b, c, d = _siso(A, B, C, D)
     h = np.empty(n)
-    h[0] = D[0, 0]
-    x = B[:, 0].copy()
+    h[0] = d
+    x = b.copy()
     for k in range(1, n):
-        h[k] = C[0] @ x
+        h[k] = c @ x
         x = A @ x
     return h
 
@@ -406,12 +419,4 @@ def discrete_ss(system: Any, *, fs: float | None = None, method: str = "zoh"
         sys = system
         sys = _control_discrete(sys, fs, method)
         A, B, C, D = control.ssdata(sys)
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
-    C = np.asarray(C, dtype=float).reshape(-1, A.shape[0])
-    D = np.atleast_2d(np.asarray(D, dtype=float))
-    if B.shape[1] != 1 or C.shape[0] != 1:
-        raise ParameterError(f"system is invalid: {C.shape[0]} outputs x {B.shape[1]} "
-                             "inputs; allowed a single-input single-output system")
-    return (np.ascontiguousarray(A), np.ascontiguousarray(B[:, 0]),
-            np.ascontiguousarray(C[0]), float(D[0, 0]))
+    return _siso(A, B, C, D)
