@@ -116,10 +116,7 @@ def check_output(out: str | Path, command: str = "piezoavc", *,
         if not os.access(out, os.W_OK | os.X_OK):
             raise ParameterError(f"out={str(out)!r} is not writable: allowed a folder you "
                                  "can write")
-    parent = _existing_parent(out)
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ParameterError(f"out={str(out)!r} is not writable (no write permission in "
-                             f"{str(parent)!r}): allowed a folder you can write")
+    _check_parent_writable(out, "out")
 
 
 def _check_replaceable(out: Path, ident: dict[str, Any]) -> None:
@@ -142,6 +139,14 @@ def _existing_parent(out: Path) -> Path:
     while not p.exists() and p != p.parent:
         p = p.parent
     return p
+
+
+def _check_parent_writable(path: Path, option: str) -> None:
+    """ParameterError naming ``option`` unless the nearest existing parent is writable."""
+    parent = _existing_parent(path)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError(f"{option}={str(path)!r} is not writable (no write permission in "
+                             f"{str(parent)!r}): allowed a folder you can write")
 
 
 def _owner_alive(pid: int, created: float) -> bool:
@@ -260,10 +265,7 @@ def check_file_output(path: str | Path, *, force: bool | None = None) -> None:
     if path.exists() and not ident["force"]:
         raise ParameterError(f"out={str(path)!r} exists: allowed a new file, or --force to "
                              "replace it")
-    parent = _existing_parent(path)
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ParameterError(f"out={str(path)!r} is not writable (no write permission in "
-                             f"{str(parent)!r}): allowed a folder you can write")
+    _check_parent_writable(path, "out")
 
 
 @contextmanager
@@ -324,10 +326,7 @@ def check_owned_file(path: str | Path, out: str | Path, command: str, *,
             raise ParameterError(f"{option}={str(path)!r} exists and was not written by this "
                                  "command: allowed a new file, the same command again, or "
                                  "--force to replace it")
-    parent = _existing_parent(path)
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ParameterError(f"{option}={str(path)!r} is not writable (no write permission "
-                             f"in {str(parent)!r}): allowed a folder you can write")
+    _check_parent_writable(path, option)
 
 
 def write_owned_file(path: str | Path, text: str, out: str | Path) -> None:
