@@ -145,14 +145,15 @@ def identify_path(
         rng = np.random.default_rng(seed)
         v = np.clip(rng.normal(0.0, std, int(n_samples)), -clip, clip)
     y = _drive(plant.quiet(seed=seed), v, linearise)
-    R = _regressor(v, n_taps)
-    h, P, lam = _ridge(R, y)
+    G, b = _normal_equations(v, y, n_taps)
+    h, P, lam = _ridge(G, b, float(y @ y), y.size)
     if method == "lms":
+        R = _regressor(v, n_taps)
         h = np.zeros(n_taps)
         for k in range(v.size):
             r = R[k]
             h += mu * (y[k] - h @ r) * r / (r @ r + 1e-12)
-    res = y - R @ h
+    res = y - np.convolve(v, h)[: v.size]  # y - R h
     ny = float(np.linalg.norm(y - y.mean()))
     info["ridge"] = lam
     meas = None
@@ -171,20 +172,47 @@ def identify_path(
     return path
 
 
-def _ridge(R: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def _normal_equations(v: np.ndarray, y: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(R^T R, R^T y)`` of the Toeplitz regressor ``R[k, i] = v[k - i]`` without forming ``R``.
+
+    ``R^T R`` is Toeplitz but for the start of the record: ``(R^T R)_{i, i+d} = r_d -
+    sum_{t<i} w_t w_{t+d}`` with ``r_d = sum_m v_{m+d} v_m`` the autocorrelation and ``w`` the
+    record reversed (the rows the shifted column loses at the end).  The correlations come
+    from FFTs (``scipy.signal.correlate``), the corrections from one cumulative sum: O(N log
+    N + n^2) instead of the O(N n^2) of ``R.T @ R`` (the dense product is the oracle in the
+    tests).  Needs ``N >= 2 n``.
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy.signal import correlate
+
+    N = v.size
+    r = correlate(v, v, mode="full")[N - 1: N - 1 + n]
+    b = correlate(y, v, mode="full")[N - 1: N - 1 + n]
+    w = v[::-1][: 2 * n]
+    prod = sliding_window_view(w, n)[:n] * w[:n, None]  # prod[t, d] = w_t w_{t+d}
+    C = np.vstack([np.zeros((1, n)), np.cumsum(prod, axis=0)[:-1]])  # C[i, d] = sum_{t<i}
+    i, j = np.triu_indices(n)
+    G = np.empty((n, n))
+    G[i, j] = r[j - i] - C[i, j - i]
+    G[j, i] = G[i, j]
+    return G, b
+
+
+def _ridge(G: np.ndarray, b: np.ndarray, yy: float, N: int
+           ) -> tuple[np.ndarray, np.ndarray, float]:
     """Tikhonov least squares ``min |y - R h|^2 + lam |h|^2``, ``lam`` by GCV (docs §10.3.1).
 
-    Returns the taps, their posterior covariance ``s^2 (R^T R + lam I)^-1`` (``s^2`` the
-    residual variance over the residual degrees of freedom) and ``lam``.  From one
-    eigendecomposition ``R^T R = V diag(g) V^T``: with ``c = V^T R^T y`` the estimate is
-    ``V c / (g + lam)`` and the generalised cross-validation score (Golub, Heath & Wahba
-    1979) ``N |y - R h|^2 / (N - sum g / (g + lam))^2`` is minimised over a log grid.
+    Takes the normal equations ``G = R^T R``, ``b = R^T y``, ``yy = y^T y`` and the record
+    length ``N`` (:func:`_normal_equations`).  Returns the taps, their posterior covariance
+    ``s^2 (R^T R + lam I)^-1`` (``s^2`` the residual variance over the residual degrees of
+    freedom) and ``lam``.  From one eigendecomposition ``R^T R = V diag(g) V^T``: with ``c =
+    V^T R^T y`` the estimate is ``V c / (g + lam)`` and the generalised cross-validation score
+    (Golub, Heath & Wahba 1979) ``N |y - R h|^2 / (N - sum g / (g + lam))^2`` is minimised over
+    a log grid.
     """
-    N = y.size
-    g, V = np.linalg.eigh(R.T @ R)
+    g, V = np.linalg.eigh(G)
     g = np.clip(g, 0.0, None)
-    c = V.T @ (R.T @ y)
-    yy = float(y @ y)
+    c = V.T @ b
     top = max(float(g.max()), 1e-300)
     best = (math.inf, 0.0, 0.0, 0.0)
     for lam in top * np.logspace(-14, 0, 57):
