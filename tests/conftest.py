@@ -15,3 +15,17 @@ settings.load_profile("piezoavc")
 def rng():
     """A seeded generator per test (never a global seed)."""
     return np.random.default_rng(20261213)
+
+
+# Tests that drive the one JACK server of the machine (a served rig, PortAudio clients,
+# wiring threads) run one after another in one pytest-xdist worker: two at once would see
+# each other's ports and load.  The rest spread over the workers (`-n`, pyproject's addopts).
+JACK_MODULES = ("test_served_rig", "test_jack_loopback", "test_dc_block",
+                "test_measure_backend")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] in JACK_MODULES or \
+                "jack_server" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("jack"))

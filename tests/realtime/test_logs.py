@@ -247,7 +247,7 @@ def test_an_exception_at_the_summary_step_keeps_the_folder_marked_failed(tmp_pat
 # -- the lock -----------------------------------------------------------------------------------
 def test_two_commands_into_one_out_one_succeeds_the_other_is_refused(tmp_path):
     out = tmp_path / "o"
-    first = _spawn("run", "--backend", "virtual", "--seconds", 60, "--out", out)
+    first = _spawn("run", "--backend", "virtual", "--seconds", 20, "--out", out)
     try:
         lock = tmp_path / ".o.lock"
         _wait_for(lambda: lock.is_file() and lock.stat().st_size > 0, 120, "the lock", first)

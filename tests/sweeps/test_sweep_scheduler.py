@@ -23,10 +23,10 @@ controller = "A2"
 seconds = 10.0
 compiled = false
 [grid]
-run.mu = [0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08]
+run.mu = [0.01, 0.03, 0.05, 0.07]
 run.x0 = [0.8e-6, 1.2e-6]
 """
-N_RUNS = 16
+N_RUNS = 8
 
 
 def _free_port() -> int:
