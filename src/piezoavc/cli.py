@@ -751,12 +751,16 @@ def _rig_serve(params, jack: bool, config, seconds, status, shaker, seed, peer) 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: server.stop())
     signal.signal(signal.SIGUSR1, lambda *_: server.set_shaker(not server.shaker))
+    signal.signal(signal.SIGUSR2, lambda *_: server.set_swapped(not server.swapped))
 
     def ready(st):
         typer.echo(f"rig serve: JACK client {st['ports']} at {st['fs']:g} Hz, period "
                    f"{st['period']} samples, rig delay D = {st['rig_delay_samples']} samples, "
                    f"latency reported {st['latency_samples']} samples (D + one period), "
-                   f"shaker {'on' if st['shaker'] else 'off'}", err=True)
+                   f"shaker {'on' if st['shaker'] else 'off'}"
+                   + (f", monitors {st['ports'][3:]}, swapped onto the error/reference port by "
+                      "SIGUSR2" if st.get("monitor_delay_samples") is not None else ""),
+                   err=True)
 
     st = server.serve(seconds, status_path=status, on_ready=ready)
     typer.echo(f"rig serve: {st['periods']} periods, {st['xruns']} xruns, max process "
@@ -893,6 +897,10 @@ def run_cmd(
         "attenuation is against it; default 3 s, at most the run's --seconds)."),
     baseline: Path | None = typer.Option(None, "--baseline", file_okay=False, help="Take the "
                                          "baseline of an earlier run folder instead."),
+    stack_file: Path | None = typer.Option(
+        None, "--stack", dir_okay=False, help="model.json of `piezoavc identify stack` (e.g. "
+        "of a `measure backend vx` record): the stack model of INV's inverse and A2's "
+        "generator, over --config's."),
 ) -> None:
     """Run a controller in the real-time loop; Ctrl-C / SIGTERM ramps down and stops cleanly.
 
@@ -929,13 +937,14 @@ def run_cmd(
                                       seed, seconds)
     _compile_notice()
     f0 = params.f0 if backend == "virtual" else cfg.scenario.f0
+    stack_opts = _stack_model_options(stack_file, controller)
     if path_file is not None:
         from piezoavc.simulation.rig import rig_scenario
         from piezoavc.studies.hardware import load_path, path_controller
 
         n_h = rig_scenario(params).n_harmonics
         ctrl, _ = path_controller(controller, load_path(path_file), cfg, be, f0=f0,
-                                  n_harmonics=n_h, rig_params=params)
+                                  n_harmonics=n_h, rig_params=params, options=stack_opts)
     elif backend == "virtual":
         from piezoavc.simulation.rig import Rig, rig_controller
         from piezoavc.studies.hardware import delayed_step
@@ -944,7 +953,7 @@ def run_cmd(
 
         key = controller.upper().rstrip("E")
         ctrl = rig_controller(controller, Rig(params, seed=seed), latency=be.latency,
-                              seed=seed, **stack_options(key, cfg),
+                              seed=seed, **{**stack_options(key, cfg), **stack_opts},
                               **({"mu": delayed_step(0.05, be.latency)}
                                  if key in ("A1", "A2") else {}))
     else:
@@ -1015,6 +1024,27 @@ def run_cmd(
         cause = log.stop_reason.split(":", 1)[1].strip()
         typer.echo(f"error: the run stopped on a fault ({cause}); log in {out}", err=True)
         raise typer.Exit(EXIT_DIVERGED)
+
+
+def _stack_model_options(stack_file: Path | None, controller: str) -> dict:
+    """``{"stack": model}`` of ``run --stack FILE`` (an identified stack model), or ``{}``."""
+    if stack_file is None:
+        return {}
+    from piezoavc.actuator import StackActuator
+    from piezoavc.control.base import get_controller
+    from piezoavc.identification import load_model
+
+    key = controller.upper().rstrip("E")
+    if "stack" not in get_controller(key).options:
+        raise ValueError(f"--stack={str(stack_file)!r} is invalid with --controller "
+                         f"{controller}: allowed with A2 or INV (the controllers that model "
+                         "the stack)")
+    model = load_model(stack_file)
+    if not isinstance(model, StackActuator):
+        raise ValueError(f"--stack={str(stack_file)!r} is invalid: it holds a "
+                         f"{type(model).__name__}; allowed the model.json of `piezoavc "
+                         "identify stack`")
+    return {"stack": model}
 
 
 @app.command("devices")
@@ -1100,10 +1130,6 @@ def measure_backend_cmd(
                                     "stack, V."),
     amplifier_gain: float = typer.Option(..., "--amplifier-gain", help="Stack volts per "
                                          "command volt (V/V)."),
-    displacement_scale: float = typer.Option(..., "--displacement-scale", help="Sensor "
-                                             "scale of the error input, m/V."),
-    reference_scale: float = typer.Option(1.0, "--reference-scale", help="pe: Sawyer-Tower "
-                                          "volts per reference-input volt (V/V)."),
     series_capacitance: float | None = typer.Option(None, "--series-capacitance",
                                                     help="pe: the Sawyer-Tower capacitor, F."),
     frequency: float = typer.Option(10.0, "--frequency", help="Sine frequency, Hz (a whole "
@@ -1117,8 +1143,10 @@ def measure_backend_cmd(
     """Play an identification programme through a backend; write what `identify` reads.
 
     Wiring (docs/hardware.md): command output -> amplifier -> stack; displacement sensor ->
-    error input; Sawyer-Tower capacitor -> reference input (pe).  Run `piezoavc calibrate`
-    first and pass its calibration.json (the shaker off).
+    [hardware] displacement_channel (vx, forc; scale displacement_sensitivity); the stack's
+    charge (charge amplifier, Sawyer-Tower capacitor) -> charge_channel (pe; scale
+    charge_sensitivity).  A programme whose input is not configured is refused.  Run
+    `piezoavc calibrate` first and pass its calibration.json (the shaker off).
     """
     from piezoavc._limits import check
     from piezoavc.realtime.measure import PROGRAMMES
@@ -1133,8 +1161,6 @@ def measure_backend_cmd(
                          "allowed a sound card (sounddevice; a JACK loopback tests the wiring)")
     check("--amplitude", amplitude, lo=0.0, lo_open=True, hi=1e4, unit="V")
     check("--amplifier-gain", amplifier_gain, lo=0.0, lo_open=True, unit="V/V")
-    check("--displacement-scale", displacement_scale, lo=0.0, lo_open=True, unit="m/V")
-    check("--reference-scale", reference_scale, lo=0.0, lo_open=True, unit="V/V")
     check("--series-capacitance", series_capacitance, lo=0.0, lo_open=True, unit="F")
     check("--cycles", n_cycles, lo=3, hi=10_000, integer=True)
     check("--latency-samples", latency_samples, lo=0, hi=100_000, integer=True)
@@ -1145,16 +1171,19 @@ def measure_backend_cmd(
 
     lat = hwst.calibrated_latency(calibration) if calibration is not None \
         else int(latency_samples)  # type: ignore[arg-type]
-    cfg, _, be = _hardware_setup(backend, config, rig_file, block, latency,
-                                 backend != "virtual", 0, 1.0)
+    cfg, params, be = _hardware_setup(backend, config, rig_file, block, latency,
+                                      backend != "virtual", 0, 1.0)
+    # the programme's inputs: the displacement / charge channels (refused if not wired)
+    hw, _, _ = hwst.measure_hardware(cfg.hardware, programme)
+    cfg = cfg.model_copy(update={"hardware": hw})
+    be = hwst.backend_from_config(backend, cfg, block=block, latency=latency, paced=True,
+                                  rig_params=params)
     check("--frequency", frequency, lo=0.0, lo_open=True, hi=be.fs / 8, unit="Hz",
           hint="at least 8 samples per cycle")
     with staged_output(out, "measure backend") as tmp:
         res = hwst.measure_study(be, cfg, tmp, kind=programme, amplitude=amplitude,
                                  frequency=frequency, n_cycles=n_cycles,
                                  amplifier_gain=amplifier_gain, latency_samples=lat,
-                                 displacement_scale=displacement_scale,
-                                 reference_scale=reference_scale,
                                  series_capacitance=series_capacitance)
     typer.echo(f"{res['line']}; wrote {out}")
 

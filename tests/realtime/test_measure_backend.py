@@ -38,21 +38,43 @@ def test_programme_through_a_wire_is_recorded_aligned_and_calibrated(wired_card)
     assert m.displacement is not None and m.time.size == v.size
 
 
-def test_measure_refuses_the_virtual_rig_and_a_missing_latency(tmp_path):
+def test_measure_refuses_the_virtual_rig_a_missing_channel_and_a_missing_latency(tmp_path):
     from typer.testing import CliRunner
 
     from piezoavc.cli import app
 
-    r = CliRunner().invoke(app, ["measure", "backend", "vx", "--backend", "virtual", "--out",
-                                 str(tmp_path / "m"), "--latency-samples", "3", "--amplitude",
-                                 "50", "--amplifier-gain", "20", "--displacement-scale",
-                                 "1e-6"])
+    def run(*args):
+        return CliRunner().invoke(app, ["measure", "backend", *args, "--out",
+                                        str(tmp_path / "m"), "--amplitude", "50",
+                                        "--amplifier-gain", "20"])
+
+    r = run("vx", "--backend", "virtual", "--latency-samples", "3")
     assert r.exit_code == 2 and "no displacement or charge sensor" in r.output
-    r = CliRunner().invoke(app, ["measure", "backend", "pe", "--backend", "sounddevice",
-                                 "--out", str(tmp_path / "m"), "--amplitude", "50",
-                                 "--amplifier-gain", "20", "--displacement-scale", "1e-6"])
+    # a sound card without a displacement (charge) input: refused naming the channel,
+    # never the accelerometer recorded as displacement (the backend is not opened)
+    for kind, field in (("vx", "displacement_channel"), ("forc", "displacement_channel"),
+                        ("pe", "charge_channel")):
+        r = run(kind, "--backend", "sounddevice", "--latency-samples", "3")
+        assert r.exit_code == 2 and f"hardware.{field}=0 is invalid" in r.output, r.output
+        assert len(r.output.strip().splitlines()) == 1
+    r = run("pe", "--backend", "sounddevice")
     assert r.exit_code == 2 and "--calibration/--latency-samples" in r.output
     assert not (tmp_path / "m").exists()
+
+
+def test_monitor_channels_take_datasheet_units_and_distinct_inputs():
+    from piezoavc.config.schema import HardwareSection
+    from piezoavc.errors import ConfigError
+
+    m = HardwareSection(displacement_channel=2, displacement_sensitivity="20 mV/um",
+                        charge_channel=3, charge_sensitivity="10 uF").monitors()
+    assert m["displacement_m_per_v"] == pytest.approx(5e-5)
+    assert m["charge_c_per_v"] == pytest.approx(1e-5)
+    for bad in ({"displacement_channel": 1}, {"charge_channel": 2},
+                {"displacement_channel": 3, "charge_channel": 3},
+                {"displacement_channel": 3, "displacement_sensitivity": "1 V/g"}):
+        with pytest.raises((ValueError, ConfigError), match=next(iter(bad))):
+            HardwareSection(**bad)
 
 
 def test_programmes_are_the_identification_excitations():

@@ -32,20 +32,22 @@ def served(jack_server, tmp_path_factory):
     """A served rig (shaker off at first); yields (process, status dict, folder)."""
     d = tmp_path_factory.mktemp("served")
     status = d / "status.json"
+    # a looser xrun limit than the default: a loaded 2-core machine misses JACK periods
+    # now and then; the counts are reported and checked to be there, not to be zero.  The
+    # displacement monitor shares the error input (the dummy driver has two capture ports):
+    # SIGUSR2 swaps it onto the error port for a measure backend
+    cfg = d / "hw.toml"
+    cfg.write_text("[hardware]\nmax_xruns = 1000\ndisplacement_channel = 2\n")
     env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     proc = subprocess.Popen([sys.executable, "-m", "piezoavc", "rig", "serve", "--jack",
-                             "--no-shaker", "--status", str(status)], env=env,
-                            stderr=subprocess.PIPE, text=True)
+                             "--no-shaker", "--status", str(status), "--config", str(cfg)],
+                            env=env, stderr=subprocess.PIPE, text=True)
     t_end = time.monotonic() + 600  # a cold numba cache compiles the rig first
     while not status.exists():
         if proc.poll() is not None or time.monotonic() > t_end:
             proc.kill()
             pytest.fail(f"rig serve did not come up: {proc.stderr.read()}")
         time.sleep(0.2)
-    # a looser xrun limit than the default: a loaded 2-core machine misses JACK periods
-    # now and then; the counts are reported and checked to be there, not to be zero
-    cfg = d / "hw.toml"
-    cfg.write_text("[hardware]\nmax_xruns = 1000\n")
     try:
         yield proc, json.loads(status.read_text()), d, cfg
     finally:
@@ -72,6 +74,18 @@ def _shaker(proc, d, on: bool):
         assert time.monotonic() < t_end, "the served rig did not switch its shaker"
         time.sleep(0.1)
     time.sleep(0.3)
+
+
+def _swap(proc, d, on: bool):
+    """The served rig's displacement monitor onto its error port (SIGUSR2 toggles it)."""
+    status = d / "status.json"
+    if json.loads(status.read_text())["swapped"] != on:
+        proc.send_signal(signal.SIGUSR2)
+    t_end = time.monotonic() + 10
+    while json.loads(status.read_text())["swapped"] != on:
+        assert time.monotonic() < t_end, "the served rig did not swap its monitor"
+        time.sleep(0.1)
+    time.sleep(0.1)
 
 
 def _rig_off_level():
@@ -135,6 +149,54 @@ def test_calibrate_identify_and_control_through_jack(served):
     # sensor in m/s^2
     base = meta["attenuation"]["baseline"]["amplitudes"][0]
     assert abs(base / _rig_off_level() - 1) < 0.05, base
+
+
+def test_measure_vx_identify_stack_and_run_inv_through_jack(served):
+    """measure backend vx (the displacement monitor) -> identify stack -> run INV with it.
+
+    Oracle: the stroke of the rig's stack (platform minus holder) for the same programme in
+    this process, and the stack fit's own NRMSE; then INV from that model runs its whole
+    time through JACK and lowers f0 against the baseline it measured first.
+    """
+    from piezoavc.realtime.measure import programme
+    from piezoavc.simulation.rig import Rig
+
+    proc, st, d, cfg = served
+    assert st["monitor_delay_samples"] >= 0
+    _shaker(proc, d, False)
+    if not (d / "cal" / "calibration.json").exists():
+        _cli("calibrate", "--backend", "sounddevice", "--config", cfg, "--seconds", 2,
+             "--out", d / "cal")
+    _swap(proc, d, True)
+    try:
+        _cli("measure", "backend", "vx", "--backend", "sounddevice", "--config", cfg,
+             "--calibration", d / "cal" / "calibration.json", "--amplitude", 70,
+             "--amplifier-gain", 10, "--frequency", 12.5, "--cycles", 5, "--out", d / "vx")
+    finally:
+        _swap(proc, d, False)
+    lines = [ln for ln in (d / "vx" / "measurement.csv").read_text().splitlines()
+             if not ln.startswith("#")]
+    rec = dict(zip(lines[0].split(","), np.loadtxt(lines[1:], delimiter=",").T, strict=True))
+    v, _ = programme("vx", amplitude=70.0, fs=2500.0, frequency=12.5, n_cycles=5)
+    rig = Rig(seed=0, shaker=False)
+    x = np.empty(v.size)
+    for k in range(v.size):
+        rig.step(v[k] / rig.params.g_amp)
+        x[k] = rig.y[4] - rig.y[2]
+    assert abs(np.ptp(rec["displacement"]) / np.ptp(x) - 1) < 0.03, np.ptp(rec["displacement"])
+    fit = _cli("identify", "stack", d / "vx" / "measurement.csv", "--out", d / "stack")
+    nrmse = float(fit.split("NRMSE ")[1].split("%")[0])
+    assert nrmse < 2.0, fit  # the uncompensated-latency case reads as > 5 % hysteresis
+    if not (d / "path" / "path.json").exists():
+        _cli("identify", "path", "--backend", "sounddevice", "--config", cfg, "--seconds", 3,
+             "--out", d / "path")
+    _shaker(proc, d, True)
+    out = _cli("run", "--backend", "sounddevice", "--controller", "INV", "--path",
+               d / "path" / "path.json", "--stack", d / "stack" / "model.json", "--config",
+               cfg, "--seconds", 3, "--baseline-seconds", 1, "--out", d / "run_inv")
+    meta = json.loads((d / "run_inv" / "run.json").read_text())
+    assert meta["stop_reason"] == "duration", out
+    assert meta["attenuation_db"]["f0"] >= 20.0, meta["attenuation_db"]
 
 
 @pytest.mark.slow

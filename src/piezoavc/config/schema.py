@@ -783,6 +783,38 @@ class HardwareSection(_Section):
         description="Piezo amplifier: volts at the stack per command volt at the card.",
         default_source=("the virtual rig's amplifier gain, 10 V/V (docs §13)", "ASSUMED"),
     )
+    displacement_channel: int = _field(
+        0, unit="-", allowed="0 (none) or an integer >= 1 other than reference_channel", ge=0,
+        description="Input channel of a displacement sensor at the stack (capacitive gauge, "
+        "vibrometer in displacement mode; the served rig's stack stroke): what measure "
+        "backend vx/forc records; 0: none (measure refuses).",
+        default_source=("docs/hardware.md §15.3: no displacement sensor wired", "ASSUMED"),
+    )
+    displacement_sensitivity: str = _field(
+        "10 mV/um", unit="V per m, or m per V", allowed="a displacement sensitivity as the "
+        "datasheet gives it, e.g. '10 mV/um' or '100 nm/V'",
+        description="Sensitivity of the displacement sensor at the card (conditioner "
+        "included).", default_source=("the served rig's displacement port, 10 mV/um "
+                                      "(docs/hardware.md §15.3)", "ASSUMED"),
+    )
+    charge_channel: int = _field(
+        0, unit="-", allowed="0 (none) or an integer >= 1 other than error_channel", ge=0,
+        description="Input channel of the stack's charge (a charge amplifier, or the "
+        "Sawyer-Tower capacitor's voltage): what measure backend pe records; 0: none.",
+        default_source=("docs/hardware.md §15.3: no charge input wired", "ASSUMED"),
+    )
+    charge_sensitivity: str = _field(
+        "100 mV/uC", unit="V per C, or C per V", allowed="a charge sensitivity, e.g. '1 V/uC' "
+        "(a charge amplifier) or '10 uC/V' (a 10 uF Sawyer-Tower capacitor: C per V = C)",
+        description="Volts at the card per coulomb of the stack's charge (or its inverse).",
+        default_source=("the served rig's charge port, 100 mV/uC (docs/hardware.md §15.3)",
+                        "ASSUMED"),
+    )
+    monitor_v_per_fs: float = _field(
+        10.0, unit="V", allowed=_POSITIVE, gt=0,
+        description="Displacement and charge inputs: volts at full scale.",
+        default_source=("the virtual rig's ADC range, 10 V (docs §13)", "ASSUMED"),
+    )
     command_limit: float = _field(
         _LIMITS.command_limit, unit="V", allowed=_POSITIVE, gt=0,
         description="Watchdog: |command| beyond this ramps down and stops (exit 3).",
@@ -834,11 +866,22 @@ class HardwareSection(_Section):
             raise _FieldError("error_channel", self.error_channel,
                               f"an input other than reference_channel = "
                               f"{self.reference_channel}")
+        for name, other in (("displacement_channel", "reference_channel"),
+                            ("charge_channel", "error_channel")):
+            ch = getattr(self, name)
+            if ch and ch == getattr(self, other):
+                raise _FieldError(name, ch, f"0 or an input other than {other} = {ch}")
+        if self.displacement_channel and self.displacement_channel == self.charge_channel:
+            raise _FieldError("charge_channel", self.charge_channel,
+                              f"0 or an input other than displacement_channel = "
+                              f"{self.displacement_channel}")
         if self.command_limit > self.command_v_per_fs:  # the card would clip below the limit
             raise _FieldError("command_limit", self.command_limit,
                               f"<= command_v_per_fs = {self.command_v_per_fs:g} V (the card's "
                               "full scale)")
         self.units()  # the datasheet quantities parse and have their dimensions
+        if self.displacement_channel or self.charge_channel:
+            self.monitors()
         return self
 
     def units(self) -> dict[str, Any]:
@@ -866,6 +909,24 @@ class HardwareSection(_Section):
                               type(self).allowed("error_sensitivity"))
         return {"error_per_v": per_v / vals["error_conditioner_gain"], "error_unit": unit,
                 "stack_v_per_v": vals["amplifier_gain"]}
+
+    def monitors(self) -> dict[str, float]:
+        """The scales of the displacement and charge inputs (pint,
+        :mod:`piezoavc.realtime.units`): ``displacement_m_per_v`` and ``charge_c_per_v``."""
+        from piezoavc.realtime import units as U
+
+        out = {}
+        for name, key, fn in (("displacement_sensitivity", "displacement_m_per_v",
+                               U.displacement_sensitivity),
+                              ("charge_sensitivity", "charge_c_per_v", U.charge_sensitivity)):
+            text = getattr(self, name)
+            try:
+                out[key] = fn(text)
+            except ValueError as exc:
+                raise _FieldError(name, text, f"{type(self).allowed(name)} ({exc})") from None
+            if not out[key] > 0:
+                raise _FieldError(name, text, type(self).allowed(name))
+        return out
 
 
 SECTIONS: dict[str, type[_Section]] = {

@@ -10,9 +10,11 @@ through a :class:`~piezoavc.realtime.backend.BackendPlant` and returns the colum
 ``displacement`` (m: the error input times its sensor scale, m/V) and, for a P-E record,
 ``sawyer_tower_voltage`` (V: the reference input times its scale, V/V).
 
-Wiring (docs/hardware.md §15): the command output drives the amplifier, a displacement
-sensor (capacitive gauge, vibrometer in displacement mode) goes to the error input and the
-Sawyer-Tower capacitor's voltage to the reference input.  The inputs are shifted back by the
+Wiring (docs/hardware.md §15.3): the command output drives the amplifier, a displacement
+sensor (capacitive gauge, vibrometer in displacement mode) goes to ``[hardware]
+displacement_channel`` and the stack's charge (charge amplifier, Sawyer-Tower capacitor) to
+``charge_channel``; ``piezoavc measure backend`` opens the backend with those inputs in
+place of the error and reference inputs (:func:`piezoavc.studies.hardware.measure_hardware`).  The inputs are shifted back by the
 round-trip latency measured by ``piezoavc calibrate`` (``latency_samples`` of its
 ``calibration.json``), so every recorded sample belongs to the voltage of its row: an
 uncompensated delay is a phase lag that a hysteresis fit would read as hysteresis.
@@ -59,7 +61,7 @@ def programme(kind: str, *, amplitude: float, fs: float, frequency: float = 10.0
 
 
 def measure_through(plant, voltage: np.ndarray, *, amplifier_gain: float,
-                    latency_samples: int, displacement_scale: float,
+                    latency_samples: int, displacement_scale: float | None,
                     reference_scale: float | None = None) -> dict[str, Any]:
     """Play ``voltage`` (V at the stack) through ``plant``; the recorded columns (SI).
 
@@ -76,7 +78,8 @@ def measure_through(plant, voltage: np.ndarray, *, amplifier_gain: float,
     latency_samples
         Round-trip latency to compensate, samples (``piezoavc calibrate``).
     displacement_scale
-        Sensor scale of the error input, m/V.
+        Sensor scale of the error input, m/V; None: no displacement column (a P-E record
+        without a displacement sensor).
     reference_scale
         Scale of the reference input to the Sawyer-Tower voltage, V/V; None: no P-E column.
     """
@@ -84,8 +87,11 @@ def measure_through(plant, voltage: np.ndarray, *, amplifier_gain: float,
             amplifier_gain, "> 0 V/V")
     require(isinstance(latency_samples, (int, np.integer)) and latency_samples >= 0,
             "latency_samples", latency_samples, "an integer >= 0 (piezoavc calibrate)")
-    require(displacement_scale > 0 and math.isfinite(displacement_scale),
+    require(displacement_scale is None or (displacement_scale > 0
+                                           and math.isfinite(displacement_scale)),
             "displacement_scale", displacement_scale, "> 0 m/V")
+    require(displacement_scale is not None or reference_scale is not None,
+            "displacement_scale", None, "> 0 m/V (a record needs an input)")
     v = np.asarray(voltage, float).ravel()
     u = v / amplifier_gain
     peak = float(np.max(np.abs(u), initial=0.0))
@@ -95,8 +101,9 @@ def measure_through(plant, voltage: np.ndarray, *, amplifier_gain: float,
     # the plant returns the error in the closed loop's convention (one sample later than
     # the reference input's): the calibrated latency is the error's, the reference's is +1
     e, x = plant.run(np.concatenate([u, np.zeros(lat + 1)]), return_reference=True)
-    cols: dict[str, Any] = {"time": np.arange(v.size) / plant.fs, "voltage": v,
-                            "displacement": displacement_scale * e[lat:lat + v.size]}
+    cols: dict[str, Any] = {"time": np.arange(v.size) / plant.fs, "voltage": v}
+    if displacement_scale is not None:
+        cols["displacement"] = displacement_scale * e[lat:lat + v.size]
     if reference_scale is not None:
         cols["sawyer_tower_voltage"] = reference_scale * x[lat + 1:lat + 1 + v.size]
     return cols

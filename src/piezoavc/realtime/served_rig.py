@@ -16,6 +16,24 @@ to its ``command``, and takes those peer ports off the system ports (a real card
 converters are not in the loop).  It checks every 20 ms, so a stream that is reopened is
 wired again at once.
 
+Optional monitor ports (docs/hardware.md §15.3): with ``[hardware] displacement_channel``
+set, a port ``displacement`` carries the stack's stroke (platform minus holder, m; the
+rig's ``x_p - x_h``) as a displacement sensor of ``displacement_sensitivity`` would give it
+(V, then full scale through ``monitor_v_per_fs``); with ``charge_channel`` set, a port
+``charge`` carries the stack's charge ``Q = field_sign n A D`` (C; ``D`` the Preisach
+polarization of the stack's field, eq. 13, so that ``D = field_sign Q / (n A)`` is what a
+Sawyer-Tower record gives, ``piezoavc.identification.measurements``) through
+``charge_sensitivity``.  They are wired to the peer's inputs of those numbers.  A monitor
+on the error's (displacement) or the reference's channel (charge) has no port of its own:
+as on a two-input card whose error sensor is swapped for the displacement sensor for a
+``measure backend``, the error (reference) port carries it while :meth:`set_swapped` is on
+(``SIGUSR2`` in ``piezoavc rig serve``; ``swapped`` in the status).  JACK's dummy driver
+has two capture ports, so PortAudio opens at most two inputs there: the served rig's
+test wiring is the swap.  The rig then
+runs sample by sample (its state read after each), and both are delayed by the anti-alias
+filter's group delay at DC (``round(tau_aa fs)`` samples), the conditioning of the error
+input, so the latency ``calibrate`` measures on the error input aligns them too.
+
 Frame ``k`` of the ``error`` port is the ADC sample at ``k T``: the rig returns the sample at
 ``(k + 1) T`` for the command of frame ``k``, so it goes out one frame later (``ADC(0) = 0``),
 as in the in-process :class:`~piezoavc.realtime.backend.VirtualRigBackend`.
@@ -118,9 +136,78 @@ class RigServer:
         self._cmd = self.client.inports.register("command")
         self._ref = self.client.outports.register("reference")
         self._err = self.client.outports.register("error")
+        self.swapped = False
+        self._monitors = self._monitor_ports(hardware, params)
+        if any(m[0] == "charge" for m in self._monitors):
+            self._charge()  # compile the stack kernel's signature before the server calls us
         self.client.set_process_callback(self._process)
         self.client.set_xrun_callback(self._xrun)
         self._stop = threading.Event()
+
+    def _monitor_ports(self, hw, params) -> list[tuple[str, Any, float, str | None]]:
+        """``(quantity, port, card full scale per SI unit, swap)`` of the configured monitors
+        (module docstring): ``port`` is their own output port (None when the channel is the
+        error's or the reference's: ``swap`` names that port, which carries the monitor
+        while :attr:`swapped`); sets their history ring."""
+        from piezoavc.simulation.rig import _dc_group_delay
+
+        mons = []
+        scales = hw.monitors() if (hw.displacement_channel or hw.charge_channel) else {}
+        for q, ch_name, key, same in (
+                ("displacement", "displacement_channel", "displacement_m_per_v", "error"),
+                ("charge", "charge_channel", "charge_c_per_v", "reference")):
+            ch = int(getattr(hw, ch_name))
+            if not ch:
+                continue
+            swap = same if ch == getattr(hw, f"{same}_channel") else None
+            port = None if swap else self.client.outports.register(q)
+            mons.append((q, port, 1.0 / (scales[key] * hw.monitor_v_per_fs), swap, ch))
+        if mons:
+            from piezoavc.actuator import PAPER_GEOMETRY as geo  # the rig's stack (Rig)
+            from piezoavc.control import _kernels as CK
+
+            self._ck = CK
+            self.monitor_delay = int(round(_dc_group_delay(*params.anti_alias_filter())
+                                           * params.fs))
+            self._q_per_d = geo.field_sign * geo.n_layers * geo.electrode_area  # C per C/m^2
+            # the last monitor_delay + 1 samples (oldest first) and this block, per quantity
+            self._hist = np.zeros((len(mons), self.monitor_delay + 1 + 8 * max(self.period, 1)))
+            self._mon = np.zeros((len(mons), max(self.period, 1) * 8))
+        return mons
+
+    def set_swapped(self, on: bool) -> None:
+        """Put the monitors on the error / reference ports whose channel they share (a
+        sensor swapped onto the error input for ``measure backend``; ``SIGUSR2`` in the
+        CLI), or back to the accelerometer and the shaker drive."""
+        self.swapped = bool(on) and any(m[3] for m in self._monitors)
+
+    def _charge(self) -> float:
+        """The stack's charge now, C (module docstring): the Preisach polarization at the
+        field of the stack voltage, evaluated on a copy of the memory (the state is the
+        rig's)."""
+        r, CK = self.rig, self._ck
+        spf, snodes, stable, sN = r._sargs
+        E = spf[CK.PF_FIELD] * r.stack_voltage
+        _, _, P = CK.stack_sample(spf, snodes, stable, r.px.copy(), r.pS.copy(),
+                                  r.pmeta.copy(), sN, E)
+        return self._q_per_d * (P + spf[CK.PF_BETA] * E)
+
+    def _run_monitored(self, u: np.ndarray) -> np.ndarray:
+        """The rig over ``u`` sample by sample; the monitor ports' samples into ``_mon``."""
+        n = u.size
+        e = np.empty(n)
+        r = self.rig
+        d = self.monitor_delay
+        h = self._hist
+        for k in range(n):
+            e[k] = r.step(float(u[k]))
+            for i, (q, *_) in enumerate(self._monitors):
+                h[i, d + 1 + k] = (r.y[4] - r.y[2]) if q == "displacement" else self._charge()
+        # h[:, d + 1 + k] holds the instant (k + 1) T; frame j goes out as the error's does
+        # (the instant j T), d samples later: the instant (j - d) T, h[:, j]
+        self._mon[:, :n] = h[:, :n]
+        h[:, :d + 1] = h[:, n:n + d + 1]
+        return e
 
     # ---- JACK callbacks ---------------------------------------------------------------------
     def _process(self, frames: int) -> None:
@@ -130,7 +217,8 @@ class RigServer:
         u *= self.hw.command_v_per_fs
         np.clip(u, -self.rig.u_max, self.rig.u_max, out=u)
         ref = self.rig.reference(frames) if self.shaker else None  # flag read once per period
-        e = self.rig.run(u)  # e[k]: the ADC sample at (k + 1) T, so frame k + 1
+        # e[k]: the ADC sample at (k + 1) T, so frame k + 1
+        e = self._run_monitored(u) if self._monitors else self.rig.run(u)
         err = self._err.get_array()
         err[0] = self._carry
         err[1:] = e[:-1] / self.hw.error_v_per_fs
@@ -140,6 +228,11 @@ class RigServer:
             out[:] = 0.0
         else:
             out[:] = ref / self.hw.reference_v_per_fs
+        for i, (_, port, per_fs, swap, _) in enumerate(self._monitors):
+            if port is not None:
+                port.get_array()[:] = self._mon[i, :frames] * per_fs
+            elif self.swapped:
+                (err if swap == "error" else out)[:] = self._mon[i, :frames] * per_fs
         self.periods += 1
         self.max_process_s = max(self.max_process_s, time.perf_counter() - t0)
 
@@ -172,6 +265,9 @@ class RigServer:
                 want.append((self._err, ins[hw.error_channel - 1]))
             if len(ins) >= hw.reference_channel:
                 want.append((self._ref, ins[hw.reference_channel - 1]))
+            for _, port, _, _, ch in self._monitors:
+                if port is not None and len(ins) >= ch:
+                    want.append((port, ins[ch - 1]))
             if len(outs) >= hw.command_channel:
                 want.append((outs[hw.command_channel - 1], self._cmd))
             for src, dst in want:
@@ -196,7 +292,10 @@ class RigServer:
                 "xruns": self.xruns, "periods": self.periods,
                 "max_process_s": self.max_process_s,
                 "period_s": self.period / float(self.client.samplerate),
-                "ports": [self._cmd.name, self._ref.name, self._err.name]}
+                "ports": [self._cmd.name, self._ref.name, self._err.name]
+                + [m[1].name for m in self._monitors if m[1] is not None],
+                "swapped": self.swapped,
+                "monitor_delay_samples": getattr(self, "monitor_delay", None)}
 
     def serve(self, seconds: float = 0.0, *, status_path: str | Path | None = None,
               on_ready=None) -> dict[str, Any]:

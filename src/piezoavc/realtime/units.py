@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 from functools import lru_cache
 
-__all__ = ["SI_UNITS", "gain", "sensitivity"]
+__all__ = ["SI_UNITS", "charge_sensitivity", "displacement_sensitivity", "gain", "sensitivity"]
 
 SI_UNITS = {"[length] / [time] ** 2": "m/s^2", "[length] / [time]": "m/s", "[length]": "m"}
 """The measured quantities a sensor may report, by pint dimensionality, and their SI unit."""
@@ -62,3 +62,26 @@ def gain(text: str | float) -> float:
         return float(q.to("dimensionless").magnitude)
     except Exception:  # noqa: BLE001 - pint's DimensionalityError
         raise ValueError(f"{text!r} is not dimensionless (V/V)") from None
+
+
+def _per_volt(text: str, unit: str, what: str) -> float:
+    """SI ``unit`` per card volt of a sensitivity written either way round (V per quantity or
+    quantity per V)."""
+    q = _parse(text)
+    for per_volt in (1 / q, q):
+        try:
+            return float(per_volt.to(f"{unit} / V").magnitude)
+        except Exception:  # noqa: BLE001 - pint's DimensionalityError: try the other way
+            continue
+    raise ValueError(f"{text!r} is neither volts per {what} nor {what} per volt")
+
+
+def displacement_sensitivity(text: str) -> float:
+    """Metres per card volt of a displacement sensor (``"10 mV/um"``, ``"100 nm/V"``)."""
+    return _per_volt(text, "m", "metre")
+
+
+def charge_sensitivity(text: str) -> float:
+    """Coulombs per card volt of a charge input (``"1 V/uC"``; a Sawyer-Tower capacitor
+    ``"10 uC/V"``, or its capacitance ``"10 uF"``: C per V)."""
+    return _per_volt(text, "C", "coulomb")

@@ -27,7 +27,7 @@ from piezoavc.errors import ParameterError, require
 
 __all__ = ["attenuation", "backend_from_config", "calibrate_study", "delayed_step",
            "identify_path_study", "load_baseline", "load_path", "measure_baseline",
-           "measure_study", "path_controller", "reference_amplitude", "write_attenuation"]
+           "measure_hardware", "measure_study", "path_controller", "reference_amplitude", "write_attenuation"]
 
 IDENT_TAPS_BEYOND_LATENCY = 128
 """FIR taps of a path identified through a backend beyond its latency + 4 blocks."""
@@ -227,9 +227,9 @@ def path_controller(name: str, path, cfg, be, *, f0: float, n_harmonics: int,
     x_amp = reference_amplitude(be, cfg, f0)
     require(x_amp > 0 and math.isfinite(x_amp), "reference", x_amp,
             f"a reference at {f0:g} Hz on input {cfg.hardware.reference_channel} (shaker on?)")
-    design = Design(f0=f0, fs=be.fs, n_harmonics=n_harmonics, reference_amplitude=x_amp,
-                    path=path)
     key = name.upper().rstrip("E")
+    design = Design(f0=f0, fs=be.fs, n_harmonics=n_harmonics, reference_amplitude=x_amp,
+                    path=path, identify=_through_path(path, f0, n_harmonics))
     params = rig_params if rig_params is not None else cfg.build_rig_params()
     opts = {**rig_options(key, params), **stack_options(key, cfg)}
     if "mu" in opts and key != "H":
@@ -238,6 +238,43 @@ def path_controller(name: str, path, cfg, be, *, f0: float, n_harmonics: int,
     opts.update(options or {})
     ctrl = get_controller(key)(design, **opts)
     return ctrl, x_amp
+
+
+class _PathPlant:
+    """The identified path as a noise-free loop plant (``e = h * u``, the FIR of
+    ``path.json``): what INV identifies its path *through its inverse* on, offline.
+
+    On hardware the path ``v -> e`` behind the inverse (docs §10.3, the inverse in front of
+    the stack) would need a second identification with the inverse in the loop; the FIR
+    measured from the command already holds the stack's small-signal gain, so the path
+    behind the inverse is this FIR after the inverse's ``v -> u`` (its large-signal
+    linearisation is the part this leaves out).
+    """
+
+    def __init__(self, path) -> None:
+        self.h, self.fs = np.asarray(path.h, float), float(path.fs)
+        self.identification_std = float(path.info.get("std", 0.2))
+        self.identification_clip = 3.0 * self.identification_std
+
+    def quiet(self, *, seed: int = 0):
+        return self
+
+    def run(self, u):
+        from scipy.signal import lfilter
+
+        return lfilter(self.h, 1.0, np.asarray(u, float))
+
+
+def _through_path(path, f0: float, n_harmonics: int):
+    """``Design.identify`` on :class:`_PathPlant` (INV's path through its inverse)."""
+    from piezoavc.control.secondary_path import identify_path
+
+    def identify(*, n_taps: int, method: str = "ls", seed: int = 0, linearise=None):
+        return identify_path(_PathPlant(path), n_taps=int(n_taps), n_samples=10_000,
+                             method=method, seed=seed, linearise=linearise, f0=f0,
+                             n_harmonics=n_harmonics)
+
+    return identify
 
 
 def delayed_step(mu: float, delay: int) -> float:
@@ -271,41 +308,82 @@ def calibrated_latency(path: Path) -> int:
     return int(lat)
 
 
+def measure_hardware(hw, kind: str):
+    """The ``[hardware]`` a ``measure backend`` programme plays through, and its scales.
+
+    The programme's inputs are the monitor inputs (docs/hardware.md §15.3): the displacement
+    sensor's (``displacement_channel``) in place of the error input, and for ``pe`` the
+    charge input (``charge_channel``) in place of the reference input, at
+    ``monitor_v_per_fs``.  Returns ``(hardware, displacement_m_per_v or None, charge_c_per_v
+    or None)``; a programme whose input is not wired is refused with one line naming the
+    channel (the error input is the accelerometer: it is never recorded as displacement).
+    """
+    need = "charge_channel" if kind == "pe" else "displacement_channel"
+    if not getattr(hw, need):
+        what = ("the stack's charge (a charge amplifier or the Sawyer-Tower capacitor's "
+                "voltage)" if kind == "pe" else "the stack's displacement (a displacement "
+                "sensor)")
+        raise ParameterError(f"hardware.{need}=0 is invalid for measure backend {kind}: "
+                             f"{what} has no input (the error input is the accelerometer); "
+                             f"allowed the input channel it is wired to, >= 1 ([hardware] "
+                             f"{need}, docs/hardware.md)")
+    scales = hw.monitors()
+    upd: dict[str, Any] = {}
+    if hw.displacement_channel:
+        upd.update(error_channel=hw.displacement_channel, error_v_per_fs=hw.monitor_v_per_fs)
+    if kind == "pe":
+        upd.update(reference_channel=hw.charge_channel,
+                   reference_v_per_fs=hw.monitor_v_per_fs)
+    return (hw.model_copy(update=upd),
+            scales["displacement_m_per_v"] if hw.displacement_channel else None,
+            scales["charge_c_per_v"] if kind == "pe" else None)
+
+
 def measure_study(be, cfg, out: Path, *, kind: str, amplitude: float, frequency: float,
                   n_cycles: int, amplifier_gain: float, latency_samples: int,
-                  displacement_scale: float, reference_scale: float | None,
                   series_capacitance: float | None) -> dict[str, Any]:
-    """Play an identification programme through ``be``; ``measurement.csv`` + figure."""
+    """Play an identification programme through ``be``; ``measurement.csv`` + figure.
+
+    ``be`` reads the monitor inputs (its hardware is :func:`measure_hardware`'s); the
+    displacement (m) and, for ``pe``, the Sawyer-Tower voltage ``Q / series_capacitance``
+    (V) come from their ``[hardware]`` sensitivities.
+    """
     from piezoavc.identification.layouts import write_layout
     from piezoavc.identification.measurements import Measurement
     from piezoavc.realtime.backend import BackendPlant
     from piezoavc.realtime.measure import measure_through, programme
 
+    _, x_per_v, q_per_v = measure_hardware(cfg.hardware, kind)
+    if kind == "pe":
+        require(series_capacitance is not None and series_capacitance > 0,
+                "--series-capacitance", series_capacitance,
+                "the Sawyer-Tower capacitor, F > 0 (a P-E record needs it)")
     plant = BackendPlant(be, u_max=cfg.hardware.command_limit)
     v, f_real = programme(kind, amplitude=amplitude, fs=be.fs, frequency=frequency,
                           n_cycles=n_cycles)
     cols = measure_through(plant, v, amplifier_gain=amplifier_gain,
                            latency_samples=latency_samples,
-                           displacement_scale=displacement_scale,
-                           reference_scale=reference_scale if kind == "pe" else None)
+                           displacement_scale=x_per_v,
+                           reference_scale=(q_per_v / series_capacitance if kind == "pe"
+                                            else None))
     meta: dict[str, float] = {}
     if math.isfinite(f_real):
         meta["frequency"] = f_real
     if kind == "pe":
-        require(series_capacitance is not None and series_capacitance > 0,
-                "--series-capacitance", series_capacitance,
-                "the Sawyer-Tower capacitor, F > 0 (a P-E record needs it)")
         meta["series_capacitance"] = float(series_capacitance)
     # the record must be one the identification accepts (a clipped or flat input fails here)
     Measurement.from_columns({**cols, **meta}, source="the recorded programme",
                              uniform=True)
     data, _ = write_layout(out / "measurement.csv", cols, "csv", metadata=meta)
     fig = _plot_measurement(cols, out)
+    x_text = (f"displacement {1e6 * float(np.ptp(cols['displacement'])):.4g} um peak to peak"
+              if "displacement" in cols else "no displacement input")
+    q_text = (f", Sawyer-Tower voltage {float(np.ptp(cols['sawyer_tower_voltage'])):.4g} V "
+              "peak to peak" if "sawyer_tower_voltage" in cols else "")
     line = (f"measure {kind}: {v.size} samples at {be.fs:g} Hz through {be!r}, "
             f"{amplitude:g} V at the stack" + (f", {f_real:g} Hz" if math.isfinite(f_real)
                                              else "") +
-            f", latency {latency_samples} samples compensated; displacement "
-            f"{1e6 * float(np.ptp(cols['displacement'])):.4g} um peak to peak; late blocks "
+            f", latency {latency_samples} samples compensated; {x_text}{q_text}; late blocks "
             f"{plant.counters['missed']}, xruns {plant.counters['xruns']}")
     _summary(out, f"measure {kind}", line + f". Identify with `piezoavc identify "
              f"{'preisach' if kind == 'pe' else 'forc' if kind == 'forc' else 'stack'} "
@@ -317,18 +395,22 @@ def _plot_measurement(cols: dict[str, Any], out: Path) -> str:
     from piezoavc.plotting.style import new_figure, save
 
     fig, (a, b) = new_figure(1, 2, figsize=(9, 3.2))
-    t, v, x = cols["time"], cols["voltage"], 1e6 * np.asarray(cols["displacement"])
+    t, v = cols["time"], cols["voltage"]
+    if "displacement" in cols:
+        x, label = 1e6 * np.asarray(cols["displacement"]), "displacement (um)"
+    else:
+        x, label = np.asarray(cols["sawyer_tower_voltage"]), "Sawyer-Tower voltage (V)"
     a.plot(t, v, lw=0.8, label="voltage (V)")
     a2 = a.twinx()
-    a2.plot(t, x, lw=0.8, color="C1", label="displacement")
+    a2.plot(t, x, lw=0.8, color="C1", label=label)
     a.set_xlabel("time (s)")
     a.set_ylabel("stack voltage (V)")
-    a2.set_ylabel("displacement (um)", color="C1")
+    a2.set_ylabel(label, color="C1")
     a.set_title("programme and response", fontsize=9)
     b.plot(v, x, lw=0.6)
     b.set_xlabel("stack voltage (V)")
-    b.set_ylabel("displacement (um)")
-    b.set_title("voltage-displacement loop (latency compensated)", fontsize=9)
+    b.set_ylabel(label)
+    b.set_title(f"voltage-{label.split(' (')[0]} loop (latency compensated)", fontsize=9)
     return save(fig, out / "measurement.png")
 
 
