@@ -260,3 +260,22 @@ def test_hardware_takes_datasheet_units_and_names_the_field_of_a_wrong_one(tmp_p
         cfg.write_text(f'[hardware]\n{field} = "{bad}"\n')
         out = _cli("config", "validate", cfg, code=2)
         assert f"hardware.{field}" in out and len(out.strip().splitlines()) == 1, out
+
+
+# -- the hardware run's controllers hold the card's range by design --------------------------
+def test_path_controllers_hold_the_configured_command_limit(tmp_path):
+    """``run --path`` builds every controller with ``u_max = [hardware] command_limit``
+    (docs §10.9), not the rig's DAC range, so the watchdog's limit is never reached first."""
+    from piezoavc.config import load_config
+    from piezoavc.control.secondary_path import identify_path
+    from piezoavc.studies.hardware import backend_from_config, path_controller
+
+    cfg_file = tmp_path / "hw.toml"
+    cfg_file.write_text("[hardware]\ncommand_limit = 3.5\n")
+    cfg = load_config(cfg_file)
+    be = backend_from_config("virtual", cfg, block=10, latency=None, paced=False)
+    path = identify_path(Rig(seed=2, shaker=False), n_taps=64, n_samples=3000, f0=150.0,
+                         n_harmonics=2)
+    for name in ("A1", "A2", "H", "INV"):
+        ctrl, _ = path_controller(name, path, cfg, be, f0=150.0, n_harmonics=2)
+        assert ctrl.u_max == pytest.approx(3.5), (name, ctrl.u_max)

@@ -228,14 +228,19 @@ def path_controller(name: str, path, cfg, be, *, f0: float, n_harmonics: int,
     require(x_amp > 0 and math.isfinite(x_amp), "reference", x_amp,
             f"a reference at {f0:g} Hz on input {cfg.hardware.reference_channel} (shaker on?)")
     key = name.upper().rstrip("E")
+    # the card's range, held by design (docs §10.9: output-constrained FxLMS, projected
+    # Gauss-Newton, the inverse's voltage limit) so the watchdog's command_limit never trips
+    lim = float(cfg.hardware.command_limit)
     design = Design(f0=f0, fs=be.fs, n_harmonics=n_harmonics, reference_amplitude=x_amp,
-                    path=path, identify=_through_path(path, f0, n_harmonics))
+                    path=path, identify=_through_path(path, f0, n_harmonics), u_max=lim)
     params = rig_params if rig_params is not None else cfg.build_rig_params()
     opts = {**rig_options(key, params), **stack_options(key, cfg)}
     if "mu" in opts and key != "H":
         opts["mu"] = delayed_step(opts["mu"], path.gain_delay(f0, n_harmonics)[1])
     opts.update(cfg.control_options(key))
     opts.update(options or {})
+    if "u_limit" in opts:  # INV: the stack voltage the card's range gives, at most
+        opts["u_limit"] = min(float(opts["u_limit"]), lim * float(opts.get("amp_gain", 1.0)))
     ctrl = get_controller(key)(design, **opts)
     return ctrl, x_amp
 
