@@ -964,16 +964,22 @@ def run_cmd(
     from piezoavc.studies import hardware as hwst
 
     base = (hwst.load_baseline(baseline, fs=be.fs, f0=f0) if baseline is not None
-            else hwst.measure_baseline(be, cfg, seconds=baseline_seconds, f0=f0))
+            else None)  # an earlier folder's: checked before anything is created
     from piezoavc._progress import progress_bar
     from piezoavc.studies._output import live_output
 
     folder = None
     try:
-        # the log goes into the visible folder as it comes (never lost: kept on any error)
+        # the log goes into the visible folder as it comes (never lost: kept on any error),
+        # the control-off baseline first
         with live_output(out, "run") as folder, \
                 progress_bar(None, f"run {ctrl.name}", unit="block") as bar:
             tmp = folder.path
+            if base is None:
+                typer.echo(f"run: control-off baseline ({baseline_seconds:g} s) into {tmp}",
+                           err=True)
+                base = hwst.measure_baseline(be, cfg, seconds=baseline_seconds, f0=f0)
+            hwst.save_baseline(tmp, base)
             typer.echo(f"run: log while running in {tmp}/signals.bin, blocks.csv", err=True)
 
             def progress(j, n_blocks):

@@ -244,6 +244,33 @@ def test_an_exception_at_the_summary_step_keeps_the_folder_marked_failed(tmp_pat
     assert _snapshot(tmp_path) == before
 
 
+def test_a_crash_in_the_baseline_leaves_a_visible_folder_marked_failed(tmp_path,
+                                                                      monkeypatch):
+    """The control-off baseline is measured inside the live folder (marked running), so an
+    exception there is logged: the folder stays, marked failed with the cause."""
+    import piezoavc.studies.hardware as hwst
+
+    out = tmp_path / "r"
+    seen = {}
+
+    def crashing(be, cfg, *, seconds, f0, **k):
+        seen["marker"] = _marker(out)  # the folder exists while the baseline is measured
+        raise RuntimeError("ADC stalled in the baseline")
+
+    monkeypatch.setattr(hwst, "measure_baseline", crashing)
+    line = _one_error(_cli("run", "--backend", "virtual", "--seconds", 1, "--out", out), 3)
+    assert "RuntimeError: ADC stalled in the baseline" in line and "kept" in line
+    assert seen["marker"]["status"] == "running" and seen["marker"]["pid"] == os.getpid()
+    m = _marker(out)
+    assert m["status"] == "failed" and m["cause"] == "RuntimeError: ADC stalled in the baseline"
+    # without the fault the baseline is in the folder before the loop starts
+    monkeypatch.undo()
+    r = _cli("run", "--backend", "virtual", "--seconds", 1, "--out", tmp_path / "ok")
+    assert r.exit_code == 0, r.output
+    with np.load(tmp_path / "ok" / "baseline.npz") as z:
+        assert z["e"].size == int(1.0 * FS)  # --baseline-seconds defaults to the run's 1 s
+
+
 # -- the lock -----------------------------------------------------------------------------------
 def test_two_commands_into_one_out_one_succeeds_the_other_is_refused(tmp_path):
     out = tmp_path / "o"

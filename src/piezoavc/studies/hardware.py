@@ -27,7 +27,8 @@ from piezoavc.errors import ParameterError, require
 
 __all__ = ["attenuation", "backend_from_config", "calibrate_study", "delayed_step",
            "identify_path_study", "load_baseline", "load_path", "measure_baseline",
-           "measure_hardware", "measure_study", "path_controller", "reference_amplitude", "write_attenuation"]
+           "measure_hardware", "measure_study", "path_controller", "reference_amplitude",
+           "save_baseline", "write_attenuation"]
 
 IDENT_TAPS_BEYOND_LATENCY = 128
 """FIR taps of a path identified through a backend beyond its latency + 4 blocks."""
@@ -443,6 +444,14 @@ def measure_baseline(be, cfg, *, seconds: float, f0: float, settle: float = 0.5
             "xruns": plant.counters["xruns"]}
 
 
+def save_baseline(folder: str | Path, base: dict[str, Any]) -> Path:
+    """``baseline.npz`` of a run folder (``e``, ``x`` in V, ``fs``, ``f0``), written as soon as
+    it is measured (a run that fails later keeps it)."""
+    file = Path(folder) / BASELINE_FILE
+    np.savez(file, e=base["e"], x=base["x"], fs=base["fs"], f0=base["f0"])
+    return file
+
+
 def load_baseline(folder: str | Path, *, fs: float, f0: float) -> dict[str, Any]:
     """The baseline of an earlier run folder (``--baseline DIR``), checked against ``fs``/``f0``."""
     file = Path(folder) / BASELINE_FILE
@@ -504,7 +513,7 @@ def write_attenuation(out: Path, base: dict[str, Any], e: np.ndarray, att: dict[
                       units: dict[str, Any] | None = None) -> str:
     """``baseline.npz``, ``attenuation.csv``, ``spectrum.png`` and ``attenuation_db`` (and the
     physical ``units`` of ``[hardware]``) in ``run.json``; returns the summary's sentence."""
-    np.savez(out / BASELINE_FILE, e=base["e"], x=base["x"], fs=base["fs"], f0=base["f0"])
+    save_baseline(out, base)
     scale = float(units["error_per_v"]) if units else 1.0
     run_json = out / "run.json"
     meta = json.loads(run_json.read_text("utf-8")) if run_json.is_file() else {}
