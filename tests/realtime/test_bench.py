@@ -279,3 +279,68 @@ def test_path_controllers_hold_the_configured_command_limit(tmp_path):
     for name in ("A1", "A2", "H", "INV"):
         ctrl, _ = path_controller(name, path, cfg, be, f0=150.0, n_harmonics=2)
         assert ctrl.u_max == pytest.approx(3.5), (name, ctrl.u_max)
+
+
+# -- the mean of repeated identifications is checked as each repeat is -------------------------
+class _FirPlant:
+    """A noisy FIR (a delayed low-pass at gain ``g``) as a loop plant: one repeat's path."""
+
+    fs, identification_std, identification_clip = 2000.0, 0.3, 0.9
+
+    def __init__(self, g, noise=0.02):
+        self.g, self.noise = g, noise
+
+    def quiet(self, *, seed=0):
+        self.rng = np.random.default_rng(seed)
+        return self
+
+    def run(self, u):
+        from scipy.signal import lfilter
+
+        y = lfilter(self.g * np.array([0, 0, 0.5, 1.0, 0.5]), 1.0, np.asarray(u, float))
+        return y + self.noise * self.rng.standard_normal(y.size)
+
+
+def _repeats_of(monkeypatch, gains):
+    from piezoavc.control.secondary_path import identify_path
+    from piezoavc.realtime import calibrate as C
+
+    paths = [identify_path(_FirPlant(g), n_taps=16, n_samples=800, f0=130.0, n_harmonics=3,
+                           seed=i) for i, g in enumerate(gains)]
+    for p in paths:
+        p.info.update(late_blocks=0, xruns=0)
+    it = iter(paths)
+    monkeypatch.setattr(C, "identify_through", lambda *a, **k: next(it))
+    return C, paths
+
+
+def test_the_mean_of_the_repeats_gets_their_combined_quality_record(monkeypatch):
+    C, paths = _repeats_of(monkeypatch, [1.0, 1.03, 0.96])
+    mean = C.identify_repeated(_FirPlant(1.0), f0=130.0, n_harmonics=3, n_taps=16,
+                               n_samples=2700, repeats=3, min_fit=0.0)
+    q = mean.quality
+    fk = np.asarray(q["harmonics_hz"])
+    H = np.array([p.response(fk) for p in paths])
+    # the standard error of the mean from the spread (var Re + var Im, ddof 1, over R)
+    se_spread = np.sqrt((np.var(H.real, axis=0, ddof=1) + np.var(H.imag, axis=0, ddof=1)) / 3)
+    se_within = np.sqrt(sum(np.asarray(p.quality["std_error"]) ** 2 for p in paths)) / 3
+    assert np.allclose(q["std_error_spread"], se_spread, rtol=1e-9)
+    assert np.allclose(q["std_error"], np.maximum(se_spread, se_within), rtol=1e-9)
+    assert np.allclose(q["snr"], np.abs(mean.response(fk)) / np.asarray(q["std_error"]))
+    assert np.allclose(q["magnitude"], np.abs(np.mean(H, axis=0)), rtol=1e-9)
+    assert q["repeats"] == 3 and len(mean.info["repeats"]["magnitude"]) == 3
+
+
+def test_a_mean_below_the_quality_bound_is_refused(monkeypatch):
+    from piezoavc.errors import PathError
+
+    # repeats that disagree in sign (a path that flipped between plays), the spread checks
+    # opened wide: the mean's own SNR refuses it
+    C, _ = _repeats_of(monkeypatch, [1.0, -0.9, 1.0])
+    monkeypatch.setattr(C, "MAX_SPREAD_PERCENT", 1e9)
+    monkeypatch.setattr(C, "MAX_SPREAD_DEG", 1e9)
+    with pytest.raises(PathError, match=r"mean of 3 repeats fails its quality bound: .*"
+                       r"harmonic 1 \(130 Hz\): SNR") as exc:
+        C.identify_repeated(_FirPlant(1.0), f0=130.0, n_harmonics=3, n_taps=16,
+                            n_samples=2700, repeats=3, min_fit=0.0)
+    assert "\n" not in str(exc.value)

@@ -36,7 +36,11 @@ Both check their conditions (docs §15.2):
 * **the spread over the repeats**: magnitude (%) and phase (deg) at the harmonics and the
   whole-sample delay of each repeat are reported; repeats that disagree on the delay (a
   client shifted by a period) or spread beyond :data:`MAX_SPREAD_PERCENT` /
-  :data:`MAX_SPREAD_DEG` refuse.  The path is the mean of the repeats' FIRs.
+  :data:`MAX_SPREAD_DEG` refuse.  The path is the mean of the repeats' FIRs;
+* **the mean's quality**: the repeats' quality records are combined into the mean's
+  (:func:`combined_quality`: its standard error at each harmonic from the spread of the
+  repeats), and the mean is checked against the same SNR bound as each repeat
+  (:meth:`~piezoavc.control.path.PathModel.check_trusted`); below it, it is refused.
 """
 
 from __future__ import annotations
@@ -46,12 +50,13 @@ from typing import Any
 
 import numpy as np
 
-from piezoavc.errors import ParameterError
+from piezoavc.errors import ParameterError, PathError
 from piezoavc.realtime.backend import BackendPlant
 from piezoavc.realtime.phase import line_fit, line_period_samples
 
-__all__ = ["LINE_PFA", "SyncAveragingPlant", "calibrate", "identify_repeated",
-           "identify_through", "noise_floor", "periodic_part", "spectral_lines"]
+__all__ = ["LINE_PFA", "SyncAveragingPlant", "calibrate", "combined_quality",
+           "identify_repeated", "identify_through", "noise_floor", "periodic_part",
+           "spectral_lines"]
 
 LINE_PFA = 1e-6
 """False-alarm probability of the line test over all bins of one record (white noise)."""
@@ -378,15 +383,74 @@ def identify_repeated(plant, *, f0: float, n_harmonics: int, n_taps: int, n_samp
             "discarded": bad}})
     for k in ("residual_rms", "residual_db"):
         info[k] = float(np.mean([p.info[k] for p in good]))
+    info["repeats"]["magnitude"] = mags.tolist()
+    info["repeats"]["phase_deg"] = np.degrees(phs).tolist()
     path = PathModel(np.mean([p.h for p in good], axis=0), good[0].fs, info)
     H = path.response(f0 * np.arange(1, len(info["magnitude"]) + 1, dtype=float))
     info["magnitude"], info["phase_deg"] = np.abs(H).tolist(), np.degrees(np.angle(H)).tolist()
+    q = combined_quality(path, good)
+    if q is not None:
+        info["quality"] = q
+        try:
+            path.check_trusted()
+        except PathError as exc:
+            raise PathError(f"{what}: the mean of {repeats} repeats fails its quality bound: "
+                            f"{exc}") from None
     removed = getattr(plant, "removed", None)
     if removed:
         info["averaging"] = {"plays": len(removed), "disturbance_f0_v": float(np.mean(
             [r["amplitude_f0"] for r in removed])), "max_halves_mismatch": float(max(
                 r["halves_mismatch"] for r in removed)), "freq_hz": removed[-1]["freq_hz"]}
     return path
+
+
+def _intersect(a: list, b: list) -> list[list[float]]:
+    """The intersection of two lists of disjoint intervals ``[lo, hi]``."""
+    out = []
+    for lo1, hi1 in a:
+        for lo2, hi2 in b:
+            lo, hi = max(lo1, lo2), min(hi1, hi2)
+            if hi > lo:
+                out.append([float(lo), float(hi)])
+    return out
+
+
+def combined_quality(mean_path, repeats: list) -> dict[str, Any] | None:
+    """The quality record (:attr:`~piezoavc.control.path.PathModel.quality`, docs §10.3.1) of
+    the mean of the ``repeats``' FIRs, from theirs.
+
+    At each harmonic the mean's standard error is the larger of (a) the standard error of
+    the mean from the spread of the repeats' complex responses, ``sqrt(sum |H_i - H_bar|^2 /
+    (R - 1) / R)`` (what differed from one play to the next: a disturbance, a drifting
+    gain), and (b) the repeats' own standard errors propagated to the mean, ``sqrt(sum
+    se_i^2) / R`` (the only one with one repeat); ``snr = |H_bar| / std_error``.  The
+    coherence per band is the repeats' mean, the trusted band the intersection of theirs.
+    None when a repeat has no quality record at the harmonics.
+    """
+    qs = [p.quality for p in repeats]
+    if any(q is None or not q.get("snr") for q in qs):
+        return None
+    fk = np.asarray(qs[0]["harmonics_hz"], dtype=float)
+    R = len(repeats)
+    Hi = np.array([p.response(fk) for p in repeats])
+    Hm = mean_path.response(fk)
+    within = np.sqrt(np.sum(np.asarray([q["std_error"] for q in qs], float) ** 2, axis=0)) / R
+    spread = (np.sqrt(np.sum(np.abs(Hi - Hm) ** 2, axis=0) / (R - 1) / R) if R > 1
+              else np.zeros(fk.size))
+    se = np.maximum(within, spread)
+    q = dict(qs[0])
+    trusted = qs[0]["trusted_hz"]
+    for other in qs[1:]:
+        trusted = _intersect(trusted, other["trusted_hz"])
+    q.update({
+        "harmonics_hz": fk.tolist(), "magnitude": np.abs(Hm).tolist(),
+        "phase_deg": np.degrees(np.angle(Hm)).tolist(), "std_error": se.tolist(),
+        "std_error_spread": spread.tolist(), "std_error_within": within.tolist(),
+        "snr": (np.abs(Hm) / np.maximum(se, 1e-300)).tolist(),
+        "measurement_std": np.mean([q["measurement_std"] for q in qs], axis=0).tolist(),
+        "coherence": np.mean([q["coherence"] for q in qs], axis=0).tolist(),
+        "trusted_hz": trusted, "repeats": R})
+    return q
 
 
 def prepared(plant: BackendPlant, *, f0: float, average: bool, what: str, seed: int = 0

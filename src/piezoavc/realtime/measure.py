@@ -14,7 +14,8 @@ Wiring (docs/hardware.md §15.3): the command output drives the amplifier, a dis
 sensor (capacitive gauge, vibrometer in displacement mode) goes to ``[hardware]
 displacement_channel`` and the stack's charge (charge amplifier, Sawyer-Tower capacitor) to
 ``charge_channel``; ``piezoavc measure backend`` opens the backend with those inputs in
-place of the error and reference inputs (:func:`piezoavc.studies.hardware.measure_hardware`).  The inputs are shifted back by the
+place of the error and reference inputs (:func:`piezoavc.studies.hardware.measure_hardware`).
+The inputs are shifted back by the
 round-trip latency measured by ``piezoavc calibrate`` (``latency_samples`` of its
 ``calibration.json``), so every recorded sample belongs to the voltage of its row: an
 uncompensated delay is a phase lag that a hysteresis fit would read as hysteresis.
