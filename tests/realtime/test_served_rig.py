@@ -123,9 +123,9 @@ def test_calibrate_identify_and_control_through_jack(served):
     diff = np.degrees(np.angle(np.exp(1j * (np.radians(info["phase_deg"]) - want))))
     assert np.all(np.abs(diff) < 10.0), diff
     # 3. the shaker on: calibrate refuses with one line; --average gives the shaker-off
-    # latency and gain (within 10 %: the rig is nonlinear, its path at f0 under the shaker
-    # differs by 3.4 % in process and by -0.5 ... +7.3 % from one served calibration to the
-    # next, docs §15.9)
+    # latency and gain within 5 % (measured: 11 served calibrations, seeds 0..10, against one
+    # shaker-off calibration: -0.15 +- 1.24 % (sd), worst -2.70 %; the 6 repeats' f0 gains
+    # scatter 1.2-3.0 % each, the disturbance's residue at f0, docs §15.9)
     _shaker(proc, d, True)
     out = _cli("calibrate", "--backend", "sounddevice", "--config", cfg, "--seconds", 2,
                "--out", d / "cal_on", code=2)
@@ -135,7 +135,7 @@ def test_calibrate_identify_and_control_through_jack(served):
          "--out", d / "cal_avg")
     avg = json.loads((d / "cal_avg" / "calibration.json").read_text())
     assert avg["latency_samples"] == cal["latency_samples"]
-    assert abs(avg["gain"] / cal["gain"] - 1) < 0.10, (avg["gain"], cal["gain"])
+    assert abs(avg["gain"] / cal["gain"] - 1) < 0.05, (avg["gain"], cal["gain"])
     assert len(avg["repeats"]["fit_percent"]) == 6  # --average: 6 repeats by default
     # 4. A1 from path.json: >= 25 dB at 150 Hz against the baseline measured first
     out = _cli("run", "--backend", "sounddevice", "--controller", "A1", "--path",
