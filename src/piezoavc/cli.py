@@ -702,7 +702,9 @@ def rig_cmd(
 ) -> None:
     """Print the virtual rig's parameters (preset, --config's [rig], --rig file), or serve it.
 
-    serve --jack: the rig as a JACK client in this process (docs/hardware.md).
+    serve --jack: the rig as a JACK client in this process (docs/hardware.md); SIGUSR1
+    switches the shaker, SIGUSR2 swaps the [hardware] displacement/charge monitors onto the
+    error/reference port whose channel they share.
     """
     from piezoavc.config import rig_preset, rig_table
     from piezoavc.simulation.rig import Rig

@@ -206,7 +206,8 @@ def test_a_full_disk_trips_the_watchdog_the_plant_ramps_down_and_the_log_stays(t
 
 
 def test_a_full_disk_run_exits_3_says_why_and_the_folder_is_marked(tmp_path):
-    free = RESERVE_BYTES + 200 * 1024
+    # room for the baseline.npz written first (3 s of e and x, float64) and 200 KiB of log
+    free = RESERVE_BYTES + 200 * 1024 + 2 * 8 * int(3 * FS) + 4096
     with _small_disk(tmp_path / "disk", free) as disk:
         out = disk / "r"
         r = _cli("run", "--backend", "virtual", "--seconds", 30, "--out", out)
