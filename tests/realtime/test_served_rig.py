@@ -220,3 +220,41 @@ def test_sixty_seconds_through_jack_beside_a_cpu_hog_without_a_trip(served, tmp_
     assert meta["stop_reason"] == "duration", out
     assert meta["info"]["limits"]["max_xruns"] == 50  # the default budget
     assert meta["attenuation_db"]["f0"] >= 25.0, meta["attenuation_db"]
+
+
+def test_the_monitors_are_the_stacks_stroke_and_charge(jack_server):
+    """The served rig's monitor samples, block by block as its process callback makes them
+    (not activated: no peer needed), against the rig stepped in this process (the stroke,
+    exactly) and the Preisach model run on the stack's field at the sampling instants
+    (the charge ``field_sign n A D``, to 1 % of its peak: the rig steps its Preisach memory
+    at substep midpoints)."""
+    from piezoavc.actuator import PAPER_GEOMETRY as geo
+    from piezoavc.config.schema import HardwareSection
+    from piezoavc.realtime.served_rig import RigServer
+    from piezoavc.simulation.rig import Rig, RigParams
+
+    hw = HardwareSection(displacement_channel=2, charge_channel=3)  # on the error: a swap
+    srv = RigServer(RigParams(), hw, shaker=False, name="piezoavc-test-monitors")
+    try:
+        assert [m[0] for m in srv._monitors] == ["displacement", "charge"]
+        assert srv._monitors[0][1] is None and srv._monitors[1][1].name.endswith(":charge")
+        d = srv.monitor_delay
+        n, B = 1500, 10
+        u = 4.0 * np.sin(2 * np.pi * 17.0 * np.arange(n) / 2500.0)  # DAC V: 40 V at the stack
+        mon = np.concatenate([(srv._run_monitored(u[i:i + B]), srv._mon[:, :B].copy())[1]
+                              for i in range(0, n, B)], axis=1)
+    finally:
+        srv.client.close()
+    rig = Rig(RigParams(), seed=0, shaker=False)
+    x, v = np.empty(n), np.empty(n)
+    for k in range(n):
+        rig.step(u[k])
+        x[k], v[k] = rig.y[4] - rig.y[2], rig.stack_voltage
+    # frame j is the instant (j - d) T, as the error port's frame j is the instant j T
+    assert np.array_equal(mon[0, d + 1:], x[:n - d - 1])
+    h = Rig(RigParams()).hysteresis.copy()
+    h.reset()
+    D = np.asarray(h.run(geo.field_sign / geo.layer_thickness * v))
+    q = geo.field_sign * geo.n_layers * geo.electrode_area * D
+    err = np.abs(mon[1, d + 1:] - q[:n - d - 1])
+    assert err.max() < 0.01 * np.abs(q).max(), (err.max(), np.abs(q).max())
