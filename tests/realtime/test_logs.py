@@ -206,7 +206,8 @@ def test_a_full_disk_trips_the_watchdog_the_plant_ramps_down_and_the_log_stays(t
 
 
 def test_a_full_disk_run_exits_3_says_why_and_the_folder_is_marked(tmp_path):
-    free = RESERVE_BYTES + 200 * 1024
+    # room for the baseline.npz written first (3 s of e and x, float64) and 200 KiB of log
+    free = RESERVE_BYTES + 200 * 1024 + 2 * 8 * int(3 * FS) + 4096
     with _small_disk(tmp_path / "disk", free) as disk:
         out = disk / "r"
         r = _cli("run", "--backend", "virtual", "--seconds", 30, "--out", out)
@@ -242,6 +243,33 @@ def test_an_exception_at_the_summary_step_keeps_the_folder_marked_failed(tmp_pat
     line = _one_error(_cli("run", "--backend", "virtual", "--seconds", 1, "--out", out), 2)
     assert "failed" in line and "figure backend exploded" in line and "--force" in line
     assert _snapshot(tmp_path) == before
+
+
+def test_a_crash_in_the_baseline_leaves_a_visible_folder_marked_failed(tmp_path,
+                                                                      monkeypatch):
+    """The control-off baseline is measured inside the live folder (marked running), so an
+    exception there is logged: the folder stays, marked failed with the cause."""
+    import piezoavc.studies.hardware as hwst
+
+    out = tmp_path / "r"
+    seen = {}
+
+    def crashing(be, cfg, *, seconds, f0, **k):
+        seen["marker"] = _marker(out)  # the folder exists while the baseline is measured
+        raise RuntimeError("ADC stalled in the baseline")
+
+    monkeypatch.setattr(hwst, "measure_baseline", crashing)
+    line = _one_error(_cli("run", "--backend", "virtual", "--seconds", 1, "--out", out), 3)
+    assert "RuntimeError: ADC stalled in the baseline" in line and "kept" in line
+    assert seen["marker"]["status"] == "running" and seen["marker"]["pid"] == os.getpid()
+    m = _marker(out)
+    assert m["status"] == "failed" and m["cause"] == "RuntimeError: ADC stalled in the baseline"
+    # without the fault the baseline is in the folder before the loop starts
+    monkeypatch.undo()
+    r = _cli("run", "--backend", "virtual", "--seconds", 1, "--out", tmp_path / "ok")
+    assert r.exit_code == 0, r.output
+    with np.load(tmp_path / "ok" / "baseline.npz") as z:
+        assert z["e"].size == int(1.0 * FS)  # --baseline-seconds defaults to the run's 1 s
 
 
 # -- the lock -----------------------------------------------------------------------------------

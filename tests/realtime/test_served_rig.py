@@ -32,20 +32,22 @@ def served(jack_server, tmp_path_factory):
     """A served rig (shaker off at first); yields (process, status dict, folder)."""
     d = tmp_path_factory.mktemp("served")
     status = d / "status.json"
+    # a looser xrun limit than the default: a loaded 2-core machine misses JACK periods
+    # now and then; the counts are reported and checked to be there, not to be zero.  The
+    # displacement monitor shares the error input (the dummy driver has two capture ports):
+    # SIGUSR2 swaps it onto the error port for a measure backend
+    cfg = d / "hw.toml"
+    cfg.write_text("[hardware]\nmax_xruns = 1000\ndisplacement_channel = 2\n")
     env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     proc = subprocess.Popen([sys.executable, "-m", "piezoavc", "rig", "serve", "--jack",
-                             "--no-shaker", "--status", str(status)], env=env,
-                            stderr=subprocess.PIPE, text=True)
+                             "--no-shaker", "--status", str(status), "--config", str(cfg)],
+                            env=env, stderr=subprocess.PIPE, text=True)
     t_end = time.monotonic() + 600  # a cold numba cache compiles the rig first
     while not status.exists():
         if proc.poll() is not None or time.monotonic() > t_end:
             proc.kill()
             pytest.fail(f"rig serve did not come up: {proc.stderr.read()}")
         time.sleep(0.2)
-    # a looser xrun limit than the default: a loaded 2-core machine misses JACK periods
-    # now and then; the counts are reported and checked to be there, not to be zero
-    cfg = d / "hw.toml"
-    cfg.write_text("[hardware]\nmax_xruns = 1000\n")
     try:
         yield proc, json.loads(status.read_text()), d, cfg
     finally:
@@ -72,6 +74,18 @@ def _shaker(proc, d, on: bool):
         assert time.monotonic() < t_end, "the served rig did not switch its shaker"
         time.sleep(0.1)
     time.sleep(0.3)
+
+
+def _swap(proc, d, on: bool):
+    """The served rig's displacement monitor onto its error port (SIGUSR2 toggles it)."""
+    status = d / "status.json"
+    if json.loads(status.read_text())["swapped"] != on:
+        proc.send_signal(signal.SIGUSR2)
+    t_end = time.monotonic() + 10
+    while json.loads(status.read_text())["swapped"] != on:
+        assert time.monotonic() < t_end, "the served rig did not swap its monitor"
+        time.sleep(0.1)
+    time.sleep(0.1)
 
 
 def _rig_off_level():
@@ -109,9 +123,9 @@ def test_calibrate_identify_and_control_through_jack(served):
     diff = np.degrees(np.angle(np.exp(1j * (np.radians(info["phase_deg"]) - want))))
     assert np.all(np.abs(diff) < 10.0), diff
     # 3. the shaker on: calibrate refuses with one line; --average gives the shaker-off
-    # latency and gain (within 10 %: the rig is nonlinear, its path at f0 under the shaker
-    # differs by 3.4 % in process and by -0.5 ... +7.3 % from one served calibration to the
-    # next, docs §15.9)
+    # latency and gain within 5 % (measured: 11 served calibrations, seeds 0..10, against one
+    # shaker-off calibration: -0.15 +- 1.24 % (sd), worst -2.70 %; the 6 repeats' f0 gains
+    # scatter 1.2-3.0 % each, the disturbance's residue at f0, docs §15.9)
     _shaker(proc, d, True)
     out = _cli("calibrate", "--backend", "sounddevice", "--config", cfg, "--seconds", 2,
                "--out", d / "cal_on", code=2)
@@ -121,7 +135,7 @@ def test_calibrate_identify_and_control_through_jack(served):
          "--out", d / "cal_avg")
     avg = json.loads((d / "cal_avg" / "calibration.json").read_text())
     assert avg["latency_samples"] == cal["latency_samples"]
-    assert abs(avg["gain"] / cal["gain"] - 1) < 0.10, (avg["gain"], cal["gain"])
+    assert abs(avg["gain"] / cal["gain"] - 1) < 0.05, (avg["gain"], cal["gain"])
     assert len(avg["repeats"]["fit_percent"]) == 6  # --average: 6 repeats by default
     # 4. A1 from path.json: >= 25 dB at 150 Hz against the baseline measured first
     out = _cli("run", "--backend", "sounddevice", "--controller", "A1", "--path",
@@ -135,6 +149,54 @@ def test_calibrate_identify_and_control_through_jack(served):
     # sensor in m/s^2
     base = meta["attenuation"]["baseline"]["amplitudes"][0]
     assert abs(base / _rig_off_level() - 1) < 0.05, base
+
+
+def test_measure_vx_identify_stack_and_run_inv_through_jack(served):
+    """measure backend vx (the displacement monitor) -> identify stack -> run INV with it.
+
+    Oracle: the stroke of the rig's stack (platform minus holder) for the same programme in
+    this process, and the stack fit's own NRMSE; then INV from that model runs its whole
+    time through JACK and lowers f0 against the baseline it measured first.
+    """
+    from piezoavc.realtime.measure import programme
+    from piezoavc.simulation.rig import Rig
+
+    proc, st, d, cfg = served
+    assert st["monitor_delay_samples"] >= 0
+    _shaker(proc, d, False)
+    if not (d / "cal" / "calibration.json").exists():
+        _cli("calibrate", "--backend", "sounddevice", "--config", cfg, "--seconds", 2,
+             "--out", d / "cal")
+    _swap(proc, d, True)
+    try:
+        _cli("measure", "backend", "vx", "--backend", "sounddevice", "--config", cfg,
+             "--calibration", d / "cal" / "calibration.json", "--amplitude", 70,
+             "--amplifier-gain", 10, "--frequency", 12.5, "--cycles", 5, "--out", d / "vx")
+    finally:
+        _swap(proc, d, False)
+    lines = [ln for ln in (d / "vx" / "measurement.csv").read_text().splitlines()
+             if not ln.startswith("#")]
+    rec = dict(zip(lines[0].split(","), np.loadtxt(lines[1:], delimiter=",").T, strict=True))
+    v, _ = programme("vx", amplitude=70.0, fs=2500.0, frequency=12.5, n_cycles=5)
+    rig = Rig(seed=0, shaker=False)
+    x = np.empty(v.size)
+    for k in range(v.size):
+        rig.step(v[k] / rig.params.g_amp)
+        x[k] = rig.y[4] - rig.y[2]
+    assert abs(np.ptp(rec["displacement"]) / np.ptp(x) - 1) < 0.03, np.ptp(rec["displacement"])
+    fit = _cli("identify", "stack", d / "vx" / "measurement.csv", "--out", d / "stack")
+    nrmse = float(fit.split("NRMSE ")[1].split("%")[0])
+    assert nrmse < 2.0, fit  # the uncompensated-latency case reads as > 5 % hysteresis
+    if not (d / "path" / "path.json").exists():
+        _cli("identify", "path", "--backend", "sounddevice", "--config", cfg, "--seconds", 3,
+             "--out", d / "path")
+    _shaker(proc, d, True)
+    out = _cli("run", "--backend", "sounddevice", "--controller", "INV", "--path",
+               d / "path" / "path.json", "--stack", d / "stack" / "model.json", "--config",
+               cfg, "--seconds", 3, "--baseline-seconds", 1, "--out", d / "run_inv")
+    meta = json.loads((d / "run_inv" / "run.json").read_text())
+    assert meta["stop_reason"] == "duration", out
+    assert meta["attenuation_db"]["f0"] >= 20.0, meta["attenuation_db"]
 
 
 @pytest.mark.slow
@@ -158,3 +220,41 @@ def test_sixty_seconds_through_jack_beside_a_cpu_hog_without_a_trip(served, tmp_
     assert meta["stop_reason"] == "duration", out
     assert meta["info"]["limits"]["max_xruns"] == 50  # the default budget
     assert meta["attenuation_db"]["f0"] >= 25.0, meta["attenuation_db"]
+
+
+def test_the_monitors_are_the_stacks_stroke_and_charge(jack_server):
+    """The served rig's monitor samples, block by block as its process callback makes them
+    (not activated: no peer needed), against the rig stepped in this process (the stroke,
+    exactly) and the Preisach model run on the stack's field at the sampling instants
+    (the charge ``field_sign n A D``, to 1 % of its peak: the rig steps its Preisach memory
+    at substep midpoints)."""
+    from piezoavc.actuator import PAPER_GEOMETRY as geo
+    from piezoavc.config.schema import HardwareSection
+    from piezoavc.realtime.served_rig import RigServer
+    from piezoavc.simulation.rig import Rig, RigParams
+
+    hw = HardwareSection(displacement_channel=2, charge_channel=3)  # on the error: a swap
+    srv = RigServer(RigParams(), hw, shaker=False, name="piezoavc-test-monitors")
+    try:
+        assert [m[0] for m in srv._monitors] == ["displacement", "charge"]
+        assert srv._monitors[0][1] is None and srv._monitors[1][1].name.endswith(":charge")
+        d = srv.monitor_delay
+        n, B = 1500, 10
+        u = 4.0 * np.sin(2 * np.pi * 17.0 * np.arange(n) / 2500.0)  # DAC V: 40 V at the stack
+        mon = np.concatenate([(srv._run_monitored(u[i:i + B]), srv._mon[:, :B].copy())[1]
+                              for i in range(0, n, B)], axis=1)
+    finally:
+        srv.client.close()
+    rig = Rig(RigParams(), seed=0, shaker=False)
+    x, v = np.empty(n), np.empty(n)
+    for k in range(n):
+        rig.step(u[k])
+        x[k], v[k] = rig.y[4] - rig.y[2], rig.stack_voltage
+    # frame j is the instant (j - d) T, as the error port's frame j is the instant j T
+    assert np.array_equal(mon[0, d + 1:], x[:n - d - 1])
+    h = Rig(RigParams()).hysteresis.copy()
+    h.reset()
+    D = np.asarray(h.run(geo.field_sign / geo.layer_thickness * v))
+    q = geo.field_sign * geo.n_layers * geo.electrode_area * D
+    err = np.abs(mon[1, d + 1:] - q[:n - d - 1])
+    assert err.max() < 0.01 * np.abs(q).max(), (err.max(), np.abs(q).max())
