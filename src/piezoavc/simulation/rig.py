@@ -622,6 +622,29 @@ class Rig:
             need -= take
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
+    def _noise_ahead(self, n: int) -> tuple[np.ndarray, tuple]:
+        """The next ``n * OS`` noise samples and a mark for :meth:`_noise_used`.
+
+        A compiled closed loop (:mod:`piezoavc.simulation._rig_loops`) takes the noise of a
+        whole block and may stop before its end; :meth:`_noise_used` then consumes only the
+        samples it integrated, so the noise sequence does not depend on where a run stops.
+        """
+        mark = (self._rng.bit_generator.state, self._noise, self._npos)
+        return self._noise_block(n), mark
+
+    def _noise_used(self, mark: tuple, n_used: int, n_drawn: int) -> None:
+        """Consume only ``n_used`` of the ``n_drawn`` samples of :meth:`_noise_ahead`."""
+        if self.noise and n_used < n_drawn:
+            self._rng.bit_generator.state, self._noise, self._npos = mark
+            self._noise_block(n_used)
+
+    @property
+    def kernel_args(self) -> tuple:
+        """The rig's arguments of :func:`~piezoavc.simulation._rig_kernels.rig_run` (the
+        parameters and the state arrays, before the commands)."""
+        return (self.pf, self.ip, self._dr, self._aa, *self._sargs, self.px, self.pS,
+                self.pmeta, self.y, self.z, self.s)
+
     # ---- evaluation -------------------------------------------------------------------------
     def run(self, u: np.ndarray, *, record: bool = False) -> np.ndarray | RigRecord:
         """Apply the DAC commands ``u`` (V), one per control sample; return the ADC samples (V).

@@ -112,8 +112,9 @@ class ClosedLoop:
     @property
     def compiled_capable(self) -> bool:
         """True if the compiled whole-run kernels serve this plant and controller."""
-        return (type(self.plant) is DisturbedPlant
-                and type(self.controller) in (FxLMS, HarmonicController))
+        if type(self.plant) is DisturbedPlant:
+            return type(self.controller) in (FxLMS, HarmonicController)
+        return _is_rig(self.plant) and type(self.controller) in _rig_loop_controllers()
 
     def run(self, n_samples: int, *, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Advance ``n_samples``; returns ``(u, e)`` (command and error units of the plant).
@@ -237,6 +238,8 @@ class ClosedLoop:
         self.n += u.size
 
     def _compiled(self, u, e):
+        if type(self.plant) is not DisturbedPlant:
+            return self._compiled_rig(u, e)
         dp: DisturbedPlant = self.plant
         # one evaluation of the base motion: its acceleration is the reference (unless the
         # reference is off the disturbance frequency); H takes no reference
@@ -262,6 +265,61 @@ class ClosedLoop:
                 c._grow_generator()
         dp.n += int(k)
         return int(st), int(k)
+
+    def _compiled_rig(self, u, e):
+        """:meth:`_compiled` on the virtual rig (:mod:`piezoavc.simulation._rig_loops`).
+
+        The same signals as :meth:`_streaming` bit for bit: the rig's reference and noise
+        of the block, the kernels' ``ST_ROOM`` protocol (grow, call again), and the noise
+        of the samples not done given back.
+        """
+        from piezoavc.control.inverse import InversePreisachFxLMS
+        from piezoavc.simulation import _rig_loops as RL
+
+        rig, c = self.plant, self.controller
+        inv = type(c) is InversePreisachFxLMS
+        fx = c.linear if inv else c
+        if inv:
+            m, iv = c.inverse.model, c.inverse
+            ivp = np.array([iv.slope, iv.amp_gain, 1.0 if iv.slope > 0 else -1.0, iv.u_limit,
+                            iv.tol])
+            ic = np.array([float(c.n_sat), c.last_v])
+        x = rig.reference(u.size) if isinstance(c, (FxLMS, InversePreisachFxLMS)) else None
+        work = np.empty(RL.work_size(rig))
+        st, a = K.ST_DONE, 0
+        while a < u.size and st == K.ST_DONE:  # blocks: the noise of a block is OS x larger
+            b = min(u.size, a + RL.BLOCK)
+            ub, eb = u[a:b], e[a:b]
+            noise, mark = rig._noise_ahead(b - a)
+            k = 0
+            while True:
+                ra = rig.kernel_args
+                if inv:
+                    st, k = RL.rig_inv_loop(
+                        *ra, *fx.kernel_args, m.pf, m.nodes, m.table, m.X, m.S, m.M, m.N,
+                        iv._Xt, iv._St, iv._Mt, ivp, iv.n_iter, ic, self.mon, self.mp,
+                        x[a:b], noise, ub, eb, self.lstate, k, work)
+                elif x is not None:
+                    st, k = RL.rig_fx_loop(*ra, *c.kernel_args, self.mon, self.mp, x[a:b],
+                                           noise, ub, eb, self.lstate, k, work)
+                else:
+                    st, k = RL.rig_h_loop(*ra, *c.kernel_args, self.mon, self.mp, noise, ub,
+                                          eb, self.lstate, k, work)
+                if int(st) != K.ST_ROOM:
+                    break
+                if not RL.rig_room(rig.ip, rig.px, rig.pmeta):
+                    rig._grow()
+                if getattr(fx, "generator", None) is not None and not K.plant_room(fx.gX,
+                                                                                    fx.gM):
+                    fx._grow_generator()
+                if inv:
+                    iv._room()
+            rig._noise_used(mark, int(k), b - a)  # the noise of the samples not done back
+            a += int(k)
+            st = int(st)
+        if inv:
+            c.n_sat, c.last_v = int(ic[RL.IC_NSAT]), float(ic[RL.IC_LASTV])
+        return st, a
 
     def _streaming(self, x, u, e, e_in=None):
         """Sample by sample: the one stepping and monitoring path.
@@ -290,6 +348,21 @@ class ClosedLoop:
                 return code, k + 1
         self.lstate[0] = e_prev
         return K.ST_DONE, x.size
+
+
+def _is_rig(plant) -> bool:
+    """True if ``plant`` is the virtual rig itself (not a wrapper around it)."""
+    from piezoavc.simulation.rig import Rig
+
+    return type(plant) is Rig
+
+
+@functools.cache
+def _rig_loop_controllers() -> tuple[type, ...]:
+    """The controller types the compiled rig loops serve (A1/A2, H, INV)."""
+    from piezoavc.control.inverse import InversePreisachFxLMS
+
+    return (FxLMS, HarmonicController, InversePreisachFxLMS)
 
 
 def paper_plant(scenario: Scenario, *, interpolation: str = "linear",
