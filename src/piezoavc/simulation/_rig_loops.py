@@ -81,12 +81,21 @@ def _rig_sample(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s
     os_ = rip[RK.I_OS]
     b = 5 * ny + nd
     work[b] = u
+    k0 = k - k  # 0 as an int64, not a literal: the specialisation Rig.run/step compile
     RK._rig_core(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s,
                  work[b:b + 1], work[b + 1:b + 2], work[b + 2:b + 3],
-                 noise[k * os_:(k + 1) * os_], 0, work[:ny], work[ny:2 * ny],
+                 noise[k * os_:(k + 1) * os_], k0, work[:ny], work[ny:2 * ny],
                  work[2 * ny:3 * ny], work[3 * ny:4 * ny], work[4 * ny:5 * ny],
                  work[5 * ny:b])
     return work[b + 1]
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _fx_sample(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x,
+               e_prev):
+    """:func:`piezoavc.control._kernels.fx_step`, compiled once for A1/A2's and INV's loop."""
+    return CK.fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x,
+                      e_prev)
 
 
 @njit(cache=True, inline="always", **NO_REFCOUNT)
@@ -115,7 +124,7 @@ def rig_fx_loop(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s
     for k in range(start, xref.shape[0]):
         if not rig_room(rip, px, pmeta) or (ip[2] != 0 and not CK.plant_room(gX, gM)):
             return ST_ROOM, k
-        u = CK.fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
+        u = _fx_sample(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
                        xref[k], lstate[0])
         code, advance = _respond(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y,
                                  z, s, mon, mp, u, noise, k, u_out, e_out, lstate, work)
@@ -157,7 +166,7 @@ def rig_inv_loop(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, 
         if not rig_room(rip, px, pmeta) or not CK.plant_room(mX, mM):
             return ST_ROOM, k
         n0 = st[CK.ST_NSAT]
-        v = CK.fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
+        v = _fx_sample(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ,
                        xref[k], lstate[0])
         ic[IC_LASTV] = v
         gain = iv[IV_GAIN]
