@@ -3,8 +3,9 @@
 :class:`ClosedLoop` runs a controller against a loop plant (the protocol of
 :class:`~piezoavc.simulation.plant.DisturbedPlant`: the paper plant, the virtual
 :class:`~piezoavc.simulation.rig.Rig`, a hardware adapter).  On the paper plant with A1, A2
-or H it uses the compiled whole-run kernels; otherwise, or with ``compiled=False``, it steps
-sample by sample through the same compiled per-sample functions (identical signals).
+or H, and on the rig itself with A1, A2, H or INV (:mod:`piezoavc.simulation._rig_loops`), it
+uses the compiled whole-run kernels; otherwise, or with ``compiled=False``, it steps sample by
+sample through the same compiled per-sample functions (identical signals).
 
 :func:`simulate` is the measurement protocol every command uses (docs §10.5, §13.8):
 
