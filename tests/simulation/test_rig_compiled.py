@@ -179,3 +179,18 @@ def test_simulate_on_the_rig_uses_the_compiled_loop(ctrls, name):
     assert res[True].supervision["on"]
     assert np.array_equal(res[True].e, res[False].e)
     assert np.array_equal(res[True].u, res[False].u)
+
+
+def test_rig_run_in_blocks_equals_one_kernel_call(rng):
+    # Rig.run draws the noise block by block (RUN_BLOCK samples): the same ADC samples as
+    # one kernel call over the whole run with the whole run's noise
+    from piezoavc.simulation import _rig_kernels as RK
+
+    n = Rig.RUN_BLOCK + 808
+    u = 0.2 * np.sin(2 * np.pi * 210.0 * np.arange(n) / P.fs) + 0.01 * rng.standard_normal(n)
+    got = Rig(P, seed=3).run(u)
+    ref = Rig(P, seed=3)
+    e, v = np.empty(n), np.empty(n)
+    st, k = RK.rig_run(*ref.kernel_args, u, e, v, ref._noise_block(n), 0)
+    assert st == RK.ST_DONE and k == n
+    assert np.array_equal(got, e)

@@ -503,6 +503,9 @@ class Rig:
     """
 
     NOISE_CHUNK = 1024  # control samples of noise drawn at a time
+    RUN_BLOCK = 8192
+    """Control samples per kernel call of :meth:`run`: their noise (``OS`` values each, 4 MB
+    at OS = 64) is drawn per block, not for the whole run (0.6 GB for 60 s at 20 kHz)."""
 
     def __init__(self, params: RigParams | None = None, *, seed: int = 0, noise: bool = True,
                  shaker: bool = True) -> None:
@@ -657,13 +660,15 @@ class Rig:
             raise ParameterError(f"u[{i}]={u[i]!r} is invalid: allowed finite DAC volts")
         e = np.empty(u.size)
         v = np.empty(u.size)
-        noise = self._noise_block(u.size)
-        k = 0
-        while k < u.size:
-            st, k = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._sargs, self.px,
-                               self.pS, self.pmeta, self.y, self.z, self.s, u, e, v, noise, k)
-            if st == RK.ST_ROOM:
-                self._grow()
+        for a in range(0, u.size, self.RUN_BLOCK):  # the noise of a block, not of the run
+            b = min(u.size, a + self.RUN_BLOCK)
+            ub, eb, vb = u[a:b], e[a:b], v[a:b]
+            noise = self._noise_block(b - a)
+            k = 0
+            while k < b - a:
+                st, k = RK.rig_run(*self.kernel_args, ub, eb, vb, noise, k)
+                if st == RK.ST_ROOM:
+                    self._grow()
         return RigRecord(e=e, v_stack=v, u=u) if record else e
 
     def step(self, u: float) -> float:
