@@ -194,3 +194,17 @@ def test_rig_run_in_blocks_equals_one_kernel_call(rng):
     st, k = RK.rig_run(*ref.kernel_args, u, e, v, ref._noise_block(n), 0)
     assert st == RK.ST_DONE and k == n
     assert np.array_equal(got, e)
+
+
+@pytest.mark.parametrize("n_before, n, n_used", [(0, 10, 3), (1000, 60, 0), (1020, 10, 7),
+                                                 (5, 3000, 2500)])
+def test_noise_not_used_is_given_back(n_before, n, n_used):
+    # within the current noise chunk and across chunk boundaries (1024 samples each)
+    a, b = Rig(P, seed=6), Rig(P, seed=6)
+    for r in (a, b):
+        r._noise_block(n_before)
+    block, mark = a._noise_ahead(n)
+    a._noise_used(mark, n_used, n)
+    used = b._noise_block(n_used)
+    assert np.array_equal(block[:used.size], used)
+    assert np.array_equal(a._noise_block(1500), b._noise_block(1500))

@@ -632,13 +632,19 @@ class Rig:
         whole block and may stop before its end; :meth:`_noise_used` then consumes only the
         samples it integrated, so the noise sequence does not depend on where a run stops.
         """
-        mark = (self._rng.bit_generator.state, self._noise, self._npos)
+        fits = self._npos + n * self.params.oversampling <= self._noise.size
+        # the generator's state only when a new chunk will be drawn (reading it costs more
+        # than a one-sample block)
+        mark = (None if fits or not self.noise else self._rng.bit_generator.state,
+                self._noise, self._npos)
         return self._noise_block(n), mark
 
     def _noise_used(self, mark: tuple, n_used: int, n_drawn: int) -> None:
         """Consume only ``n_used`` of the ``n_drawn`` samples of :meth:`_noise_ahead`."""
         if self.noise and n_used < n_drawn:
-            self._rng.bit_generator.state, self._noise, self._npos = mark
+            state, self._noise, self._npos = mark
+            if state is not None:
+                self._rng.bit_generator.state = state
             self._noise_block(n_used)
 
     @property

@@ -50,6 +50,10 @@ _CAUSES = {
     K.ST_NONFINITE: "non-finite command or error",
 }
 
+_RIG_MIN_COMPILED = 16
+"""Shorter rig calls (the runner's one-sample averaging steps) stream: the compiled loop's
+fixed cost per call (its arguments, the block's noise) exceeds a few samples' Python calls."""
+
 TAPER_STEPS = 10
 """Chunks of the step-size taper."""
 TAPER_FLOOR = 0.01
@@ -113,9 +117,7 @@ class ClosedLoop:
     @property
     def compiled_capable(self) -> bool:
         """True if the compiled whole-run kernels serve this plant and controller."""
-        if type(self.plant) is DisturbedPlant:
-            return type(self.controller) in (FxLMS, HarmonicController)
-        return _is_rig(self.plant) and type(self.controller) in _rig_loop_controllers()
+        return _compiled_capable(type(self.plant), type(self.controller))
 
     def run(self, n_samples: int, *, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Advance ``n_samples``; returns ``(u, e)`` (command and error units of the plant).
@@ -274,10 +276,12 @@ class ClosedLoop:
         of the block, the kernels' ``ST_ROOM`` protocol (grow, call again), and the noise
         of the samples not done given back.
         """
+        rig, c = self.plant, self.controller
+        if u.size < _RIG_MIN_COMPILED:  # the same signals; a short call costs less this way
+            return self._streaming(rig.reference(u.size), u, e)
         from piezoavc.control.inverse import InversePreisachFxLMS
         from piezoavc.simulation import _rig_loops as RL
 
-        rig, c = self.plant, self.controller
         inv = type(c) is InversePreisachFxLMS
         fx = c.linear if inv else c
         if inv:
@@ -351,19 +355,16 @@ class ClosedLoop:
         return K.ST_DONE, x.size
 
 
-def _is_rig(plant) -> bool:
-    """True if ``plant`` is the virtual rig itself (not a wrapper around it)."""
+@functools.cache
+def _compiled_capable(plant: type, controller: type) -> bool:
+    """:attr:`ClosedLoop.compiled_capable` by type: the paper plant with A1/A2 or H, the rig
+    itself (not a wrapper around it) with A1/A2, H or INV."""
+    if plant is DisturbedPlant:
+        return controller in (FxLMS, HarmonicController)
+    from piezoavc.control.inverse import InversePreisachFxLMS
     from piezoavc.simulation.rig import Rig
 
-    return type(plant) is Rig
-
-
-@functools.cache
-def _rig_loop_controllers() -> tuple[type, ...]:
-    """The controller types the compiled rig loops serve (A1/A2, H, INV)."""
-    from piezoavc.control.inverse import InversePreisachFxLMS
-
-    return (FxLMS, HarmonicController, InversePreisachFxLMS)
+    return plant is Rig and controller in (FxLMS, HarmonicController, InversePreisachFxLMS)
 
 
 def paper_plant(scenario: Scenario, *, interpolation: str = "linear",
