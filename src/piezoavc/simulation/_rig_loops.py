@@ -66,7 +66,7 @@ def work_size(rig) -> int:
     return 5 * rig.y.size + rig.z.size + 3
 
 
-@njit(cache=True, inline="always", **NO_REFCOUNT)
+@njit(cache=True, **NO_REFCOUNT)
 def rig_room(rip, px, pmeta):
     """True if the rig's Preisach memory has room for one more control sample."""
     return int(pmeta[M_L]) + 2 * rip[RK.I_OS] + 8 < px.shape[0]
@@ -90,18 +90,25 @@ def _rig_sample(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s
     return work[b + 1]
 
 
+_fx_sample = njit(cache=True, **NO_REFCOUNT)(CK.fx_step.py_func)
+""":func:`piezoavc.control._kernels.fx_step` as a function of its own, not inlined.
+
+The dispatcher of ``fx_step``'s own body with its own options: numba keys the on-disk cache
+by the function's source file and name, so this is the very compiled code that
+:meth:`FxLMS.step <piezoavc.control.fxlms.FxLMS.step>` runs (loaded from that cache, not
+compiled a second time: inlining it cost 7.5 s of cold compile)."""
+
+
 @njit(cache=True, **NO_REFCOUNT)
-def _fx_sample(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x,
-               e_prev):
-    """:func:`piezoavc.control._kernels.fx_step`, compiled once for A1/A2's and INV's loop."""
-    return CK.fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, gZ, x,
-                      e_prev)
-
-
-@njit(cache=True, inline="always", **NO_REFCOUNT)
 def _respond(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s, mon, mp, u,
              noise, k, u_out, e_out, lstate, work):
-    """As :func:`piezoavc.control._kernels._respond`, with the rig as the plant."""
+    """As :func:`piezoavc.control._kernels._respond`, with the rig as the plant.
+
+    Not inlined (nor :func:`rig_room`, :func:`_fx_sample`): compiled once for the three
+    loops, which then compile in a fraction of the time (inlining copies the IR of every
+    helper into every caller); a call per sample is nothing beside the rig's ``OS``
+    substeps.
+    """
     if not math.isfinite(u) or abs(u) > mp[0]:  # refused before it reaches the rig
         return CK.monitor(mon, mp, u, 0.0), 0
     e = _rig_sample(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s, u,
