@@ -7,6 +7,7 @@ default OS = 64 substeps, noise on): control samples per second of ``ClosedLoop.
 (the machine is shared: wall time mostly measures the other users; the load is printed).
 The floor: the rig alone, its whole-run kernel (``Rig.run``) on the same commands, which
 no closed loop can beat.  The compiled and streaming signals are checked equal bit for bit.
+Then the cost and accuracy of fewer substeps at 10 kHz (:func:`oversampling_at`).
 
 Prints a table and writes ``bench_rig_loop.json`` next to this file; never fails.
 Usage: ``PYTHONPATH=src python bench/bench_rig_loop.py``.
@@ -40,6 +41,39 @@ def _rig_alone(params, u):
     t = time.process_time()
     rig.run(u)
     return time.process_time() - t
+
+
+def oversampling_at(f0: float = 400.0, fs: float = 10000.0, seconds: float = 0.6) -> list:
+    """Cost and accuracy of fewer substeps at a higher rate (noise off, whole-run kernel).
+
+    The default 64 substeps integrate at ``64 fs``: 160 kHz at 2.5 kHz, where the levels
+    agree with 512 substeps to 0.01 dB (``bench/bench_rig.py``), but 640 kHz at 10 kHz.
+    Levels of ``f0 .. 4 f0`` over the last 0.2 s against 256 substeps, control off and with a
+    0.15 V DAC sine at ``f0``.
+    """
+    from piezoavc.analysis.harmonics import harmonic_amplitudes
+
+    n = int(seconds * fs)
+    k = np.arange(n)
+    drives = {"off": np.zeros(n), "driven": 0.15 * np.sin(2 * np.pi * f0 * k / fs + 1.0)}
+    rows = []
+    for label, u in drives.items():
+        lv = {}
+        for os_ in (16, 32, 64, 256):
+            rig = Rig(RigParams(f0=f0, fs=fs, oversampling=os_), noise=False)
+            t = time.process_time()
+            e = rig.run(u)
+            dt = time.process_time() - t
+            lv[os_] = (20 * np.log10(harmonic_amplitudes(e[-int(0.2 * fs):], fs, f0, 4)), dt / n)
+        for os_ in (16, 32, 64):
+            d = float(np.max(np.abs(lv[os_][0] - lv[256][0])))
+            rows.append({"f0_hz": f0, "fs_hz": fs, "drive": label, "oversampling": os_,
+                         "integration_khz": fs * os_ / 1e3, "us_per_sample": 1e6 * lv[os_][1],
+                         "max_level_diff_vs_256_db": d})
+            print(f"  {label:6s} OS={os_:3d} ({fs * os_ / 1e3:4g} kHz): "
+                  f"{1e6 * lv[os_][1]:5.1f} us per sample, levels {f0:g}..{4 * f0:g} Hz within "
+                  f"{d:.4f} dB of OS=256", flush=True)
+    return rows
 
 
 def main() -> None:
@@ -76,13 +110,15 @@ def main() -> None:
                   f"({row['compiled_us_per_sample']:5.1f} us), {row['speedup']:.2f}x; rig alone "
                   f"{row['rig_alone_us_per_sample']:5.1f} us (compiled = "
                   f"{row['compiled_vs_rig_alone']:.2f}x it); identical {same}", flush=True)
+    print("fewer substeps at 10 kHz (the rig's cost per sample is its substeps):")
+    os_rows = oversampling_at()
     load1 = os.getloadavg()
     out = {"bench": "bench_rig_loop", "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                 time.gmtime()),
            "clock": "process CPU time, best of %d interleaved" % REPEATS,
            "seconds_per_run": SECONDS, "oversampling": RigParams().oversampling,
            "cpu_count": os.cpu_count(), "load_avg_1min_start_end": [load0[0], load1[0]],
-           "rows": rows}
+           "rows": rows, "oversampling_at_10khz": os_rows}
     path = Path(__file__).with_suffix(".json")
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(f"load average (1 min) {load0[0]:.2f} at the start, {load1[0]:.2f} at the end on "
