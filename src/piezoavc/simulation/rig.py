@@ -503,6 +503,9 @@ class Rig:
     """
 
     NOISE_CHUNK = 1024  # control samples of noise drawn at a time
+    RUN_BLOCK = 8192
+    """Control samples per kernel call of :meth:`run`: their noise (``OS`` values each, 4 MB
+    at OS = 64) is drawn per block, not for the whole run (0.6 GB for 60 s at 20 kHz)."""
 
     def __init__(self, params: RigParams | None = None, *, seed: int = 0, noise: bool = True,
                  shaker: bool = True) -> None:
@@ -622,6 +625,35 @@ class Rig:
             need -= take
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
+    def _noise_ahead(self, n: int) -> tuple[np.ndarray, tuple]:
+        """The next ``n * OS`` noise samples and a mark for :meth:`_noise_used`.
+
+        A compiled closed loop (:mod:`piezoavc.simulation._rig_loops`) takes the noise of a
+        whole block and may stop before its end; :meth:`_noise_used` then consumes only the
+        samples it integrated, so the noise sequence does not depend on where a run stops.
+        """
+        fits = self._npos + n * self.params.oversampling <= self._noise.size
+        # the generator's state only when a new chunk will be drawn (reading it costs more
+        # than a one-sample block)
+        mark = (None if fits or not self.noise else self._rng.bit_generator.state,
+                self._noise, self._npos)
+        return self._noise_block(n), mark
+
+    def _noise_used(self, mark: tuple, n_used: int, n_drawn: int) -> None:
+        """Consume only ``n_used`` of the ``n_drawn`` samples of :meth:`_noise_ahead`."""
+        if self.noise and n_used < n_drawn:
+            state, self._noise, self._npos = mark
+            if state is not None:
+                self._rng.bit_generator.state = state
+            self._noise_block(n_used)
+
+    @property
+    def kernel_args(self) -> tuple:
+        """The rig's arguments of :func:`~piezoavc.simulation._rig_kernels.rig_run` (the
+        parameters and the state arrays, before the commands)."""
+        return (self.pf, self.ip, self._dr, self._aa, *self._sargs, self.px, self.pS,
+                self.pmeta, self.y, self.z, self.s)
+
     # ---- evaluation -------------------------------------------------------------------------
     def run(self, u: np.ndarray, *, record: bool = False) -> np.ndarray | RigRecord:
         """Apply the DAC commands ``u`` (V), one per control sample; return the ADC samples (V).
@@ -634,13 +666,15 @@ class Rig:
             raise ParameterError(f"u[{i}]={u[i]!r} is invalid: allowed finite DAC volts")
         e = np.empty(u.size)
         v = np.empty(u.size)
-        noise = self._noise_block(u.size)
-        k = 0
-        while k < u.size:
-            st, k = RK.rig_run(self.pf, self.ip, self._dr, self._aa, *self._sargs, self.px,
-                               self.pS, self.pmeta, self.y, self.z, self.s, u, e, v, noise, k)
-            if st == RK.ST_ROOM:
-                self._grow()
+        for a in range(0, u.size, self.RUN_BLOCK):  # the noise of a block, not of the run
+            b = min(u.size, a + self.RUN_BLOCK)
+            ub, eb, vb = u[a:b], e[a:b], v[a:b]
+            noise = self._noise_block(b - a)
+            k = 0
+            while k < b - a:
+                st, k = RK.rig_run(*self.kernel_args, ub, eb, vb, noise, k)
+                if st == RK.ST_ROOM:
+                    self._grow()
         return RigRecord(e=e, v_stack=v, u=u) if record else e
 
     def step(self, u: float) -> float:

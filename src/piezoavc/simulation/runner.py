@@ -3,8 +3,9 @@
 :class:`ClosedLoop` runs a controller against a loop plant (the protocol of
 :class:`~piezoavc.simulation.plant.DisturbedPlant`: the paper plant, the virtual
 :class:`~piezoavc.simulation.rig.Rig`, a hardware adapter).  On the paper plant with A1, A2
-or H it uses the compiled whole-run kernels; otherwise, or with ``compiled=False``, it steps
-sample by sample through the same compiled per-sample functions (identical signals).
+or H, and on the rig itself with A1, A2, H or INV (:mod:`piezoavc.simulation._rig_loops`), it
+uses the compiled whole-run kernels; otherwise, or with ``compiled=False``, it steps sample by
+sample through the same compiled per-sample functions (identical signals).
 
 :func:`simulate` is the measurement protocol every command uses (docs §10.5, §13.8):
 
@@ -48,6 +49,10 @@ _CAUSES = {
     K.ST_ENERGY: "error energy grew beyond the divergence threshold",
     K.ST_NONFINITE: "non-finite command or error",
 }
+
+_RIG_MIN_COMPILED = 16
+"""Shorter rig calls (the runner's one-sample averaging steps) stream: the compiled loop's
+fixed cost per call (its arguments, the block's noise) exceeds a few samples' Python calls."""
 
 TAPER_STEPS = 10
 """Chunks of the step-size taper."""
@@ -112,8 +117,7 @@ class ClosedLoop:
     @property
     def compiled_capable(self) -> bool:
         """True if the compiled whole-run kernels serve this plant and controller."""
-        return (type(self.plant) is DisturbedPlant
-                and type(self.controller) in (FxLMS, HarmonicController))
+        return _compiled_capable(type(self.plant), type(self.controller))
 
     def run(self, n_samples: int, *, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Advance ``n_samples``; returns ``(u, e)`` (command and error units of the plant).
@@ -237,6 +241,8 @@ class ClosedLoop:
         self.n += u.size
 
     def _compiled(self, u, e):
+        if type(self.plant) is not DisturbedPlant:
+            return self._compiled_rig(u, e)
         dp: DisturbedPlant = self.plant
         # one evaluation of the base motion: its acceleration is the reference (unless the
         # reference is off the disturbance frequency); H takes no reference
@@ -262,6 +268,63 @@ class ClosedLoop:
                 c._grow_generator()
         dp.n += int(k)
         return int(st), int(k)
+
+    def _compiled_rig(self, u, e):
+        """:meth:`_compiled` on the virtual rig (:mod:`piezoavc.simulation._rig_loops`).
+
+        The same signals as :meth:`_streaming` bit for bit: the rig's reference and noise
+        of the block, the kernels' ``ST_ROOM`` protocol (grow, call again), and the noise
+        of the samples not done given back.
+        """
+        rig, c = self.plant, self.controller
+        if u.size < _RIG_MIN_COMPILED:  # the same signals; a short call costs less this way
+            return self._streaming(rig.reference(u.size), u, e)
+        from piezoavc.control.inverse import InversePreisachFxLMS
+        from piezoavc.simulation import _rig_loops as RL
+
+        inv = type(c) is InversePreisachFxLMS
+        fx = c.linear if inv else c
+        if inv:
+            m, iv = c.inverse.model, c.inverse
+            ivp = np.array([iv.slope, iv.amp_gain, 1.0 if iv.slope > 0 else -1.0, iv.u_limit,
+                            iv.tol])
+            ic = np.array([float(c.n_sat), c.last_v])
+        x = rig.reference(u.size) if isinstance(c, (FxLMS, InversePreisachFxLMS)) else None
+        work = np.empty(RL.work_size(rig))
+        st, a = K.ST_DONE, 0
+        while a < u.size and st == K.ST_DONE:  # blocks: the noise of a block is OS x larger
+            b = min(u.size, a + RL.BLOCK)
+            ub, eb = u[a:b], e[a:b]
+            noise, mark = rig._noise_ahead(b - a)
+            k = 0
+            while True:
+                ra = rig.kernel_args
+                if inv:
+                    st, k = RL.rig_inv_loop(
+                        *ra, *fx.kernel_args, m.pf, m.nodes, m.table, m.X, m.S, m.M, m.N,
+                        iv._Xt, iv._St, iv._Mt, ivp, iv.n_iter, ic, self.mon, self.mp,
+                        x[a:b], noise, ub, eb, self.lstate, k, work)
+                elif x is not None:
+                    st, k = RL.rig_fx_loop(*ra, *c.kernel_args, self.mon, self.mp, x[a:b],
+                                           noise, ub, eb, self.lstate, k, work)
+                else:
+                    st, k = RL.rig_h_loop(*ra, *c.kernel_args, self.mon, self.mp, noise, ub,
+                                          eb, self.lstate, k, work)
+                if int(st) != K.ST_ROOM:
+                    break
+                if not RL.rig_room(rig.ip, rig.px, rig.pmeta):
+                    rig._grow()
+                if getattr(fx, "generator", None) is not None and not K.plant_room(fx.gX,
+                                                                                    fx.gM):
+                    fx._grow_generator()
+                if inv:
+                    iv._room()
+            rig._noise_used(mark, int(k), b - a)  # the noise of the samples not done back
+            a += int(k)
+            st = int(st)
+        if inv:
+            c.n_sat, c.last_v = int(ic[RL.IC_NSAT]), float(ic[RL.IC_LASTV])
+        return st, a
 
     def _streaming(self, x, u, e, e_in=None):
         """Sample by sample: the one stepping and monitoring path.
@@ -290,6 +353,18 @@ class ClosedLoop:
                 return code, k + 1
         self.lstate[0] = e_prev
         return K.ST_DONE, x.size
+
+
+@functools.cache
+def _compiled_capable(plant: type, controller: type) -> bool:
+    """:attr:`ClosedLoop.compiled_capable` by type: the paper plant with A1/A2 or H, the rig
+    itself (not a wrapper around it) with A1/A2, H or INV."""
+    if plant is DisturbedPlant:
+        return controller in (FxLMS, HarmonicController)
+    from piezoavc.control.inverse import InversePreisachFxLMS
+    from piezoavc.simulation.rig import Rig
+
+    return plant is Rig and controller in (FxLMS, HarmonicController, InversePreisachFxLMS)
 
 
 def paper_plant(scenario: Scenario, *, interpolation: str = "linear",
