@@ -240,6 +240,7 @@ class NumpyHarmonic:
         self.n = 0
         self.block_e = []
         self.adapting = True
+        self.discard = False
         self.limited = False
         self.n_saturated = 0
         self._start_identification()
@@ -315,6 +316,18 @@ class NumpyHarmonic:
         self.adapting = False
         self.theta_app = self.theta.copy()
 
+    def unfreeze(self):
+        """Adapt again with a fresh identification around ``theta``.
+
+        The schedule is pairs of a settling and a measurement block from sample 0; the next
+        measurement to complete belongs to the pair in progress (at a pair boundary, the one
+        that just ended: its last error is consumed by the next step) and is dropped: it holds
+        error of the gains before.
+        """
+        self.adapting = True
+        self.discard = self.n != 0
+        self._start_identification()
+
     def step(self, x, e_prev):
         """Take the error ``e_prev`` (m/s^2) of the previous command, return ``u`` (V)."""
         if self.n > 0:
@@ -322,7 +335,11 @@ class NumpyHarmonic:
             blk, j = divmod(m, self.B)
             if blk % 2 == 1:  # a measurement block
                 self.block_e.append(e_prev)
-                if j == self.B - 1:
+                if j == self.B - 1 and self.discard:
+                    self.block_e = []
+                    self.discard = False
+                    self.prev = None  # the estimator's next block has no predecessor
+                elif j == self.B - 1:
                     ph = np.array([self._phase(i) for i in range(m - self.B + 1, m + 1)])
                     eps = self._eps(np.array(self.block_e), ph)
                     theta_meas = self.theta_app.copy()

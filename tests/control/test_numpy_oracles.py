@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 from numpy_reference import NumpyFxLMS, NumpyHarmonic, run_closed_loop
 
+from piezoavc.control import _kernels as K
 from piezoavc.control.fxlms import FxLMS, FxLMSParams
 from piezoavc.control.harmonic import HarmonicController, HarmonicParams
 from piezoavc.simulation.plant import DisturbedPlant, Plant, base_motion, initial_history
@@ -239,3 +240,41 @@ def test_h_frequency_estimator_equals_numpy(case):
     assert ctrl.frequency_restarts >= 1 and ctrl.n_updates >= 4
     assert abs(ctrl.frequency_correction - (f0 - f_ref)) < 0.1 * abs(f0 - f_ref)
     assert_close(u, e, uo, eo)
+
+
+# ------------------------------------------------------------------ H restarted from outside
+def test_h_restart_inside_a_block_pair_equals_numpy():
+    """Adapt, freeze, restore other gains, unfreeze inside a block pair (a supervisor's
+    restore), adapt, freeze: compiled == numpy to ``RTOL``, through the dropped pair."""
+    f0, fs = 97.0, 5000.0
+    params = HarmonicParams(f0=f0, fs=fs, n_harmonics=2, n_error=3, alpha=0.5,
+                            reidentify_every=4, oscillator="continuous")
+    ctrl = HarmonicController(params)
+    oracle = NumpyHarmonic(f0=f0, fs=fs, block=ctrl.B, n_harmonics=2, n_error=3, alpha=0.5,
+                           reidentify_every=4, oscillator="continuous")
+    segments = [6_000, 1_234, 6_000, 1_500]  # adapt, frozen, adapt again, frozen
+    assert (sum(segments[:2]) % (2 * ctrl.B)) not in (0, 1)
+    loop = ClosedLoop(DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0), ctrl)
+    plant = oracle_plant(f0, fs)
+    xb, ab = base_motion(sum(segments), f0=f0, fs=fs, x0=X0)
+    us, es, uos, eos, e_last, k = [], [], [], [], 0.0, 0
+    for i, n in enumerate(segments):
+        u, e = loop.run(n, compiled=True)
+        uo, eo, e_last = run_closed_loop(oracle, plant, xb[k:k + n], ab[k:k + n], e_last)
+        us += [u]
+        es += [e]
+        uos += [uo]
+        eos += [eo]
+        k += n
+        if i == 1:
+            ctrl.theta[:] *= 0.5  # the restored gains
+            oracle.theta[:] *= 0.5
+            ctrl.unfreeze()
+            oracle.unfreeze()
+            n_jac = ctrl.n_identifications
+        else:
+            ctrl.freeze()
+            oracle.freeze()
+    assert ctrl.n_identifications > n_jac and ctrl.ip[K.HI_DISCARD] == 0  # dropped, went on
+    assert_close(np.concatenate(us), np.concatenate(es), np.concatenate(uos),
+                 np.concatenate(eos))

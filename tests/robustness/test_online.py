@@ -14,12 +14,11 @@ F0, FS = 97.0, 2000.0
 
 @pytest.mark.parametrize("ctrl,opts", [
     ("A1", {}), ("A2", {}),
-    # known open interaction (2026-12-22): H with online on follows this step on the branch
-    # of the command range alone and on the branch of the frequency estimator alone, not with
-    # both merged (f0 window 4-5 s after the step: 11 dB); strict: it fails once it is fixed
-    pytest.param("H", {"n_controlled": 2}, marks=pytest.mark.xfail(
-        strict=True, reason="H online after a path step: range projection + frequency "
-                            "estimator interaction, open"))])
+    # H: the supervisor's restore after this step falls inside a block pair; the first
+    # identification block then held the runaway's error (f0 at 11 dB 4-5 s after the step
+    # when the range projection moved the trip into a measurement block) until unfreeze
+    # dropped the pair in progress (tests/control/test_harmonic_restart.py)
+    ("H", {"n_controlled": 2})])
 def test_path_step_is_followed_without_divergence(ctrl, opts):
     sc = Scenario(f0=F0, fs=FS, n_harmonics=2, seconds=8.0, path_gain=0.6,
                   path_delay=1 / (6 * F0), path_time=3.0, online=True)

@@ -422,7 +422,8 @@ HI_NJAC = 8
 HI_NUPD = 9
 HI_LIM = 10  # 1 while the gains are a range-limited (scaled) Gauss-Newton iterate
 HI_NSAT = 11  # samples with range-limited gains or a clipped command
-HI_SIZE = 12
+HI_DISCARD = 12  # 1: the block pair in progress began under other gains (see h_step)
+HI_SIZE = 13
 H_GRID = 64  # phases per harmonic of the grid the command's peak is taken on
 
 
@@ -706,6 +707,15 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
     Consumes the error ``e_prev`` of the previous command (demodulated during measurement
     blocks), advances the schedule at block ends, then returns
     ``u(n) = sum_k a_k cos(k w0 n T) + b_k sin(k w0 n T)`` with the applied parameters.
+
+    The schedule runs in pairs of a settling and a measurement block (commands ``2 B m ..
+    2 B m + 2 B - 1``; the pair's last error is consumed by the call of count ``2 B (m + 1)``).
+    A restart from outside (``HarmonicController.unfreeze``: a supervisor's restore or a
+    changed plant) sets ``ip[HI_DISCARD]``: the next measurement to complete belongs to the
+    pair in progress (on a pair boundary: the pair just ended) and is dropped, so the first
+    central difference of the new identification is not taken over a block that holds the
+    error of the gains before (measured: with the runaway's error in its first block, H did
+    not follow a -60 deg path step after its supervisor's restore; docs §10.8).
     """
     K = ip[HI_K]
     N = ip[HI_N]
@@ -730,7 +740,15 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
                 for m in range(1, N + 1):
                     acc[2 * m - 1] += e_prev * cosb[m, j]
                     acc[2 * m] += e_prev * sinb[m, j]
-        if j == B - 1 and blk == 1:
+        if j == B - 1 and blk == 1 and ip[HI_DISCARD] != 0:
+            # the schedule was restarted from outside in the middle of this block pair (an
+            # unfreeze: a restore or a changed plant), so part of this block's error, or of
+            # its settling, belongs to the gains before: discard it, start at the next pair
+            for r in range(2 * N + 1):
+                acc[r] = 0.0
+            ip[HI_DISCARD] = 0
+            hp[HP_FE_PREV] = -1.0  # the estimator's next block has no predecessor 2 B before
+        elif j == B - 1 and blk == 1:
             # a measurement block is complete: eps = real harmonic error vector (least-squares
             # lines when the block does not hold whole periods of the oscillator)
             if hp[HP_CONT] != 0.0:

@@ -323,6 +323,10 @@ class HarmonicController(ArrayStateMixin):
         self.hp[K.HP_ADAPT] = 1.0
         self.ip[K.HI_PHASE] = 0
         self.ip[K.HI_SUB] = 0
+        # the schedule runs in pairs of a settling and a measurement block; the next block
+        # end belongs to the pair in progress (at a pair boundary: the one just ended) and is
+        # discarded (h_step), except at the very start, before any block
+        self.ip[K.HI_DISCARD] = int(self.ip[K.HI_COUNT] != 0)
         K._h_set_deltas(self.hp, self.ip, self.theta, self.delta)
         K._h_apply(self.ip, self.theta, self.theta_app, self.delta)
 
