@@ -45,3 +45,74 @@ def test_supervisor_recovers_a_run_that_diverges_without_it():
     assert np.all(np.abs(res.u) <= 100.0)
     # the frozen end is not worse than control-off at f0
     assert res.level_db["1"] < 0
+
+
+# ----------------------------------------------------------------- quality of the kept weights
+def test_line_energy_equals_the_dft_lines_of_whole_periods(rng):
+    """Oracle: over whole periods the lines are DFT bins, ``|X_m|^2 2 / N^2`` each."""
+    from piezoavc.control.online import LineEnergy
+
+    f0, fs, periods = 110.0, 2200.0, 7  # 20 samples per period, N = 140
+    n = np.arange(int(periods * fs / f0))
+    w = 2 * np.pi * f0 / fs
+    e = (0.7 * np.cos(w * n + 0.3) + 0.2 * np.sin(2 * w * n - 1.1) + 0.9 * np.cos(3 * w * n)
+         + 0.05 + 0.1 * rng.standard_normal(n.size))
+    X = np.fft.rfft(e)
+    for lines in [(1,), (1, 2), (2, 3), (1, 2, 3)]:
+        ref = sum(2 * abs(X[k * periods]) ** 2 / n.size**2 for k in lines)
+        assert LineEnergy(f0, fs, lines)(e) == pytest.approx(ref, rel=1e-12)
+
+
+def test_kept_weights_are_the_least_energy_in_the_controlled_lines():
+    """The supervisor keeps the weights of the window with the least energy in the lines the
+    controller addresses, not of the least total energy (the stack's other harmonics)."""
+    from piezoavc.control.fxlms import FxLMS, FxLMSParams
+    from piezoavc.control.online import Supervision, controlled_harmonics
+
+    f0, fs, n_win = 110.0, 2200.0, 140
+    c = FxLMS(np.array([0.0, 1.0]), FxLMSParams(n_taps=4, mu=0.1), fs=fs)
+    assert controlled_harmonics(c, 3) == (1,)  # A1: a sine reference, its command is f0
+    n = np.arange(n_win)
+    w = 2 * np.pi * f0 / fs
+
+    def window(a1, a3):
+        return a1 * np.cos(w * n) + a3 * np.cos(3 * w * n + 0.5)
+
+    kept = {}
+    for lines in [(1,), ()]:  # () : the whole error's energy
+        s = Supervision(c, window=n_win, fs=fs, f0=f0, harmonics=lines)
+        c.w[:] = 0.0
+        assert not s.observe(window(1.0, 0.0), n_win)  # control off: the reference
+        c.w[:] = [1.0, 0.0, 0.0, 0.0]
+        assert not s.observe(window(0.5, 0.0), 2 * n_win)  # f0 half cancelled, total 0.125
+        c.w[:] = [2.0, 0.5, 0.0, 0.0]
+        assert not s.observe(window(0.01, 0.6), 3 * n_win)  # f0 cancelled, 3f0: total 0.18
+        c.w[:] = 9.0  # a runaway
+        assert s.observe(window(5.0, 0.0), 4 * n_win)
+        assert s.recover("energy", 4 * n_win)
+        kept[lines] = c.w.copy()
+    np.testing.assert_array_equal(kept[(1,)], [2.0, 0.5, 0.0, 0.0])
+    np.testing.assert_array_equal(kept[()], [1.0, 0.0, 0.0, 0.0])
+
+
+def test_controlled_harmonics_of_each_controller():
+    from piezoavc.control.base import Design
+    from piezoavc.control.harmonic import make_h
+    from piezoavc.control.online import BroydenJacobian, controlled_harmonics
+
+    h = make_h(Design(f0=97.0, fs=3000.0, n_harmonics=2, reference_amplitude=1.0),
+               n_controlled=4)
+    assert controlled_harmonics(h, 2) == (1, 2, 3, 4)  # H: its K lines
+    assert controlled_harmonics(BroydenJacobian(h), 2) == (1, 2, 3, 4)  # through a wrapper
+
+
+def test_controlled_harmonics_of_the_fir_controllers():
+    from piezoavc.control.fxlms import FxLMS, FxLMSParams
+    from piezoavc.control.inverse import InversePreisachFxLMS
+    from piezoavc.control.online import controlled_harmonics
+
+    h, p = np.array([0.0, 1.0]), FxLMSParams(n_taps=4, mu=0.1)
+    a2 = FxLMS(h, p, generator=Plant.paper(fs=3000.0), generator_gain=1.0,
+               generator_scale=1.0, fs=3000.0)
+    assert controlled_harmonics(a2, 3) == (1, 2, 3)  # the generator's lines
+    assert controlled_harmonics(InversePreisachFxLMS(h, p, fs=3000.0), 2) == (1, 2)

@@ -61,7 +61,8 @@ import numpy as np
 from piezoavc.control import _kernels as K
 from piezoavc.errors import require
 
-__all__ = ["BroydenJacobian", "Supervision", "Supervisor", "online_controller"]
+__all__ = ["BroydenJacobian", "LineEnergy", "Supervision", "Supervisor", "controlled_harmonics",
+           "online_controller"]
 
 
 class _Wrapper:
@@ -78,6 +79,58 @@ class _Wrapper:
     def core(self):
         """The controller inside (through further wrappers)."""
         return getattr(self.inner, "core", self.inner)
+
+
+def controlled_harmonics(ctrl, n_harmonics: int) -> tuple[int, ...]:
+    """The harmonics of f0 a controller addresses (its lines; docs §10.8).
+
+    H: its ``K`` lines; an FxLMS on the reference sine alone (A1): f0, the only line its
+    command holds; A2 (the harmonic generator) and INV (the inverse linearises the stack):
+    ``1 .. n_harmonics``.  Through tracking/online wrappers.
+    """
+    from piezoavc.control.harmonic import HarmonicController
+
+    core = getattr(ctrl, "core", ctrl)
+    if isinstance(core, HarmonicController):
+        return tuple(range(1, core.params.n_harmonics + 1))
+    if hasattr(core, "w") and getattr(core, "generator", None) is None:
+        return (1,)
+    return tuple(range(1, int(n_harmonics) + 1))
+
+
+class LineEnergy:
+    """Energy of a window of the error in the lines ``k f0`` (the supervisors' quality).
+
+    The least-squares fit of the window on ``[1, cos(k w0 T n), sin(k w0 T n)]`` (``k`` in
+    ``harmonics``; the constant takes any offset and is not counted), and the mean square of
+    its line part, (m/s^2)^2.  A line of amplitude ``a`` gives ``a^2 / 2``; what the
+    controller does not address (the stack's other harmonics, broadband noise) is left out
+    up to the leakage of a finite window (none for whole periods).  The basis of a window
+    length is kept (its pseudo-inverse, ``(2 len(harmonics) + 1) x n``).
+    """
+
+    def __init__(self, f0: float, fs: float, harmonics) -> None:
+        h = tuple(int(k) for k in harmonics)
+        require(len(h) >= 1 and min(h) >= 1, "harmonics", h, "one or more integers >= 1")
+        self.w0T = 2.0 * math.pi * float(f0) / float(fs)
+        self.harmonics = h
+        self._n = -1
+
+    def _basis(self, n: int) -> None:
+        ph = self.w0T * np.arange(n)
+        k = np.asarray(self.harmonics, dtype=float)[None, :]
+        lines = np.hstack([np.cos(k * ph[:, None]), np.sin(k * ph[:, None])])
+        self._lines = lines
+        self._pinv = np.linalg.pinv(np.hstack([lines, np.ones((n, 1))]))[:-1]
+        self._n = n
+
+    def __call__(self, e: np.ndarray) -> float:
+        """Mean-square of the line part of the window ``e``, (m/s^2)^2."""
+        e = np.asarray(e, dtype=float)
+        if e.size != self._n:
+            self._basis(e.size)
+        fit = self._lines @ (self._pinv @ e)
+        return float(np.mean(fit * fit))
 
 
 class BroydenJacobian(_Wrapper):
@@ -134,8 +187,11 @@ class Supervisor(_Wrapper):
     def __init__(self, inner, *, fs: float, u_limit: float, window: float = 0.1,
                  trip_db: float = 12.0, rise_db: float = 20.0, std: float = 0.0,
                  clip: float = 0.0, id_time: float = 0.5, n_ref: int = 12,
-                 seed: int = 0) -> None:
+                 seed: int = 0, f0: float | None = None, harmonics=()) -> None:
         self.inner = inner
+        # the weights kept are those of the window with the least energy in the controlled
+        # lines (f0 and harmonics given), else in the whole error (docs §10.8)
+        self.quality = LineEnergy(f0, fs, harmonics) if f0 is not None and harmonics else None
         core = getattr(inner, "core", inner)
         self.fir = hasattr(core, "h") and std > 0 and np.count_nonzero(core.h) > 1
         self.std, self.clip = float(std), float(clip)
@@ -166,6 +222,8 @@ class Supervisor(_Wrapper):
         self.count = 0
         self.ref: float | None = None
         self.best = math.inf
+        self.best_q = math.inf  # the kept weights' window: least quality energy
+        self.win = np.zeros(self.n_win)
         self.good = self._weights().copy()
         self.recoveries = 0
         self.changes = 0
@@ -220,7 +278,7 @@ class Supervisor(_Wrapper):
         self.id_k = -1
         self.n_reident += 1
         self.acc, self.count = 0.0, 0
-        self.best = math.inf
+        self.best = self.best_q = math.inf
         return u
 
     def _changed(self) -> None:
@@ -230,7 +288,7 @@ class Supervisor(_Wrapper):
             core.unfreeze()
         self.changes += 1
         self._start_identification()
-        self.best = math.inf  # the new best is found again under the changed plant
+        self.best = self.best_q = math.inf  # found again under the changed plant
 
     def step(self, x: float, e_prev: float = 0.0) -> float:
         """Monitor ``e_prev``; the controller's step; restore on a trip."""
@@ -239,6 +297,7 @@ class Supervisor(_Wrapper):
             return self._identification_step(x, e_prev)
         self.k += 1
         self.acc += e_prev * e_prev
+        self.win[self.count] = e_prev
         self.count += 1
         if self.count >= self.n_win:
             energy = self.acc / self.count
@@ -249,9 +308,12 @@ class Supervisor(_Wrapper):
                 self._recover()
             elif energy > self.rise * self.best and self.best < self.ref / self.rise:
                 self._changed()
-            elif energy < self.best:
-                self.best = energy
-                self.good = self._weights().copy()
+            else:
+                self.best = min(self.best, energy)
+                q = energy if self.quality is None else self.quality(self.win)
+                if q < self.best_q:
+                    self.best_q = q
+                    self.good = self._weights().copy()
         u = self.inner.step(x, e_prev)
         if not math.isfinite(u) or abs(u) > self.u_limit:
             self._recover()
@@ -269,7 +331,8 @@ def online_controller(ctrl, design, *, u_max: float, std: float, clip: float,
 
     if isinstance(ctrl, HarmonicController):
         ctrl = BroydenJacobian(ctrl)
-    return Supervisor(ctrl, fs=design.fs, u_limit=u_max, std=std, clip=clip, seed=seed)
+    return Supervisor(ctrl, fs=design.fs, u_limit=u_max, std=std, clip=clip, seed=seed,
+                      f0=design.f0, harmonics=controlled_harmonics(ctrl, design.n_harmonics))
 
 
 def _weights_of(ctrl) -> np.ndarray:
@@ -305,10 +368,13 @@ class Supervision:
     """
 
     def __init__(self, controller, *, window: int, fs: float, trip_db: float = 12.0,
-                 step_factor: float = 0.5, max_recoveries: int = 6) -> None:
+                 step_factor: float = 0.5, max_recoveries: int = 6, f0: float | None = None,
+                 harmonics=()) -> None:
         require(0 < step_factor < 1, "step_factor", step_factor, "0 < step_factor < 1")
         require(window >= 1, "window", window, ">= 1 sample")
         self.controller = controller
+        self.quality = LineEnergy(f0, fs, harmonics) if f0 is not None and harmonics else None
+        self.harmonics = tuple(harmonics) if self.quality is not None else ()
         _weights_of(controller)  # raises TypeError without adaptive weights
         self.window = int(window)
         self.fs = float(fs)
@@ -351,8 +417,9 @@ class Supervision:
             return False
         if energy > self.trip * self.ref:
             return True
-        if energy < self.best:
-            self.best = energy
+        q = energy if self.quality is None else self.quality(e_window)
+        if q < self.best:
+            self.best = q
             self.best_sample = sample
             self.good = self.weights.copy()
         return False
@@ -419,6 +486,7 @@ class Supervision:
         """Plain data for the result: counts, final step scale, events."""
         return {"on": True, "recoveries": self.recoveries, "step_scale": self.scale,
                 "trip_db": self.trip_db, "adaptation_stopped": bool(self.stopped),
+                "quality_harmonics": list(self.harmonics),
                 "events": list(self.events)}
 
     def message(self) -> str | None:

@@ -665,10 +665,13 @@ def _supervision(ctrl, scenario: Scenario, plant):
     """
     if not scenario.supervise or scenario.online:
         return None
-    from piezoavc.control.online import Supervision
+    from piezoavc.control.online import Supervision, controlled_harmonics
 
     try:
-        return Supervision(ctrl, window=max(1, int(round(0.1 * plant.fs))), fs=plant.fs)
+        # the kept weights: least energy in the lines the controller addresses (docs §10.8)
+        return Supervision(ctrl, window=max(1, int(round(0.1 * plant.fs))), fs=plant.fs,
+                           f0=scenario.f0,
+                           harmonics=controlled_harmonics(ctrl, scenario.n_harmonics))
     except TypeError:
         return None
 
