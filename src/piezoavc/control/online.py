@@ -29,7 +29,8 @@
 :class:`Supervisor` (every controller)
     Divergence detection with safe recovery: every ``window`` s the error energy is compared
     with the first window's (control starts from zero, so that is the control-off level);
-    the weights (FxLMS ``w``, H ``theta``) of the best window so far are kept.  A window
+    the weights (FxLMS ``w``, H ``theta``) of the best window so far are kept, best by the
+    energy in the controlled lines (:class:`LineEnergy`, :func:`controlled_harmonics`).  A window
     ``trip_db`` above control-off, or a command beyond ``u_limit``, restores them (H then
     identifies its Jacobian afresh); a window ``rise_db`` above the best one (once the
     error is that far below control-off) marks a changed plant, and H identifies its
@@ -38,7 +39,8 @@
 :class:`Supervision` (every controller, on by default: ``scenario.supervise``)
     Graceful supervision at the level of the closed loop, which runs in windows of the
     energy monitor (the compiled loops run chunk by chunk, identical to one call): the
-    weights of the window with the least error energy are kept.  A window ``trip_db``
+    weights of the window with the least energy in the controlled lines are kept (given
+    ``f0`` and ``harmonics``; else the least error energy).  A window ``trip_db``
     above the first (control-off) window, or a stop of the loop's monitor (a command beyond
     the range, non-finite values, energy growth past its threshold), restores the best
     weights and multiplies the step by ``step_factor`` (H: a fresh identification around
@@ -365,6 +367,11 @@ class Supervision:
         Step multiplier per recovery (0 < factor < 1).
     max_recoveries
         Recoveries before the run is allowed to stop.
+    f0, harmonics
+        Disturbance frequency (Hz) and the harmonics the controller addresses
+        (:func:`controlled_harmonics`): the kept weights are those of the window with the
+        least energy in these lines (:class:`LineEnergy`, docs §10.8); not given: the least
+        error energy.
     """
 
     def __init__(self, controller, *, window: int, fs: float, trip_db: float = 12.0,
