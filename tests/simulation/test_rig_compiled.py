@@ -27,12 +27,22 @@ N = 1500  # 0.25 s
 
 @pytest.fixture(scope="module")
 def ctrls():
-    # A1's identified path serves A2 as well (one identification less); INV identifies its
-    # own through the inverse
-    out = {name: rig_controller(name, Rig(P, seed=1), seed=1) for name in ("A1", "H", "INV")}
+    # one identification: A1's path serves A2 and INV as well (INV's own would be identified
+    # through its inverse; any FIR serves the comparison)
+    from piezoavc.actuator import StackActuator
+    from piezoavc.control.inverse import InversePreisach, InversePreisachFxLMS
+    from piezoavc.control.stack_model import Plant
+
+    out = {name: rig_controller(name, Rig(P, seed=1), seed=1) for name in ("A1", "H")}
     design = make_design(Rig(P, seed=1), rig_scenario(P),
                          path=out["A1"].info["secondary_path"])
     out["A2"] = get_controller("A2")(design, **rig_options("A2", P))
+    a1 = out["A1"]
+    inv = InversePreisach(Plant(StackActuator.paper(kappa=P.kappa), fs=P.fs),
+                          amp_gain=P.g_amp, u_limit=P.u_max_stack)
+    out["INV"] = InversePreisachFxLMS(
+        a1.h, FxLMSParams(n_taps=a1.params.n_taps, mu=a1.params.mu,
+                          u_max=inv.u_limit / inv.amp_gain), inverse=inv, fs=P.fs)
     return out
 
 
