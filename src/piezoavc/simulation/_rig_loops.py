@@ -14,8 +14,8 @@ Per sample ``k`` exactly what the streaming loop does, through the same compiled
 2. a command that is non-finite or beyond the loop's range is refused before it reaches the
    rig (``(monitor status, k)``: sample ``k`` not done);
 3. the rig advances one control sample: :func:`~piezoavc.simulation._rig_kernels._rig_core`
-   itself on a one-sample window (the very function ``Rig.step`` calls, so the signals are
-   the same bit for bit), with the sample's ``OS`` accelerometer noise values;
+   itself on a one-sample window (the body ``Rig.step`` runs through ``rig_run``, so the
+   signals are the same bit for bit), with the sample's ``OS`` accelerometer noise values;
 4. ``u[k]``, ``e[k]`` are logged and monitored.
 
 Returns ``(status, k)`` as ``fx_loop``: ``ST_ROOM`` (= both kernel modules' code 1) with the
