@@ -116,7 +116,7 @@ def main() -> None:
     out = {"bench": "bench_rig_loop", "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                 time.gmtime()),
            "clock": "process CPU time, best of %d interleaved" % REPEATS,
-           "seconds_per_run": SECONDS, "oversampling": RigParams().oversampling,
+           "seconds_per_run": SECONDS, "oversampling": RigParams().substeps,
            "cpu_count": os.cpu_count(), "load_avg_1min_start_end": [load0[0], load1[0]],
            "rows": rows, "oversampling_at_10khz": os_rows}
     path = Path(__file__).with_suffix(".json")

@@ -102,14 +102,14 @@ def test_drive_chain_is_the_exact_discretisation_of_filter_and_amplifier():
     v = r.run(u, record=True).v_stack
     br, ar = p.reconstruction_filter()
     sys_ = signal.TransferFunction(p.g_amp * br, np.polymul(ar, [1 / (2 * np.pi * p.f_amp), 1]))
-    dt = 1 / FS / p.oversampling
-    t = np.arange(60 * p.oversampling + 1) * dt
+    dt = 1 / FS / p.substeps
+    t = np.arange(60 * p.substeps + 1) * dt
     held = np.zeros(t.size)
     for k, uk in enumerate(np.round(u / (20 / 2**16)) * (20 / 2**16)):
-        held[k * p.oversampling + p.tau_substeps:] = uk
+        held[k * p.substeps + p.tau_substeps:] = uk
     # interp=False: the input is held over [t_i, t_i+1), as the DAC holds it
     _, vr, _ = signal.lsim(sys_, held, t, interp=False)
-    assert np.allclose(v, vr[p.oversampling::p.oversampling], rtol=0, atol=3e-9)
+    assert np.allclose(v, vr[p.substeps::p.substeps], rtol=0, atol=3e-9)
 
 
 def test_chain_delay_predicts_the_identified_path_phase():
@@ -158,7 +158,7 @@ def test_control_off_spectrum_matches_fig16_shape():
 def test_default_step_within_0p1_db_of_4x_finer(drive):
     n = np.arange(4000)
     u = np.zeros(4000) if drive == "off" else 0.15 * np.sin(2 * np.pi * F0 * n / FS + 1.0)
-    os0 = RigParams().oversampling
+    os0 = RigParams().substeps
     lv = [_levels(Rig(RigParams(oversampling=o), noise=False).run(u)) for o in (os0, 4 * os0)]
     assert np.max(np.abs(lv[0] - lv[1])) <= 0.1, lv
 
@@ -194,3 +194,31 @@ def test_dac_images_shake_the_seat_into_300_hz_without_a_reconstruction_filter()
     assert zoh[0] > fine[0] + 2.0
     default = _line_change_db(1)
     assert abs(default[1]) < 1.5, default  # 450 Hz moves: the stack's own odd harmonic
+
+
+def test_substeps_follow_fs_at_the_integration_rate():
+    from dataclasses import replace
+
+    p = RigParams()
+    assert p.substeps == round(p.integration_rate / p.fs)  # 64 at 2.5 kHz
+    for fs in (1000.0, 7000.0, 20000.0, 80000.0):
+        q = replace(p, fs=fs, f0=100.0)  # replace recomputes the count from the rate
+        assert q.substeps == max(4, round(p.integration_rate / fs)), fs
+    assert replace(p, fs=10000.0, oversampling=40).substeps == 40  # an explicit count wins
+    assert "substeps" not in RigParams.from_mapping({}).to_dict()  # derived, not a key
+    assert RigParams.from_mapping({}).to_dict()["derived"]["substeps"] == p.substeps
+
+
+@pytest.mark.parametrize("drive", ["off", "stack"])
+def test_default_substeps_at_9_khz_within_0p05_db_of_4x_finer(drive):
+    # away from the paper's rate: 9 kHz sampling (18 substeps at 160 kHz), 230 Hz
+    fs, f0 = 9000.0, 230.0
+    n = np.arange(int(2 * fs))
+    u = np.zeros(n.size) if drive == "off" else 0.15 * np.sin(2 * np.pi * f0 * n / fs + 1.0)
+    p = RigParams(fs=fs, f0=f0)
+    assert p.substeps == 18
+    lv = []
+    for o in (p.substeps, 4 * p.substeps):
+        e = Rig(RigParams(fs=fs, f0=f0, oversampling=o), noise=False).run(u)
+        lv.append(20 * np.log10(harmonic_amplitudes(e[-int(fs):], fs, f0, 4)))
+    assert np.max(np.abs(lv[0] - lv[1])) <= 0.05, lv

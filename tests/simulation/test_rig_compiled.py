@@ -93,7 +93,7 @@ def _shrink(loop):
     Returns the capacities.
     """
     r, c = loop.plant, loop.controller
-    cap = int(r.pmeta[M_L]) + 2 * P.oversampling + 9  # the rig's room: L + 2 OS + 8 < cap
+    cap = int(r.pmeta[M_L]) + 2 * P.substeps + 9  # the rig's room: L + 2 OS + 8 < cap
     r.px, r.pS = r.px[:cap].copy(), r.pS[:cap].copy()
     caps = [cap]
     core = getattr(c, "linear", c)

@@ -25,7 +25,7 @@ warns about (about 90 deg at 600 Hz) is almost a pure delay (<= 6 deg off linear
 600 Hz), known from the chain, and A2-d compensates it with ``G z^-D``
 (:attr:`RigParams.chain_delay_samples`).
 
-Integration: fixed-step classical RK4 with ``oversampling`` substeps per control sample, the
+Integration: fixed-step classical RK4 with ``substeps`` per control sample (at 160 kHz), the
 continuous Preisach operator (docs §8.3b) evaluated once per substep at the clipped amplifier
 output at the substep midpoint and held over the RK stages (second order; docs §13.4 holds the
 start value, first order); the linear drive chain is advanced exactly.  Compiled in
@@ -46,7 +46,7 @@ True
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -136,11 +136,17 @@ class RigParams:
     tau_c_fraction
         Computation latency as a fraction of ``T`` (the DAC switches at ``n T + tau_c``)
         [ASSUMED: 1/4].
+    integration_rate
+        Rate of the RK4 substeps, Hz (default 160 kHz, docs §13.4): the substeps per control
+        sample follow fs, ``round(integration_rate / fs)`` (at least 4), so the integration
+        error of the stack and seat modes does not depend on the sampling rate.  At 2.5 kHz
+        that is 64 substeps: with the reconstruction filter the levels at 150-600 Hz agree
+        with 512 to 0.01 dB, control off or stack driven (tests/rig, bench); without it (the
+        spec's chain) the DAC images excite the loose seat and the stack mode, and 128 is
+        needed for 0.1 dB.  At 10 kHz 16 substeps keep 400-1600 Hz within 0.01 dB of 256.
     oversampling
-        RK4 substeps per control sample.  Default 64 (160 kHz, docs §13.4).  With the
-        reconstruction filter the levels at 150-600 Hz agree with 512 to 0.01 dB, control
-        off or stack driven (tests/rig, bench); without it (the spec's chain) the DAC images
-        excite the loose seat and the stack mode, and 128 is needed for 0.1 dB.
+        RK4 substeps per control sample, overriding ``integration_rate`` (None: from it).
+        The count in use is :attr:`substeps`.
     kappa
         Preisach amplitude factor [SPEC §8.4/§13.5: ``"match"`` (2.0625 for the continuous
         51-node table) or a number].
@@ -216,7 +222,9 @@ class RigParams:
     dac_bits: int = 16
     dac_range: float = 10.0
     tau_c_fraction: float = 0.25
-    oversampling: int = 64
+    integration_rate: float = 160_000.0
+    oversampling: int | None = None
+    substeps: int = field(init=False, repr=False)
     kappa: Any = "match"
     stack_area: float = 1e-4
     linear_stack: bool = False
@@ -233,15 +241,20 @@ class RigParams:
             v = float(getattr(self, name))
             require(math.isfinite(v) and v >= 0, name, v, "a finite number >= 0")
             object.__setattr__(self, name, v)
-        require(isinstance(self.oversampling, int) and self.oversampling >= 4, "oversampling",
-                self.oversampling, "an integer >= 4")
+        require(self.oversampling is None or (isinstance(self.oversampling, int)
+                                               and self.oversampling >= 4), "oversampling",
+                self.oversampling, "None or an integer >= 4")
+        object.__setattr__(self, "integration_rate",
+                           require_positive("integration_rate", self.integration_rate))
+        object.__setattr__(self, "substeps", self.oversampling if self.oversampling is not None
+                           else max(4, int(round(self.integration_rate / self.fs))))
         require(0.0 <= self.tau_c_fraction < 1.0, "tau_c_fraction", self.tau_c_fraction,
                 "0 <= tau_c_fraction < 1")
         for name in ("adc_bits", "dac_bits"):
             b = getattr(self, name)
             require(isinstance(b, int) and 4 <= b <= 32, name, b, "an integer in [4, 32]")
         for name in ("f_aa", "f_recon"):
-            require(getattr(self, name) < self.fs * self.oversampling / 4, name,
+            require(getattr(self, name) < self.fs * self.substeps / 4, name,
                     getattr(self, name), "below a quarter of the integration rate")
         for name in ("aa_type", "recon_type"):
             require(getattr(self, name) in _FILTER_TYPES, name, getattr(self, name),
@@ -332,7 +345,7 @@ class RigParams:
         (``a1/a0 - b1/b0`` of each transfer function).  The mechanics add none below their
         modes (the platform follows the stack stroke).
         """
-        d = (0.5 + self.tau_substeps / self.oversampling) / self.fs
+        d = (0.5 + self.tau_substeps / self.substeps) / self.fs
         d += 1.0 / (2 * math.pi * self.f_amp)
         for b, a in (self.reconstruction_filter(), self.anti_alias_filter()):
             d += _dc_group_delay(b, a)
@@ -350,8 +363,8 @@ class RigParams:
 
     @property
     def tau_substeps(self) -> int:
-        """The DAC switch as a substep index: ``round(tau_c_fraction * oversampling)``."""
-        return int(round(self.tau_c_fraction * self.oversampling))
+        """The DAC switch as a substep index: ``round(tau_c_fraction * substeps)``."""
+        return int(round(self.tau_c_fraction * self.substeps))
 
     @classmethod
     def from_mapping(cls, values: Any, *, base: Any = None) -> RigParams:
@@ -368,7 +381,7 @@ class RigParams:
         ParameterError
             A value out of range (named, with the allowed range).
         """
-        known = {f.name for f in fields(cls)}
+        known = {f.name for f in fields(cls) if f.init}
         merged = dict(base or {})
         for where in (merged, values):
             for key in where:
@@ -381,7 +394,9 @@ class RigParams:
     def to_dict(self) -> dict[str, Any]:
         """Plain-data export (derived values under ``"derived"``)."""
         d = asdict(self)
-        d["derived"] = {"k_b": self.k_b, "c_b": self.c_b, "f_shaker": self.f_shaker,
+        d.pop("substeps")
+        d["derived"] = {"substeps": self.substeps, "k_b": self.k_b, "c_b": self.c_b,
+                        "f_shaker": self.f_shaker,
                         "seat_force0": self.seat_force0, "seat_stiffness0": self.seat_stiffness0,
                         "c_e": self.c_e, "seat_deflection": self.seat_deflection,
                         "rig_gain": self.rig_gain}
@@ -539,21 +554,21 @@ class Rig:
         pf[RK.P_KPC], pf[RK.P_FPRE] = p.k_pc_ratio * ks0, p.f_pre
         pf[RK.P_FSH] = p.f_shaker if self.shaker else 0.0
         pf[RK.P_W0] = p.w0
-        self._dr, pf[RK.P_DMID], self._aa = _chain_matrices(p, T / p.oversampling)
+        self._dr, pf[RK.P_DMID], self._aa = _chain_matrices(p, T / p.substeps)
         pf[RK.P_VMAX] = p.u_max_stack
         pf[RK.P_SA], pf[RK.P_GC] = p.s_a, p.g_cond
         pf[RK.P_ADC_LSB] = 2 * p.adc_range / 2**p.adc_bits
         pf[RK.P_ADC_MAX] = p.adc_range
         pf[RK.P_DAC_LSB] = 2 * p.dac_range / 2**p.dac_bits
         pf[RK.P_DAC_MAX] = p.dac_range
-        pf[RK.P_T], pf[RK.P_DT] = T, T / p.oversampling
+        pf[RK.P_T], pf[RK.P_DT] = T, T / p.substeps
         pf[RK.P_AREA] = p.stack_area
         pf[RK.P_PERIOD] = period_samples(p.f0, p.fs, limit=100_000)
         self.pf = pf
-        self.ip = np.array([p.oversampling, p.tau_substeps], dtype=np.int64)
+        self.ip = np.array([p.substeps, p.tau_substeps], dtype=np.int64)
         # the stack: the plant's kernel parameters, evaluated by the one stack kernel
         self._sargs = stack_params(stack, self.hysteresis, linear=p.linear_stack)
-        self.noise_sigma = math.sqrt(p.noise_psd * p.fs * p.oversampling / 2) if noise else 0.0
+        self.noise_sigma = math.sqrt(p.noise_psd * p.fs * p.substeps / 2) if noise else 0.0
         self.reset()
 
     # ---- state ------------------------------------------------------------------------------
@@ -572,7 +587,7 @@ class Rig:
         self._one = np.zeros(1)
         self._e1 = np.zeros(1)
         self._v1 = np.zeros(1)
-        self._zeros = np.zeros(self.params.oversampling)
+        self._zeros = np.zeros(self.params.substeps)
 
     @property
     def n(self) -> int:
@@ -606,11 +621,11 @@ class Rig:
     def _noise_chunk(self) -> np.ndarray:
         """The next ``NOISE_CHUNK`` control samples of accelerometer noise (m/s^2)."""
         return self.noise_sigma * self._rng.standard_normal(
-            self.NOISE_CHUNK * self.params.oversampling)
+            self.NOISE_CHUNK * self.params.substeps)
 
     def _noise_block(self, n: int) -> np.ndarray:
         """The next ``n * OS`` noise samples (m/s^2), drawn in fixed chunks."""
-        os_ = self.params.oversampling
+        os_ = self.params.substeps
         need = n * os_
         if not self.noise or need == 0:
             return np.zeros(need)
@@ -632,7 +647,7 @@ class Rig:
         whole block and may stop before its end; :meth:`_noise_used` then consumes only the
         samples it integrated, so the noise sequence does not depend on where a run stops.
         """
-        fits = self._npos + n * self.params.oversampling <= self._noise.size
+        fits = self._npos + n * self.params.substeps <= self._noise.size
         # the generator's state only when a new chunk will be drawn (reading it costs more
         # than a one-sample block)
         mark = (None if fits or not self.noise else self._rng.bit_generator.state,
@@ -683,7 +698,7 @@ class Rig:
         Same kernel as :meth:`run` (so a loop of ``step`` equals one ``run``) with the
         per-call overhead kept small for sample-by-sample control loops.
         """
-        os_ = self.params.oversampling
+        os_ = self.params.substeps
         if self.noise and self._npos + os_ <= self._noise.size:
             noise = self._noise[self._npos: self._npos + os_]
             self._npos += os_
@@ -741,7 +756,7 @@ class Rig:
     def __repr__(self) -> str:
         p = self.params
         return (f"Rig(fs={p.fs:g}, f0={p.f0:g}, x0={p.x0:g}, m_h={p.m_h:g}, "
-                f"oversampling={p.oversampling}, noise={self.noise}, shaker={self.shaker})")
+                f"substeps={p.substeps}, noise={self.noise}, shaker={self.shaker})")
 
 
 

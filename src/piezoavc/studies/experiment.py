@@ -253,7 +253,7 @@ def _markdown(summary: dict[str, Any], controllers, params: RigParams,
         f"Rig chain: {_order(params.recon_order)} {params.recon_type} reconstruction at "
         f"{params.f_recon:g} Hz, {_order(params.aa_order)} {params.aa_type} anti-alias at "
         f"{params.f_aa:g} Hz, chain delay {params.chain_delay * params.fs:.2f} samples, "
-        f"{params.oversampling} RK4 substeps; f0 = {params.f0:g} Hz, fs = {params.fs:g} Hz.",
+        f"{params.substeps} RK4 substeps; f0 = {params.f0:g} Hz, fs = {params.fs:g} Hz.",
         "", "Files: `experiment.json` (everything, per seed), `attenuation.csv`, "
         "`spectra.npz` (error signals of every seed)"
         + (f", `{fig_name}` (the spectra of seed {seeds[0]}" + (
