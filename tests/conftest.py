@@ -17,15 +17,17 @@ def rng():
     return np.random.default_rng(20261213)
 
 
-# Tests that drive the one JACK server of the machine (a served rig, PortAudio clients,
-# wiring threads) run one after another in one pytest-xdist worker: two at once would see
-# each other's ports and load.  The rest spread over the workers (`-n`, pyproject's addopts).
+# pytest-xdist (`-n`, pyproject's addopts) distributes whole modules (their module-scoped
+# fixtures, such as the docs build, are made once); the modules that drive the one JACK
+# server of the machine (a served rig, PortAudio clients, wiring threads) form one group
+# and run one after another in one worker: two at once would see each other's ports.
 JACK_MODULES = ("test_served_rig", "test_jack_loopback", "test_dc_block",
                 "test_measure_backend")
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.module.__name__.rsplit(".", 1)[-1] in JACK_MODULES or \
-                "jack_server" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.xdist_group("jack"))
+        module = item.module.__name__
+        jack = (module.rsplit(".", 1)[-1] in JACK_MODULES
+                or "jack_server" in getattr(item, "fixturenames", ()))
+        item.add_marker(pytest.mark.xdist_group("jack" if jack else module))
