@@ -17,7 +17,6 @@ from the model's public state (tested equal to :meth:`PreisachModel.run` sample 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -25,39 +24,9 @@ import numpy as np
 from piezoavc.control import _kernels as K
 from piezoavc.errors import ParameterError, require, require_positive
 
-__all__ = ["Plant", "PlantParams", "PreisachMode", "stack_params"]
+__all__ = ["Plant", "PreisachMode", "stack_params"]
 
 PreisachMode = Literal["linear", "none"]
-
-
-@dataclass(frozen=True)
-class PlantParams:
-    """Parameters of the control plant (docs §9, §10.5).
-
-    Parameters
-    ----------
-    fs
-        Sampling rate in Hz (paper: 2500).
-    interpolation
-        Preisach mode: ``"linear"`` (continuous Everett interpolation, the physical plant,
-        default) or ``"none"`` (the paper's 51x51 relay staircase).
-    linear
-        Switch hysteresis off: the linear stack law of eq. (11) (``P_tilde = 0``).
-    kappa
-        Preisach amplitude factor: ``"match"`` (docs §8.4) or a number.
-    """
-
-    fs: float = 2500.0
-    interpolation: PreisachMode = "linear"
-    linear: bool = False
-    kappa: float | Literal["match"] = "match"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "fs", require_positive("fs", self.fs))
-        require(self.interpolation in ("linear", "none"), "interpolation", self.interpolation,
-                "'linear' or 'none'")
-        if self.kappa != "match":
-            object.__setattr__(self, "kappa", require_positive("kappa", self.kappa))
 
 
 def stack_params(actuator, model, *, fs: float = 1.0, linear: bool = False) -> tuple:
@@ -162,14 +131,6 @@ class Plant:
                                 interpolation=interpolation)
         act = StackActuator(PAPER_GEOMETRY, PZT5H, PAPER_COEFFICIENTS, hyst)
         return cls(act, fs=fs, linear=linear)
-
-    @classmethod
-    def from_params(cls, params: PlantParams, actuator=None) -> Plant:
-        """Build from :class:`PlantParams` (and optionally a configured actuator)."""
-        if actuator is None:
-            return cls.paper(interpolation=params.interpolation, linear=params.linear,
-                             kappa=params.kappa, fs=params.fs)
-        return cls(actuator, fs=params.fs, linear=params.linear)
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:

@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from piezoavc.control.stack_model import Plant, PlantParams, PreisachMode
+from piezoavc.control.stack_model import Plant, PreisachMode
 from piezoavc.errors import require, require_positive
 
-__all__ = ["DisturbedPlant", "Plant", "PlantParams", "PreisachMode", "base_motion",
+__all__ = ["DisturbedPlant", "Plant", "PreisachMode", "base_motion",
            "initial_history"]
 
 

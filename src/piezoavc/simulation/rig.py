@@ -46,7 +46,7 @@ True
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -698,11 +698,6 @@ class Rig:
     def reference(self, n_samples: int) -> np.ndarray:
         """The shaker drive for the next ``n_samples`` samples (from the current sample on)."""
         return shaker_reference(n_samples, f0=self.params.f0, fs=self.params.fs, start=self.n)
-
-    def with_params(self, **changes: Any) -> Rig:
-        """A fresh rig with ``dataclasses.replace(params, **changes)`` (same seed/switches)."""
-        return Rig(replace(self.params, **changes), seed=self.seed, noise=self.noise,
-                   shaker=self.shaker)
 
     def __repr__(self) -> str:
         p = self.params

@@ -25,7 +25,6 @@ from piezoavc.simulation.rig import RIG_SETTINGS, Rig, RigParams, rig_options, r
 __all__ = ["PAPER_ATTENUATION_DB", "RIG_SETTINGS", "rig_options", "rig_scenario",
            "run_experiment", "run_experiment_study", "target_checks"]
 
-N_HARM = 4
 
 PAPER_ATTENUATION_DB = {"A1e": [33.7, -0.2, 1.3, -4.3], "A2e": [31.3, 9.4, 15.6, 6.7]}
 """Paper §5 / docs §11.2: attenuation at 150/300/450/600 Hz, dB (negative = increase)."""
@@ -34,8 +33,6 @@ CONTROL_OFF_READ_DB = {"2": -18.0, "3": -15.0, "4": -16.0}
 """Control-off levels re 150 Hz used as the Fig 16 comparison (dB).  The paper's text gives
 only 450 Hz "about 15 dB below" the disturbance; the figure itself is not legible in the
 source, so 300 and 600 Hz are the docs §13.7.1 ballparks (-18.2, -16.0), rounded."""
-
-N_HARM = 4
 
 
 def run_experiment(name: str, params: RigParams | None = None, *, seed: int = 0,

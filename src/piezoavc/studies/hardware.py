@@ -105,7 +105,7 @@ def calibrate_study(be, cfg, out: Path, *, f0: float, n_harmonics: int, excitati
             f"({1e3 * res['round_trip_s']:.2f} ms round trip, backend latency "
             f"{res['backend_latency']}), gain {res['gain']:.4g} V/V, |H| at "
             + "/".join(f"{m:.3g}" for m in res["magnitude"])
-            + f" V/V (" + "/".join(f"{m:.3g}" for m in ph[f"magnitude_{eu}_per_stack_v"])
+            + " V/V (" + "/".join(f"{m:.3g}" for m in ph[f"magnitude_{eu}_per_stack_v"])
             + f" {eu} per V at the stack), noise floor error {nf['error_rms_v']:.3g} V rms ("
             f"{ph[f'noise_floor_error_rms_{eu}']:.3g} {eu} at the sensor), reference "
             f"{nf['reference_rms_v']:.3g} V rms; late blocks {res['late_blocks']}, xruns "

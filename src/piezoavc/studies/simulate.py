@@ -238,7 +238,6 @@ def harmonic_guidance(res, *, top: int = 6) -> dict[str, Any] | None:
         if acc >= 0.9 * u_share:
             break
     n_max = max(1, int(math.ceil(res.fs / 2 / res.f0)) - 1)  # n f0 < fs/2
-    covered = float(sum(share[k - 1] for k in unc if k <= min(need, n_max)))
     name = res.controller
 
     def part(n):  # share of the total in the uncontrolled harmonics up to n

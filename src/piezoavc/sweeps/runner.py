@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from piezoavc.errors import ParameterError
-from piezoavc.sweeps.spec import RunSpec, SweepSpec, load_spec, parse_text
+from piezoavc.sweeps.spec import RunSpec, SweepSpec, load_spec
 
 __all__ = ["SweepResult", "load_table", "run_sweep"]
 
@@ -463,10 +463,3 @@ def _write_summary(out: Path, spec: SweepSpec, table, done_before: int, computed
             lines.append(f"| {r['run_id']} | {r['status']} | {str(r['error'])[:160]} |")
         lines.append("")
     (out / "summary.md").write_text("\n".join(lines), encoding="utf-8")
-
-
-def spec_from_folder(out: str | os.PathLike[str]) -> SweepSpec:
-    """The spec of an existing run folder (from its SWEEP.toml copy)."""
-    p = Path(out) / "SWEEP.toml"
-    # accepted when the folder was made (with or without --allow-long)
-    return parse_text(p.read_text("utf-8"), base_dir=p.parent, where=str(p), allow_long=True)
