@@ -60,3 +60,25 @@ def test_supervisor_restores_the_best_weights_on_a_trip():
     assert s.recoveries >= 1
     assert s.recovery_samples[0] <= 3 * n + 1
     np.testing.assert_allclose(c.w, good) if s.recoveries == 1 else None
+
+
+def test_online_supervisor_keeps_the_least_energy_in_the_controlled_lines():
+    """Given f0 and the controlled lines (A1: f0), the weights kept are of the window with
+    f0 cancelled and the stack's 3f0 high, not of the window of least total energy."""
+    from piezoavc.control.fxlms import FxLMS, FxLMSParams
+
+    f0, n_win = 100.0, 100  # 0.05 s at 2 kHz: five periods
+    c = FxLMS(np.array([0.0, 1.0]), FxLMSParams(n_taps=4, mu=0.1), fs=FS)
+    s = Supervisor(c, fs=FS, u_limit=50.0, window=n_win / FS, trip_db=6.0, f0=f0,
+                   harmonics=(1,))
+    w = 2 * np.pi * f0 / FS
+    k = 0
+    for a1, a3, weights in [(1.0, 0.0, None), (0.5, 0.0, 1.0), (0.01, 0.6, 2.0)]:
+        if weights is not None:
+            c.freeze()
+            c.w[:] = weights
+        for _ in range(n_win):
+            s.step(1.0, a1 * np.cos(w * k) + a3 * np.cos(3 * w * k + 0.5))
+            k += 1
+    assert s.recoveries == 0 and s.changes == 0
+    np.testing.assert_array_equal(s.good, 2.0)
