@@ -82,3 +82,16 @@ def test_online_supervisor_keeps_the_least_energy_in_the_controlled_lines():
             k += 1
     assert s.recoveries == 0 and s.changes == 0
     np.testing.assert_array_equal(s.good, 2.0)
+
+
+def test_a2_settled_less_than_the_rise_below_off_sees_the_path_step():
+    """A2 with three harmonics settles with its total error about 19 dB below control-off on
+    the paper plant (f0 itself far lower), less than the supervisor's 20 dB rise: a rise back above control-off must mark the changed
+    plant (it diverged at 10.3 s, the step at 10 s, in the robustness study), and its held
+    weights, worse than control-off under the new path, are dropped for the identification."""
+    sc = Scenario(seconds=13.0, n_harmonics=3, online=True, path_gain=0.6,
+                  path_delay=1 / 900, path_time=10.0)
+    res = simulate("A2", None, sc, seed=0)
+    w = np.array(res.windows["atten_db"]["1"])
+    assert w[9] > 40.0 and w[11] > 40.0  # f0 before the step and 1-2 s after it
+    assert res.info["plant_changes"] >= 1 and res.info["path_reidentifications"] >= 1

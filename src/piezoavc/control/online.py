@@ -32,10 +32,13 @@
     the weights (FxLMS ``w``, H ``theta``) of the best window so far are kept, best by the
     energy in the controlled lines (:class:`LineEnergy`, :func:`controlled_harmonics`).  A window
     ``trip_db`` above control-off, or a command beyond ``u_limit``, restores them (H then
-    identifies its Jacobian afresh); a window ``rise_db`` above the best one (once the
-    error is that far below control-off) marks a changed plant, and H identifies its
-    Jacobian at once instead of at its next scheduled identification.  The loop's own
-    divergence monitor (20 dB) stays the last line.
+    identifies its Jacobian afresh); once the error has been 6 dB below control-off, a
+    window ``rise_db`` above the best one, or back above control-off, marks a changed plant
+    (the FxLMS re-identifies its path, H its Jacobian at once instead of at its next
+    scheduled identification).  A controller that settled less than ``rise_db`` below
+    control-off (A2 at 18.6 dB on the paper plant with three harmonics) still sees its
+    plant change before the error reaches ``trip_db``: the loop's own divergence monitor
+    (20 dB, in windows of its own) stays the last line.
 :class:`Supervision` (every controller, on by default: ``scenario.supervise``)
     Graceful supervision at the level of the closed loop, which runs in windows of the
     energy monitor (the compiled loops run chunk by chunk, identical to one call): the
@@ -183,6 +186,11 @@ class BroydenJacobian(_Wrapper):
         return u
 
 
+CHANGE_BELOW_OFF = 10.0 ** (6.0 / 10.0)
+"""How far below control-off (energy ratio, 6 dB) the error must have been before a rise
+marks a changed plant (:class:`Supervisor`)."""
+
+
 class Supervisor(_Wrapper):
     """Divergence detection and safe recovery for any controller (module docstring)."""
 
@@ -283,9 +291,16 @@ class Supervisor(_Wrapper):
         self.best = self.best_q = math.inf
         return u
 
-    def _changed(self) -> None:
-        """The error rose ``rise_db`` above its best: the plant changed; H re-identifies."""
+    def _changed(self, energy: float) -> None:
+        """The error rose ``rise_db`` above its best or above control-off: the plant changed.
+
+        An FxLMS whose held weights make the error worse than control-off under the changed
+        plant is switched off (weights zero) for the identification and adapts afresh after
+        it; otherwise it holds its weights.
+        """
         core = self.core
+        if self.fir and energy > self.ref and not hasattr(core, "theta"):
+            self._weights()[:] = 0.0
         if hasattr(core, "theta") and core.hp[K.HP_ADAPT] != 0.0 and core.ip[K.HI_PHASE] == 1:
             core.unfreeze()
         self.changes += 1
@@ -308,8 +323,9 @@ class Supervisor(_Wrapper):
                 self.ref = max(energy, 1e-300)
             elif energy > self.trip * self.ref:
                 self._recover()
-            elif energy > self.rise * self.best and self.best < self.ref / self.rise:
-                self._changed()
+            elif (self.best < self.ref / CHANGE_BELOW_OFF
+                  and energy > min(self.rise * self.best, self.ref)):
+                self._changed(energy)
             else:
                 self.best = min(self.best, energy)
                 q = energy if self.quality is None else self.quality(self.win)
