@@ -642,6 +642,7 @@ def simulate(
     info.update({k: v for k, v in sat.items() if k != "u_max" or math.isfinite(v)})
     off_amp = harmonic_amplitudes(e_off[-n_meas:], sc.fs, sc.f0, n_rep)
     amp = harmonic_amplitudes(meas, sc.fs, sc.f0, n_rep)
+    warnings.extend(_worse_than_off(getattr(ctrl, "name", "?"), off_amp, amp, sc))
     warnings.extend(_capped_step_warning(getattr(ctrl, "name", "?"), info, off_amp, amp, sc))
     per = period_samples(sc.f0, sc.fs)
     resid = (float(np.max(np.abs(meas[per:] - meas[:-per]))) if 0 < per < meas.size
@@ -692,6 +693,28 @@ def _saturation(core, n_total: int, n_adapt: int, n_main_end: int, n_adapt_end: 
             "range_limited": bool(n_end > n_main_end)}
 
 
+WORSE_DB = 1.0
+"""A frozen f0 this far above its control-off level (dB) is said to be made worse."""
+
+
+def _worse_than_off(name: str, off_amp, amp, sc: Scenario) -> list[str]:
+    """A frozen f0 line above its control-off level, said first and in those words.
+
+    Every controller addresses f0; one that leaves it higher than control-off (a cancelling
+    phase not found: a path model wrong at f0, or a run that ended mid-way) must say so,
+    whatever reasons the other warnings give.  The stack's own harmonics, which a
+    single-frequency controller raises by driving the stack, are in the summary's share of
+    the uncontrolled lines, not here.
+    """
+    if not (off_amp.size and amp.size and off_amp[0] > 0 and amp[0] > 0):
+        return []
+    d = 20.0 * math.log10(amp[0] / off_amp[0])
+    if d <= WORSE_DB:
+        return []
+    return [f"worse than control-off: {name} raised {sc.f0:g} Hz by {d:.1f} dB (frozen "
+            "weights against the control-off run)"]
+
+
 CAPPED_STEP_WARN_DB = 10.0
 """A run whose default step sat at the stability cap and lowered f0 by less than this warns."""
 
@@ -713,7 +736,9 @@ def _capped_step_warning(name: str, info: dict, off_amp, amp, sc: Scenario) -> l
     att = 20.0 * math.log10(off_amp[0] / amp[0])
     if att >= CAPPED_STEP_WARN_DB:
         return []
-    return [f"{name} lowered {sc.f0:g} Hz by {att:.1f} dB in {sc.seconds:g} s: its default step "
+    did = f"lowered {sc.f0:g} Hz by {att:.1f} dB" if att >= 0 else f"raised {sc.f0:g} Hz by " \
+        f"{-att:.1f} dB"
+    return [f"{name} {did} in {sc.seconds:g} s: its default step "
             f"is held at the stability cap margin |H(f0)|/max|H| = {mu_cap:.3g} (the "
             f"secondary path's gain at f0 is far below its peak at fs = {sc.fs:g} Hz, docs "
             f"§10.3.1), {mu_time / mu_cap:.3g}x below the step of its time constant, so it "
