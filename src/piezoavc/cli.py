@@ -730,6 +730,9 @@ def rig_cmd(
         if k == "c_s" and v is None:
             s = {"tag": "DERIVED", "source": f"from q_m: k_s0 / (Q_m w_s) = "
                  f"{rig.stack_damping:.4g} N s/m (spec table: 1483)"}
+        if k == "oversampling" and v is None:
+            s = {"tag": "DERIVED", "source": f"from integration_rate / fs: {p.substeps} RK4 "
+                 "substeps per sample (docs §13.4)"}
         typer.echo(f"{k} = {v!r}  # [{s.get('tag', '?')}] {s.get('source', '')}")
     for k, v in p.to_dict()["derived"].items():
         typer.echo(f"# derived: {k} = {v:.6g}")

@@ -20,9 +20,10 @@ def test_preset_equals_the_dataclass_defaults():
 
 
 def test_every_field_is_in_the_preset_with_a_tagged_source():
-    names = {f.name for f in fields(RigParams)}
+    # c_s omitted: from q_m; oversampling omitted: the substeps from integration_rate
+    names = {f.name for f in fields(RigParams) if f.init} - {"oversampling"}
     preset = rig_preset()
-    assert set(preset["rig"]) == names - {"c_s"}  # c_s omitted: from q_m
+    assert set(preset["rig"]) == names - {"c_s"}
     assert set(preset["sources"]) == {f"rig.{n}" for n in names - {"c_s"}}
     assert all(s["tag"] in TAGS and s["source"] for s in preset["sources"].values())
     text = resources.files("piezoavc.config").joinpath("rigs", "paper.toml").read_text()
@@ -66,7 +67,9 @@ def test_cli_rig_show_and_bad_file_leaves_no_output(tmp_path):
     r = CliRunner().invoke(app, ["rig", "show"])
     assert r.exit_code == 0, r.output
     for f in fields(RigParams):
-        assert f"\n{f.name} = " in "\n" + r.output
+        if f.init:  # substeps: a derived line
+            assert f"\n{f.name} = " in "\n" + r.output
+    assert "# derived: substeps = 64" in r.output
     bad = tmp_path / "bad.toml"
     bad.write_text("[rig]\nfs = -1\n")
     out = tmp_path / "exp"

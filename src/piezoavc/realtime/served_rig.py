@@ -179,7 +179,14 @@ class RigServer:
         """Put the monitors on the error / reference ports whose channel they share (a
         sensor swapped onto the error input for ``measure backend``; ``SIGUSR2`` in the
         CLI), or back to the accelerometer and the shaker drive."""
-        self.swapped = bool(on) and any(m[3] for m in self._monitors)
+        on = bool(on) and any(m[3] for m in self._monitors)
+        if on and not self.swapped:
+            # the delay line restarts at the present value (it is filled only while a
+            # monitor is on the graph, so it may hold an earlier measurement's samples)
+            r = self.rig
+            for i, (q, *_) in enumerate(self._monitors):
+                self._hist[i, :] = (r.y[4] - r.y[2]) if q == "displacement" else self._charge()
+        self.swapped = on
 
     def _charge(self) -> float:
         """The stack's charge now, C (module docstring): the Preisach polarization at the
@@ -218,7 +225,12 @@ class RigServer:
         np.clip(u, -self.rig.u_max, self.rig.u_max, out=u)
         ref = self.rig.reference(frames) if self.shaker else None  # flag read once per period
         # e[k]: the ADC sample at (k + 1) T, so frame k + 1
-        e = self._run_monitored(u) if self._monitors else self.rig.run(u)
+        # the monitors cost a per-sample rig step: only while one is on the graph (its own
+        # port, or swapped onto a shared one); the first delay-line samples after a swap are
+        # those of the last monitored block
+        monitored = self._monitors and (self.swapped or any(m[1] is not None
+                                                            for m in self._monitors))
+        e = self._run_monitored(u) if monitored else self.rig.run(u)
         err = self._err.get_array()
         err[0] = self._carry
         err[1:] = e[:-1] / self.hw.error_v_per_fs
