@@ -25,9 +25,15 @@ JACK_MODULES = ("test_served_rig", "test_jack_loopback", "test_dc_block",
                 "test_measure_backend")
 
 
+def _is_jack(item) -> bool:
+    return (item.module.__name__.rsplit(".", 1)[-1] in JACK_MODULES
+            or "jack_server" in getattr(item, "fixturenames", ()))
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        module = item.module.__name__
-        jack = (module.rsplit(".", 1)[-1] in JACK_MODULES
-                or "jack_server" in getattr(item, "fixturenames", ()))
-        item.add_marker(pytest.mark.xdist_group("jack" if jack else module))
+        item.add_marker(pytest.mark.xdist_group("jack" if _is_jack(item) else
+                                                item.module.__name__))
+    # the JACK group is the longest one and runs in real time: it goes first, so the other
+    # workers share the rest of the suite meanwhile instead of waiting for its end
+    items.sort(key=lambda item: not _is_jack(item))
