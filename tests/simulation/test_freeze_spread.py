@@ -8,9 +8,13 @@ from piezoavc.simulation.scenario import Scenario
 
 
 def _levels(name, sc_kw, n=20, fs=2500.0):
-    return np.array([simulate(name, None, Scenario(fs=fs, n_harmonics=3,
-                                                   seconds=3.0 + j / fs, **sc_kw),
-                              seed=0).level_db["1"] for j in range(n)])
+    # one identification (the same seed gives the same path in every run): the runs differ
+    # only in the freeze instant
+    first = simulate(name, None, Scenario(fs=fs, n_harmonics=3, seconds=3.0, **sc_kw), seed=0)
+    path = first.info["_secondary_path"]
+    return np.array([first.level_db["1"]] + [
+        simulate(name, None, Scenario(fs=fs, n_harmonics=3, seconds=3.0 + j / fs, **sc_kw),
+                 seed=0, path=path).level_db["1"] for j in range(1, n)])
 
 
 @pytest.mark.slow
