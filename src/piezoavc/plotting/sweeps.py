@@ -32,6 +32,14 @@ def _save(fig, path: Path) -> str:
     return save(fig, path)
 
 
+def _by_x0(df: Any):
+    """Per controller, sorted by the base amplitude: ``(name, rows, X0 in um, status, colour)``."""
+    for name, sub in _by_controller(df):
+        sub = sub.sort_values("run.x0")
+        yield (name, sub, 1e6 * sub["run.x0"].to_numpy(float), _status(sub),
+               _COLORS.get(name, "C3"))
+
+
 def _by_controller(df: Any):
     col = "run.controller"
     if col not in df.columns:
@@ -201,11 +209,7 @@ def save_path_change_figures(rows: Any, out: Path) -> list[str]:
 def save_amplitude_figures(df: Any, out: Path) -> list[str]:
     """``amplitude.png``: attenuation of harmonics 1-3 and convergence time vs X0 (um)."""
     fig, axes = new_figure(1, 3, figsize=(13, 4.2))
-    for name, sub in _by_controller(df):
-        sub = sub.sort_values("run.x0")
-        x = 1e6 * sub["run.x0"].to_numpy(float)
-        st = _status(sub)
-        c = _COLORS.get(name, "C3")
+    for name, sub, x, st, c in _by_x0(df):
         _plot_levels(axes[0], x, sub["atten_h1_db"].to_numpy(float), st, "o-", c, label=name,
                      cap=ATTENUATION_CAP_DB)
         for k, ls in ((2, "s--"), (3, "^:")):
@@ -236,11 +240,7 @@ def save_saturation_figures(df: Any, optimum: Any, out: Path) -> list[str]:
     sinusoidal command within the range, :func:`piezoavc.sweeps.studies.range_optimum`).
     """
     fig, axes = new_figure(1, 2, figsize=(10, 4.2))
-    for name, sub in _by_controller(df):
-        sub = sub.sort_values("run.x0")
-        x = 1e6 * sub["run.x0"].to_numpy(float)
-        st = _status(sub)
-        c = _COLORS.get(name, "C3")
+    for name, sub, x, st, c in _by_x0(df):
         _plot_levels(axes[0], x, sub["atten_h1_db"].to_numpy(float), st, "o-", c, label=name,
                      cap=ATTENUATION_CAP_DB)
         _plot_levels(axes[1], x, 100 * sub["saturated_fraction"].to_numpy(float), st, "o-",

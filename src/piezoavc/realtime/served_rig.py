@@ -183,10 +183,15 @@ class RigServer:
         if on and not self.swapped:
             # the delay line restarts at the present value (it is filled only while a
             # monitor is on the graph, so it may hold an earlier measurement's samples)
-            r = self.rig
             for i, (q, *_) in enumerate(self._monitors):
-                self._hist[i, :] = (r.y[4] - r.y[2]) if q == "displacement" else self._charge()
+                self._hist[i, :] = self._monitor_value(q)
         self.swapped = on
+
+    def _monitor_value(self, quantity: str) -> float:
+        """The monitored quantity now: the stack's stroke (platform minus holder, m) or its
+        charge (C)."""
+        r = self.rig
+        return float(r.y[4] - r.y[2]) if quantity == "displacement" else self._charge()
 
     def _charge(self) -> float:
         """The stack's charge now, C (module docstring): the Preisach polarization at the
@@ -209,7 +214,7 @@ class RigServer:
         for k in range(n):
             e[k] = r.step(float(u[k]))
             for i, (q, *_) in enumerate(self._monitors):
-                h[i, d + 1 + k] = (r.y[4] - r.y[2]) if q == "displacement" else self._charge()
+                h[i, d + 1 + k] = self._monitor_value(q)
         # h[:, d + 1 + k] holds the instant (k + 1) T; frame j goes out as the error's does
         # (the instant j T), d samples later: the instant (j - d) T, h[:, j]
         self._mon[:, :n] = h[:, :n]
