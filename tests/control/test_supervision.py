@@ -119,14 +119,15 @@ def test_controlled_harmonics_of_the_fir_controllers():
 
 
 def test_a1_after_a_path_step_restores_converged_weights():
-    """A1 at 60 Hz / 1 kHz, gain x1.5 and +60 deg at f0 (a delay of 5/6 period) at 6 s of 10 s:
-    the adaptation grows unstable and trips the supervisor about 2 s later; the weights it
+    """A1 at 60 Hz / 1 kHz, gain x1.5 and +75 deg at f0 (a delay of 285/360 period) at 6 s of
+    10 s: the adaptation grows unstable and trips the supervisor (+60 deg no longer does: the
+    default step keeps a gain margin of 2 on its loop, docs §10.3.2); the weights it
     restores are of a window after A1 converged (chosen by the least total error they were
     those of 0.4 s, when the stack's harmonics of the smaller command were lower; docs
     §10.8), and f0 comes back within the run."""
     f0, t_step = 60.0, 6.0
     sc = Scenario(f0=f0, fs=1000.0, seconds=10.0, n_harmonics=3, path_gain=1.5,
-                  path_delay=300.0 / (360.0 * f0), path_time=t_step)
+                  path_delay=285.0 / (360.0 * f0), path_time=t_step)
     res = simulate("A1", Plant.paper(fs=sc.fs), sc, seed=0)
     w = res.windows
     t, a = np.asarray(w["t_s"]), np.asarray(w["atten_db"]["1"])

@@ -29,7 +29,7 @@ import numpy as np
 
 from piezoavc.errors import ParameterError, PathError, require, require_positive
 
-__all__ = ["PATH_SNR_MIN", "PathModel", "normalised_step"]
+__all__ = ["LOOP_MARGIN", "PATH_SNR_MIN", "PathModel", "loop_step_limit", "normalised_step"]
 
 PATH_SNR_MIN = 3.0 / math.sin(math.radians(60.0))
 """Smallest ``|H_hat(k f0)| / se_k`` accepted at a controlled harmonic (about 3.46).
@@ -38,6 +38,11 @@ PATH_SNR_MIN = 3.0 / math.sin(math.radians(60.0))
 ``3 se_k`` turns the phase by at most ``asin(3 se_k / |H_hat|)``, which this bound keeps at
 60 deg, inside the 90 deg an FxLMS update tolerates before it adapts the wrong way
 (docs §10.3.1)."""
+
+LOOP_MARGIN = 0.5
+"""Gain margin of the default normalised step against the equivalent loop's limit
+(:func:`loop_step_limit`): the step is at most this fraction of the largest stable one
+(a factor 2, 6 dB, for the path error the model does not show; docs §10.3.2)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -274,7 +279,9 @@ def normalised_step(path: PathModel, f0: float, *, fs: float, time_constant: flo
     difference, peak ``4 |d delta/du| fs^2`` against ``w0^2 |d delta/du|`` at f0) that
     instantaneous loop gain grows like ``mu_bar / (w0 T)^2`` and the loop diverges at low
     ``f0 / fs`` whatever the time constant.  The step is therefore also capped at
-    ``margin |H_hat(f0)| / max_f |H_hat|``.
+    ``margin |H_hat(f0)| / max_f |H_hat|``, and at :data:`LOOP_MARGIN` times the limit of
+    the equivalent linear loop (:func:`loop_step_limit`, docs §10.3.2), which is the lower
+    of the two where the path peaks far below ``fs / 2``.
 
     A reference of several lines (A2's generator) shares the normalisation: with ``s`` the
     fraction of ``|r|^2`` in the f0 line the f0 error decays as ``(1 - s mu_bar / 2)``, so
@@ -287,9 +294,11 @@ def normalised_step(path: PathModel, f0: float, *, fs: float, time_constant: flo
     mu_bar : float
         The normalised step (-).
     info : dict
-        ``mu_time`` (from the time constant), ``mu_cap`` (the stability cap), the
-        resulting time constant of the f0 line ``tau_s`` (s), ``share`` and ``cap_binds``
-        (the cap, not the time constant, set the step).
+        ``mu_time`` (from the time constant), ``mu_cap`` (the per-sample stability cap),
+        ``mu_loop`` (:data:`LOOP_MARGIN` times the loop limit), the resulting time constant
+        of the f0 line ``tau_s`` (s), ``share``, ``cap_binds`` (a stability bound, not the
+        time constant, set the step) and ``stability_bound`` (``"peak"`` or ``"loop"``,
+        the lower of the two).
     """
     require_positive("time_constant", time_constant)
     require(0 < margin <= 2, "margin", margin, "0 < margin <= 2")
@@ -297,6 +306,88 @@ def normalised_step(path: PathModel, f0: float, *, fs: float, time_constant: flo
     mu_time = 2.0 / (time_constant * fs * share)
     h0 = float(abs(path.response(f0)[0]))
     mu_cap = margin * h0 / path.trusted_peak_gain()
-    mu = min(mu_time, mu_cap)
-    return mu, {"mu_time": mu_time, "mu_cap": mu_cap, "tau_s": 2.0 / (mu * fs * share),
-                "share": float(share), "cap_binds": bool(mu_cap < mu_time)}
+    mu_loop = LOOP_MARGIN * loop_step_limit(path, f0, share=share)
+    mu = min(mu_time, mu_cap, mu_loop)
+    bound = "loop" if mu_loop < mu_cap else "peak"
+    return mu, {"mu_time": mu_time, "mu_cap": mu_cap, "mu_loop": mu_loop,
+                "tau_s": 2.0 / (mu * fs * share), "share": float(share),
+                "cap_binds": bool(min(mu_cap, mu_loop) < mu_time),
+                "stability_bound": bound}
+
+
+def loop_step_limit(path: PathModel, f0: float, *, share: float = 1.0,
+                    model: complex | None = None) -> float:
+    """The largest normalised step ``mu_bar`` for which FxLMS at ``f0`` is a stable loop on
+    the path (docs §10.3.2).
+
+    With a sinusoidal reference the FxLMS filter is a linear time-invariant feedback from the
+    error to the command (Glover 1977; Elliott, *Signal Processing for Active Control*,
+    §3.3): averaging ``sum_i r(m - i) x(n - i)`` over a window of whole half periods,
+
+        u(n) = -kappa sum_{k >= 1} cos(w0 k - phi) e(n - k),   kappa = share mu_bar / |H_hat(f0)|,
+
+    ``phi`` the phase of the model at ``f0``: a resonator at ``f0``, ``-kappa G(z)`` with
+    ``G(z) = (cos(w0 - phi) z^-1 - cos(phi) z^-2) / (1 - 2 cos(w0) z^-1 + z^-2)``.  The
+    closed loop ``e = d / (1 + kappa H(z) G(z))`` has the characteristic polynomial
+    ``D(q) + kappa H(q) N(q)`` in ``q = z^-1`` (``N``, ``D`` the numerator and denominator of
+    ``G``; ``H`` the path, here its model).  At ``kappa = 0`` its poles are the resonator's,
+    on the unit circle at ``+-w0``, and a model with the right phase moves them inward; the
+    limit is the smallest ``kappa > 0`` at which a pole reaches ``|z| = 1`` elsewhere: on the
+    circle ``q = e^{-jw}``, ``kappa(w) = -D / (H N)`` must be real and positive, i.e. where
+    ``Im g(w) = 0`` and ``Re g(w) > 0`` for ``g = -D conj(H N)`` (``kappa = Re g / |H N|^2``),
+    away from the trivial root at ``w0``.
+
+    The per-sample cap ``|H_hat(f0)| / max |H_hat|`` of :func:`normalised_step` bounds the
+    loop where the path peaks near ``fs / 2`` (a factor about 4 below this limit on the paper
+    plant's second difference); where it peaks far below ``fs / 2`` at a high rate (the rig's
+    900 Hz at fs = 20 kHz, f0 = 40 Hz) the resonator's skirt, whose gain falls only as
+    ``1 / (tau 2 pi |f - f0|)`` whatever the rate, meets that peak first, and this limit is
+    the lower one.
+
+    Parameters
+    ----------
+    path
+        The path (its FIR stands for the plant in the loop).
+    f0
+        Reference frequency, Hz.
+    share
+        The f0 line's fraction of ``|r|^2`` (A2's multi-line reference; 1 for a sinusoid).
+        The other lines' resonators are left out (an approximation for A2).
+    model
+        The controller's model response at ``f0`` (default the path's own).
+
+    Returns
+    -------
+    float
+        ``mu_bar`` at the stability limit (inf when no positive crossing exists).
+    """
+    require_positive("f0", f0)
+    require(0 < share <= 1, "share", share, "0 < share <= 1 (f0's fraction of |r|^2)")
+    h = np.asarray(path.h, dtype=float)
+    w0 = 2.0 * math.pi * float(f0) / path.fs
+    h0 = complex(np.ravel(path.response(f0))[0]) if model is None else complex(model)
+    a, phi = abs(h0), math.atan2(h0.imag, h0.real)
+    if not a > 0:
+        return math.inf
+    n = 1 << max(15, int(math.ceil(math.log2(128.0 * path.fs / float(f0)))))
+    d = np.zeros(h.size + 2)
+    d[:3] = (1.0, -2.0 * math.cos(w0), 1.0)
+    hn = np.convolve(h, (0.0, math.cos(w0 - phi), -math.cos(phi)))
+    D, HN = np.fft.rfft(d, n), np.fft.rfft(hn, n)  # at q = exp(-j w), w = 2 pi k / n
+    g = -D * np.conj(HN)
+    hn2 = np.abs(HN) ** 2
+    w = 2.0 * math.pi * np.arange(D.size) / n
+    im = g.imag
+    i = np.nonzero(im[:-1] * im[1:] < 0)[0]  # Im g changes sign between w[i] and w[i+1]
+    t = im[i] / (im[i] - im[i + 1])
+    wc = w[i] + t * (w[i + 1] - w[i])
+    re = g.real[i] + t * (g.real[i + 1] - g.real[i])
+    k2 = hn2[i] + t * (hn2[i + 1] - hn2[i])
+    keep = (re > 0) & (np.abs(wc - w0) > 2.0 * (w[1] - w[0])) & (k2 > 0)
+    kappas = list(re[keep] / k2[keep])
+    for j in (0, D.size - 1):  # real poles crossing at z = +1 or z = -1
+        if g[j].real > 0 and hn2[j] > 0:
+            kappas.append(float(g[j].real / hn2[j]))
+    if not kappas:
+        return math.inf
+    return float(min(kappas)) * a / float(share)

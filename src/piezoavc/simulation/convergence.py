@@ -306,7 +306,11 @@ def assess(res, pred: dict[str, Any], *, u_max: float | None = None,
             grid = np.fft.rfftfreq(max(4096, 2 * path.n_taps), 1 / path.fs)
             hmag = np.abs(np.fft.rfft(path.h, max(4096, 2 * path.n_taps)))
             fpk = float(grid[int(np.argmax(hmag))])
-            why.append(f"the step-size cap |H(f0)|/max|H| = {res.info.get('mu_cap', 0):.3g} "
+            which = ("half the loop's stability limit (docs §10.3.2), mu_bar = "
+                     f"{res.info.get('mu_loop', 0):.3g}"
+                     if res.info.get("stability_bound") == "loop" else
+                     f"the step-size cap |H(f0)|/max|H| = {res.info.get('mu_cap', 0):.3g}")
+            why.append(f"{which} "
                        f"sets tau = {tau_p:.3g} s (the path model's peak gain at {fpk:.4g} Hz "
                        f"is {float(_db(hmag.max(), h0)):.1f} dB above its gain at f0; a "
                        "spurious peak of the path estimate, if it is one, is the cause: a "

@@ -783,6 +783,8 @@ gain and the stack's voltage limit are the inverse's ``amp_gain`` and ``u_limit`
 
 RIG_PAPER_FS = 2500.0
 """The sampling rate of the paper's experiment, Hz (its FxLMS step belongs to it)."""
+RIG_PAPER_F0 = 150.0
+"""The shaker frequency of the paper's experiment, Hz (its 128-tap FIR belongs to it)."""
 
 
 def rig_options(name: str, params: RigParams) -> dict[str, Any]:
@@ -798,6 +800,13 @@ def rig_options(name: str, params: RigParams) -> dict[str, Any]:
         # mu_bar = 0.05 at 20 kHz is a 2 ms time constant and diverges at f0 = 40 Hz
         opts.pop("mu")
         opts["time_constant"] = 2.0 / (RIG_SETTINGS[key]["mu"] * RIG_PAPER_FS)
+    if "n_taps" in opts and (abs(params.fs - RIG_PAPER_FS) > 1e-9 * RIG_PAPER_FS
+                             or abs(params.f0 - RIG_PAPER_F0) > 1e-9 * RIG_PAPER_F0):
+        # the paper's 128 taps are two periods of 150 Hz at 2.5 kHz; elsewhere the window
+        # follows the period (control.fxlms.default_taps): at fs = 20 kHz, f0 = 40 Hz, 128
+        # taps are a quarter period, the normaliser |r|^2 swings between near 0 and its
+        # peak within a period, and A1 raised 40 Hz by 20.6 dB (-49 dB with 1000 taps)
+        opts.pop("n_taps")
     if key in ("A2", "INV"):
         opts["stack"] = StackActuator.paper(kappa=params.kappa)
     if key == "INV":

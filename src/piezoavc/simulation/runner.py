@@ -720,28 +720,37 @@ CAPPED_STEP_WARN_DB = 10.0
 
 
 def _capped_step_warning(name: str, info: dict, off_amp, amp, sc: Scenario) -> list[str]:
-    """Why a default-step FxLMS run barely attenuated f0: its step sat at the stability cap.
+    """Why a default-step FxLMS run barely attenuated f0: its step sat at a stability bound.
 
-    The cap ``margin |H_hat(f0)| / max|H_hat|`` of
-    :func:`~piezoavc.control.path.normalised_step` (over the path's trusted band, docs
-    §10.3.1) is small where the path's gain at f0 is far below its peak (low ``f0 / fs`` on
-    an acceleration path); the step is then ``mu_time / mu_cap`` times smaller than the one
-    of the stated time constant, and the run can end before the controller converges.
+    The bounds of :func:`~piezoavc.control.path.normalised_step` are the per-sample cap
+    ``margin |H_hat(f0)| / max|H_hat|`` (over the path's trusted band, docs §10.3.1) and
+    half the equivalent loop's limit (docs §10.3.2); both are small where the path's gain at
+    f0 is far below its peak (low ``f0 / fs`` on an acceleration path).  The step is then
+    ``mu_time / mu_stab`` times smaller than the one of the stated time constant, and the
+    run can end before the controller converges.
     """
-    mu_cap, mu_time = info.get("mu_cap"), info.get("mu_time")
-    if info.get("mu_rule") != "time constant" or mu_cap is None or mu_time is None:
+    mu_time = info.get("mu_time")
+    bounds = [b for b in (info.get("mu_cap"), info.get("mu_loop")) if b is not None]
+    if info.get("mu_rule") != "time constant" or not bounds or mu_time is None:
         return []
-    if not mu_cap < mu_time or not (off_amp.size and amp.size and amp[0] > 0):
+    mu_stab = min(bounds)
+    if not mu_stab < mu_time or not (off_amp.size and amp.size and amp[0] > 0):
         return []
     att = 20.0 * math.log10(off_amp[0] / amp[0])
     if att >= CAPPED_STEP_WARN_DB:
         return []
     did = f"lowered {sc.f0:g} Hz by {att:.1f} dB" if att >= 0 else f"raised {sc.f0:g} Hz by " \
         f"{-att:.1f} dB"
-    return [f"{name} {did} in {sc.seconds:g} s: its default step "
-            f"is held at the stability cap margin |H(f0)|/max|H| = {mu_cap:.3g} (the "
-            f"secondary path's gain at f0 is far below its peak at fs = {sc.fs:g} Hz, docs "
-            f"§10.3.1), {mu_time / mu_cap:.3g}x below the step of its time constant, so it "
+    if info.get("mu_loop") is not None and info["mu_loop"] <= mu_stab:
+        held = (f"is held at half the stability limit of its loop, mu_bar = {mu_stab:.3g} "
+                f"(the path peaks far above its gain at f0 at fs = {sc.fs:g} Hz, docs "
+                "§10.3.2)")
+    else:
+        held = (f"is held at the stability cap margin |H(f0)|/max|H| = {mu_stab:.3g} (the "
+                f"secondary path's gain at f0 is far below its peak at fs = {sc.fs:g} Hz, "
+                "docs §10.3.1)")
+    return [f"{name} {did} in {sc.seconds:g} s: its default step {held}, "
+            f"{mu_time / mu_stab:.3g}x below the step of its time constant, so it "
             "converges that much slower; lengthen --seconds, or use H"]
 
 
