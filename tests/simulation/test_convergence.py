@@ -135,10 +135,17 @@ def test_envelope_checks_verdicts():
     warned[0]["status"] = "warning"
     failed = [dict(r, **{"run.f0": 4}) for r in base]
     failed[2]["status"] = "diverged"
-    checks = envelope_checks(pd.DataFrame(base + silent + warned + failed))
-    assert list(checks["verdict"]) == ["pass", "silent", "warned", "failed"]
+    # A2 meets f0 but leaves 3f0 above A1's: the study, which sees both, says so
+    a2_above = [dict(r, **{"run.f0": 5}) for r in base]
+    a2_above[1]["atten_h3_db"] = 4.0
+    a2_above[2]["atten_h3_db"] = 70.0
+    checks = envelope_checks(pd.DataFrame(base + silent + warned + failed + a2_above))
+    assert list(checks["verdict"]) == ["pass", "silent", "warned", "failed", "warned"]
     n = envelope_counts(checks)
-    assert (n["pass"], n["silent"], n["warned"], n["failed"]) == (1, 1, 1, 1)
+    assert (n["pass"], n["silent"], n["warned"], n["failed"]) == (1, 1, 2, 1)
+    note = checks["A2_warnings"].iloc[4]
+    assert note.startswith("study: A2 leaves 3f0 6.0 dB above A1's")
+    assert "A2 4.0, A1 10.0, best H 70.0 dB" in note and "2f0" not in note
 
 
 def test_summary_guides_when_uncontrolled_harmonics_dominate(tmp_path):

@@ -28,3 +28,24 @@ def test_the_capped_step_warning_says_raised_not_lowered_by_a_negative_number():
     assert "raised 40 Hz by 19.5 dB" in w and "lowered" not in w
     (w,) = _capped_step_warning("INV", info, np.array([1.0]), np.array([10 ** (-3 / 20)]), SC)
     assert "lowered 40 Hz by 3.0 dB" in w
+
+
+def test_a_driven_harmonic_raised_above_control_off_is_said_with_its_levels():
+    from piezoavc.control.fxlms import FxLMS, FxLMSParams
+    from piezoavc.simulation.plant import Plant
+    from piezoavc.simulation.runner import _raised_lines
+
+    h, p = np.array([0.0, 1.0]), FxLMSParams(n_taps=4, mu=0.1)
+    a2 = FxLMS(h, p, generator=Plant.paper(fs=3000.0), generator_gain=1.0,
+               generator_scale=1.0, fs=3000.0, name="A2")
+    a1 = FxLMS(h, p, fs=3000.0, name="A1")
+    off = np.array([1.0, 10 ** (-48.9 / 20), 10 ** (-39.1 / 20)])
+    on = np.array([10 ** (-31.3 / 20), 10 ** (-48.4 / 20), 10 ** (-33.7 / 20)])
+    (w,) = _raised_lines(a2, off, on, SC)
+    assert "A2 raised 120 Hz by 5.4 dB (to -33.7 dB re the off f0; control-off -39.1" in w
+    assert "80 Hz" not in w and "generator" in w  # 2f0 within the margin; the cause named
+    assert _raised_lines(a1, off, on, SC) == []  # A1 drives f0 only
+    assert _raised_lines(a2, off, off, SC) == []
+    # a line at the measurement's floor is not a raised harmonic
+    tiny = np.array([1.0, 1e-6, 1e-5])
+    assert _raised_lines(a2, tiny * [1, 1, 1], tiny * [1, 1, 5], SC) == []

@@ -643,6 +643,7 @@ def simulate(
     off_amp = harmonic_amplitudes(e_off[-n_meas:], sc.fs, sc.f0, n_rep)
     amp = harmonic_amplitudes(meas, sc.fs, sc.f0, n_rep)
     warnings.extend(_worse_than_off(getattr(ctrl, "name", "?"), off_amp, amp, sc))
+    warnings.extend(_raised_lines(ctrl, off_amp, amp, sc))
     warnings.extend(_capped_step_warning(getattr(ctrl, "name", "?"), info, off_amp, amp, sc))
     per = period_samples(sc.f0, sc.fs)
     resid = (float(np.max(np.abs(meas[per:] - meas[:-per]))) if 0 < per < meas.size
@@ -713,6 +714,47 @@ def _worse_than_off(name: str, off_amp, amp, sc: Scenario) -> list[str]:
         return []
     return [f"worse than control-off: {name} raised {sc.f0:g} Hz by {d:.1f} dB (frozen "
             "weights against the control-off run)"]
+
+
+RAISED_FLOOR_DB = -80.0
+"""A harmonic below this level (dB re the control-off f0) is not said to be raised: it is at
+the measurement's floor, not a line a user would look for."""
+
+
+def _raised_lines(ctrl, off_amp, amp, sc: Scenario) -> list[str]:
+    """Harmonics ``k >= 2`` a controller drives (its lines, ``controlled_harmonics``) left
+    above their control-off level, in one warning with each level.
+
+    A single-frequency controller (A1) drives f0 only; the harmonics it raises through the
+    stack are the summary's share of the uncontrolled lines.  A2 (its generator's lines),
+    INV (the linearised stack) and H (its K lines) address ``2 f0 ...``: one that leaves such
+    a line higher than control-off made it worse, and says so.
+    """
+    from piezoavc.control.online import controlled_harmonics
+
+    if not (off_amp.size and amp.size and off_amp[0] > 0):
+        return []
+    name = getattr(ctrl, "name", "?")
+    raised = []
+    for k in controlled_harmonics(ctrl, amp.size):
+        if k < 2 or k > min(amp.size, off_amp.size) or not off_amp[k - 1] > 0:
+            continue
+        d = 20.0 * math.log10(max(amp[k - 1], 1e-300) / off_amp[k - 1])
+        lv = 20.0 * math.log10(max(amp[k - 1], 1e-300) / off_amp[0])
+        if d > WORSE_DB and lv > RAISED_FLOOR_DB:
+            lo = 20.0 * math.log10(off_amp[k - 1] / off_amp[0])
+            raised.append(f"{k * sc.f0:g} Hz by {d:.1f} dB (to {lv:.1f} dB re the off f0; "
+                          f"control-off {lo:.1f} dB)")
+    if not raised:
+        return []
+    core = getattr(ctrl, "core", ctrl)
+    why = ("its lines there come from its harmonic generator, a model of the stack alone "
+           "(docs §10.4): harmonics of the plant's own (a shaker's, a loose seat's) are not "
+           "in it" if getattr(core, "generator", None) is not None else
+           "the line did not settle at a cancelling gain")
+    return [f"worse than control-off at a harmonic it drives: {name} raised "
+            + "; ".join(raised) + f"; {why}. A1 (f0 only) leaves the harmonics near their "
+            "control-off level; H drives each of its lines towards its own target"]
 
 
 CAPPED_STEP_WARN_DB = 10.0

@@ -585,6 +585,31 @@ ENVELOPE_TARGETS = {"A1_f0_db": 20.0, "A2_f0_db": 20.0, "INV_f0_db": 20.0, "H_db
 H >= 40 dB under the control-off f0 at f0..3f0."""
 
 
+def _a2_note(lv: dict, row: dict) -> str:
+    """The study's own warning for A2 at a cell where it is not below A1 at 2f0 / 3f0.
+
+    A run cannot see what another controller leaves; the study can.  ``lv`` holds each
+    controller's levels at f0..3f0 as dB below the control-off f0 (``atten_h{k}_db``),
+    ``row`` the cell's margins.
+    """
+    import numpy as np
+
+    parts = []
+    for k in (2, 3):
+        m = row[f"A2_margin_{k}_db"]
+        if np.isfinite(m) and m <= 0:
+            best = max((c for c in ENVELOPE_CONTROLLERS if np.isfinite(lv[c][k - 1])),
+                       key=lambda c: lv[c][k - 1])
+            parts.append(f"{k}f0 {-m:.1f} dB above A1's (dB below the off f0: A2 "
+                         f"{lv['A2'][k - 1]:.1f}, A1 {lv['A1'][k - 1]:.1f}, best {best} "
+                         f"{lv[best][k - 1]:.1f} dB)")
+    if not parts:
+        return ""
+    return ("study: A2 leaves " + "; ".join(parts) + ": its lines at the harmonics come "
+            "from its generator, a model of the stack alone (docs §10.4), and the plant's own "
+            "harmonics are not in them; the controller named best lowers them further here")
+
+
 def envelope_checks(table: Any):
     """One row per (plant, f0, fs) cell: levels, targets, warnings and the verdict (pandas).
 
@@ -629,6 +654,7 @@ def envelope_checks(table: Any):
                        and np.isfinite(lv["A2"][1])),
             "H": row["H_min_db"] >= ENVELOPE_TARGETS["H_db"],
             "INV": row["INV_f0_db"] >= ENVELOPE_TARGETS["INV_f0_db"]}
+        notes = {"A2": _a2_note(lv, row)} if meets["A1"] and not meets["A2"] else {}
         verdicts = []
         for c in ENVELOPE_CONTROLLERS:
             r = by.get(c)
@@ -636,6 +662,8 @@ def envelope_checks(table: Any):
             w = "" if r is None else str(r.get("warnings") or "")
             if w == "nan":
                 w = ""
+            if notes.get(c):
+                w = "; ".join(x for x in (w, notes[c]) if x)
             row[f"{c}_meets"] = bool(meets[c])
             row[f"{c}_status"] = st
             row[f"{c}_warnings"] = w
