@@ -150,6 +150,17 @@ class _SignalFormat(enum.StrEnum):
     netcdf = "netcdf"
 
 
+class _Keep(enum.StrEnum):
+    auto = "auto"
+    all = "all"
+    levels = "levels"
+
+
+_KEEP_HELP = ("Signals the run keeps: all (every sample of e, u, control-off e in signals.npz), "
+              "levels (streamed: memory independent of the run's length, the same levels; "
+              "the files keep the frozen measurement and the error envelope), auto (all up "
+              "to a size, else levels; result.json and summary.md say which).")
+
 _FORMAT_HELP = ("json: the JSON/CSV results; netcdf: also the signals as signals.nc next to "
                 "the JSON (time in s, units and provenance as attributes; needs xarray).")
 
@@ -545,6 +556,7 @@ def simulate_cmd(
     rig_file: Path | None = typer.Option(None, "--rig", help=_RIG_HELP, dir_okay=False),
     seed: int = typer.Option(0, "--seed", help="Identification (and rig noise) seed."),
     fmt: _SignalFormat = typer.Option("json", "--format", help=_FORMAT_HELP),
+    keep: _Keep = typer.Option("auto", "--keep", help=_KEEP_HELP),
     allow_long: bool = _ALLOW_LONG,
     scenario: list[str] = typer.Option([], "--scenario", help="A [scenario] field, "
                                        "KEY=VALUE (repeatable; TOML values), e.g. "
@@ -586,7 +598,7 @@ def simulate_cmd(
         with activity(f"simulate {controller}"):
             data = run_simulation(controller, out=out, mu=mu, seconds=seconds, config=cfg,
                                   f0=f0, fs=fs, plant=plant, rig_file=rig_file, seed=seed,
-                                  netcdf=fmt is _SignalFormat.netcdf)
+                                  netcdf=fmt is _SignalFormat.netcdf, keep=keep.value)
     except DivergenceError as exc:
         _diverged(exc)
     lv = data["level_db"]

@@ -250,10 +250,12 @@ def _simulation_parts(res: Any) -> tuple[dict[str, Any], dict[str, str], dict[st
 
     n = int(res.e.size)
     e_unit, u_unit = _loop_units(res.info)
+    # a streamed run (simulate(keep="levels")) kept its samples from signals_start on
+    i = int(getattr(res, "signals_start", 0)) + np.arange(n)
     phase = np.full(n, "measure", dtype=object)
-    phase[: res.n_adapt] = "adapt"
-    phase[res.n_adapt: res.n_adapt + res.n_settle] = "settle"
-    cols: dict[str, Any] = {"time": np.arange(n) / float(res.fs), "e": np.asarray(res.e),
+    phase[i < res.n_adapt] = "adapt"
+    phase[(i >= res.n_adapt) & (i < res.n_adapt + res.n_settle)] = "settle"
+    cols: dict[str, Any] = {"time": i / float(res.fs), "e": np.asarray(res.e),
                             "u": np.asarray(res.u)}
     if res.e_off is not None and np.size(res.e_off) == n:
         cols["e_off"] = np.asarray(res.e_off)
@@ -264,6 +266,8 @@ def _simulation_parts(res: Any) -> tuple[dict[str, Any], dict[str, str], dict[st
         "kind": "simulation", "controller": res.controller, "fs_hz": float(res.fs),
         "f0_hz": float(res.f0), "n_adapt": int(res.n_adapt), "n_settle": int(res.n_settle),
         "n_measure": int(res.n_measure), "seed": res.info.get("seed"),
+        "signals_kept": str(getattr(res, "kept", "all")),
+        "signals_start": int(getattr(res, "signals_start", 0)),
         "piezoavc_version": res.info.get("version", _version()),
         "plant": str(res.info.get("plant", "")), "scenario": scenario,
         "settings": {k: v for k, v in res.info.items() if not k.startswith("_")

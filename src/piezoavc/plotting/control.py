@@ -110,20 +110,31 @@ def plot_weights(res, ax=None):
 
 
 def plot_error_envelope(results: Mapping[str, object], ax=None):
-    """Error envelope (max |e| per 50-sample block) vs time for several runs."""
+    """Error envelope (max |e| per 50-sample block) vs time for several runs.
+
+    A streamed run (``res.kept == "levels"``) draws the envelope it kept (max |e| per
+    ``res.envelope_block`` samples).
+    """
     if ax is None:
         _, ax = subplots(figsize=(7, 3.5))
+    blocks = set()
     for name, res in results.items():
-        e = res.e
-        B = 50
-        nb = e.size // B
-        env = np.max(np.abs(e[: nb * B].reshape(nb, B)), axis=1)
+        if getattr(res, "envelope", None) is not None:
+            env, B = res.envelope, int(res.envelope_block)
+            nb = env.size
+        else:
+            e = res.e
+            B = 50
+            nb = e.size // B
+            env = np.max(np.abs(e[: nb * B].reshape(nb, B)), axis=1)
+        blocks.add(B)
         t = (np.arange(nb) + 0.5) * B / res.fs
         ax.semilogy(t, np.maximum(env, 1e-16), lw=0.8, label=name)
         ax.axvline(res.n_adapt / res.fs, color="0.7", lw=0.5)
     res = next(iter(results.values()))
     ax.set_xlabel(label("time", "time_s"))
-    ax.set_ylabel(f"max |e| per 50 samples ({_error_unit(res)})")
+    per = ", ".join(str(b) for b in sorted(blocks))
+    ax.set_ylabel(f"max |e| per {per} samples ({_error_unit(res)})")
     ax.set_title(f"error envelope on the {_plant(res)} (vertical line: weights frozen)",
                  fontsize=10)
     ax.legend(fontsize=8)

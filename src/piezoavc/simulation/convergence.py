@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["MAX_AUTO_SECONDS", "MIN_AUTO_SECONDS", "TARGET_DB", "assess", "default_seconds",
-           "line_levels", "measured_time_constant", "predicted", "time_to"]
+           "MAX_LINE_WINDOWS", "line_levels", "line_means", "line_window",
+           "levels_from_means", "measured_time_constant", "predicted", "time_to"]
 
 TARGET_DB = {"A1": 20.0, "A2": 20.0, "INV": 20.0, "H": 40.0}
 """Attenuation at f0 a controller is expected to reach, dB (the operating-envelope targets)."""
@@ -107,38 +108,79 @@ def default_seconds(pred: dict[str, Any], scenario) -> float:
     return float(min(MAX_AUTO_SECONDS, max(MIN_AUTO_SECONDS, math.ceil(need))))
 
 
+MAX_LINE_WINDOWS = 2**16
+"""Most windows of the f0 line's trace (:func:`line_window`): a longer run gets longer
+windows, so the trace a streamed run keeps (:mod:`piezoavc.simulation.stream`) is bounded."""
+
+
+def line_window(n: int, *, fs: float, f0: float, window: float | None = None) -> int:
+    """Samples of the demodulation window of :func:`line_levels` over ``n`` samples.
+
+    Whole periods of ``f0`` nearest ``window`` s (default ``max(1 period, 5 ms)``, and at
+    least ``n / MAX_LINE_WINDOWS`` samples, whole periods rounded up, so a long run has at
+    most :data:`MAX_LINE_WINDOWS` windows); at least 2 samples.
+    """
+    from piezoavc.analysis.harmonics import whole_periods
+
+    win = (max(1.0 / f0, 0.005, n / fs / MAX_LINE_WINDOWS) if window is None
+           else float(window))
+    w = max(2, whole_periods(win, f0, fs))
+    if window is None and n > w * MAX_LINE_WINDOWS:  # the nearest whole periods fell short
+        per = fs / f0
+        w = int(math.ceil(math.ceil(n / MAX_LINE_WINDOWS / per) * per))
+    return w
+
+
+def line_means(e: np.ndarray, *, fs: float, f0: float, w: int, k: int = 1,
+               start: int = 0) -> np.ndarray:
+    """Complex demodulation of ``e`` at ``k f0``: the mean of ``e(n) exp(-j 2 pi k f0 n/fs)``
+    over each window of ``w`` samples; ``e`` holds whole windows from sample ``start`` on
+    (the same numbers for a record cut at window edges as for the whole record)."""
+    m = e.size // w
+    ph = np.exp(-2j * math.pi * k * f0 * np.arange(start, start + m * w) / fs)
+    return np.mean((e[: m * w] * ph).reshape(m, w), axis=1)
+
+
+def levels_from_means(z_on: np.ndarray, z_off: np.ndarray, *, fs: float,
+                      w: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, level_db)`` of :func:`line_levels` from the windows' demodulated values."""
+    n = min(z_on.size, z_off.size)
+    if n < 2:
+        return np.zeros(0), np.zeros(0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lev = 20 * np.log10(np.maximum(np.abs(z_on[:n]), 1e-300)
+                            / np.maximum(np.abs(z_off[:n]), 1e-300))
+    return (np.arange(n) + 0.5) * w / fs, lev
+
+
 def line_levels(e: np.ndarray, e_off: np.ndarray, *, fs: float, f0: float, k: int = 1,
                 window: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Level of line ``k f0`` of ``e`` re the control-off line, over time.
 
     Complex demodulation at ``k f0`` averaged over non-overlapping windows of whole periods
-    of ``f0`` (``window`` s, default ``max(1 period, 5 ms)``).
+    of ``f0`` (:func:`line_window`: ``window`` s, default ``max(1 period, 5 ms)``).
 
     Returns
     -------
     t, level_db
         Window centres, s, and ``20 log10(|E_k| / |E_off,k|)``, dB.
     """
-    from piezoavc.analysis.harmonics import whole_periods
-
-    win = max(1.0 / f0, 0.005) if window is None else float(window)
-    w = max(2, whole_periods(win, f0, fs))
-    n = min(e.size, e_off.size) // w
+    n_s = min(e.size, e_off.size)
+    w = line_window(n_s, fs=fs, f0=f0, window=window)
+    n = n_s // w
     if n < 2:
         return np.zeros(0), np.zeros(0)
-    ph = np.exp(-2j * math.pi * k * f0 * np.arange(n * w) / fs)
-    z_on = np.abs(np.mean((e[: n * w] * ph).reshape(n, w), axis=1))
-    z_off = np.abs(np.mean((e_off[: n * w] * ph).reshape(n, w), axis=1))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lev = 20 * np.log10(np.maximum(z_on, 1e-300) / np.maximum(z_off, 1e-300))
-    t = (np.arange(n) + 0.5) * w / fs
-    return t, lev
+    z_on = line_means(e[: n * w], fs=fs, f0=f0, w=w, k=k)
+    z_off = line_means(e_off[: n * w], fs=fs, f0=f0, w=w, k=k)
+    return levels_from_means(z_on, z_off, fs=fs, w=w)
 
 
 def measured_time_constant(e: np.ndarray, e_off: np.ndarray, *, fs: float, f0: float,
                            k: int = 1, delay: float = 0.0, start_db: float = -6.0,
                            floor_db: float = -60.0,
-                           window: float | None = None) -> dict[str, float]:
+                           window: float | None = None,
+                           levels: tuple[np.ndarray, np.ndarray] | None = None
+                           ) -> dict[str, float]:
     """Fit an exponential to the adapting error's line ``k f0`` (docs §10.11).
 
     The level ``L(t)`` (dB re control off, :func:`line_levels`) is fitted by
@@ -153,8 +195,12 @@ def measured_time_constant(e: np.ndarray, e_off: np.ndarray, *, fs: float, f0: f
         ``tau_s`` (amplitude time constant, s; inf if the line never falls below
         ``start_db``), ``t_end_s`` (end of the fit), ``final_db`` (mean level of the last
         10 % of the windows).
+
+    ``levels``: the ``(t, level_db)`` of :func:`line_levels` when the caller has them (a
+    streamed run keeps them instead of ``e``).
     """
-    t, lev = line_levels(e, e_off, fs=fs, f0=f0, k=k, window=window)
+    t, lev = (line_levels(e, e_off, fs=fs, f0=f0, k=k, window=window) if levels is None
+              else levels)
     out = {"tau_s": math.inf, "t_end_s": math.nan,
            "final_db": float(np.mean(lev[-max(1, lev.size // 10):])) if lev.size else math.nan}
     keep = t > delay
@@ -207,7 +253,8 @@ def _targets(res) -> list[tuple[int, float]]:
 
 
 def assess(res, pred: dict[str, Any], *, u_max: float | None = None,
-           path=None) -> tuple[dict[str, Any], list[str]]:
+           path=None, levels: tuple[np.ndarray, np.ndarray] | None = None,
+           at_range: float | None = None) -> tuple[dict[str, Any], list[str]]:
     """The run's convergence record and its warnings (docs §10.11).
 
     A warning is raised (for every controller) when the run ended before the controller's
@@ -226,6 +273,11 @@ def assess(res, pred: dict[str, Any], *, u_max: float | None = None,
         The plant's command limit (V), for the saturated fraction.
     path
         The controller's :class:`~piezoavc.control.path.PathModel` (FxLMS), for the cap.
+    levels, at_range
+        A streamed run's f0 line trace over the adaptation (:func:`line_levels`' ``(t,
+        level_db)``) and fraction of samples at ``|u| >= 0.98 u_max``, which it keeps
+        instead of the signals (:mod:`piezoavc.simulation.stream`); None: from ``res.e``,
+        ``res.e_off`` and ``res.u``.
     """
     fs, f0 = res.fs, res.f0
     n = res.n_adapt
@@ -233,13 +285,14 @@ def assess(res, pred: dict[str, Any], *, u_max: float | None = None,
     tail = float(sc.band + sc.taper + sc.average) if sc is not None else 0.0
     adapt_s = n / fs
     delay = float(pred.get("delay_s", 0.0) or 0.0)
-    e, e_off = res.e[:n], res.e_off[:n] if res.e_off is not None else None
-    meas = (measured_time_constant(e, e_off, fs=fs, f0=f0, delay=delay)
-            if e_off is not None else {"tau_s": math.nan, "final_db": math.nan})
+    if levels is None and res.e_off is not None:
+        levels = line_levels(res.e[:n], res.e_off[:n], fs=fs, f0=f0)
+    meas = (measured_time_constant(None, None, fs=fs, f0=f0, delay=delay, levels=levels)
+            if levels is not None else {"tau_s": math.nan, "final_db": math.nan})
     # still falling: the f0 line's last tenth of the adaptation against the tenth before
     falling_db = math.nan
-    if e_off is not None:
-        t, lev = line_levels(e, e_off, fs=fs, f0=f0)
+    if levels is not None:
+        t, lev = levels
         m = max(1, lev.size // 10)
         if lev.size >= 4 * m:
             falling_db = float(np.mean(lev[-2 * m:-m]) - np.mean(lev[-m:]))
@@ -256,7 +309,9 @@ def assess(res, pred: dict[str, Any], *, u_max: float | None = None,
         "seconds_rule": res.info.get("seconds_rule", "given"),
     }
     sat = math.nan
-    if u_max is not None and u_max > 0 and res.u.size:
+    if u_max is not None and u_max > 0 and at_range is not None:
+        sat = float(at_range)
+    elif u_max is not None and u_max > 0 and res.u.size:
         sat = float(np.mean(np.abs(res.u) >= 0.98 * u_max))
     rec["saturated_fraction"] = sat
     warnings: list[str] = []

@@ -24,7 +24,9 @@ class SimulationResult:
     fs, f0
         Sampling rate and disturbance frequency, Hz.
     e, u
-        Error (platform acceleration, m/s^2) and command (V), (n_samples,).
+        Error (platform acceleration, m/s^2) and command (V), (n_samples,); of a streamed run
+        (``kept == "levels"``) only the frozen measurement, the last ``n_measure`` samples
+        (from sample ``signals_start`` on).
     n_adapt, n_settle, n_measure
         Samples of the adaptation run, of the frozen settling and of the frozen measurement.
     off_amplitude
@@ -69,6 +71,16 @@ class SimulationResult:
         docs §10.11): ``tau_predicted_s``, ``tau_measured_s`` (the f0 line's fitted time
         constant), ``t_target_predicted_s``, ``adapt_s``, ``seconds_rule`` (``"auto"``: the
         run length followed the controller), ``reached_target``, ``saturated_fraction``.
+    kept
+        ``"all"``: ``e``, ``u``, ``e_off`` hold the whole run; ``"levels"``: the run was
+        streamed (``simulate(keep=)``, :mod:`piezoavc.simulation.stream`) and they hold its
+        frozen measurement only; every level, the convergence record and the saturation are
+        the whole run's all the same.
+    signals_start
+        Sample index of ``e[0]``, ``u[0]``, ``e_off[0]`` in the run (0 when all are kept).
+    envelope, envelope_block
+        A streamed run's error envelope: max ``|e|`` per block of ``envelope_block`` samples
+        over the whole run (None, 0 when all are kept: the envelope is drawn from ``e``).
     """
 
     controller: str
@@ -97,6 +109,15 @@ class SimulationResult:
     u_max: float = float("inf")
     supervision: dict[str, Any] | None = None
     convergence: dict[str, Any] | None = None
+    kept: str = "all"
+    signals_start: int = 0
+    envelope: np.ndarray | None = None
+    envelope_block: int = 0
+
+    @property
+    def n_samples(self) -> int:
+        """Samples of the whole run (adaptation, settling, measurement)."""
+        return self.n_adapt + self.n_settle + self.n_measure
 
     @property
     def reference(self) -> float:
@@ -183,6 +204,10 @@ class SimulationResult:
             d["windows"] = self.windows
         if self.supervision is not None:
             d["supervision"] = self.supervision
+        d["signals"] = {"kept": self.kept, "start_sample": self.signals_start,
+                        "n_samples": self.n_samples, "n_kept": int(np.size(self.e)),
+                        "envelope_block": self.envelope_block,
+                        "why": self.info.get("signals_kept_why")}
         if self.convergence is not None:
             d["convergence"] = {k: v for k, v in self.convergence.items() if _plain(v)}
         if self.weights is not None:
@@ -201,7 +226,8 @@ class SimulationResult:
             ("e", self.e), ("u", self.u), ("e_off", self.e_off),
             ("off_amplitude", self.off_amplitude), ("amplitude", self.amplitude),
             ("band_amplitude", self.band_amplitude), ("weights", self.weights),
-            ("gains", self.gains), ("phi", self.phi)) if v is not None}
+            ("gains", self.gains), ("phi", self.phi), ("envelope", self.envelope))
+            if v is not None}
         np.savez(Path(folder) / self.SIGNALS_FILE, **arrays)
 
     @classmethod
@@ -222,6 +248,7 @@ class SimulationResult:
             with np.load(folder / cls.SIGNALS_FILE) as z:
                 a = {k: np.array(z[k]) for k in z.files}
             sc = d.get("scenario")
+            sig = d.get("signals") or {}
             return cls(controller=str(d["controller"]), fs=float(d["fs"]), f0=float(d["f0"]),
                        e=a["e"], u=a["u"], n_adapt=int(d["n_adapt"]),
                        n_settle=int(d["n_settle"]), n_measure=int(d["n_measure"]),
@@ -236,7 +263,11 @@ class SimulationResult:
                        saturated_fraction_frozen=float(d.get("saturated_fraction_frozen", 0.0)),
                        range_limited=bool(d.get("range_limited", False)),
                        u_max=math.inf if d.get("u_max") is None else float(d["u_max"]),
-                       supervision=d.get("supervision"), convergence=d.get("convergence"))
+                       supervision=d.get("supervision"), convergence=d.get("convergence"),
+                       kept=str(sig.get("kept", "all")),
+                       signals_start=int(sig.get("start_sample", 0)),
+                       envelope=a.get("envelope"),
+                       envelope_block=int(sig.get("envelope_block", 0)))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ParameterError(f"folder={str(folder)!r} is not a simulate folder "
                                  f"({type(exc).__name__}: {exc}): allowed the --out of "

@@ -442,6 +442,7 @@ def simulate(
     seed: int = 0,
     path=None,
     e_off: np.ndarray | None = None,
+    keep: str = "auto",
     **options: Any,
 ) -> SimulationResult:
     """Adapt, taper, freeze, settle, measure; and the control-off run (module docstring).
@@ -469,6 +470,13 @@ def simulate(
         The control-off error of this plant (reset, ``u = 0``) over the run's samples, when
         the caller already has it (several controllers on one plant and scenario); otherwise
         it is computed.
+    keep
+        ``"all"``: the result holds every signal; ``"levels"``: the run is streamed in blocks
+        (:mod:`piezoavc.simulation.stream`; memory independent of its length, the same
+        result bit for bit) and ``e``, ``u``, ``e_off`` hold only the frozen measurement,
+        with the error envelope; ``"auto"``: all up to
+        :data:`~piezoavc.simulation.stream.AUTO_KEEP_SAMPLES` samples.  The result says which
+        (``res.kept``, ``result.json``'s ``signals``).
     **options
         Controller options (``mu``, ``n_taps``, ``variant`` ...); unknown ones raise
         ``TypeError``.
@@ -537,50 +545,71 @@ def simulate(
         n_avg = min(n_avg, sc.n_adapt // 2)
         n_taper = max(0, n_taper - n_avg)  # the average closes the taper
     n_main = sc.n_adapt - n_taper - n_avg
+    n_set, n_meas, n_band = sc.n_settle, sc.n_measure, sc.n_band
+    n_total = sc.n_adapt + n_set + n_meas
+    from piezoavc.simulation.stream import STREAM_BLOCK, RunStream, resolve_keep
+
+    kept, kept_why = resolve_keep(keep, n_total, sc)
+    stream = (RunStream(n_total, n_adapt=sc.n_adapt, n_main=n_main, n_band=n_band,
+                        n_measure=n_meas, fs=sc.fs, f0=sc.f0,
+                        u_max=getattr(plant, "u_max", None)) if kept == "levels" else None)
     u_parts, e_parts = [], []
-    u1, e1 = loop.run(n_main, compiled=compiled)
-    u_parts.append(u1)
-    e_parts.append(e1)
+
+    def run(n: int) -> None:  # one phase: whole (kept), or in blocks into the stream
+        if stream is None:
+            un, en = loop.run(n, compiled=compiled)
+            u_parts.append(un)
+            e_parts.append(en)
+            return
+        for a in range(0, n, STREAM_BLOCK):
+            stream.on(*loop.run(min(STREAM_BLOCK, n - a), compiled=compiled))
+
+    run(n_main)
     n_sat_main = _n_saturated(core)
     if n_taper:
         edges = np.linspace(0, n_taper, TAPER_STEPS + 1).round().astype(int)
         for j in range(TAPER_STEPS):
             ctrl.set_step_scale(TAPER_FLOOR ** ((j + 1) / TAPER_STEPS))
-            uj, ej = loop.run(int(edges[j + 1] - edges[j]), compiled=compiled)
-            u_parts.append(uj)
-            e_parts.append(ej)
+            run(int(edges[j + 1] - edges[j]))
         ctrl.set_step_scale(1.0)
     if n_avg:
         # Polyak average over whole periods of f0: the periodic weight jitter of the last
         # adapting samples cancels, so the frozen level does not depend on the instant
         acc = np.zeros_like(live)
         for _ in range(n_avg):
-            ua, ea = loop.run(1, compiled=compiled)
-            u_parts.append(ua)
-            e_parts.append(ea)
+            run(1)
             acc += live
         live[:] = acc / n_avg
     if sup is not None:
         sup.release()
     ctrl.freeze()
     n_sat_adapt = _n_saturated(core)
-    n_set, n_meas, n_band = sc.n_settle, sc.n_measure, sc.n_band
-    u2, e2 = loop.run(n_set + n_meas, compiled=compiled)
-    u_parts.append(u2)
-    e_parts.append(e2)
+    run(n_set + n_meas)
     n_sat = _n_saturated(core)
-    u = np.concatenate(u_parts)
-    e = np.concatenate(e_parts)
+    if stream is None:
+        u = np.concatenate(u_parts)
+        e = np.concatenate(e_parts)
     wall = time.perf_counter() - t0
     off_true = None
-    if e_off is None:
+    if e_off is None and stream is not None:
+        off = plant.copy()
+        off.reset()
+        for a in range(0, n_total, STREAM_BLOCK):
+            stream.off(off.run(np.zeros(min(STREAM_BLOCK, n_total - a))))
+    elif e_off is None:
         off = plant.copy()
         off.reset()
         e_off = off.run(np.zeros(u.size))
         if hasattr(off, "true_error"):
             off_true = off.true_error()
-    require(np.shape(e_off) == u.shape, "e_off", f"{np.size(e_off)} samples",
-            f"the run's {u.size} samples")
+    require(e_off is None or np.shape(e_off) == (n_total,), "e_off",
+            f"{np.size(e_off)} samples", f"the run's {n_total} samples")
+    if stream is not None:
+        if e_off is not None:
+            for a in range(0, n_total, STREAM_BLOCK):
+                stream.off(np.asarray(e_off[a: a + STREAM_BLOCK], dtype=float))
+        # the kept signals: the frozen measurement (the result's e[-n_measure:] as ever)
+        u, e, e_off = stream.u_tail, stream.e_tail, stream.off_tail
     meas = e[-n_meas:]
     n_rep = sc.n_harmonics
     warnings: list[str] = []
@@ -630,7 +659,7 @@ def simulate(
                 f"H made no Gauss-Newton update in {sc.seconds:g} s (one Jacobian "
                 f"identification takes {core.identification_time:.3g} s at block "
                 f"{core.B} samples): its levels are the control-off levels")
-    sat = _saturation(core, u.size, sc.n_adapt, n_sat_main, n_sat_adapt, n_sat)
+    sat = _saturation(core, n_total, sc.n_adapt, n_sat_main, n_sat_adapt, n_sat)
     if sat["range_limited"]:
         warnings.append(
             f"range-limited: the command was held within +-{sat['u_max']:g} "
@@ -648,7 +677,8 @@ def simulate(
     resid = (float(np.max(np.abs(meas[per:] - meas[:-per]))) if 0 < per < meas.size
              else float("nan"))
     n_band_end = n_main
-    band_seg = e[max(0, n_band_end - n_band): n_band_end]
+    band_seg = (e[max(0, n_band_end - n_band): n_band_end] if stream is None
+                else stream.band)
     info["seconds_rule"] = seconds_rule
     if isinstance(core, HarmonicController):
         info["n_controlled"] = core.params.n_harmonics
@@ -666,9 +696,16 @@ def simulate(
         saturated_fraction=sat["saturated_fraction"],
         saturated_fraction_frozen=sat["saturated_fraction_frozen"],
         range_limited=sat["range_limited"], u_max=sat["u_max"],
-        supervision=sup.report if sup is not None else {"on": False})
-    res.convergence, more = CV.assess(res, pred, u_max=getattr(plant, "u_max", None),
-                                      path=cinfo.get("secondary_path"))
+        supervision=sup.report if sup is not None else {"on": False},
+        kept=kept, signals_start=n_total - e.size,
+        envelope=None if stream is None else stream.envelope.values(),
+        envelope_block=0 if stream is None else stream.envelope.block)
+    res.info["signals_kept"] = kept
+    res.info["signals_kept_why"] = kept_why
+    res.convergence, more = CV.assess(
+        res, pred, u_max=getattr(plant, "u_max", None), path=cinfo.get("secondary_path"),
+        levels=None if stream is None else stream.line_levels(),
+        at_range=None if stream is None else stream.at_range)
     res.warnings.extend(more)
     return res
 

@@ -15,7 +15,7 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
                    seconds: float | None = None, config: Any = None, seed: int = 0,
                    figures: bool = True, f0: float | None = None, fs: float | None = None,
                    plant: str = "paper", rig_file: str | Path | None = None,
-                   netcdf: bool = False) -> dict[str, Any]:
+                   netcdf: bool = False, keep: str = "auto") -> dict[str, Any]:
     """Run ``controller`` on the paper plant or the rig and write the results.
 
     Parameters
@@ -51,6 +51,10 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
         Also write the signals (``e``, ``u``, ``e_off`` over time in s, the harmonic levels,
         the weights) to ``signals.nc`` next to ``result.json``
         (:meth:`~piezoavc.simulation.result.SimulationResult.to_xarray`, NetCDF 3).
+    keep
+        ``"auto"``, ``"all"`` or ``"levels"``: which signals the run keeps
+        (:func:`~piezoavc.simulation.runner.simulate`); a streamed run's files hold its
+        frozen measurement and error envelope, and ``summary.md`` says so.
 
     Raises
     ------
@@ -90,7 +94,7 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
         loop_plant = paper_plant(sc, actuator=cfg.build_actuator() if config is not None
                                  else None)
         kw = {**stack_options(controller, config), **cfg.control_options(controller), **kw}
-    res = simulate(controller, loop_plant, sc, seed=seed, **kw)
+    res = simulate(controller, loop_plant, sc, seed=seed, keep=keep, **kw)
     data = res.to_dict()
     guide = harmonic_guidance(res)
     if guide:
@@ -135,6 +139,7 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
                      f"{100 * res.saturated_fraction_frozen:.1f} %); the result is "
                      + ("range-limited." if res.range_limited else
                         "not range-limited (only while adapting)."), ""]
+        text += [_signals_line(res), ""]
         if res.error_rms > res.off_rms:
             text += ["The controller **raises** the total vibration above control-off.", ""]
         if res.windows is not None:
@@ -157,6 +162,21 @@ def run_simulation(controller: str, *, out: str | Path, mu: float | None = None,
 
             write_signals(res, tmp)
     return data
+
+
+def _signals_line(res) -> str:
+    """What the run's files hold of its signals (``keep``: all, or streamed)."""
+    why = res.info.get("signals_kept_why", "")
+    if res.kept == "all":
+        return (f"Signals: all {res.n_samples} samples of e, u and the control-off e kept "
+                f"(signals.npz; {why}).")
+    t0, t1 = res.signals_start / res.fs, res.n_samples / res.fs
+    return (f"Signals: streamed ({why}): the levels, the band levels, the convergence record "
+            f"and the saturation are the whole run's, taken block by block; signals.npz "
+            f"holds only the frozen measurement (samples {res.signals_start}-"
+            f"{res.n_samples - 1}, t = {t0:.6g}-{t1:.6g} s) and the error envelope (max |e| "
+            f"per {res.envelope_block} samples); the {res.n_samples} samples of e, u and "
+            "the control-off e were not kept (--keep all keeps them).")
 
 
 def _windows_csv(w: dict[str, Any]) -> str:

@@ -132,7 +132,8 @@ def _simulate(rp, cfg, sc, plant, seed: int):
 
     name = rp.controller
     kw = {**stack_options(name, cfg), **cfg.control_options(name), **rp.options}
-    loop_kw = {"divergence_db": rp.divergence_db, "compiled": rp.compiled}
+    # every signal: the row's convergence time is read from the whole adaptation
+    loop_kw = {"divergence_db": rp.divergence_db, "compiled": rp.compiled, "keep": "all"}
     if rp.plant == "rig":
         from piezoavc.simulation.rig import Rig, rig_options
         from piezoavc.simulation.robustness import rig_run_scenario
