@@ -90,6 +90,10 @@ def test_streamed_run_equals_the_whole_run(setups, plant, name, monkeypatch):
     part = simulate(ctrl(), make(), sc, seed=1, path=path, keep="levels", **opts)
     assert full.kept == "all" and part.kept == "levels"
     assert _diff(_record(full), _record(part)) == []
+    if (name, plant) == ("A1", "paper"):  # the caller's control-off run, streamed too
+        given = simulate(name, make(), sc, seed=1, path=path, keep="levels",
+                         e_off=full.e_off, **opts)
+        assert _diff(_record(full), _record(given)) == []
     if name == "H":
         assert full.info["n_updates"] > 0  # H adapted: its levels are not the off levels
     n, m = full.n_samples, full.n_measure

@@ -20,6 +20,10 @@ sample through the same compiled per-sample functions (identical signals).
 4. freeze, settle ``scenario.settle`` s, measure ``scenario.measure`` s (primary, whole
    periods, exact bins or least-squares lines);
 5. control off: the same plant, reset, with ``u = 0``.
+
+``keep="levels"`` (``"auto"`` above a size) runs every phase, and the control-off run, in
+blocks through the same loop and keeps only what the result needs
+(:mod:`piezoavc.simulation.stream`): the same result, memory independent of the length.
 """
 
 from __future__ import annotations
@@ -591,23 +595,23 @@ def simulate(
         e = np.concatenate(e_parts)
     wall = time.perf_counter() - t0
     off_true = None
-    if e_off is None and stream is not None:
+    if e_off is None:
         off = plant.copy()
         off.reset()
-        for a in range(0, n_total, STREAM_BLOCK):
-            stream.off(off.run(np.zeros(min(STREAM_BLOCK, n_total - a))))
-    elif e_off is None:
-        off = plant.copy()
-        off.reset()
-        e_off = off.run(np.zeros(u.size))
-        if hasattr(off, "true_error"):
-            off_true = off.true_error()
-    require(e_off is None or np.shape(e_off) == (n_total,), "e_off",
-            f"{np.size(e_off)} samples", f"the run's {n_total} samples")
-    if stream is not None:
-        if e_off is not None:
+        if stream is None:
+            e_off = off.run(np.zeros(u.size))
+            if hasattr(off, "true_error"):
+                off_true = off.true_error()
+        else:
+            for a in range(0, n_total, STREAM_BLOCK):
+                stream.off(off.run(np.zeros(min(STREAM_BLOCK, n_total - a))))
+    else:
+        require(np.shape(e_off) == (n_total,), "e_off", f"{np.size(e_off)} samples",
+                f"the run's {n_total} samples")
+        if stream is not None:
             for a in range(0, n_total, STREAM_BLOCK):
                 stream.off(np.asarray(e_off[a: a + STREAM_BLOCK], dtype=float))
+    if stream is not None:
         # the kept signals: the frozen measurement (the result's e[-n_measure:] as ever)
         u, e, e_off = stream.u_tail, stream.e_tail, stream.off_tail
     meas = e[-n_meas:]
