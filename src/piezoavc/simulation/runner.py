@@ -515,7 +515,9 @@ def simulate(
         raise ParameterError(f"scenario.f0={scenario.f0:g} is invalid: the plant's disturbance "
                              f"is at {f_plant:g} Hz; allowed {f_plant:g}")
     from piezoavc.simulation.disturbance import apply_scenario
+    from piezoavc.simulation.stream import resolve_keep
 
+    resolve_keep(keep, 0, scenario)  # a bad keep fails before the identification
     plant = apply_scenario(plant, scenario)
     t0 = time.perf_counter()
     plant.reset()
@@ -551,7 +553,7 @@ def simulate(
     n_main = sc.n_adapt - n_taper - n_avg
     n_set, n_meas, n_band = sc.n_settle, sc.n_measure, sc.n_band
     n_total = sc.n_adapt + n_set + n_meas
-    from piezoavc.simulation.stream import STREAM_BLOCK, RunStream, resolve_keep
+    from piezoavc.simulation.stream import STREAM_BLOCK, RunStream
 
     kept, kept_why = resolve_keep(keep, n_total, sc)
     stream = (RunStream(n_total, n_adapt=sc.n_adapt, n_main=n_main, n_band=n_band,
