@@ -106,7 +106,7 @@ def run_experiment_study(*, out: str | Path, json_path: str | Path | None = None
         e_off = None  # one control-off run per seed: the same rig, noise and length
         for c in controllers:
             r = run_experiment(c, params, seed=seed, seconds=seconds, path=path, e_off=e_off)
-            e_off = r.e_off
+            e_off = r.e_off if r.kept == "all" else None  # a streamed run kept a part
             runs[c].append(r)
             if progress is not None:
                 progress(c, seed, r)
