@@ -47,9 +47,9 @@ ENVELOPE_POINTS = 4096
 def resolve_keep(keep: str, n_total: int, scenario) -> tuple[str, str]:
     """``(kept, why)``: ``"all"`` or ``"levels"`` for a run of ``n_total`` samples.
 
-    A time-varying scenario or a sensor model (:func:`~piezoavc.simulation.robustness.
-    run_windows` levels every window of the run) keeps all its signals: ``"levels"`` is then
-    a :class:`~piezoavc.errors.ParameterError`, ``"auto"`` keeps all and says why.
+    A time-varying scenario or a sensor model keeps all its signals (its levels per window,
+    :func:`~piezoavc.simulation.robustness.run_windows`, need every one): ``"levels"`` is
+    then a :class:`~piezoavc.errors.ParameterError`, ``"auto"`` keeps all and says why.
     """
     if keep not in KEEP_CHOICES:
         raise ParameterError(f"keep={keep!r} is invalid: allowed 'auto', 'all' or 'levels'")
