@@ -30,18 +30,34 @@ def test_path_step_is_followed_without_divergence(ctrl, opts):
 
 
 def test_broyden_update_satisfies_the_secant_equation():
+    """H wrapped in BroydenJacobian against a linear plant that changes mid-run: every
+    secant update the wrapper makes leaves ``J d_theta = d_eps`` (beta = 1) for its own
+    iterate pair and changes ``J`` only along ``d_theta`` (rank one)."""
     h = make_h(Design(f0=F0, fs=FS, n_harmonics=1, reference_amplitude=1.0), n_controlled=1)
-    b = BroydenJacobian(h, beta=1.0)
-    rng = np.random.default_rng(0)
-    h.jac[:] = rng.standard_normal(h.jac.shape)
-    J0 = h.jac.copy()
-    d_th = np.array([0.8, -0.3])
-    d_eps = rng.standard_normal(h.jac.shape[0])
-    # emulate two iterates: the wrapper's update is the rank-one secant correction
-    J = h.jac
-    J += b.beta * np.outer(d_eps - J @ d_th, d_th) / float(d_th @ d_th)
-    np.testing.assert_allclose(h.jac @ d_th, d_eps, atol=1e-12)
-    assert not np.allclose(h.jac, J0)
+    b = BroydenJacobian(h, beta=1.0, min_step=1e-4)  # V; the commands here are ~0.3 V
+    n = int(8.0 * FS)
+    t = np.arange(n) / FS
+    d = 0.5 * np.sin(2 * np.pi * F0 * t + 0.4)
+    g = np.array([0.0, 0.8, 0.3])  # the path u -> e, then scaled and delayed at 3 s
+    g2 = np.array([0.0, 0.0, 0.5, 0.4])
+    ubuf, e_prev, checked = np.zeros(4), 0.0, 0
+    for k in range(n):
+        before, jac0, nb = b.pair, h.jac.copy(), b.n_broyden
+        u = b.step(0.0, e_prev)
+        ubuf = np.roll(ubuf, 1)
+        ubuf[0] = u
+        path = g if t[k] < 3.0 else g2
+        e_prev = d[k] + path @ ubuf[: path.size]
+        if b.n_broyden != nb:
+            d_th = b.pair[0] - before[0]
+            d_eps = b.pair[1] - before[1]
+            np.testing.assert_allclose(h.jac @ d_th, d_eps, rtol=1e-9,
+                                       atol=1e-12 * np.abs(d_eps).max())
+            v = np.linalg.svd(d_th[None, :])[2][1:]  # the directions orthogonal to d_theta
+            np.testing.assert_allclose(h.jac @ v.T, jac0 @ v.T, atol=1e-12)
+            assert not np.allclose(h.jac, jac0)
+            checked += 1
+    assert checked >= 5, checked
 
 
 def test_supervisor_restores_the_best_weights_on_a_trip():
