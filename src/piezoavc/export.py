@@ -183,11 +183,10 @@ def sweep_to_dataframe(sweep: Any) -> Any:
     """The results table of a sweep (one row per run) with units and the spec in ``attrs``."""
     import json
 
-    import pandas as pd
+    from piezoavc.sweeps.runner import load_table
 
     folder = _sweep_folder(sweep)
-    df = pd.read_parquet(folder / "results.parquet") if (folder / "results.parquet").is_file() \
-        else pd.read_csv(folder / "results.csv")
+    df = load_table(folder)
     man = json.loads((folder / "sweep.json").read_text("utf-8"))
     df.attrs = {"units": _sweep_units(list(df.columns)), "piezoavc_version": man.get("version"),
                 "kind": "sweep", "name": man.get("name"), "spec_hash": man.get("spec_hash"),

@@ -46,6 +46,7 @@ def test_a_driven_harmonic_raised_above_control_off_is_said_with_its_levels():
     assert "80 Hz" not in w and "generator" in w  # 2f0 within the margin; the cause named
     assert _raised_lines(a1, off, on, SC) == []  # A1 drives f0 only
     assert _raised_lines(a2, off, off, SC) == []
-    # a line at the measurement's floor is not a raised harmonic
-    tiny = np.array([1.0, 1e-6, 1e-5])
-    assert _raised_lines(a2, tiny * [1, 1, 1], tiny * [1, 1, 5], SC) == []
+    # without a disturbance line there (the paper plant's pure base sine: control-off 2f0 at
+    # -270 dB) the driven stack's own harmonic is not "raised"
+    assert _raised_lines(a2, np.array([1.0, 1e-13, 1e-14]), np.array([1e-3, 3e-4, 1e-4]),
+                         SC) == []

@@ -24,7 +24,7 @@ run.mu = [0.05, 5.0]
 """
 
 
-def test_serial_sweep_table_failures_and_resume(write_spec, tmp_path):
+def test_serial_sweep_table_failures_and_resume(write_spec, tmp_path, monkeypatch):
     spec = write_spec(TINY)
     out = tmp_path / "run"
     res = run_sweep(spec, out, backend="serial", progress=False)
@@ -46,6 +46,20 @@ def test_serial_sweep_table_failures_and_resume(write_spec, tmp_path):
     csv = pd.read_csv(out / "results.csv", keep_default_na=False, na_values=[""])
     assert pq.drop(columns="error").equals(t.drop(columns="error"))
     np.testing.assert_array_equal(csv["atten_h1_db"].to_numpy(), pq["atten_h1_db"].to_numpy())
+    # without a parquet engine (pyarrow is the `parquet` extra) the CSV is the table, and it
+    # loads back with the same values and column types
+    from piezoavc.sweeps import runner as R
+
+    monkeypatch.setattr(R, "has_parquet", lambda: False)
+    (out / "results.parquet").unlink()
+    R.write_tables(out)
+    assert not (out / "results.parquet").exists()
+    back = R.load_table(out)
+    pd.testing.assert_frame_equal(back.drop(columns="error"), t.drop(columns="error"),
+                                  check_dtype=False)
+    assert list(back["error"]) == list(t["error"]) and back["run_id"].tolist() == \
+        t["run_id"].tolist()
+    monkeypatch.undo()
     # complete folder: a rerun computes nothing
     again = run_sweep(spec, out, backend="serial", progress=False)
     assert again.n_computed == 0 and again.n_done_before == 4

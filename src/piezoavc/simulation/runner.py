@@ -760,8 +760,8 @@ def _worse_than_off(name: str, off_amp, amp, sc: Scenario) -> list[str]:
 
 
 RAISED_FLOOR_DB = -80.0
-"""A harmonic below this level (dB re the control-off f0) is not said to be raised: it is at
-the measurement's floor, not a line a user would look for."""
+"""A control-off harmonic below this level (dB re the control-off f0) is no line of the
+disturbance: a harmonic above it with control on is the driven stack's own, not made worse."""
 
 
 def _raised_lines(ctrl, off_amp, amp, sc: Scenario) -> list[str]:
@@ -784,8 +784,10 @@ def _raised_lines(ctrl, off_amp, amp, sc: Scenario) -> list[str]:
             continue
         d = 20.0 * math.log10(max(amp[k - 1], 1e-300) / off_amp[k - 1])
         lv = 20.0 * math.log10(max(amp[k - 1], 1e-300) / off_amp[0])
-        if d > WORSE_DB and lv > RAISED_FLOOR_DB:
-            lo = 20.0 * math.log10(off_amp[k - 1] / off_amp[0])
+        lo = 20.0 * math.log10(off_amp[k - 1] / off_amp[0])
+        # a line the disturbance itself holds (the rig's); without one (the paper plant's
+        # pure base sine) every driven stack makes its harmonics, A1's more than A2's
+        if d > WORSE_DB and lo > RAISED_FLOOR_DB:
             raised.append(f"{k * sc.f0:g} Hz by {d:.1f} dB (to {lv:.1f} dB re the off f0; "
                           f"control-off {lo:.1f} dB)")
     if not raised:

@@ -6,7 +6,8 @@ Run folder layout (``out``)::
     sweep.json        kind, spec hash, normalised spec, number of runs, package version
     runs/00042.json   one result row per finished run, written atomically as it completes
     sessions.jsonl    one line per invocation: backend, runs already done, runs computed
-    results.parquet   the tidy table, one row per run (rewritten at the end of every session)
+    results.parquet   the tidy table, one row per run (rewritten at the end of every session;
+                      with the ``parquet`` extra, pyarrow)
     results.csv       the same table as CSV
     figures/, summary.md   for built-in studies
 
@@ -377,7 +378,7 @@ def _read_rows(out: Path) -> list[dict[str, Any]]:
 
 
 def write_tables(out: Path, runs: list[RunSpec] | None = None):
-    """Collect ``runs/*.json`` into ``results.parquet`` and ``results.csv``; returns the table.
+    """Collect ``runs/*.json`` into ``results.csv`` (and ``results.parquet`` with pyarrow); the table.
 
     Columns: ``index, run_id, seed``, the swept parameters, ``status, error``, the metrics
     (``attenuation_db``, ``atten_h<k>_db``, ``band_atten_h<k>_db``, ``convergence_time_s``,
@@ -418,20 +419,39 @@ def write_tables(out: Path, runs: list[RunSpec] | None = None):
     df["error"] = df["error"].fillna("").astype(str)
     df["warnings"] = df["warnings"].fillna("").astype(str)
     df["status"] = df["status"].astype(str)
-    _tmp = out / ".results.parquet.tmp"
-    df.to_parquet(_tmp, index=False)
-    os.replace(_tmp, out / "results.parquet")
+    if has_parquet():
+        _tmp = out / ".results.parquet.tmp"
+        df.to_parquet(_tmp, index=False)
+        os.replace(_tmp, out / "results.parquet")
     _tmpc = out / ".results.csv.tmp"
     df.to_csv(_tmpc, index=False, float_format="%.17g")
     os.replace(_tmpc, out / "results.csv")
     return df
 
 
+def has_parquet() -> bool:
+    """Whether a parquet engine (pyarrow, the ``parquet`` extra) is installed: the table is
+    then also written as ``results.parquet``; ``results.csv`` is always written."""
+    import importlib.util
+
+    return importlib.util.find_spec("pyarrow") is not None
+
+
 def load_table(out: str | os.PathLike[str]):
-    """The results table of a run folder (from ``results.parquet``)."""
+    """The results table of a run folder: ``results.parquet`` where it was written (and an
+    engine reads it), else ``results.csv`` with the same column types."""
     import pandas as pd
 
-    return pd.read_parquet(Path(out) / "results.parquet")
+    out = Path(out)
+    if (out / "results.parquet").is_file() and has_parquet():
+        return pd.read_parquet(out / "results.parquet")
+    df = pd.read_csv(out / "results.csv", keep_default_na=False, na_values=[""])
+    for c in ("error", "warnings", "status"):
+        if c in df.columns:
+            df[c] = ["" if pd.isna(v) else str(v) for v in df[c]]
+    if "run_id" in df.columns:
+        df["run_id"] = [f"{int(i):05d}" for i in df["index"]]
+    return df
 
 
 def _write_summary(out: Path, spec: SweepSpec, table, done_before: int, computed: int) -> None:
