@@ -24,20 +24,25 @@ def _frozen(state: NamedTuple) -> Any:
 
 
 def check_record(u: Any, name: str = "u", unit: str = "V") -> np.ndarray:
-    """A finite 1-D float64 C-contiguous copy of ``u``, else a :class:`ParameterError`."""
+    """``u`` as a finite 1-D float64 C-contiguous array (no copy when it is one already).
+
+    Raises a :class:`ParameterError` naming the first bad sample otherwise.  The kernels
+    only read the record.
+    """
     try:
-        arr = np.array(u, dtype=float, ndmin=1)
+        arr = np.ascontiguousarray(u, dtype=float)
     except (TypeError, ValueError):
         raise ParameterError(f"{name} is invalid: allowed a 1-D array of numbers in "
                              f"{unit}") from None
     require(arr.ndim == 1, name, f"an array of shape {arr.shape}",
             f"a 1-D array of samples in {unit}")
     require(arr.size > 0, name, "an empty array", "at least one sample")
-    if not np.all(np.isfinite(arr)):
+    # one pass: a finite sum means finite samples (an overflowing sum falls to the full check)
+    if not math.isfinite(float(np.sum(arr))) and not np.all(np.isfinite(arr)):
         bad = int(np.flatnonzero(~np.isfinite(arr))[0])
         raise ParameterError(f"{name}[{bad}]={arr[bad]} is invalid: allowed finite samples "
                              f"in {unit}")
-    return np.ascontiguousarray(arr)
+    return arr
 
 
 def check_vector(v: Any, name: str, *, size: int | None = None, min_size: int = 1

@@ -48,6 +48,7 @@ True
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -93,17 +94,14 @@ class MPIParams(NamedTuple):
 # --------------------------------------------------------------------------- kernels
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def _plays(r, w, z, u):
-    """Advance the plays ``z`` to the input ``u``; the weighted sum ``sum w_i z_i``."""
+    """Advance the plays ``z`` to the input ``u``; the weighted sum ``sum w_i z_i``.
+
+    ``min(max(z, u - r), u + r)`` equals ``max(u - r, min(u + r, z))`` bit for bit for
+    ``r >= 0``; the branch-free form lets the compiler vectorise over the plays.
+    """
     y = 0.0
     for i in range(r.shape[0]):
-        zi = z[i]
-        lo = u - r[i]
-        if zi < lo:
-            zi = lo
-        else:
-            hi = u + r[i]
-            if zi > hi:
-                zi = hi
+        zi = min(max(z[i], u - r[i]), u + r[i])
         z[i] = zi
         y += w[i] * zi
     return y
@@ -111,17 +109,13 @@ def _plays(r, w, z, u):
 
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def _dead_zones(d, w, x):
-    """``sum_j w_j dz_{d_j}(x)``: the dead-zone superposition at ``x``."""
+    """``sum_j w_j dz_{d_j}(x)``: the dead-zone superposition at ``x`` (branch-free)."""
     y = 0.0
     for j in range(d.shape[0]):
-        v = x - d[j]
-        if d[j] > 0.0:
-            if v < 0.0:
-                v = 0.0
-        elif d[j] < 0.0:
-            if v > 0.0:
-                v = 0.0
-        y += w[j] * v
+        dj = d[j]
+        lo = 0.0 if dj > 0.0 else -math.inf
+        hi = 0.0 if dj < 0.0 else math.inf
+        y += w[j] * min(max(x - dj, lo), hi)
     return y
 
 
@@ -160,10 +154,10 @@ def mpi_step(params, state, u):
 @njit(cache=True, **NO_REFCOUNT)
 def mpi_run(params, state, u, out):
     """``S_out[H[S_in[u]]]`` over the record ``u`` into ``out``; ``state`` in place."""
+    d_in, w_in, r, w, d_out, w_out = params
+    z = state.z
     for k in range(u.shape[0]):
-        x = _dead_zones(params.d_in, params.w_in, u[k])
-        x = _plays(params.r, params.w, state.z, x)
-        out[k] = _dead_zones(params.d_out, params.w_out, x)
+        out[k] = _dead_zones(d_out, w_out, _plays(r, w, z, _dead_zones(d_in, w_in, u[k])))
 
 
 def _copy_state(state: PIState) -> PIState:

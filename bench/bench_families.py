@@ -1,0 +1,116 @@
+"""Throughput of every hysteresis family beside the Preisach operator, one run (issue 23).
+
+Each model runs ``--samples`` samples (default 1e6) of one input through its compiled
+``run`` (the class method: input check, one kernel call): a 150 Hz sine at 2.5 kHz whose
+amplitude varies slowly (0.25..0.95 of full scale at 0.3 Hz), full scale 100 V for the new
+families and 2.5e5 V/m for the Preisach operator (51 x 51 grid, paper surface, both
+interpolation modes, from negative saturation).  The PI operators have ``--plays`` plays
+(default 10) and the modified PI 7 dead zones.  Also the per-sample kernels called from a
+plain-``njit`` loop (``*_step``: what a plant or controller loop pays).  Numba's compile
+time is excluded (a warm-up call); best of 7.  Target: each new model >= 20 M samples/s.
+The machine's load average is printed before and after: the 2 cores are shared, so a figure
+under load is a lower bound.  Never fails; it only reports.
+
+    python bench/bench_families.py [--samples N] [--plays N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+from numba import njit
+
+from piezoavc.hysteresis import PreisachModel
+from piezoavc.hysteresis.bouc_wen import BoucWenModel, bouc_wen_step
+from piezoavc.hysteresis.duhem import ColemanHodgdonModel, coleman_hodgdon_step
+from piezoavc.hysteresis.prandtl_ishlinskii import ModifiedPIModel, PIModel, mpi_step, pi_step
+
+PAPER = dict(p_max=0.063, chi=1.558e-8, e0=2.877e4, c=0.645, e_min=-2.5e5, e_max=2.5e5, n=51)
+TARGET = 20e6
+
+
+def signal(n_samples: int, full_scale: float, fs: float = 2500.0) -> np.ndarray:
+    t = np.arange(n_samples) / fs
+    amp = full_scale * (0.6 + 0.35 * np.sin(2 * np.pi * 0.3 * t))
+    return amp * np.sin(2 * np.pi * 150.0 * t)
+
+
+def best_rate(fn, n_samples: int, repeats: int = 7) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return n_samples / best
+
+
+def _step_loop(kernel):
+    @njit
+    def loop(params, state, u, out):
+        for k in range(u.shape[0]):
+            out[k] = kernel(params, state, u[k])
+    return loop
+
+
+def models(n_plays: int) -> dict:
+    r = np.linspace(0.0, 90.0, n_plays)
+    w = 1.5e-7 * np.exp(-r / 40.0) / n_plays
+    dz = np.array([-6e-6, -4e-6, -2e-6, 0.0, 2e-6, 4e-6, 6e-6])
+    ws = np.array([0.05, 0.08, 0.1, 1.0, 0.1, -0.05, -0.08])
+    return {
+        f"prandtl_ishlinskii ({n_plays} plays)": (PIModel(r, w), pi_step),
+        f"modified PI ({n_plays} plays, 7 dz)": (ModifiedPIModel(r, w, dz, ws), mpi_step),
+        "bouc_wen (Low-Guo)": (BoucWenModel(d=1.5e-7, alpha=0.4, beta=0.015, gamma=0.005),
+                               bouc_wen_step),
+        "coleman_hodgdon": (ColemanHodgdonModel(alpha=0.03, a=1.5e-7, b=0.9e-7),
+                            coleman_hodgdon_step),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--plays", type=int, default=10)
+    args = ap.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"python {platform.python_version()}")
+    load0 = os.getloadavg()
+    print("load average before (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in load0))
+    rates: dict[str, float] = {}
+    e = signal(args.samples, 2.5e5)
+    for interp in ("none", "linear"):
+        pm = PreisachModel.from_parameters(**PAPER, kappa=2.05, interpolation=interp)
+        pm.run(e[:2000])  # compile
+
+        def go(pm=pm):
+            pm.reset("negative")
+            pm.run(e)
+        rates[f"preisach run ({interp}, 51x51)"] = best_rate(go, e.size)
+    u = signal(args.samples, 100.0)
+    out = np.empty(u.size)
+    for name, (model, kernel) in models(args.plays).items():
+        model.run(u[:100])  # compile
+
+        def go(model=model):
+            model.reset()
+            model.run(u)
+        rates[f"{name} run"] = best_rate(go, u.size)
+        loop = _step_loop(kernel)
+        loop(model.params, model.kernel_state(), u[:10], out[:10])  # compile
+        state = model.kernel_state()
+        rates[f"{name} step loop"] = best_rate(lambda: loop(model.params, state, u, out),
+                                               u.size)
+    load1 = os.getloadavg()
+    print(f"{'model':44s} {'M samples/s':>12s} {'target':>8s}")
+    for key, rate in rates.items():
+        mark = "" if key.startswith("preisach") else ("ok" if rate >= TARGET else "MISS")
+        print(f"{key:44s} {rate / 1e6:12.1f} {mark:>8s}")
+    print("load average after (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in load1))
+
+
+if __name__ == "__main__":
+    main()
