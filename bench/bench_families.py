@@ -7,7 +7,7 @@ families and 2.5e5 V/m for the Preisach operator (51 x 51 grid, paper surface, b
 interpolation modes, from negative saturation).  The PI operators have ``--plays`` plays
 (default 10) and the modified PI 7 dead zones.  Also the per-sample kernels called from a
 plain-``njit`` loop (``*_step``: what a plant or controller loop pays).  Numba's compile
-time is excluded (a warm-up call); best of 7.  Target: each new model >= 20 M samples/s.
+time is excluded (a warm-up call); best of 15.  Target: each new model >= 20 M samples/s.
 The machine's load average is printed before and after: the 2 cores are shared, so a figure
 under load is a lower bound.  Never fails; it only reports.
 
@@ -39,7 +39,7 @@ def signal(n_samples: int, full_scale: float, fs: float = 2500.0) -> np.ndarray:
     return amp * np.sin(2 * np.pi * 150.0 * t)
 
 
-def best_rate(fn, n_samples: int, repeats: int = 7) -> float:
+def best_rate(fn, n_samples: int, repeats: int = 15) -> float:
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()

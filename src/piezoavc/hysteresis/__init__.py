@@ -4,9 +4,19 @@ Public names: :class:`PreisachModel`, :class:`PreisachState`,
 :class:`PreisachRangeWarning`; weighting surfaces in :mod:`.weights`; the
 brute-force relay-grid oracle in :mod:`.reference`; the per-sample kernel for your own
 numba loops in :mod:`.kernels` (:func:`~piezoavc.hysteresis.kernels.preisach_step`).
+
+The other families behind the one :class:`HysteresisModel` interface (docs §16):
+:class:`PIModel`, :class:`ModifiedPIModel`, :class:`BoucWenModel`,
+:class:`ColemanHodgdonModel`; model-file dicts in :mod:`.interface`.
 """
 
 from piezoavc.hysteresis import kernels
+from piezoavc.hysteresis.bouc_wen import BoucWenModel
+from piezoavc.hysteresis.duhem import ColemanHodgdonModel
+from piezoavc.hysteresis.interface import HysteresisModel
+from piezoavc.hysteresis.prandtl_ishlinskii import ModifiedPIModel, PIModel
 from piezoavc.hysteresis.preisach import PreisachModel, PreisachRangeWarning, PreisachState
 
 __all__ = ["PreisachModel", "PreisachRangeWarning", "PreisachState", "kernels"]
+__all__ += ["BoucWenModel", "ColemanHodgdonModel", "HysteresisModel", "ModifiedPIModel",
+            "PIModel"]  # the other families behind one interface (docs §16)
