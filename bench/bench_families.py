@@ -9,7 +9,8 @@ interpolation modes, from negative saturation).  The PI operators have ``--plays
 plain-``njit`` loop (``*_step``: what a plant or controller loop pays).  Numba's compile
 time is excluded (a warm-up call); best of 15.  Target: each new model >= 20 M samples/s.
 The machine's load average is printed before and after: the 2 cores are shared, so a figure
-under load is a lower bound.  Never fails; it only reports.
+under load is a lower bound, and the ratio to the Preisach operator of the same run is the
+comparable one.  Never fails; it only reports.
 
     python bench/bench_families.py [--samples N] [--plays N]
 """
@@ -105,10 +106,13 @@ def main() -> None:
         rates[f"{name} step loop"] = best_rate(lambda: loop(model.params, state, u, out),
                                                u.size)
     load1 = os.getloadavg()
-    print(f"{'model':44s} {'M samples/s':>12s} {'target':>8s}")
+    # the ratio to the Preisach operator measured in the same run is the figure that
+    # survives a loaded machine; the absolute rate is a lower bound there
+    base = rates["preisach run (none, 51x51)"]
+    print(f"{'model':44s} {'M samples/s':>12s} {'x Preisach':>11s} {'target':>8s}")
     for key, rate in rates.items():
         mark = "" if key.startswith("preisach") else ("ok" if rate >= TARGET else "MISS")
-        print(f"{key:44s} {rate / 1e6:12.1f} {mark:>8s}")
+        print(f"{key:44s} {rate / 1e6:12.1f} {rate / base:11.2f} {mark:>8s}")
     print("load average after (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in load1))
 
 

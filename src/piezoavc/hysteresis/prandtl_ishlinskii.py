@@ -48,7 +48,6 @@ True
 
 from __future__ import annotations
 
-import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -59,8 +58,9 @@ from piezoavc.errors import require
 from piezoavc.hysteresis._family import KernelModel, check_vector
 
 __all__ = ["DeadZone", "MPIParams", "ModifiedPIModel", "PIModel", "PIParams", "PIState",
-           "dead_zone_inverse", "dead_zone_map", "modified_prandtl_ishlinskii", "mpi_run",
-           "mpi_step", "pi_inverse", "pi_run", "pi_step", "prandtl_ishlinskii"]
+           "dead_zone_clamps", "dead_zone_inverse", "dead_zone_map",
+           "modified_prandtl_ishlinskii", "mpi_run", "mpi_step", "pi_inverse", "pi_run",
+           "pi_step", "prandtl_ishlinskii"]
 
 
 class PIParams(NamedTuple):
@@ -80,7 +80,9 @@ class MPIParams(NamedTuple):
     """Constants of ``y = S_out[H[S_in[u]]]``: two dead-zone maps around a PI operator.
 
     ``d_in``/``w_in`` (thresholds in the input's unit, dimensionless weights), ``r``/``w``
-    (the PI operator) and ``d_out``/``w_out`` (thresholds in the output's unit).
+    (the PI operator) and ``d_out``/``w_out`` (thresholds in the output's unit); the
+    clamps ``lo``/``hi`` of each dead zone (0 or -inf, 0 or +inf: :func:`dead_zone_clamps`)
+    follow from the thresholds and make the kernel branch-free.
     """
 
     d_in: np.ndarray
@@ -89,6 +91,10 @@ class MPIParams(NamedTuple):
     w: np.ndarray
     d_out: np.ndarray
     w_out: np.ndarray
+    lo_in: np.ndarray
+    hi_in: np.ndarray
+    lo_out: np.ndarray
+    hi_out: np.ndarray
 
 
 # --------------------------------------------------------------------------- kernels
@@ -108,14 +114,11 @@ def _plays(r, w, z, u):
 
 
 @njit(cache=True, inline="always", **NO_REFCOUNT)
-def _dead_zones(d, w, x):
-    """``sum_j w_j dz_{d_j}(x)``: the dead-zone superposition at ``x`` (branch-free)."""
+def _dead_zones(d, w, lo, hi, x):
+    """``sum_j w_j dz_{d_j}(x)``, ``dz_d(x) = min(max(x - d, lo), hi)`` (branch-free)."""
     y = 0.0
     for j in range(d.shape[0]):
-        dj = d[j]
-        lo = 0.0 if dj > 0.0 else -math.inf
-        hi = 0.0 if dj < 0.0 else math.inf
-        y += w[j] * min(max(x - dj, lo), hi)
+        y += w[j] * min(max(x - d[j], lo[j]), hi[j])
     return y
 
 
@@ -146,18 +149,19 @@ def pi_run(params, state, u, out):
 @njit(cache=True, inline="never", **NO_REFCOUNT)
 def mpi_step(params, state, u):
     """One sample of ``S_out[H[S_in[u]]]`` (:class:`MPIParams`); ``state`` (PIState) in place."""
-    x = _dead_zones(params.d_in, params.w_in, u)
+    x = _dead_zones(params.d_in, params.w_in, params.lo_in, params.hi_in, u)
     x = _plays(params.r, params.w, state.z, x)
-    return _dead_zones(params.d_out, params.w_out, x)
+    return _dead_zones(params.d_out, params.w_out, params.lo_out, params.hi_out, x)
 
 
 @njit(cache=True, **NO_REFCOUNT)
 def mpi_run(params, state, u, out):
     """``S_out[H[S_in[u]]]`` over the record ``u`` into ``out``; ``state`` in place."""
-    d_in, w_in, r, w, d_out, w_out = params
+    d_in, w_in, r, w, d_out, w_out, lo_in, hi_in, lo_out, hi_out = params
     z = state.z
     for k in range(u.shape[0]):
-        out[k] = _dead_zones(d_out, w_out, _plays(r, w, z, _dead_zones(d_in, w_in, u[k])))
+        x = _plays(r, w, z, _dead_zones(d_in, w_in, lo_in, hi_in, u[k]))
+        out[k] = _dead_zones(d_out, w_out, lo_out, hi_out, x)
 
 
 def _copy_state(state: PIState) -> PIState:
@@ -227,6 +231,12 @@ def pi_inverse(r: np.ndarray, w: np.ndarray, z: np.ndarray | None = None
     tail = np.concatenate([np.cumsum((w * z)[::-1])[::-1][1:], [0.0]])  # sum_{j>i} w_j z_j
     z_inv = big_w * z + tail
     return r_inv, w_inv, z_inv
+
+
+def dead_zone_clamps(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` with ``dz_d(x) = min(max(x - d, lo), hi)``: (0, inf), (-inf, inf), (-inf, 0)."""
+    d = np.asarray(d, dtype=float)
+    return np.where(d > 0.0, 0.0, -np.inf), np.where(d < 0.0, 0.0, np.inf)
 
 
 def dead_zone_map(d: np.ndarray, w: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -375,7 +385,8 @@ class ModifiedPIModel(KernelModel):
         r, w = _check_pi(thresholds, weights)
         s_out = _check_dead_zone(dz_thresholds, dz_weights, "dz")
         s_in = IDENTITY if pre is None else _check_dead_zone(pre[0], pre[1], "pre")
-        self._params = MPIParams(s_in.d.copy(), s_in.w.copy(), r, w, s_out.d, s_out.w)
+        self._params = MPIParams(s_in.d.copy(), s_in.w.copy(), r, w, s_out.d, s_out.w,
+                                 *dead_zone_clamps(s_in.d), *dead_zone_clamps(s_out.d))
         self._state = PIState(np.zeros(r.size))
 
     def _zero_state(self) -> PIState:
