@@ -11,7 +11,7 @@ one-shot run bit for bit.
 :func:`to_dict` / :func:`from_dict` turn any of them into a JSON-able model-file dict and
 back; :data:`FAMILIES` maps the family names of those dicts to the classes.
 
-Each new family is a frozen set of parameter arrays and a state, both ``NamedTuple``s of
+Each new family is a frozen set of parameter arrays and a state, both ``NamedTuple`` objects of
 float64 arrays, and two compiled kernels of one shape (numba, no allocation)::
 
     y = family_step(params, state, u)          # one sample; state updated in place
