@@ -105,6 +105,17 @@ def test_model_file_dict_round_trips_through_json(name, rng):
     assert np.array_equal(back.run(u), m.run(u))
 
 
+@pytest.mark.parametrize("name", ["pi", "mpi"])
+def test_inverse_model_file_keeps_the_swapped_units(name, rng):
+    m = make(name)
+    inv = m.inverse()
+    back = from_dict(json.loads(json.dumps(to_dict(inv))))
+    assert (back.input_unit, back.output_unit) == ("m", "V") == (inv.input_unit,
+                                                                 inv.output_unit)
+    y = m.run(walk(rng, 200))
+    assert np.array_equal(back.run(y), inv.run(y))
+
+
 @pytest.mark.parametrize("name", NEW)
 def test_state_is_frozen_and_restore_checks_its_shape(name):
     m = make(name)

@@ -145,6 +145,17 @@ class KernelModel:
         return {"family": self.family, "format": MODEL_FORMAT,
                 "units": {"input": self.input_unit, "output": self.output_unit}}
 
+    def _with_units(self, d: dict) -> Any:
+        """``self`` with the input/output units of a model dict (an inverse swaps them)."""
+        units = d.get("units", {})
+        require(isinstance(units, dict), "model.units", units, "a dict with input/output")
+        for key in ("input", "output"):
+            if key in units:
+                require(isinstance(units[key], str), f"model.units.{key}", units[key],
+                        "a unit string")
+                setattr(self, f"{key}_unit", units[key])
+        return self
+
     @classmethod
     def _check_header(cls, d: dict) -> None:
         require(isinstance(d, dict), "model", type(d).__name__, "a dict")

@@ -354,7 +354,7 @@ class PIModel(KernelModel):
     def from_dict(cls, d: dict) -> PIModel:
         """The model a :meth:`to_dict` dict describes (relaxed state)."""
         cls._check_header(d)
-        return cls(d.get("thresholds"), d.get("weights"))
+        return cls(d.get("thresholds"), d.get("weights"))._with_units(d)
 
     def __repr__(self) -> str:
         return f"PIModel(n={self._params.r.size}, r_max={self._params.r[-1]:.6g} V)"
@@ -425,7 +425,7 @@ class ModifiedPIModel(KernelModel):
         if "pre_thresholds" in d:
             pre = DeadZone(d["pre_thresholds"], d.get("pre_weights"))  # type: ignore[arg-type]
         return cls(d.get("thresholds"), d.get("weights"), d.get("dz_thresholds"),
-                   d.get("dz_weights"), pre=pre)
+                   d.get("dz_weights"), pre=pre)._with_units(d)
 
     def __repr__(self) -> str:
         p = self._params
