@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 from piezoavc.errors import ParameterError
 from piezoavc.hysteresis import PreisachModel
 from piezoavc.hysteresis import family_reference as ref
-from piezoavc.hysteresis.bouc_wen import BoucWenModel, BoucWenState, bouc_wen
-from piezoavc.hysteresis.duhem import ColemanHodgdonModel, coleman_hodgdon
+from piezoavc.hysteresis.bouc_wen import BoucWenModel, BoucWenState, bouc_wen, bouc_wen_step
+from piezoavc.hysteresis.duhem import ColemanHodgdonModel, coleman_hodgdon, coleman_hodgdon_step
 from piezoavc.hysteresis.interface import FAMILIES, HysteresisModel, family_of, from_dict, to_dict
 from piezoavc.hysteresis.prandtl_ishlinskii import (
     ModifiedPIModel,
@@ -30,7 +31,9 @@ from piezoavc.hysteresis.prandtl_ishlinskii import (
     dead_zone_inverse,
     dead_zone_map,
     modified_prandtl_ishlinskii,
+    mpi_step,
     pi_inverse,
+    pi_step,
     prandtl_ishlinskii,
 )
 
@@ -92,6 +95,31 @@ def test_every_family_satisfies_the_protocol_and_streams(name, rng):
     assert np.array_equal(m.run(u[300:]), after)
     m.reset(saved)
     assert np.array_equal(m.run(u[300:]), after)
+
+
+def _user_loop(kernel):
+    @njit
+    def loop(params, state, u, out):
+        for k in range(u.shape[0]):
+            out[k] = kernel(params, state, u[k])
+    return loop
+
+
+STEP_KERNELS = {"pi": pi_step, "mpi": mpi_step, "bouc_wen": bouc_wen_step,
+                "coleman_hodgdon": coleman_hodgdon_step}
+
+
+@pytest.mark.parametrize("name", NEW)
+def test_public_step_kernel_in_a_plain_njit_loop_equals_run(name, rng):
+    m = make(name)
+    u = walk(rng, 500)
+    m.run(u[:37])  # from an arbitrary state
+    state = m.kernel_state()
+    out = np.empty(u.size - 37)
+    _user_loop(STEP_KERNELS[name])(m.params, state, u[37:], out)
+    assert np.array_equal(out, m.run(u[37:]))
+    for mine, theirs in zip(m.state, state, strict=True):  # the loop's state is the model's
+        assert np.array_equal(mine, theirs)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -63,7 +63,8 @@ def check_vector(v: Any, name: str, *, size: int | None = None, min_size: int = 
 class KernelModel:
     """Shared machinery of the compiled families: a params/state pair and two kernels.
 
-    Subclasses set ``family``, ``_step_kernel``, ``_run_kernel``, ``_state_type`` and
+    Subclasses set ``family``, ``_step_kernel``, ``_step_flat`` (the step on the unpacked
+    params and state), ``_run_kernel`` and
     define ``_params`` (a NamedTuple of arrays / floats), ``_zero_state()``,
     ``to_dict()`` and ``from_dict()``.
     """
@@ -139,7 +140,9 @@ class KernelModel:
         if not math.isfinite(v):
             raise ParameterError(f"u={v} is invalid: allowed one finite sample in "
                                  f"{self.input_unit}")
-        return float(type(self)._step_kernel(self._params, self._state, v))
+        # the same compiled body as the public ``*_step`` kernel, called on the unpacked
+        # params and state: numba types plain arrays and floats in C, NamedTuples in Python
+        return float(type(self)._step_flat(*self._params, *self._state, v))
 
     def _header(self) -> dict:
         return {"family": self.family, "format": MODEL_FORMAT,

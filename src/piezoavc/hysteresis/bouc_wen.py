@@ -98,17 +98,17 @@ def _rise(a, beta, gamma, h0, dist):
 
 
 @njit(cache=True, inline="always", **NO_REFCOUNT)
-def _advance(params, u_state, h_state, u):
+def _advance(d, alpha, beta, gamma, u_state, h_state, u):
     du = u - u_state[0]
-    a = params.alpha * params.d
+    a = alpha * d
     h = h_state[0]
     if du > 0.0:
-        h = _rise(a, params.beta, params.gamma, h, du)
+        h = _rise(a, beta, gamma, h, du)
     elif du < 0.0:  # a fall is a rise of -h along -u
-        h = -_rise(a, params.beta, params.gamma, -h, -du)
+        h = -_rise(a, beta, gamma, -h, -du)
     u_state[0] = u
     h_state[0] = h
-    return params.d * u - h
+    return d * u - h
 
 
 @njit(cache=True, inline="never", **NO_REFCOUNT)
@@ -123,15 +123,22 @@ def bouc_wen_step(params, state, u):
     u : float
         Input sample, V.
     """
-    return _advance(params, state.u, state.h, u)
+    return _advance(params.d, params.alpha, params.beta, params.gamma, state.u, state.h, u)
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _step_flat(d, alpha, beta, gamma, u_state, h_state, u):
+    """:func:`bouc_wen_step` on unpacked arguments (numba's fast dispatch path)."""
+    return _advance(d, alpha, beta, gamma, u_state, h_state, u)
 
 
 @njit(cache=True, **NO_REFCOUNT)
 def bouc_wen_run(params, state, u, out):
     """The model over the record ``u`` (V) into ``out`` (m); ``state`` in place."""
+    d, alpha, beta, gamma = params
     us, hs = state.u, state.h
     for k in range(u.shape[0]):
-        out[k] = _advance(params, us, hs, u[k])
+        out[k] = _advance(d, alpha, beta, gamma, us, hs, u[k])
 
 
 def bouc_wen(params: BoucWenParams, state: BoucWenState, u: np.ndarray
@@ -160,6 +167,7 @@ class BoucWenModel(KernelModel):
 
     family = "bouc_wen"
     _step_kernel = staticmethod(bouc_wen_step)
+    _step_flat = staticmethod(_step_flat)
     _run_kernel = staticmethod(bouc_wen_run)
 
     def __init__(self, d: float, alpha: float, beta: float, gamma: float) -> None:

@@ -68,14 +68,13 @@ class ColemanHodgdonState(NamedTuple):
 
 
 @njit(cache=True, inline="always", **NO_REFCOUNT)
-def _advance(params, u_state, y_state, u):
+def _advance(alpha, a, b, u_state, y_state, u):
     u0 = u_state[0]
     du = u - u0
-    a = params.a
     y = y_state[0]
     if du != 0.0:
-        one_minus_e = -math.expm1(-params.alpha * abs(du))
-        drift = (params.b - a) * one_minus_e / params.alpha
+        one_minus_e = -math.expm1(-alpha * abs(du))
+        drift = (b - a) * one_minus_e / alpha
         y = a * u + (y - a * u0) * (1.0 - one_minus_e) + (drift if du > 0.0 else -drift)
     u_state[0] = u
     y_state[0] = y
@@ -94,15 +93,22 @@ def coleman_hodgdon_step(params, state, u):
     u : float
         Input sample, V.
     """
-    return _advance(params, state.u, state.y, u)
+    return _advance(params.alpha, params.a, params.b, state.u, state.y, u)
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _step_flat(alpha, a, b, u_state, y_state, u):
+    """:func:`coleman_hodgdon_step` on unpacked arguments (numba's fast dispatch path)."""
+    return _advance(alpha, a, b, u_state, y_state, u)
 
 
 @njit(cache=True, **NO_REFCOUNT)
 def coleman_hodgdon_run(params, state, u, out):
     """The model over the record ``u`` (V) into ``out`` (m); ``state`` in place."""
+    alpha, a, b = params
     us, ys = state.u, state.y
     for k in range(u.shape[0]):
-        out[k] = _advance(params, us, ys, u[k])
+        out[k] = _advance(alpha, a, b, us, ys, u[k])
 
 
 def coleman_hodgdon(params: ColemanHodgdonParams, state: ColemanHodgdonState,
@@ -130,6 +136,7 @@ class ColemanHodgdonModel(KernelModel):
 
     family = "coleman_hodgdon"
     _step_kernel = staticmethod(coleman_hodgdon_step)
+    _step_flat = staticmethod(_step_flat)
     _run_kernel = staticmethod(coleman_hodgdon_run)
 
     def __init__(self, alpha: float, a: float, b: float) -> None:

@@ -139,6 +139,12 @@ def pi_step(params, state, u):
 
 
 @njit(cache=True, **NO_REFCOUNT)
+def _pi_step_flat(r, w, z, u):
+    """:func:`pi_step` on unpacked arguments (numba's fast dispatch path)."""
+    return _plays(r, w, z, u)
+
+
+@njit(cache=True, **NO_REFCOUNT)
 def pi_run(params, state, u, out):
     """The PI operator over the record ``u`` (V) into ``out`` (m); ``state`` in place."""
     r, w, z = params.r, params.w, state.z
@@ -152,6 +158,13 @@ def mpi_step(params, state, u):
     x = _dead_zones(params.d_in, params.w_in, params.lo_in, params.hi_in, u)
     x = _plays(params.r, params.w, state.z, x)
     return _dead_zones(params.d_out, params.w_out, params.lo_out, params.hi_out, x)
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _mpi_step_flat(d_in, w_in, r, w, d_out, w_out, lo_in, hi_in, lo_out, hi_out, z, u):
+    """:func:`mpi_step` on unpacked arguments (numba's fast dispatch path)."""
+    x = _plays(r, w, z, _dead_zones(d_in, w_in, lo_in, hi_in, u))
+    return _dead_zones(d_out, w_out, lo_out, hi_out, x)
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -308,6 +321,7 @@ class PIModel(KernelModel):
 
     family = "prandtl_ishlinskii"
     _step_kernel = staticmethod(pi_step)
+    _step_flat = staticmethod(_pi_step_flat)
     _run_kernel = staticmethod(pi_run)
 
     def __init__(self, thresholds: np.ndarray, weights: np.ndarray) -> None:
@@ -377,6 +391,7 @@ class ModifiedPIModel(KernelModel):
 
     family = "modified_prandtl_ishlinskii"
     _step_kernel = staticmethod(mpi_step)
+    _step_flat = staticmethod(_mpi_step_flat)
     _run_kernel = staticmethod(mpi_run)
 
     def __init__(self, thresholds: np.ndarray, weights: np.ndarray,
