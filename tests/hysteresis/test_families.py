@@ -367,6 +367,15 @@ def test_return_point_memory_closes_minor_loops(name, seed, k):
                                atol=1e-12 * np.ptp(plain))
 
 
+@pytest.mark.parametrize("name", ["bouc_wen", "coleman_hodgdon"])
+def test_bouc_wen_and_duhem_minor_loops_do_not_close(name):
+    """The return-point test above has power: these two families drift on a minor loop."""
+    m = make(name)
+    first = m.run(np.array([-100.0, 80.0]))[-1]
+    again = m.run(np.array([20.0, 80.0]))[-1]  # down to 20 V, back to 80 V
+    assert abs(again - first) > 0.01 * abs(first)
+
+
 @settings(max_examples=40)
 @given(params=pi_params, seed=st.integers(0, 2**32 - 1), rising=st.booleans())
 def test_pi_with_positive_weights_is_monotone_along_monotone_input(params, seed, rising):
