@@ -97,16 +97,33 @@ def test_every_family_satisfies_the_protocol_and_streams(name, rng):
     assert np.array_equal(m.run(u[300:]), after)
 
 
-def _user_loop(kernel):
-    @njit
-    def loop(params, state, u, out):
-        for k in range(u.shape[0]):
-            out[k] = kernel(params, state, u[k])
-    return loop
+# users' loops, compiled with plain ``njit`` (cached: one per kernel)
+@njit(cache=True)
+def _pi_loop(params, state, u, out):
+    for k in range(u.shape[0]):
+        out[k] = pi_step(params, state, u[k])
 
 
-STEP_KERNELS = {"pi": pi_step, "mpi": mpi_step, "bouc_wen": bouc_wen_step,
-                "coleman_hodgdon": coleman_hodgdon_step}
+@njit(cache=True)
+def _mpi_loop(params, state, u, out):
+    for k in range(u.shape[0]):
+        out[k] = mpi_step(params, state, u[k])
+
+
+@njit(cache=True)
+def _bw_loop(params, state, u, out):
+    for k in range(u.shape[0]):
+        out[k] = bouc_wen_step(params, state, u[k])
+
+
+@njit(cache=True)
+def _ch_loop(params, state, u, out):
+    for k in range(u.shape[0]):
+        out[k] = coleman_hodgdon_step(params, state, u[k])
+
+
+USER_LOOPS = {"pi": _pi_loop, "mpi": _mpi_loop, "bouc_wen": _bw_loop,
+              "coleman_hodgdon": _ch_loop}
 
 
 @pytest.mark.parametrize("name", NEW)
@@ -116,7 +133,7 @@ def test_public_step_kernel_in_a_plain_njit_loop_equals_run(name, rng):
     m.run(u[:37])  # from an arbitrary state
     state = m.kernel_state()
     out = np.empty(u.size - 37)
-    _user_loop(STEP_KERNELS[name])(m.params, state, u[37:], out)
+    USER_LOOPS[name](m.params, state, u[37:], out)
     assert np.array_equal(out, m.run(u[37:]))
     for mine, theirs in zip(m.state, state, strict=True):  # the loop's state is the model's
         assert np.array_equal(mine, theirs)
