@@ -332,6 +332,46 @@ def test_dead_zone_inverse_inverts_the_superposition():
                                rtol=0, atol=1e-18)
 
 
+dead_zones = st.tuples(
+    st.lists(st.floats(0.2, 3.0), min_size=0, max_size=4),    # gaps below 0, um
+    st.lists(st.floats(0.2, 3.0), min_size=0, max_size=4),    # gaps above 0, um
+    st.floats(0.2, 2.0),                                      # weight at 0
+    st.lists(st.floats(-0.9, 2.0), min_size=8, max_size=8))  # w_j / (slope inside it)
+
+
+def _dead_zone_from(draw) -> tuple[np.ndarray, np.ndarray]:
+    below, above, w0, ratios = draw
+    d = 1e-6 * np.concatenate([-np.cumsum(below)[::-1], [0.0], np.cumsum(above)])
+    i0 = len(below)
+    w = np.zeros(d.size)
+    w[i0] = w0
+    q = iter(ratios)
+    for side in (range(i0 + 1, d.size), range(i0 - 1, -1, -1)):
+        slope = w0
+        for j in side:  # each slope stays positive: (1 + q) times the one inside it
+            w[j] = next(q) * slope
+            slope += w[j]
+    return d, w
+
+
+@settings(max_examples=40)
+@given(dz=dead_zones, seed=st.integers(0, 2**32 - 1))
+def test_random_dead_zone_maps_invert_and_the_kernel_equals_the_reference(dz, seed):
+    d, w = _dead_zone_from(dz)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-3e-5, 3e-5, 200)
+    d_inv, w_inv = dead_zone_inverse(d, w)
+    np.testing.assert_allclose(dead_zone_map(d_inv, w_inv, dead_zone_map(d, w, x)), x,
+                               rtol=0, atol=1e-15)
+    m = ModifiedPIModel(R, W, d, w)
+    inv = m.inverse()  # of the relaxed state
+    u = walk(rng, 200)
+    y = m.run(u)
+    y_ref, _ = ref.modified_pi_reference(R, W, d, w, u)
+    np.testing.assert_allclose(y, y_ref, rtol=0, atol=1e-12 * np.ptp(y_ref))
+    np.testing.assert_allclose(inv.run(y), u, rtol=0, atol=1e-9 * U_MAX)
+
+
 # ------------------------------------------------------------------ invariants
 def _refine(u: np.ndarray, rng, max_insert: int) -> tuple[np.ndarray, np.ndarray]:
     """``u`` with points inserted on the segments; the indices of the original samples."""
