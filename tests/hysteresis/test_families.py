@@ -478,3 +478,14 @@ def test_coleman_hodgdon_states_contract_by_exp_of_the_input_travel(rng):
     travel = np.cumsum(np.abs(np.diff(np.concatenate([[0.0], u]))))
     np.testing.assert_allclose(gap, 3e-6 * np.exp(-CH["alpha"] * travel), rtol=1e-9,
                                atol=1e-19)
+
+
+@pytest.mark.parametrize("module", ["prandtl_ishlinskii", "bouc_wen", "duhem"])
+def test_module_examples_run(module):
+    """The docstring examples (chunked == one-shot, the inverse round trip) hold."""
+    import doctest
+    import importlib
+
+    mod = importlib.import_module(f"piezoavc.hysteresis.{module}")
+    result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
