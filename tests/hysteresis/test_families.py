@@ -139,6 +139,10 @@ def test_public_step_kernel_in_a_plain_njit_loop_equals_run(name, rng):
         assert np.array_equal(mine, theirs)
 
 
+def test_every_registered_family_is_under_test():
+    assert {family_of(make(n)) for n in NAMES} == set(FAMILIES)
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_model_file_dict_round_trips_through_json(name, rng):
     m = make(name)
