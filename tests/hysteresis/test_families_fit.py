@@ -104,3 +104,23 @@ def test_nonnegative_fit_is_invertible(rng):
 def test_bad_records_raise_naming_the_field(call, field, rng):
     with pytest.raises(ParameterError, match=field):
         call(record(rng, 37.0, n=200))
+
+
+def test_inverse_of_the_fit_compensates_a_bouc_wen_plant(rng):
+    """Feedforward through the fitted operator's analytic inverse: the tracking error is the
+    fit's own prediction error (the inverse is exact) and a fraction of the best linear
+    compensator's."""
+    def plant(u):
+        return BoucWenModel(d=1.4e-7, alpha=0.42, beta=0.015, gamma=0.005).run(u)
+
+    u = record(rng, 37.0)
+    fit = fit_pi(u, noisy(rng, plant(u)), n_plays=12)
+    target = 0.8 * plant(record(rng, 23.0))  # a reachable displacement, m
+    command = fit.model.inverse().run(target - fit.offset)
+    err = plant(command) - target
+    np.testing.assert_allclose(fit.predict(command), target, rtol=0,
+                               atol=1e-9 * np.ptp(target))
+    slope, icpt = np.polyfit(u, plant(u), 1)
+    err_linear = plant((target - icpt) / slope) - target
+    rms, rms_linear = (np.sqrt(np.mean(e ** 2)) / np.ptp(target) for e in (err, err_linear))
+    assert rms < NOISE and rms < rms_linear / 3.0
