@@ -80,7 +80,10 @@ def _phi(c, dist):
 
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def _rise(a, beta, gamma, h0, dist):
-    """``h`` after the input rose by ``dist >= 0`` from ``h0``: ``dh/du = a - beta h - gamma|h|``."""
+    """``h`` after the input rose by ``dist >= 0`` from ``h0``.
+
+    The equation on a rise: ``dh/du = a - beta h - gamma |h|``.
+    """
     if h0 < 0.0:
         c = beta - gamma
         gain = a - c * h0                      # dh/du at h0, > 0
