@@ -241,6 +241,7 @@ def test_modified_pi_kernel_equals_dead_zone_reference(rng):
     u = walk(rng, 800)
     y_ref, z_ref = ref.modified_pi_reference(R, W, DZ, WS, u)
     y = m.run(u)
+    # tolerance: 1e-12 of the output range (summation order); the plays are exact
     np.testing.assert_allclose(y, y_ref, rtol=0, atol=1e-12 * np.ptp(y_ref))
     np.testing.assert_array_equal(m.state.z, z_ref)
     # the pure twin leaves its state alone and agrees with the class
@@ -269,6 +270,7 @@ def test_coleman_hodgdon_kernel_equals_solve_ivp_of_duhem_equation(rng):
     state0 = ColemanHodgdonModel(**CH).kernel_state()
     state0.u[0], state0.y[0] = 5.0, -2e-6
     y, _ = coleman_hodgdon(ColemanHodgdonModel(**CH).params, state0, u)
+    # tolerance: solve_ivp (DOP853, rtol 1e-12) over ~90 segments, relative to the stroke
     np.testing.assert_allclose(y, y_ref, rtol=0, atol=1e-9 * np.ptp(y_ref))
     assert state0.u[0] == 5.0  # the pure twin copies its state
 
