@@ -7,7 +7,9 @@ families and 2.5e5 V/m for the Preisach operator (51 x 51 grid, paper surface, b
 interpolation modes, from negative saturation).  The PI operators have ``--plays`` plays
 (default 10) and the modified PI 7 dead zones.  Also the per-sample kernels called from a
 plain-``njit`` loop (``*_step``: what a plant or controller loop pays).  Numba's compile
-time is excluded (a warm-up call); best of 15.  Target: each new model >= 20 M samples/s.
+time is excluded (a warm-up call); best of 15, by the wall clock and by the process's CPU
+time (the CPU figure leaves out the time the process waited for a core).  Target: each new
+model >= 20 M samples/s.
 The machine's load average is printed before and after: the 2 cores are shared, so a figure
 under load is a lower bound, and the ratio to the Preisach operator of the same run is the
 comparable one.  Never fails; it only reports.
@@ -40,13 +42,15 @@ def signal(n_samples: int, full_scale: float, fs: float = 2500.0) -> np.ndarray:
     return amp * np.sin(2 * np.pi * 150.0 * t)
 
 
-def best_rate(fn, n_samples: int, repeats: int = 15) -> float:
-    best = np.inf
+def best_rate(fn, n_samples: int, repeats: int = 15) -> tuple[float, float]:
+    """``(samples/s wall, samples/s CPU)``: the best of ``repeats`` calls of each clock."""
+    wall = cpu = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return n_samples / best
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return n_samples / wall, n_samples / max(cpu, 1e-9)
 
 
 def _step_loop(kernel):
@@ -81,7 +85,7 @@ def main() -> None:
           f"python {platform.python_version()}")
     load0 = os.getloadavg()
     print("load average before (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in load0))
-    rates: dict[str, float] = {}
+    rates: dict[str, tuple[float, float]] = {}
     e = signal(args.samples, 2.5e5)
     for interp in ("none", "linear"):
         pm = PreisachModel.from_parameters(**PAPER, kappa=2.05, interpolation=interp)
@@ -108,11 +112,13 @@ def main() -> None:
     load1 = os.getloadavg()
     # the ratio to the Preisach operator measured in the same run is the figure that
     # survives a loaded machine; the absolute rate is a lower bound there
-    base = rates["preisach run (none, 51x51)"]
-    print(f"{'model':44s} {'M samples/s':>12s} {'x Preisach':>11s} {'target':>8s}")
-    for key, rate in rates.items():
+    base = rates["preisach run (none, 51x51)"][0]
+    print(f"{'model':44s} {'M samples/s':>12s} {'CPU M/s':>8s} {'x Preisach':>11s} "
+          f"{'target':>8s}")
+    for key, (rate, cpu_rate) in rates.items():
         mark = "" if key.startswith("preisach") else ("ok" if rate >= TARGET else "MISS")
-        print(f"{key:44s} {rate / 1e6:12.1f} {rate / base:11.2f} {mark:>8s}")
+        print(f"{key:44s} {rate / 1e6:12.1f} {cpu_rate / 1e6:8.1f} {rate / base:11.2f} "
+              f"{mark:>8s}")
     print("load average after (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in load1))
 
 
