@@ -63,8 +63,8 @@ def check_vector(v: Any, name: str, *, size: int | None = None, min_size: int = 
 class KernelModel:
     """Shared machinery of the compiled families: a params/state pair and two kernels.
 
-    Subclasses set ``family``, ``_step_kernel``, ``_step_flat`` (the step on the unpacked
-    params and state), ``_run_kernel`` and
+    Subclasses set ``family`` and define ``_run_kernel(params, state, u, out)``,
+    ``_step_flat(*params, *state, u)`` (the step on the unpacked params and state),
     define ``_params`` (a NamedTuple of arrays / floats), ``_zero_state()``,
     ``to_dict()`` and ``from_dict()``.
     """

@@ -130,7 +130,7 @@ def bouc_wen_step(params, state, u):
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _step_flat(d, alpha, beta, gamma, u_state, h_state, u):
+def _bouc_wen_step_flat(d, alpha, beta, gamma, u_state, h_state, u):
     """:func:`bouc_wen_step` on unpacked arguments (numba's fast dispatch path)."""
     return _advance(d, alpha, beta, gamma, u_state, h_state, u)
 
@@ -169,9 +169,15 @@ class BoucWenModel(KernelModel):
     """
 
     family = "bouc_wen"
-    _step_kernel = staticmethod(bouc_wen_step)
-    _step_flat = staticmethod(_step_flat)
-    _run_kernel = staticmethod(bouc_wen_run)
+    # the kernels are called through the module's globals (a patched or recorded kernel
+    # is the one used), never bound at class creation
+    @staticmethod
+    def _run_kernel(params, state, u, out):
+        bouc_wen_run(params, state, u, out)
+
+    @staticmethod
+    def _step_flat(*args):
+        return _bouc_wen_step_flat(*args)
 
     def __init__(self, d: float, alpha: float, beta: float, gamma: float) -> None:
         d = require_positive("d", d)

@@ -97,7 +97,7 @@ def coleman_hodgdon_step(params, state, u):
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _step_flat(alpha, a, b, u_state, y_state, u):
+def _coleman_hodgdon_step_flat(alpha, a, b, u_state, y_state, u):
     """:func:`coleman_hodgdon_step` on unpacked arguments (numba's fast dispatch path)."""
     return _advance(alpha, a, b, u_state, y_state, u)
 
@@ -135,9 +135,15 @@ class ColemanHodgdonModel(KernelModel):
     """
 
     family = "coleman_hodgdon"
-    _step_kernel = staticmethod(coleman_hodgdon_step)
-    _step_flat = staticmethod(_step_flat)
-    _run_kernel = staticmethod(coleman_hodgdon_run)
+    # the kernels are called through the module's globals (a patched or recorded kernel
+    # is the one used), never bound at class creation
+    @staticmethod
+    def _run_kernel(params, state, u, out):
+        coleman_hodgdon_run(params, state, u, out)
+
+    @staticmethod
+    def _step_flat(*args):
+        return _coleman_hodgdon_step_flat(*args)
 
     def __init__(self, alpha: float, a: float, b: float) -> None:
         self._params = ColemanHodgdonParams(require_positive("alpha", alpha),

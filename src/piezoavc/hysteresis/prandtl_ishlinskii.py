@@ -320,9 +320,15 @@ class PIModel(KernelModel):
     """
 
     family = "prandtl_ishlinskii"
-    _step_kernel = staticmethod(pi_step)
-    _step_flat = staticmethod(_pi_step_flat)
-    _run_kernel = staticmethod(pi_run)
+    # the kernels are called through the module's globals (a patched or recorded kernel
+    # is the one used), never bound at class creation
+    @staticmethod
+    def _run_kernel(params, state, u, out):
+        pi_run(params, state, u, out)
+
+    @staticmethod
+    def _step_flat(*args):
+        return _pi_step_flat(*args)
 
     def __init__(self, thresholds: np.ndarray, weights: np.ndarray) -> None:
         r, w = _check_pi(thresholds, weights)
@@ -390,9 +396,15 @@ class ModifiedPIModel(KernelModel):
     """
 
     family = "modified_prandtl_ishlinskii"
-    _step_kernel = staticmethod(mpi_step)
-    _step_flat = staticmethod(_mpi_step_flat)
-    _run_kernel = staticmethod(mpi_run)
+    # the kernels are called through the module's globals (a patched or recorded kernel
+    # is the one used), never bound at class creation
+    @staticmethod
+    def _run_kernel(params, state, u, out):
+        mpi_run(params, state, u, out)
+
+    @staticmethod
+    def _step_flat(*args):
+        return _mpi_step_flat(*args)
 
     def __init__(self, thresholds: np.ndarray, weights: np.ndarray,
                  dz_thresholds: np.ndarray, dz_weights: np.ndarray, *,
