@@ -50,3 +50,31 @@ def test_a_driven_harmonic_raised_above_control_off_is_said_with_its_levels():
     # -270 dB) the driven stack's own harmonic is not "raised"
     assert _raised_lines(a2, np.array([1.0, 1e-13, 1e-14]), np.array([1e-3, 3e-4, 1e-4]),
                          SC) == []
+
+
+def test_a_harmonic_is_raised_only_where_it_is_a_line_both_ways():
+    from piezoavc.analysis.harmonics import harmonic_amplitudes
+    from piezoavc.control.fxlms import FxLMS, FxLMSParams
+    from piezoavc.simulation.plant import Plant
+    from piezoavc.simulation.runner import _raised_lines
+
+    a2 = FxLMS(np.array([0.0, 1.0]), FxLMSParams(n_taps=4, mu=0.1),
+               generator=Plant.paper(fs=3000.0), generator_gain=1.0, generator_scale=1.0,
+               fs=3000.0, name="A2")
+    sc = Scenario(f0=60.0, fs=3000.0, seconds=6.0)
+    t = np.arange(3000) / sc.fs  # 1 s, whole periods
+    rng = np.random.default_rng(1)
+
+    def rec(a1, a3):
+        return (a1 * np.sin(2 * np.pi * 60 * t) + a3 * np.sin(2 * np.pi * 180 * t + 0.3)
+                + 1e-3 * rng.standard_normal(t.size))
+
+    def said(off, on):
+        amp = harmonic_amplitudes(on, sc.fs, sc.f0, 3)
+        off_amp = harmonic_amplitudes(off, sc.fs, sc.f0, 3)
+        return _raised_lines(a2, off_amp, amp, sc, meas=on, off_meas=off)
+
+    (w,) = said(rec(1.0, 0.01), rec(1e-3, 0.02))  # a real 3f0 line doubled
+    assert "A2 raised 180 Hz by 6.0 dB" in w
+    assert said(rec(1.0, 0.0), rec(1e-3, 0.02)) == []  # no disturbance line there
+    assert said(rec(1.0, 0.0), rec(1e-3, 0.0)) == []  # noise against noise

@@ -678,7 +678,8 @@ def simulate(
     off_amp = harmonic_amplitudes(e_off[-n_meas:], sc.fs, sc.f0, n_rep)
     amp = harmonic_amplitudes(meas, sc.fs, sc.f0, n_rep)
     warnings.extend(_worse_than_off(getattr(ctrl, "name", "?"), off_amp, amp, sc))
-    warnings.extend(_raised_lines(ctrl, off_amp, amp, sc))
+    warnings.extend(_raised_lines(ctrl, off_amp, amp, sc, meas=meas,
+                                  off_meas=e_off[-n_meas:]))
     warnings.extend(_capped_step_warning(getattr(ctrl, "name", "?"), info, off_amp, amp, sc))
     per = period_samples(sc.f0, sc.fs)
     resid = (float(np.max(np.abs(meas[per:] - meas[:-per]))) if 0 < per < meas.size
@@ -764,7 +765,31 @@ RAISED_FLOOR_DB = -80.0
 disturbance: a harmonic above it with control on is the driven stack's own, not made worse."""
 
 
-def _raised_lines(ctrl, off_amp, amp, sc: Scenario) -> list[str]:
+LINE_SNR = 3.0
+"""A harmonic is a line (of the disturbance with control off, of the run with it on) where its
+amplitude is at least this many times the rms of the neighbouring bins (about 10 dB)."""
+
+
+def _line_floor(e: np.ndarray, fs: float, f0: float, ks) -> np.ndarray:
+    """The rms amplitude of the DFT bins 2..8 bins either side of each ``k f0`` (none of them a
+    harmonic), per ``k``; zeros where the record is not whole periods (no exact bins)."""
+    from piezoavc.analysis.harmonics import spectrum_amplitude
+
+    per_f = e.size * f0 / fs
+    out = np.zeros(len(ks))
+    if not (abs(per_f - round(per_f)) < 1e-9 and round(per_f) >= 1):
+        return out
+    per = int(round(per_f))
+    _, X = spectrum_amplitude(e, fs)
+    for j, k in enumerate(ks):
+        bins = [b for m in range(2, 9) for b in (k * per - m, k * per + m)
+                if 0 < b < X.size and b % per]
+        if bins:
+            out[j] = float(np.sqrt(np.mean(X[bins] ** 2)))
+    return out
+
+
+def _raised_lines(ctrl, off_amp, amp, sc: Scenario, *, meas=None, off_meas=None) -> list[str]:
     """Harmonics ``k >= 2`` a controller drives (its lines, ``controlled_harmonics``) left
     above their control-off level, in one warning with each level.
 
@@ -778,10 +803,16 @@ def _raised_lines(ctrl, off_amp, amp, sc: Scenario) -> list[str]:
     if not (off_amp.size and amp.size and off_amp[0] > 0):
         return []
     name = getattr(ctrl, "name", "?")
+    ks = [k for k in controlled_harmonics(ctrl, amp.size)
+          if 2 <= k <= min(amp.size, off_amp.size)]
+    zeros = np.zeros(len(ks))
+    fl_on = zeros if meas is None else _line_floor(np.asarray(meas), sc.fs, sc.f0, ks)
+    fl_off = zeros if off_meas is None else _line_floor(np.asarray(off_meas), sc.fs, sc.f0, ks)
     raised = []
-    for k in controlled_harmonics(ctrl, amp.size):
-        if k < 2 or k > min(amp.size, off_amp.size) or not off_amp[k - 1] > 0:
-            continue
+    for j, k in enumerate(ks):
+        if not (off_amp[k - 1] > LINE_SNR * fl_off[j] and amp[k - 1] > LINE_SNR * fl_on[j]
+                and off_amp[k - 1] > 0):
+            continue  # not a line both ways: the measurement's noise, not a raised harmonic
         d = 20.0 * math.log10(max(amp[k - 1], 1e-300) / off_amp[k - 1])
         lv = 20.0 * math.log10(max(amp[k - 1], 1e-300) / off_amp[0])
         lo = 20.0 * math.log10(off_amp[k - 1] / off_amp[0])
