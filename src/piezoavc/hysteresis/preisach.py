@@ -41,9 +41,9 @@ import numpy as np
 from piezoavc.errors import ParameterError, require
 from piezoavc.hysteresis import _kernels
 from piezoavc.hysteresis import kernels as _public
+from piezoavc.hysteresis._exact_table import exact_table
 from piezoavc.hysteresis.weights import (
     Normalisation,
-    everett_exact,
     everett_from_weights,
     grid_nodes,
     parametric_weights,
@@ -243,7 +243,11 @@ class PreisachModel:
         neutral mass there.  ``center_mass`` is the relay at (0, 0).
         """
         nodes, t = self._nodes, self._table
-        i_idx, j_idx = np.nonzero(np.add.outer(nodes, nodes) == 0.0)
+        # the pairs with nodes[i] + nodes[j] == 0 exactly, in O(n): nodes are increasing, so
+        # j is where -nodes[i] sorts (same pairs, same order as a scan of the n x n sums)
+        j_all = np.minimum(np.searchsorted(nodes, -nodes), nodes.size - 1)
+        i_idx = np.flatnonzero(nodes[j_all] == -nodes)
+        j_idx = j_all[i_idx]
         keep = i_idx > j_idx if self._mode == _kernels.RELAY else i_idx >= j_idx + 2
         i_idx, j_idx = i_idx[keep], j_idx[keep]
         if self._mode == _kernels.RELAY:
@@ -376,8 +380,9 @@ class PreisachModel:
         elif table == "exact":
             require(interpolation == "linear", "interpolation", interpolation,
                     "'linear' with table='exact'")
-            f = everett_exact(nodes[:, None], nodes[None, :], p_max=p_max, chi=chi, e0=e0, c=c,
-                              normalisation=normalisation, kappa=kappa)  # type: ignore[arg-type]
+            # the everett_exact integral on the whole grid, O(n^2) (cell sums, docs §8.3b)
+            f = exact_table(nodes, p_max=p_max, chi=chi, e0=e0, c=c,
+                            normalisation=normalisation, kappa=kappa)
         else:
             raise ParameterError(f"table={table!r} is invalid: allowed 'weights' or 'exact'")
         model = cls(f, e_min, e_max, interpolation=interpolation, initial_state=initial_state)

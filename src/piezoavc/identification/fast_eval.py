@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ParametricEverett", "RecordOperator", "parametric_everett_at"]
+__all__ = ["ExactEverett", "ParametricEverett", "RecordOperator", "parametric_everett_at"]
 
 
 def _pairs(E: np.ndarray, e_min: float) -> tuple[list[int], list[float], list[float], list[int]]:
@@ -240,6 +240,61 @@ class ParametricEverett:
         g = gk[: self._span].copy()
         g[0] = g0
         return kappa * ((C[self._hi] - C[self._lo]) @ g)
+
+
+class ExactEverett:
+    """:func:`~piezoavc.hysteresis.weights.everett_exact` at fixed points, set up once.
+
+    The Gauss-Legendre nodes and everything that depends on the points only (the coercive
+    field at every quadrature node and its Jacobian) are computed here, not on every call;
+    a call evaluates the parameter-dependent factors in the same order as ``everett_exact``,
+    so the values are bit-identical to it.
+
+    Parameters
+    ----------
+    alpha, beta
+        The points (V/m), 1-D of equal length.
+    n_quad
+        Gauss-Legendre points (that of ``everett_exact``).
+    """
+
+    def __init__(self, alpha: np.ndarray, beta: np.ndarray, n_quad: int = 64) -> None:
+        from piezoavc.hysteresis._exact_table import gauss_legendre
+
+        a, b = np.broadcast_arrays(np.asarray(alpha, float), np.asarray(beta, float))
+        xg, wg = gauss_legendre(n_quad)
+        half = np.maximum(0.5 * (a - b), 0.0)
+        self._a, self._b = a, b
+        self._a1, self._b1 = a[..., None], b[..., None]
+        self._ec = half[..., None] * 0.5 * (xg + 1.0)
+        self._wjac = wg * (half[..., None] * 0.5)
+        self._above = a > b
+
+    def __call__(self, *, p_max: float, chi: float, e0: float, c: float,
+                 normalisation: str = "infinite", kappa: float = 1.0) -> np.ndarray:
+        """``F(alpha, beta)``, C/m^2 (docs §8.3b; parameters as in docs §8.2)."""
+        from piezoavc.errors import require
+        from piezoavc.hysteresis.weights import (
+            _check_surface,
+            gaussian_integral,
+            lorentz_width,
+        )
+
+        _check_surface(p_max, chi, e0, c, kappa)
+        require(normalisation in ("infinite", "infinite2"), "normalisation", normalisation,
+                "'infinite' or 'infinite2' (the exact Everett function needs an analytic "
+                "density)")
+        width = lorentz_width(p_max, chi)
+        ec = self._ec
+        f_rev = p_max * (1.0 - c) / math.pi * (np.arctan(self._a / width)
+                                               - np.arctan(self._b / width))
+        gauss = np.exp(-(((ec - e0) / e0) ** 2))
+        inner = width * (np.arctan((self._a1 - ec) / width)
+                         - np.arctan((self._b1 + ec) / width))
+        integral = np.sum(self._wjac * gauss * inner, axis=-1)
+        factor = 1.0 if normalisation == "infinite" else 2.0
+        f_irr = factor * p_max * c * integral / (math.pi * width * gaussian_integral(e0))
+        return np.where(self._above, kappa * (f_rev + f_irr), 0.0)
 
 
 def parametric_everett_at(i: np.ndarray, j: np.ndarray, nodes: np.ndarray, **params: Any

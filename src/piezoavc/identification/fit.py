@@ -259,12 +259,10 @@ def fit_preisach(
         op = RecordOperator(E, fixed["e_min"], fixed["e_max"], fixed["n"])
         nodes = grid_nodes(fixed["e_min"], fixed["e_max"], fixed["n"])
         if fixed["table"] == "exact":
-            from piezoavc.hysteresis.weights import everett_exact
+            from piezoavc.identification.fast_eval import ExactEverett
 
-            a_n, b_n = nodes[op.node_i], nodes[op.node_j]
-
-            def pe(**kw):
-                return everett_exact(a_n, b_n, **kw)
+            # everett_exact at the nodes the record reads, its quadrature set up once
+            pe = ExactEverett(nodes[op.node_i], nodes[op.node_j])
         else:
             pe = ParametricEverett(op.node_i, op.node_j, nodes)
 
