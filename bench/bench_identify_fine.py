@@ -124,7 +124,11 @@ def main() -> None:
     for n, target in ((51, None), (501, 0.3), (1001, 1.0)):
         wall, cpu[n], fr = timed(lambda n=n: fit_preisach((E, P), n=n, kappa=KAPPA))
         _, _, fo = timed(lambda n=n: previous_fit(E, P, n), k=1)
+        same = fr.parameters == fo.parameters
+        # a parameter on its bound (c = 1) has no finite standard error: its difference alone
         dz = max(abs(fr.parameters[k] - fo.parameters[k]) / fo.standard_errors[k]
+                 if np.isfinite(fo.standard_errors[k]) else
+                 (0.0 if fr.parameters[k] == fo.parameters[k] else np.inf)
                  for k in fr.parameters)
         t_build, _, _ = timed(lambda fr=fr: PreisachModel.from_parameters(
             **fr.parameters, e_min=-E_MAX, e_max=E_MAX, n=n, kappa=KAPPA))
@@ -135,7 +139,7 @@ def main() -> None:
         print(f"P-E fit n={n}: {wall:.3f} s wall{tgt}, {cpu[n]:.3f} s CPU; "
               f"{fr.n_evaluations} evaluations ({fr.fixed.get('evaluation')}); "
               f"parameters vs the previous exact path: {dz:.1e} standard errors "
-              f"(target <= 0.1); final model build {t_build * 1e3:.1f} ms vs one evaluation "
+              f"(target <= 0.1{'; bit-identical' if same else ''}); final model build {t_build * 1e3:.1f} ms vs one evaluation "
               f"{t_eval * 1e3:.2f} ms, {fr.n_evaluations} evaluations "
               f"~{fr.n_evaluations * t_eval * 1e3:.0f} ms; model table vs everett_exact "
               f"{table_error(fr.model):.1e} of F_tot")
