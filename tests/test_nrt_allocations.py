@@ -31,7 +31,11 @@ from pathlib import Path
 
 import pytest
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+def _package_root() -> Path:
+    """The directory holding the ``piezoavc`` package this test imports (src/ or an install)."""
+    import piezoavc
+
+    return Path(piezoavc.__file__).resolve().parents[1]
 
 
 _BUILT: list = []
@@ -107,10 +111,11 @@ def _no_refcount_kernels() -> dict[str, object]:
     from numba.core.dispatcher import Dispatcher
 
     entries: dict[int, list[tuple[str, str, object]]] = {}
-    for path in sorted((SRC / "piezoavc").rglob("*.py")):
+    root = _package_root()
+    for path in sorted((root / "piezoavc").rglob("*.py")):
         if "NO_REFCOUNT" not in path.read_text():
             continue
-        name = ".".join(path.relative_to(SRC).with_suffix("").parts)
+        name = ".".join(path.relative_to(root).with_suffix("").parts)
         for attr, obj in vars(importlib.import_module(name)).items():
             if isinstance(obj, Dispatcher) and obj.targetoptions.get("_nrt") is False:
                 entries.setdefault(id(obj), []).append((name, attr, obj))
@@ -256,7 +261,10 @@ def _run_child(mode: str, tmp_path: Path, **env: str) -> dict:
     if not NO_REFCOUNT:
         pytest.skip("this numba has no _nrt target option: every kernel counts references")
     out = tmp_path / f"{mode}.json"
-    full_env = {**os.environ, "PYTHONPATH": str(SRC), "NUMBA_NRT_STATS": "1", **env}
+    # the child imports the package this process imports (its compiled-kernel cache too)
+    path = os.pathsep.join(p for p in (str(_package_root()), os.environ.get("PYTHONPATH"))
+                           if p)
+    full_env = {**os.environ, "PYTHONPATH": path, "NUMBA_NRT_STATS": "1", **env}
     proc = subprocess.run([sys.executable, __file__, mode, str(out)], env=full_env,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -301,7 +309,47 @@ def test_no_refcount_kernels_leave_no_allocation(stress):
     assert not leaks, f"net NRT allocations in no-refcount kernels: {leaks}"
 
 
-def test_closed_loop_balances_under_the_nrt_debug_checks(tmp_path):
+def test_the_counters_see_a_leaking_no_refcount_kernel():
+    # the oracle can fail: an array made by a refcounted callee is never released by a
+    # caller compiled without reference counting
+    import numpy as np
+    from numba import njit
+
+    from piezoavc._numba import NO_REFCOUNT
+
+    try:
+        from numba.core.runtime import _nrt_python as nrt
+        from numba.core.runtime import rtsys
+    except ImportError:
+        pytest.skip("numba's counters cannot be switched on in this process")
+    if not NO_REFCOUNT or not hasattr(nrt, "memsys_enable_stats"):
+        pytest.skip("numba's counters cannot be switched on in this process")
+
+    @njit(_nrt=True)  # as H's Gauss-Newton step is compiled
+    def make(n):
+        return np.zeros(n)
+
+    @njit(**NO_REFCOUNT)
+    def leaky(x):
+        return make(x.shape[0])[0] + x[0]
+
+    x = np.ones(3)
+    leaky(x)
+    was_on = nrt.memsys_stats_enabled()
+    nrt.memsys_enable_stats()
+    try:
+        s0 = rtsys.get_allocation_stats()
+        leaky(x)
+        s1 = rtsys.get_allocation_stats()
+    finally:
+        if not was_on:
+            nrt.memsys_disable_stats()
+    assert s1.alloc - s0.alloc == 1 and s1.free - s0.free == 0
+
+
+def test_closed_loop_balances_under_the_nrt_debug_checks(stress, tmp_path):
+    # after the stress drive (``stress``): its kernels are in numba's cache, so the child
+    # loads them instead of compiling them again (the debug checks live in the runtime)
     r = _run_child("debug", tmp_path, NUMBA_DEBUG_NRT="1")
     assert r["debug"] == 1 and r["stats"] == 1
     assert r["debug_lines"] > 0  # the debug runtime was live
