@@ -96,7 +96,7 @@ def _drive() -> None:
         m.run(E)
         for v in E[:300]:
             m.step(float(v))
-    exact_table(grid_nodes(-2e5, 2e5, 41), p_max=0.04, chi=3e-8, e0=2.7e4, c=0.6)
+    exact_table(grid_nodes(-2e5, 2e5, 41), p_max=0.04, chi=3e-8, e0=2.7e4, c=0.6, kernel=True)
     for plant, ctrl in _loops():
         if ctrl is None:  # the open-loop stack plant: its whole-run kernel
             plant.run(60.0 * np.sin(2 * np.pi * 170.0 * np.arange(3000) / 4000.0))

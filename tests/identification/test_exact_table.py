@@ -33,7 +33,7 @@ CASES = [
 def test_table_equals_the_converged_everett_integral(n, lo, hi, kw):
     nodes = grid_nodes(lo, hi, n)
     truth = everett_exact(nodes[:, None], nodes[None, :], n_quad=256, **kw)
-    f = exact_table(nodes, **kw)
+    f = exact_table(nodes, **kw)  # the numpy sums at this size (the kernel: below)
     # the cell rule converged: 1e-11 of the saturation polarization (measured <= 6e-13)
     np.testing.assert_allclose(f, truth, rtol=0, atol=1e-11 * truth[-1, 0])
     assert np.all(np.triu(f) == 0.0)
@@ -42,7 +42,7 @@ def test_table_equals_the_converged_everett_integral(n, lo, hi, kw):
 @pytest.mark.parametrize("n, lo, hi, kw", CASES)
 def test_kernel_equals_the_numpy_cell_sums(n, lo, hi, kw):
     nodes = grid_nodes(lo, hi, n)
-    f = exact_table(nodes, **kw)
+    f = exact_table(nodes, kernel=True, **kw)
     ref = exact_table_reference(nodes, **kw)
     # the same sums; only the order of the p^2 cell terms differs (rounding)
     np.testing.assert_allclose(f, ref, rtol=0, atol=1e-14 * ref[-1, 0])
@@ -57,9 +57,9 @@ def test_table_rejects_the_finite_normalisation():
 def test_fine_table_needs_no_quadrature_temporaries():
     nodes = grid_nodes(-2.5e5, 2.5e5, 801)
     kw = dict(p_max=0.04, chi=3e-8, e0=4e4, c=0.6, kappa=1.5)
-    exact_table(grid_nodes(-2.5e5, 2.5e5, 11), **kw)  # compile outside the measurement
+    exact_table(grid_nodes(-2.5e5, 2.5e5, 11), kernel=True, **kw)  # compile outside
     tracemalloc.start()
-    f = exact_table(nodes, **kw)
+    f = exact_table(nodes, kernel=True, **kw)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     # the (n, n) result and O(n p^2) tables; a node-by-node quadrature needs 64 (n, n) arrays

@@ -140,18 +140,29 @@ def _cells_everett(gt, lt, wab, k_cell, tri, at, rev, kappa, out):
         out[n - 1, j] = kappa * (rev * (at[n - 1] - at[j]) + out[n - 1, j])
 
 
+NUMPY_TERMS = 1 << 17
+"""Up to this many cell terms (cells x p^2) the numpy sums build the table: no compile for
+the coarse grids of the defaults (n = 51: 20 000 terms); above it the numba kernel."""
+
+
 def exact_table(nodes: np.ndarray, *, p_max: float, chi: float, e0: float, c: float,
                 normalisation: str = "infinite", kappa: float = 1.0,
-                order: int | None = None) -> np.ndarray:
+                order: int | None = None, kernel: bool | None = None) -> np.ndarray:
     """The exact Everett table ``F(e_i, e_j)`` (C/m^2, (n, n), zero on and above the diagonal).
 
     Equal to ``everett_exact(nodes[:, None], nodes[None, :], ...)`` to the cell rule's error
     (module notes), in O(n^2) time and one ``(n, n)`` array.  ``nodes`` equidistant, V/m.
+    ``kernel``: the numba kernel (True) or the numpy sums (False); default by size
+    (:data:`NUMPY_TERMS`).  The two agree to rounding.
     """
-    gt, lt, wab, k_cell, tri, at, rev = _pieces(nodes, p_max, chi, e0, c, normalisation,
-                                                 kappa, order)
-    out = np.zeros((at.size, at.size))
-    _cells_everett(gt, lt, wab, k_cell, tri, at, rev, float(kappa), out)
+    pieces = _pieces(nodes, p_max, chi, e0, c, normalisation, kappa, order)
+    n = pieces[5].size
+    if kernel is None:
+        kernel = (n * (n - 1) // 2) * pieces[2].size > NUMPY_TERMS
+    if not kernel:
+        return _numpy_table(pieces, kappa)
+    out = np.zeros((n, n))
+    _cells_everett(*pieces, float(kappa), out)
     return out
 
 
@@ -159,10 +170,13 @@ def exact_table_reference(nodes: np.ndarray, *, p_max: float, chi: float, e0: fl
                           normalisation: str = "infinite", kappa: float = 1.0,
                           order: int | None = None) -> np.ndarray:
     """Plain-numpy :func:`exact_table`: the cell masses as arrays, then the Everett sums."""
+    return _numpy_table(_pieces(nodes, p_max, chi, e0, c, normalisation, kappa, order), kappa)
+
+
+def _numpy_table(pieces: tuple, kappa: float) -> np.ndarray:
     from piezoavc.hysteresis.weights import everett_from_weights
 
-    gt, lt, wab, k_cell, tri, at, rev = _pieces(nodes, p_max, chi, e0, c, normalisation,
-                                                 kappa, order)
+    gt, lt, wab, k_cell, tri, at, rev = pieces
     n = at.size
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     sq = i >= j + 2
