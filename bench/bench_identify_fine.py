@@ -139,8 +139,9 @@ def main() -> None:
         print(f"P-E fit n={n}: {wall:.3f} s wall{tgt}, {cpu[n]:.3f} s CPU; "
               f"{fr.n_evaluations} evaluations ({fr.fixed.get('evaluation')}); "
               f"parameters vs the previous exact path: {dz:.1e} standard errors "
-              f"(target <= 0.1{'; bit-identical' if same else ''}); final model build {t_build * 1e3:.1f} ms vs one evaluation "
-              f"{t_eval * 1e3:.2f} ms, {fr.n_evaluations} evaluations "
+              f"(target <= 0.1{'; bit-identical' if same else ''}); final model build "
+              f"{t_build * 1e3:.1f} ms vs one evaluation {t_eval * 1e3:.2f} ms, "
+              f"{fr.n_evaluations} evaluations "
               f"~{fr.n_evaluations * t_eval * 1e3:.0f} ms; model table vs everett_exact "
               f"{table_error(fr.model):.1e} of F_tot")
     print(f"CPU ratio n=1001 / n=51: {cpu[1001] / cpu[51]:.2f}x (target <= 5x)")

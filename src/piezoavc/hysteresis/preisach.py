@@ -364,9 +364,9 @@ class PreisachModel:
             nodes (docs §8.3b; N-infinite only), converging to the continuous model as
             ``n`` grows; built in O(n^2) from the exact cell masses, equal to
             :func:`~piezoavc.hysteresis.weights.everett_exact` to about 1e-12 of the
-            saturation polarization.  ``"weights"``: the cumulative sum of the paper's discrete cell
-            weights (so both interpolation modes agree on first-order curves at the
-            nodes).  ``"auto"`` (default, :func:`resolve_table`): exact wherever it is
+            saturation polarization.  ``"weights"``: the cumulative sum of the paper's
+            discrete cell weights (so both interpolation modes agree on first-order curves
+            at the nodes).  ``"auto"`` (default, :func:`resolve_table`): exact wherever it is
             defined (``interpolation="linear"``, an N-infinite normalisation), else the
             cell weights -- the table the fits and the default plant use, so a model
             built here simulates as a fitted one.
