@@ -97,11 +97,37 @@ def _drive() -> None:
         for v in E[:300]:
             m.step(float(v))
     exact_table(grid_nodes(-2e5, 2e5, 41), p_max=0.04, chi=3e-8, e0=2.7e4, c=0.6, kernel=True)
+    _drive_families(np.clip(E / 1.9e5 * 110.0, -110.0, 110.0))
     for plant, ctrl in _loops():
         if ctrl is None:  # the open-loop stack plant: its whole-run kernel
             plant.run(60.0 * np.sin(2 * np.pi * 170.0 * np.arange(3000) / 4000.0))
         else:
             ClosedLoop(plant.copy(), ctrl.copy()).run(1200, compiled=True)
+
+
+def _drive_families(u) -> None:
+    """The other hysteresis families (docs §16), where this tree has them: each model's
+    ``run`` and ``step``, and its per-sample kernel called as a user's loop would."""
+    try:
+        from piezoavc.hysteresis import bouc_wen, duhem
+        from piezoavc.hysteresis import prandtl_ishlinskii as pi
+    except ImportError:
+        return
+    r = [0.0, 5.0, 13.0, 22.0, 36.0]  # V
+    w = [1.5e-7, 0.8e-7, 0.5e-7, -0.1e-7, 0.3e-7]  # m/V
+    models = [
+        (pi.PIModel(r, w), pi.pi_step),
+        (pi.ModifiedPIModel(r, w, [-2.5e-6, 0.0, 1.8e-6], [0.2, 1.0, 0.3]), pi.mpi_step),
+        (bouc_wen.BoucWenModel(d=1.2e-7, alpha=0.37, beta=0.012, gamma=0.004),
+         bouc_wen.bouc_wen_step),
+        (duhem.ColemanHodgdonModel(alpha=0.021, a=1.4e-7, b=0.7e-7), duhem.coleman_hodgdon_step),
+    ]
+    for m, step in models:
+        m.run(u)
+        for v in u[:200]:
+            m.step(float(v))
+        for v in u[:50]:
+            step(m.params, m.kernel_state(), float(v))
 
 
 def _no_refcount_kernels() -> dict[str, object]:
