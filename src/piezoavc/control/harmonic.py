@@ -426,21 +426,6 @@ def near_whole_block(minimum: int, f0: float, fs: float) -> int:
     return best
 
 
-def _h_block(f0: float, fs: float, block_time: float) -> tuple[int, int, int]:
-    """H's block (samples), the harmonics below fs/2 and the separable lines of that block."""
-    block = near_whole_block(max(int(round(require_positive("block_time", block_time) * fs)),
-                                 int(math.ceil(3.0 * fs / f0))), f0, fs)
-    n_below = max(1, int(math.ceil(fs / 2 / f0)) - 1)  # harmonics below fs/2
-    return block, n_below, max(1, line_count(f0, fs, block))  # folded lines included
-
-
-def separable_lines(f0: float, fs: float, block_time: float = 0.02) -> int:
-    """How many harmonics of ``f0`` H can control at ``fs`` with blocks of ``block_time`` s:
-    below fs/2 and separable lines of its block (``make_h``'s bound on ``n_controlled``)."""
-    _, n_below, n_max = _h_block(f0, fs, block_time)
-    return min(n_below, n_max)
-
-
 @register("H")
 def make_h(design, *, mu: Positive | None = None, n_controlled: PositiveInt | None = None,
            n_error: PositiveInt | None = None, rel_step: Positive = 0.01,
@@ -500,7 +485,10 @@ def make_h(design, *, mu: Positive | None = None, n_controlled: PositiveInt | No
     from piezoavc.control.fxlms import command_range
 
     f0, fs = design.f0, design.fs
-    block, n_below, n_max = _h_block(f0, fs, block_time)
+    block = near_whole_block(max(int(round(require_positive("block_time", block_time) * fs)),
+                                 int(math.ceil(3.0 * fs / f0))), f0, fs)
+    n_below = max(1, int(math.ceil(fs / 2 / f0)) - 1)  # harmonics below fs/2
+    n_max = max(1, line_count(f0, fs, block))  # separable lines, folded ones included
     k = int(min(n_below, n_max, max(design.n_harmonics, 8)) if n_controlled is None
             else n_controlled)
     require(1 <= k <= n_max, "n_controlled", k, f"1 ... {n_max} (harmonics of f0 = {f0:g} Hz "

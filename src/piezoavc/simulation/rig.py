@@ -793,16 +793,6 @@ def rig_options(name: str, params: RigParams) -> dict[str, Any]:
 
     key = name.upper().rstrip("E")
     require(key in RIG_SETTINGS, "controller", name, "'A1', 'A2', 'H' or 'INV'")
-    at_experiment = (abs(params.fs - RIG_PAPER_FS) <= 1e-9 * RIG_PAPER_FS
-                     and abs(params.f0 - RIG_PAPER_F0) <= 1e-9 * RIG_PAPER_F0)
-    if key == "H" and not at_experiment:
-        # the experiment's H (0.1 s blocks, alpha 0.3, 2 % probes) belongs to 150 Hz / 2.5
-        # kHz; elsewhere H's own defaults on the rig's harmonics.  Measured at 40 Hz (2, 3.2,
-        # 12.8 kHz), worst of f0..4f0 dB re the off f0: -31.4 / -21.0 / -1.0 with the
-        # experiment's, -42.9 / -42.6 / -43.7 with these
-        from piezoavc.control.harmonic import separable_lines
-
-        return {"n_controlled": min(RIG_HARMONICS, separable_lines(params.f0, params.fs))}
     opts = dict(RIG_SETTINGS[key])
     if key != "H" and abs(params.fs - RIG_PAPER_FS) > 1e-9 * RIG_PAPER_FS:
         # the paper's mu_bar = 0.05 belongs to its 2.5 kHz: at another rate the same time
