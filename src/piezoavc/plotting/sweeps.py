@@ -267,8 +267,11 @@ def save_saturation_figures(df: Any, optimum: Any, out: Path) -> list[str]:
 
 def save_sweep_overview(df: Any, out: Path, *, swept: list[str]) -> list[str]:
     """``overview.png``: fundamental attenuation vs each numeric swept parameter."""
+    from pandas.api.types import is_bool_dtype, is_numeric_dtype
+
+    # pandas' own test: a text column may be a StringDtype, which numpy cannot interpret
     num = [c for c in swept if c in df.columns and c != "run.controller"
-           and np.issubdtype(df[c].dtype, np.number)]
+           and is_numeric_dtype(df[c].dtype) and not is_bool_dtype(df[c].dtype)]
     if not num:
         return []
     fig, axes = new_figure(1, len(num), figsize=(4.5 * len(num), 3.8), squeeze=False)
