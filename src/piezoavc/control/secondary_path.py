@@ -214,15 +214,13 @@ def _ridge(G: np.ndarray, b: np.ndarray, yy: float, N: int
     g = np.clip(g, 0.0, None)
     c = V.T @ b
     top = max(float(g.max()), 1e-300)
-    best = (math.inf, 0.0, 0.0, 0.0)
-    for lam in top * np.logspace(-14, 0, 57):
-        a = c / (g + lam)
-        rss = max(yy - 2.0 * float(a @ c) + float((a * a) @ g), 0.0)
-        dof = float(np.sum(g / (g + lam)))
-        score = N * rss / max(N - dof, 1.0) ** 2
-        if score < best[0]:
-            best = (score, float(lam), rss, dof)
-    _, lam, rss, dof = best
+    lams = top * np.logspace(-14, 0, 57)
+    A = c / (g + lams[:, None])  # one row per candidate weight
+    rss = np.maximum(yy - 2.0 * (A @ c) + (A * A) @ g, 0.0)
+    dofs = np.sum(g / (g + lams[:, None]), axis=1)
+    score = N * rss / np.maximum(N - dofs, 1.0) ** 2
+    i = int(np.argmin(score))  # the first of equal minima, as a scan would keep
+    lam, rss, dof = float(lams[i]), float(rss[i]), float(dofs[i])
     h = V @ (c / (g + lam))
     s2 = rss / max(N - dof, 1.0)
     P = (V / (g + lam)) @ V.T * s2
@@ -303,17 +301,47 @@ def _update(h, P, fs, f, H, sigma, *, info: dict):
     return h + dh, 0.5 * (P2 + P2.T)
 
 
+def welch_pair(x: np.ndarray, y: np.ndarray, *, fs: float, nperseg: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Welch's averaged auto- and cross-spectra of two records from one pass of segments.
+
+    The segments, window and detrending of :func:`scipy.signal.welch` / ``csd`` /
+    ``coherence`` with their defaults (periodic Hann, half overlap, the mean removed per
+    segment, no padding), each record's segments transformed once: ``(f, S_xx, S_yy, S_xy)``
+    with ``S_xy = mean conj(X) Y`` in scipy's density scaling (one-sided).  scipy computes the
+    three spectra of ``coherence`` and the two of ``H1 = S_xy / S_xx`` from five transforms
+    of the same segments; the tests compare every spectrum with scipy's.
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy.signal import get_window
+
+    step = nperseg - nperseg // 2
+    win = get_window("hann", nperseg)
+    segs = []
+    for r in (x, y):
+        seg = sliding_window_view(np.asarray(r, dtype=float), nperseg)[::step]
+        seg = seg - seg.mean(axis=1, keepdims=True)
+        segs.append(np.fft.rfft(seg * win, axis=1))
+    X, Y = segs
+    scale = 1.0 / (fs * float(win @ win))
+    sxx = np.mean(np.abs(X) ** 2, axis=0) * scale
+    syy = np.mean(np.abs(Y) ** 2, axis=0) * scale
+    sxy = np.mean(np.conj(X) * Y, axis=0) * scale
+    one = np.ones(sxx.size)
+    one[1: sxx.size - (1 if nperseg % 2 == 0 else 0)] = 2.0  # one-sided: DC (and Nyquist) once
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), sxx * one, syy * one, sxy * one
+
+
 def _quality(path: PathModel, v: np.ndarray, y: np.ndarray, P: np.ndarray, meas) -> dict:
     """The quality record of :attr:`PathModel.quality` (docs §10.3.1)."""
-    from scipy.signal import coherence, csd, welch
-
     fs = path.fs
     nper = int(min(1024, max(64, 2 ** int(math.log2(max(v.size // 8, 64))))))
-    f, coh = coherence(v, y, fs=fs, nperseg=nper)
-    _, Suy = csd(v, y, fs=fs, nperseg=nper)
-    _, Suu = welch(v, fs=fs, nperseg=nper)
+    f, Suu, Syy, Suy = welch_pair(v, y, fs=fs, nperseg=nper)
+    coh = np.abs(Suy) ** 2 / np.maximum(Suu * Syy, 1e-300)
     H1 = Suy / np.maximum(Suu, 1e-300)
-    Hm = np.abs(path.response(f))
+    # the model on the Welch bins: its zero-padded DFT (the same sum as ``response``)
+    Hm = (np.abs(np.fft.rfft(path.h, nper)) if nper >= path.n_taps
+          else np.abs(path.response(f)))
     ok = (coh >= COHERENCE_MIN) & (np.abs(Hm / np.maximum(np.abs(H1), 1e-300) - 1.0)
                                    <= AGREEMENT)
     ok[0] = False  # DC: no excitation of a zero-mean record
