@@ -13,7 +13,6 @@ envelope's cap (64 points: it merges) shrunk so a 1-3 s run crosses every edge c
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 
@@ -85,7 +84,7 @@ def test_streamed_run_equals_the_whole_run(setups, plant, name, monkeypatch):
     ctrl = lambda: name  # noqa: E731
     if name == "INV":  # its path is identified through its inverse: once, for both runs
         built = get_controller(name)(make_design(make(), sc, seed=1, path=path), **opts)
-        ctrl, opts = lambda: copy.deepcopy(built), {}  # noqa: E731
+        ctrl, opts = lambda: built, {}  # noqa: E731  (reset by each run)
     full = simulate(ctrl(), make(), sc, seed=1, path=path, keep="all", **opts)
     part = simulate(ctrl(), make(), sc, seed=1, path=path, keep="levels", **opts)
     assert full.kept == "all" and part.kept == "levels"

@@ -169,7 +169,10 @@ class FxLMS(ArrayStateMixin):
         self.reset()
 
     def reset(self) -> None:
-        """Zero weights and history; the generator (if any) back to its demagnetised state."""
+        """The initial state: zero weights and history, adapting at the full step (a freeze
+        or a taper undone), the generator (if any) back to its demagnetised state."""
+        self.fp[K.FP_ADAPT] = 1.0
+        self.fp[K.FP_MU] = self.params.mu
         n_w = self.params.n_taps
         n_x = max(n_w, self.h.size)
         self.w = np.zeros(n_w)
