@@ -863,6 +863,16 @@ def _rig_params(rig_file: Path | None, f0: float | None = None, fs: float | None
 
 
 
+def _hardware_harmonics(backend: str, params, cfg, *, f0: float, fs: float) -> int:
+    """The harmonics of a hardware command's operating point (the one home of the choice):
+    the virtual rig's own (its f0 and fs, docs §13.8), a real card's from ``[scenario]``."""
+    from piezoavc.simulation.rig import rig_scenario
+
+    if backend == "virtual":
+        return rig_scenario(params).n_harmonics
+    return cfg.build_scenario(f0=f0, fs=fs).n_harmonics
+
+
 def _hardware_setup(backend: str, config: Path | None, rig_file: Path | None, block: int,
                     latency: int | None, realtime: bool, seed: int, seconds: float):
     """The configuration, the rig parameters and the backend of a hardware command."""
@@ -956,10 +966,9 @@ def run_cmd(
     f0 = params.f0 if backend == "virtual" else cfg.scenario.f0
     stack_opts = _stack_model_options(stack_file, controller)
     if path_file is not None:
-        from piezoavc.simulation.rig import rig_scenario
         from piezoavc.studies.hardware import load_path, path_controller
 
-        n_h = rig_scenario(params).n_harmonics
+        n_h = _hardware_harmonics(backend, params, cfg, f0=f0, fs=be.fs)
         ctrl, _ = path_controller(controller, load_path(path_file), cfg, be, f0=f0,
                                   n_harmonics=n_h, rig_params=params, options=stack_opts)
     elif backend == "virtual":
@@ -969,10 +978,13 @@ def run_cmd(
         from piezoavc.simulation.runner import stack_options
 
         key = controller.upper().rstrip("E")
+        # the rig's settings, the configured stack, the latency's step, then [control.NAME]
+        # of --config (as `simulate --plant rig` merges them), then --stack
+        opts = {**stack_options(key, cfg),
+                **({"mu": delayed_step(0.05, be.latency)} if key in ("A1", "A2") else {}),
+                **cfg.control_options(key), **stack_opts}
         ctrl = rig_controller(controller, Rig(params, seed=seed), latency=be.latency,
-                              seed=seed, **{**stack_options(key, cfg), **stack_opts},
-                              **({"mu": delayed_step(0.05, be.latency)}
-                                 if key in ("A1", "A2") else {}))
+                              seed=seed, **opts)
     else:
         raise ValueError(f"--path=None is invalid with --backend {backend}: allowed the "
                          "path.json of `piezoavc identify path --backend ...` (docs/hardware.md)")
@@ -1016,10 +1028,9 @@ def run_cmd(
             log.info["units"] = units
             n_run = int(log.info.get("run_samples", log.e.size))
             if n_run >= int(0.4 * be.fs):
-                from piezoavc.simulation.rig import rig_scenario
-
                 att = hwst.attenuation(base, log.e, run_samples=n_run, f0=f0,
-                                       n_harmonics=rig_scenario(params).n_harmonics,
+                                       n_harmonics=_hardware_harmonics(backend, params, cfg,
+                                                                       f0=f0, fs=be.fs),
                                        scale=units["error_per_v"], unit=units["error_unit"])
                 levels = hwst.write_attenuation(tmp, base, log.e, att, units=units)
             else:
@@ -1089,7 +1100,6 @@ def _hardware_measure(kind: str, backend: str, config, rig_file, block, latency,
                       force, excitation, seconds, f0, average=False, repeats=None, min_fit=85.0,
                       max_disturbed=2):
     from piezoavc._limits import check
-    from piezoavc.simulation.rig import rig_scenario
     from piezoavc.studies._output import staged_output
 
     check("--seconds", seconds, lo=0.5, hi=600.0, unit="s")
@@ -1102,7 +1112,7 @@ def _hardware_measure(kind: str, backend: str, config, rig_file, block, latency,
         repeats = 6 if average else 3
     check("--min-fit", min_fit, lo=0.0, hi=100.0, unit="%")
     check("--max-disturbed", max_disturbed, lo=0, integer=True)
-    n_h = rig_scenario(params).n_harmonics
+    n_h = _hardware_harmonics(backend, params, cfg, f0=f0, fs=be.fs)
     n = int(round(seconds * be.fs))
     _compile_notice()
     from piezoavc.studies import hardware as hwst

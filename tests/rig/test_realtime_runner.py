@@ -208,6 +208,18 @@ def test_cli_run_fast_writes_the_log_and_reads_out_the_harmonics(tmp_path):
     assert (out / "run_log.png").stat().st_size > 10_000
     md = (out / "summary.md").read_text()
     assert "missed deadlines: 0" in md and "attenuation against" in md
+    # the settings that ran are in the log: the rig's A2 (its step for the latency)
+    ran = meta["info"]["controller_settings"]
+    assert ran["n_taps"] == 128 and 0 < ran["mu"] < 0.05
+    # [control.NAME] of --config is honoured on the virtual rig, as by `simulate --plant rig`
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[control.A2]\nmu = 0.0123\nn_taps = 96\n")
+    r = CliRunner().invoke(app, ["run", "--backend", "virtual", "--controller", "A2",
+                                 "--seconds", "1", "--baseline-seconds", "0.5", "--config",
+                                 str(cfg), "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0, r.output
+    ran = json.loads((tmp_path / "c" / "run.json").read_text())["info"]["controller_settings"]
+    assert (ran["mu"], ran["n_taps"]) == (0.0123, 96)
     for args, word in ((["--backend", "nidaq"], "backend"), (["--controller", "B7"],
                                                              "controller")):
         r = CliRunner().invoke(app, ["run", *args, "--seconds", "1", "--out",

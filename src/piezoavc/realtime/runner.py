@@ -89,6 +89,23 @@ BLOCK_FIELDS = ("block", "wall_s", "controller_s", "lateness_s", "missed", "xrun
 """Columns of ``blocks.bin`` (float64 records)."""
 
 
+def controller_settings(ctrl: Any) -> dict[str, Any]:
+    """The settings a controller runs with (its params record, plain values only), for the
+    run's log: what ran, whichever file or option set it."""
+    import dataclasses
+
+    core = getattr(ctrl, "core", ctrl)
+    core = getattr(core, "linear", core)  # INV: its linear FxLMS
+    p = getattr(core, "params", None)
+    if p is None or not dataclasses.is_dataclass(p):
+        return {}
+    out = {}
+    for k, v in dataclasses.asdict(p).items():
+        if isinstance(v, bool | int | str) or (isinstance(v, float) and math.isfinite(v)):
+            out[k] = v
+    return out
+
+
 @dataclass(eq=False)
 class RunLog:
     """Everything a run logged.
@@ -367,6 +384,7 @@ class RealtimeRunner:
             "info": {"block": B, "latency": be.latency, "fs": fs, "paced": paced,
                      "backend": repr(be),
                      "controller": getattr(ctrl, "name", type(ctrl).__name__),
+                     "controller_settings": controller_settings(ctrl),
                      "seconds_requested": seconds, "ramp_s": self.ramp,
                      "freeze_after_s": freeze_after, "limits": limits_dict(lim)}})
         if keep:
@@ -502,6 +520,7 @@ class RealtimeRunner:
                 info = {"block": B, "latency": be.latency, "fs": fs, "paced": paced,
                         "backend": repr(be),
                         "controller": getattr(ctrl, "name", type(ctrl).__name__),
+                        "controller_settings": controller_settings(ctrl),
                         "seconds_requested": seconds, "ramp_s": self.ramp,
                         "freeze_after_s": freeze_after, "n_blocks": j, "run_samples": n_run,
                         "phase_jumps": jumps, "os": os_info,
