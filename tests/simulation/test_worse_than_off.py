@@ -78,3 +78,13 @@ def test_a_harmonic_is_raised_only_where_it_is_a_line_both_ways():
     assert "A2 raised 180 Hz by 6.0 dB" in w
     assert said(rec(1.0, 0.0), rec(1e-3, 0.02)) == []  # no disturbance line there
     assert said(rec(1.0, 0.0), rec(1e-3, 0.0)) == []  # noise against noise
+
+
+def test_a_result_repr_is_one_short_line_without_the_signals():
+    from piezoavc.simulation.runner import simulate
+
+    res = simulate("A1", None, Scenario(f0=90.0, fs=3200.0, seconds=0.5))
+    text = repr(res)
+    assert "\n" not in text and len(text) < 160
+    assert text.startswith("SimulationResult(A1 at f0=90 Hz, fs=3200 Hz:")
+    assert f"{res.attenuation_db:.1f} dB at f0" in text and "array" not in text

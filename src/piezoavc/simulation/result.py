@@ -114,6 +114,14 @@ class SimulationResult:
     envelope: np.ndarray | None = None
     envelope_block: int = 0
 
+    def __repr__(self) -> str:
+        """One line: the controller, the operating point, the run and its result (the
+        signals stay out of it; ``res.e``, ``res.u`` hold them)."""
+        att = self.attenuation_db
+        return (f"SimulationResult({self.controller} at f0={self.f0:g} Hz, fs={self.fs:g} Hz: "
+                f"{self.n_samples} samples ({self.kept} kept), {att:.1f} dB at f0, "
+                f"{len(self.warnings)} warning(s))")
+
     @property
     def n_samples(self) -> int:
         """Samples of the whole run (adaptation, settling, measurement)."""
