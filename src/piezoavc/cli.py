@@ -652,7 +652,7 @@ def sweep_cmd(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar."),
     allow_long: bool = _ALLOW_LONG,
 ) -> None:
-    """Run or resume a parameter sweep; writes results.csv (and .parquet with pyarrow), one row per run.
+    """Run or resume a parameter sweep; writes results.csv (.parquet with pyarrow), a row per run.
 
     Exit code 3 when any run diverged or failed (the summary lists them).
     """
