@@ -42,12 +42,13 @@ def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None
     lock_for_command(out)  # one command per folder: a second sweep into it is refused
     if force and Path(out).exists():
         _clear(Path(out), scheduler)
-    res = run_sweep(spec, out, text=text, backend="serial" if serial else "dask",
+    res = run_sweep(spec, out, text=text, backend="serial" if serial else "auto",
                     workers=workers, scheduler=scheduler, progress=progress)
     counts = ", ".join(f"{v} {k}" for k, v in sorted(res.status_counts.items()))
     text = (f"sweep {spec.sweep.name} ({spec.hash}): {res.n_runs} runs, {res.n_done_before} "
             f"already done, {res.n_computed} computed now; {counts}; "
-            f"table {Path(out) / 'results.parquet'}")
+            f"table {Path(out) / 'results.parquet'}; backend {res.backend}: "
+            f"{res.backend_reason}")
     table = res.table
     failed = []
     if len(table):

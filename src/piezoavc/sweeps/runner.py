@@ -22,8 +22,20 @@ Backends
     scheduler (``scheduler="tcp://host:port"``; its workers must be able to import
     ``piezoavc``).  Both call :func:`~piezoavc.sweeps.scenario.execute_run` with the same
     arguments, so their rows are bit-identical (only ``wall_s`` differs).
+    ``"auto"`` (the default): ``"dask"`` when ``workers`` or ``scheduler`` is given,
+    otherwise ``"serial"`` for fewer than :data:`AUTO_SERIAL_BELOW` runs to do (or one CPU),
+    ``"dask"`` above; :attr:`SweepResult.backend_reason` says which ran and why.
 
-dask is imported only inside :func:`_run_dask`.
+Fixed costs of the embedded cluster
+    A freshly spawned worker imports piezoavc and loads every compiled kernel from numba's
+    cache (measured: about 6 s per worker, both at once on 2 cores, plus 2.7 s to start the
+    cluster), which a sweep of a few dozen short runs never earns back.  So the embedded
+    cluster computes the first run of each kind (controller, plant, reference offset) in
+    this process -- which imports and loads everything those runs need -- and then starts
+    its workers by ``fork`` (Linux), so they inherit the loaded code (cluster start 0.5 s).
+    Elsewhere, or with ``scheduler``, workers start as dask starts them.
+
+dask is imported only inside :func:`_run_dask` (and :func:`_embedded_cluster`).
 """
 
 from __future__ import annotations
@@ -44,7 +56,10 @@ from piezoavc.sweeps.spec import RunSpec, SweepSpec, load_spec
 
 __all__ = ["SweepResult", "load_table", "run_sweep"]
 
-Backend = Literal["serial", "dask"]
+Backend = Literal["auto", "serial", "dask"]
+AUTO_SERIAL_BELOW = 24
+"""``backend="auto"`` runs a sweep with fewer runs to do than this serially (measured break-even
+of 2 forked workers on 2 cores: docs/measured.md, ``bench/bench_sweep.py``)."""
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 TIMING_COLUMNS = ("wall_s",)
 """Columns that legitimately differ between otherwise identical runs."""
@@ -64,6 +79,8 @@ class SweepResult:
         Runs of the spec, runs already in the folder at the start, runs computed now.
     spec
         The validated :class:`~piezoavc.sweeps.spec.SweepSpec`.
+    backend, backend_reason
+        The backend that ran (``"serial"``, ``"dask"``, ``"dask@ADDRESS"``) and why.
     """
 
     out: Path
@@ -72,6 +89,8 @@ class SweepResult:
     n_done_before: int
     n_computed: int
     spec: SweepSpec
+    backend: str = "serial"
+    backend_reason: str = ""
 
     @property
     def status_counts(self) -> dict[str, int]:
@@ -199,7 +218,7 @@ def run_sweep(
     spec: SweepSpec | str | os.PathLike[str],
     out: str | os.PathLike[str],
     *,
-    backend: Backend = "dask",
+    backend: Backend = "auto",
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = True,
@@ -216,7 +235,8 @@ def run_sweep(
     out
         Run folder (created; resumed if it holds the same spec).
     backend
-        ``"dask"`` (default: an embedded LocalCluster, or ``scheduler``) or ``"serial"``.
+        ``"auto"`` (default; see the module docstring), ``"dask"`` (an embedded LocalCluster,
+        or ``scheduler``) or ``"serial"``.
     workers
         LocalCluster worker processes (default: the CPU count, at most 8).
     scheduler
@@ -247,8 +267,9 @@ def run_sweep(
         raise ParameterError("text=None is invalid with a SweepSpec: allowed its SWEEP.toml text")
     if scheduler is not None:
         backend = "dask"
-    if backend not in ("serial", "dask"):
-        raise ParameterError(f"backend={backend!r} is invalid: allowed 'serial' or 'dask'")
+    if backend not in ("auto", "serial", "dask"):
+        raise ParameterError(f"backend={backend!r} is invalid: allowed 'auto', 'serial' or "
+                             "'dask'")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise ParameterError(f"workers={workers!r} is invalid: allowed an integer >= 1")
     if workers is not None and scheduler is not None:
@@ -260,9 +281,10 @@ def run_sweep(
     done = _prepare_folder(outp, spec, text)
     runs = spec.runs()
     todo = [r for r in runs if r.index not in done]
+    backend, reason = _choose_backend(backend, len(todo), workers, scheduler)
     session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "pid": os.getpid(),
                "backend": backend if scheduler is None else f"dask@{scheduler}",
-               "workers": workers, "n_runs": len(runs), "done_before": len(done),
+               "backend_reason": reason, "workers": workers, "n_runs": len(runs), "done_before": len(done),
                "todo": [r.index for r in todo]}
     with open(outp / "sessions.jsonl", "a", encoding="utf-8") as fh:
         fh.write(json.dumps(session) + "\n")
@@ -308,7 +330,28 @@ def run_sweep(
             (outp / "figures").mkdir(exist_ok=True)
             save_sweep_overview(table, outp / "figures", swept=list(spec.swept))
     _write_summary(outp, spec, table, len(done), computed)
-    return SweepResult(outp, table, len(runs), len(done), computed, spec)
+    return SweepResult(outp, table, len(runs), len(done), computed, spec,
+                       backend if scheduler is None else f"dask@{scheduler}", reason)
+
+
+def _choose_backend(backend: str, n_todo: int, workers: int | None,
+                    scheduler: str | None) -> tuple[str, str]:
+    """``(backend, why)``; ``"auto"`` resolved (module docstring)."""
+    if backend == "serial":
+        return "serial", "asked for (serial)"
+    if scheduler is not None:
+        return "dask", "asked for (scheduler)"
+    if backend == "dask":
+        return "dask", "asked for (dask)" if workers is None else \
+            f"asked for ({workers} worker{'s' * (workers != 1)})"
+    if workers is not None:
+        return "dask", f"asked for ({workers} worker{'s' * (workers != 1)})"
+    if (os.cpu_count() or 1) < 2:
+        return "serial", "auto: one CPU"
+    if n_todo < AUTO_SERIAL_BELOW:
+        return "serial", (f"auto: {n_todo} run{'s' * (n_todo != 1)} to do, fewer than "
+                          f"{AUTO_SERIAL_BELOW} (workers' start-up would not pay off)")
+    return "dask", f"auto: {n_todo} runs to do (>= {AUTO_SERIAL_BELOW})"
 
 
 def _run_serial(ctx: dict[str, Any], todo: Iterable[RunSpec],
@@ -328,21 +371,79 @@ def _failure_row(r: RunSpec, exc: BaseException) -> dict[str, Any]:
             f"{' '.join(str(exc).split())}", "wall_s": float("nan")}
 
 
+def _run_kind(ctx: dict[str, Any], r: RunSpec) -> tuple:
+    """What decides which modules and compiled kernels a run loads."""
+    run = ctx.get("run", {})
+    return tuple(r.params.get(f"run.{k}", run.get(k)) != 0.0 if k == "f_ref_offset"
+                 else r.params.get(f"run.{k}", run.get(k))
+                 for k in ("controller", "plant", "f_ref_offset"))
+
+
+def _warm_here(ctx: dict[str, Any], todo: list[RunSpec], record) -> list[RunSpec]:
+    """Compute the first run of each kind in this process; return the others.
+
+    This imports and loads (numba cache) what the runs need once, here, so that workers
+    forked afterwards inherit it instead of each loading it again.
+    """
+    from piezoavc.sweeps.scenario import execute_run
+
+    seen: set[tuple] = set()
+    rest = []
+    for r in todo:
+        k = _run_kind(ctx, r)
+        if k in seen:
+            rest.append(r)
+        else:
+            seen.add(k)
+            record(execute_run(ctx, r.index, r.seed, r.params))
+    return rest
+
+
+def _embedded_cluster(n: int):
+    """The embedded LocalCluster: ``n`` workers, one thread each, forked where possible.
+
+    ``fork`` (Linux): the workers inherit this process's loaded modules and compiled kernels;
+    the heap is frozen (:func:`gc.freeze`) around the fork so that the workers' collector does
+    not walk (and copy) the inherited objects.  dask's statistical profiler, which samples the
+    running task every 10 ms, is off (measured: 124 -> 107 ms per short run).
+    """
+    import gc
+    import logging
+    import multiprocessing
+    import sys
+
+    import dask
+    from dask.distributed import LocalCluster
+
+    cfg: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+    fork = sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+    if fork:
+        cfg["distributed.worker.multiprocessing-method"] = "fork"
+        gc.freeze()
+    try:
+        with dask.config.set(cfg):
+            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                host="127.0.0.1", dashboard_address=None,
+                                silence_logs=logging.ERROR)
+    finally:
+        if fork:
+            gc.unfreeze()
+
+
 def _run_dask(ctx: dict[str, Any], todo: list[RunSpec], record, *, workers: int | None,
               scheduler: str | None) -> None:
-    import logging
-
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
     from piezoavc.sweeps.scenario import execute_run
 
     token = uuid.uuid4().hex[:8]
     cluster = None
     if scheduler is None:
-        n = workers or max(1, min(8, os.cpu_count() or 1))
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        todo = _warm_here(ctx, todo, record)
+        if not todo:
+            return
+        n = min(len(todo), workers or max(1, min(8, os.cpu_count() or 1)))
+        cluster = _embedded_cluster(n)
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout=10)
