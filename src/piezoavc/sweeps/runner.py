@@ -58,8 +58,9 @@ __all__ = ["SweepResult", "load_table", "run_sweep"]
 
 Backend = Literal["auto", "serial", "dask"]
 AUTO_SERIAL_BELOW = 24
-"""``backend="auto"`` runs a sweep with fewer runs to do than this serially (measured break-even
-of 2 forked workers on 2 cores: docs/measured.md, ``bench/bench_sweep.py``)."""
+"""``backend="auto"`` runs a sweep with fewer runs to do than this serially: about twice the
+break-even of 2 forked workers over serial for 0.1 s runs on a quiet 2-core machine
+(docs/measured.md "Sweep backends", ``bench/bench_sweep.py``)."""
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 TIMING_COLUMNS = ("wall_s",)
 """Columns that legitimately differ between otherwise identical runs."""
