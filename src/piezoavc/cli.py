@@ -643,7 +643,9 @@ def sweep_cmd(
     study: str | None = typer.Option(None, "--study", help="Built-in study: "
                                      "frequency-mismatch, path-change, step-size, "
                                      "amplitude, robustness, operating-envelope."),
-    workers: int | None = typer.Option(None, "--workers", help="LocalCluster worker processes."),
+    workers: int | None = typer.Option(None, "--workers", help="LocalCluster worker processes "
+                                        "(default: serial below 24 runs to do, else one per "
+                                        "CPU, at most 8)."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running dask "
                                          "scheduler, e.g. tcp://127.0.0.1:8786."),
     serial: bool = typer.Option(False, "--serial", help="Run in this process (no dask)."),
