@@ -15,7 +15,7 @@ def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None
                   progress: bool = True, force: bool = False, allow_long: bool = False
                   ) -> tuple[str, list[str]]:
     """Validate the options, run the sweep; return the summary printed and the failed runs."""
-    from piezoavc.sweeps.runner import run_sweep
+    from piezoavc.sweeps.runner import has_parquet, run_sweep
     from piezoavc.sweeps.spec import load_spec, parse_text
 
     if (spec_file is None) == (study is None):
@@ -47,7 +47,8 @@ def sweep_command(spec_file: Path | None, out: Path, *, study: str | None = None
     counts = ", ".join(f"{v} {k}" for k, v in sorted(res.status_counts.items()))
     text = (f"sweep {spec.sweep.name} ({spec.hash}): {res.n_runs} runs, {res.n_done_before} "
             f"already done, {res.n_computed} computed now; {counts}; "
-            f"table {Path(out) / 'results.parquet'}; backend {res.backend}: "
+            f"table {Path(out) / ('results.parquet' if has_parquet() else 'results.csv')}; "
+            f"backend {res.backend}: "
             f"{res.backend_reason}")
     table = res.table
     failed = []
