@@ -184,10 +184,14 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] =
         Passed to :meth:`matplotlib.figure.Figure.subplots` (``sharex``, ``gridspec_kw``...).
     """
     import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     with mpl.rc_context(RC):
         fig = Figure(figsize=figsize, dpi=DPI)
+        # An Agg canvas (a class, not a backend selection): ``tight_layout`` and a PNG
+        # ``savefig`` then share one renderer, so every text is laid out once, not twice.
+        FigureCanvasAgg(fig)
         axes = fig.subplots(nrows, ncols, squeeze=squeeze, **subplot_kw)
     return fig, axes
 
