@@ -68,7 +68,8 @@ json.dump({"cli_import": t_cli - t_start, "module_imports": t_mods - t_cli,
 """
 
 
-def _run(cmd: list[str], env: dict | None = None, **kw) -> tuple[float, float, subprocess.CompletedProcess]:
+def _run(cmd: list[str], env: dict | None = None,
+         **kw) -> tuple[float, float, subprocess.CompletedProcess]:
     """(wall s, child CPU s, completed process)."""
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -152,8 +153,11 @@ def main() -> None:
                 env = dict(os.environ, NUMBA_CACHE_DIR=cache)
                 wall, cpu, _ = _run([sys.executable, "-m", "piezoavc", "reproduce", "table1",
                                      "-o", str(d / "cold")], env=env)
+                n_index = len(list(Path(cache).rglob("*.nbi")))
+                n_code = len(list(Path(cache).rglob("*.nbc")))
             print(f"cold first run (empty numba cache): {wall:.1f} s wall, {cpu:.1f} s CPU "
-                  "(target <= 20 s quiet)")
+                  f"(target <= 20 s quiet); compiled {n_index} kernels, {n_code} "
+                  "signatures (cache files written)")
     print(f"after: {_load()}")
 
 
