@@ -112,12 +112,18 @@ def test_calibrate_identify_and_control_through_jack(served):
     assert cal["noise_floor"]["error_rms_v"] > 0 and "xruns" in cal
     assert cal["noise_floor"]["error_lines"] == [] and len(cal["repeats"]["fit_percent"]) == 3
     # 2. identify path: the in-process rig's path delayed by the transport (backend latency
-    # + one JACK period), within 10 deg at f0..4f0
+    # + one JACK period), within 10 deg at each harmonic
     _cli("identify", "path", "--backend", "sounddevice", "--config", cfg, "--seconds", 3,
          "--out", d / "path")
     info = json.loads((d / "path" / "path.json").read_text())["info"]
-    ref = identify_path(Rig(seed=0), n_taps=128, n_samples=7500, f0=150.0, n_harmonics=4)
-    f = 150.0 * np.arange(1, 5)
+    # a card's harmonics are its [scenario]'s (the config sets none: the preset's 5), not the
+    # virtual rig's 4
+    from piezoavc.config import load_config
+
+    n_h = load_config(cfg).build_scenario().n_harmonics
+    assert len(info["phase_deg"]) == n_h == 5
+    ref = identify_path(Rig(seed=0), n_taps=128, n_samples=7500, f0=150.0, n_harmonics=n_h)
+    f = 150.0 * np.arange(1, n_h + 1)
     delay = cal["backend_latency"] + st["period"]
     want = np.radians(ref.info["phase_deg"]) - 2 * np.pi * f * delay / 2500.0
     diff = np.degrees(np.angle(np.exp(1j * (np.radians(info["phase_deg"]) - want))))
