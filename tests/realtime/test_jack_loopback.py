@@ -66,7 +66,13 @@ def test_resampling_backend_keeps_the_level_in_band_and_adds_its_filter_delay(ja
         f = fs / 10  # 10 samples a period, whole periods in the record
         n = int(fs)
         u = 0.5 * np.sin(2 * np.pi * f * np.arange(n) / fs)
-        y = plant.run(u)
+        # the filters' level, on a play the real-time loop kept whole: a play with an xrun
+        # or a missed block (a loaded machine; CI measured 0.482 once) is played again
+        for _ in range(3):
+            y = plant.run(u)
+            if plant.counters["xruns"] == 0 and plant.counters["missed"] == 0:
+                break
+        assert plant.counters["xruns"] == 0 and plant.counters["missed"] == 0, plant.counters
         a = harmonic_amplitudes(y[n // 2:], fs, f, 1)[0]
         assert abs(a / 0.5 - 1.0) < 0.01, a  # the level at 0.2 fs/2 passes both filters
         res = calibrate(plant, f0=fs / 25, n_harmonics=3, n_samples=n, **LOOSE)
