@@ -859,7 +859,7 @@ def _capped_step_warning(name: str, info: dict, off_amp, amp, sc: Scenario) -> l
         return []
     did = f"lowered {sc.f0:g} Hz by {att:.1f} dB" if att >= 0 else f"raised {sc.f0:g} Hz by " \
         f"{-att:.1f} dB"
-    if info.get("mu_loop") is not None and info["mu_loop"] <= mu_stab:
+    if info.get("stability_bound") == "loop":  # normalised_step's choice, one home
         held = (f"is held at half the stability limit of its loop, mu_bar = {mu_stab:.3g} "
                 f"(the path peaks far above its gain at f0 at fs = {sc.fs:g} Hz, docs "
                 "§10.3.2)")
