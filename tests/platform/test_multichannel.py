@@ -82,8 +82,13 @@ def test_identified_platform_path_predicts_a_fresh_excitation(platform_path):
     assert np.all(np.diag(g) > 5 * (g.sum(axis=0) - np.diag(g)))
 
 
-def oracle_multiple_error(plant, h, mu, n_w, x, leak=0.0):
-    """The textbook multiple-error FxLMS, one sample at a time with numpy (module doc)."""
+def oracle_multiple_error(plant, h, mu, n_w, x, leak=0.0, v_max=np.inf):
+    """The textbook multiple-error FxLMS, one sample at a time with numpy (module doc).
+
+    With ``v_max``, the output-constrained form of docs §10.9 (Qiu & Hansen's active-set
+    projection): an output beyond the range projects its filter onto ``|w_i . x| = v_max``
+    and is clipped there.
+    """
     n_s, n_a, n_h = h.shape
     w = np.zeros((n_a, n_w))
     xh = np.zeros(max(n_w, n_h))
@@ -99,6 +104,11 @@ def oracle_multiple_error(plant, h, mu, n_w, x, leak=0.0):
         r_new = np.einsum("jil,l->ji", h, xh[:n_h])
         r = np.concatenate([r_new[:, :, None], r[:, :, :-1]], axis=2)
         U[n] = w @ xh[:n_w]
+        for i in np.flatnonzero(np.abs(U[n]) > v_max):
+            excess = U[n, i] - np.sign(U[n, i]) * v_max
+            if n >= n_h + n_w - 1:  # adapting: the projection, frozen/idle: the clip only
+                w[i] -= excess * xh[:n_w] / (xh[:n_w] @ xh[:n_w])
+            U[n, i] = np.sign(U[n, i]) * v_max
         E[n] = plant.step(U[n])
         e_prev = E[n]
     return U, E
@@ -126,6 +136,33 @@ def test_compiled_loop_matches_the_numpy_oracle(platform_path):
     before = np.abs(plat0.copy().run(np.zeros((2500, 3))).T @ c)
     after = np.abs(got.e[-2500:].T @ c)
     assert np.all(after < 0.1 * before)
+
+
+def test_the_command_range_holds_by_projection_as_the_oracle(platform_path):
+    """A range below the unconstrained command: the loop runs to its end at the range
+    (not stopped), the projection as the textbook oracle's, counted per actuator."""
+    plat0, path = platform_path
+    n = 10000
+    x = plat0.reference(n)
+    free = MC.run_closed_loop(plat0.copy(), MC.make_multichannel(path, x[:2500], n_taps=64,
+                                                                 mu_bar=0.01), x)
+    peak = np.max(np.abs(free.u[-2500:]), axis=0)
+    v_max = 0.6 * float(np.min(peak))  # binds on every stack
+    ctrl = MC.make_multichannel(path, x[:2500], n_taps=64, mu_bar=0.01, v_max=v_max)
+    mu = ctrl.consts.mu.copy()
+    got = MC.run_closed_loop(plat0.copy(), ctrl, x)
+    assert not got.diverged
+    assert np.max(np.abs(got.u)) <= v_max
+    assert np.all(got.saturated > 0) and np.array_equal(got.saturated, ctrl.n_saturated)
+    U, E = oracle_multiple_error(plat0.copy(), path.h, mu, 64, x, v_max=v_max)
+    print(f"constrained: u {_rel(got.u, U):.2e}, e {_rel(got.e, E):.2e}, "
+          f"held {got.saturated} samples of {n}")
+    assert _rel(got.u, U) < 1e-9
+    assert _rel(got.e, E) < 1e-9
+    # a range that does not bind changes nothing, bit for bit
+    wide = MC.run_closed_loop(plat0.copy(), MC.make_multichannel(
+        path, x[:2500], n_taps=64, mu_bar=0.01, v_max=2 * float(np.max(np.abs(free.u)))), x)
+    assert np.array_equal(wide.u, free.u) and not np.any(wide.saturated)
 
 
 def test_streaming_step_equals_the_compiled_loop(platform_path):
@@ -194,6 +231,8 @@ def test_channel_counts_and_bad_options_are_refused(platform_path):
         MC.MultiFxLMS(path.h, 0.1, n_taps=0)
     with pytest.raises(ParameterError, match="mu"):
         MC.MultiFxLMS(path.h, -1.0)
+    with pytest.raises(ParameterError, match="v_max"):
+        MC.MultiFxLMS(path.h, 0.1, v_max=0.0)
     with pytest.raises(ParameterError, match="pairs"):
         MC.make_decentralised(path, np.sin(np.arange(100.0)), np.array([0, 1, 7]))
     with pytest.raises(ParameterError, match="n_samples"):

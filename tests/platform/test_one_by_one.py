@@ -25,9 +25,11 @@ from piezoavc.simulation.runner import ClosedLoop
 X0 = 1e-6  # base displacement amplitude, m
 
 
-@pytest.mark.parametrize("f0, fs, n_w, n_h, shrink", [(150.0, 2500.0, 128, 100, 0.0),
-                                                      (97.0, 5000.0, 100, 120, 1e-4)])
-def test_one_by_one_multichannel_is_the_single_axis_a1(f0, fs, n_w, n_h, shrink, rng):
+@pytest.mark.parametrize("f0, fs, n_w, n_h, shrink, u_max", [
+    (150.0, 2500.0, 128, 100, 0.0, np.inf),
+    (97.0, 5000.0, 100, 120, 1e-4, np.inf),
+    (150.0, 2500.0, 128, 100, 0.0, 32.0)])  # binds (docs §10.9): the free run needs 38 V
+def test_one_by_one_multichannel_is_the_single_axis_a1(f0, fs, n_w, n_h, shrink, u_max, rng):
     plant = Plant.paper(fs=fs)
     h = plant.linear_fir(n_h)
     h = h + 5e-4 * np.max(np.abs(h)) * rng.standard_normal(n_h)  # every tap matters
@@ -38,10 +40,12 @@ def test_one_by_one_multichannel_is_the_single_axis_a1(f0, fs, n_w, n_h, shrink,
     mu_bar = normalised_step(PathModel.from_fir(h, fs), f0, fs=fs, time_constant=0.05)[0]
     mu = float(MC.normalised_mu(h[None, None], x[:2000], n_taps=n_w, mu_bar=mu_bar)[0])
     leak = shrink / mu  # leakage gamma with a per-update shrink mu gamma = shrink
-    single = FxLMS(h, FxLMSParams(n_taps=n_w, mu=mu, leak=leak, normalised=False), name="A1")
+    single = FxLMS(h, FxLMSParams(n_taps=n_w, mu=mu, leak=leak, normalised=False,
+                                  u_max=u_max), name="A1")
     u1, e1 = ClosedLoop(DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0), single).run(
         n, compiled=True)
-    multi = MC.MultiFxLMS(h[None, None], np.array([mu]), n_taps=n_w, leak=leak, fs=fs)
+    multi = MC.MultiFxLMS(h[None, None], np.array([mu]), n_taps=n_w, leak=leak, fs=fs,
+                          v_max=u_max)
     dp = DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0)
     xr = dp.reference(n)
     u2 = np.zeros(n)
@@ -53,9 +57,12 @@ def test_one_by_one_multichannel_is_the_single_axis_a1(f0, fs, n_w, n_h, shrink,
     # it controls (the comparison is not of two idle loops) ...
     c = np.exp(-2j * np.pi * f0 * np.arange(2000) / fs)
     print(f"f0 line: {20 * np.log10(abs(e1[:2000] @ c) / abs(e1[-2000:] @ c)):.1f} dB down")
-    assert abs(e1[-2000:] @ c) < 0.3 * abs(e1[:2000] @ c)
+    # (at a binding range less: the command is held below what cancellation needs)
+    assert abs(e1[-2000:] @ c) < (0.3 if np.isinf(u_max) else 0.7) * abs(e1[:2000] @ c)
     # ... and the two are the same loop, bit for bit
     assert np.array_equal(xr, x)
     assert np.array_equal(u1, u2), float(np.max(np.abs(u1 - u2)))
     assert np.array_equal(e1, e2)
     assert np.array_equal(single.weights, multi.w[0])
+    assert single.n_saturated == int(multi.n_saturated[0])
+    assert (single.n_saturated > 0) == np.isfinite(u_max)

@@ -76,18 +76,41 @@ def test_scale_stack_checks_and_copies():
     assert q.arrays.gain[1] == pytest.approx(0.25 * p.arrays.gain[1])
 
 
-def test_a_stack_failure_mid_run_is_reported_per_sensor():
-    healthy = simulate_platform("H", seconds=3.0)
-    failed = simulate_platform("H", seconds=3.0, fail_stack=0, fail_factor=0.1, fail_at_s=1.0)
-    print({j: round(a[1], 1) for j, a in failed.attenuation_db.items()})
-    assert not failed.diverged  # H holds its command range (docs §10.9): no divergence
+@pytest.fixture(scope="module")
+def failure_runs():
+    """Healthy and failed (stack 0 at 10 % from 1 s) 3 s runs of every controller."""
+    out = {}
+    for name in ("A1", "decentralised", "A2", "INV", "H"):
+        out[name] = (simulate_platform(name, seconds=3.0),
+                     simulate_platform(name, seconds=3.0, fail_stack=0, fail_factor=0.1,
+                                       fail_at_s=1.0))
+    return out
+
+
+@pytest.mark.parametrize("name", ["A1", "decentralised", "A2", "INV", "H"])
+def test_a_stack_failure_mid_run_does_not_diverge_and_is_reported(failure_runs, name):
+    """Issue 22: "Stack failure: no divergence; the remaining attenuation per sensor".
+
+    The weakened stack would need about ten times its voltage: the FIR controllers hold the
+    range by projection (docs §10.9) and H by scaled gains, so every run reaches its end;
+    the failed stack's own sensor keeps little, the others keep a reduction.
+    """
+    healthy, failed = failure_runs[name]
     att = [failed.attenuation_db[j][1] for j in range(3)]
+    print(name, [round(a, 1) for a in att], failed.saturated_fraction, failed.u_peak)
+    assert not failed.diverged and failed.cause is None
+    assert np.all(np.isfinite(failed.e_on))
+    assert failed.u_peak <= 100.0  # the stacks' range, never beyond
     assert all(a > 0 for a in att)  # still a reduction on every sensor ...
     assert failed.worst(1) < healthy.worst(1) - 20.0  # ... far less than healthy
-    fir = simulate_platform("A1", seconds=3.0, fail_stack=0, fail_factor=0.1, fail_at_s=1.0)
-    if fir.diverged:  # reported with its sample (after the failure) and cause, not NaN
-        assert fir.sample >= 2500 and fir.cause
-        assert np.all(np.isfinite(fir.e_on))
+    assert sorted(att)[1] > 20.0  # the sensors away from the failed stack keep 20 dB
+    if name != "H":  # the FIR controllers ran at the range after the failure
+        assert failed.saturated_fraction[0] > 0 and healthy.saturated_fraction[0] == 0
+    d = failed.to_dict()
+    assert d["saturated_fraction"] == list(failed.saturated_fraction)
+
+
+def test_stack_failure_options_are_checked():
     with pytest.raises(ParameterError, match="fail_at_s"):
         simulate_platform("A1", seconds=3.0, fail_stack=0, fail_at_s=2.5)
     with pytest.raises(ParameterError, match="factor"):

@@ -206,6 +206,7 @@ class MFXConsts(NamedTuple):
     leak: np.ndarray  # (1,) leakage gamma
     adapt: np.ndarray  # (1,) 1.0 adapting, 0.0 frozen
     active: np.ndarray  # (M, N) 1.0 where the model has a path (the others are skipped)
+    v_max: np.ndarray  # (N,) range of each filter's output (inf: none), docs §10.9
 
 
 class MFXState(NamedTuple):
@@ -220,6 +221,7 @@ class MFXState(NamedTuple):
     r: np.ndarray  # (M, N, 2 n_w) filtered-reference histories r_ji(n), r_ji(n-1), ...
     pos: np.ndarray  # (3,) int64: positions of the newest x and r, samples taken in
     grad: np.ndarray  # (n_w,) scratch of the update
+    n_sat: np.ndarray  # (N,) samples whose output the range constrained, per actuator
 
 
 @njit(cache=True, **_NORC)
@@ -235,6 +237,12 @@ def mfx_step(c, s, x, e_prev, u):
     filtered-reference windows are full (``n_h + n_w - 1`` samples taken in), and the new
     weights and the command come from one pass of the single-axis kernels' vectorised
     update-and-dot: with N = M = 1 and a fixed step this is the single-axis A1, bit for bit.
+
+    Output range (the single-axis output-constrained FxLMS, docs §10.9), per actuator: when
+    ``|u_i| > v_max_i`` the output is clipped to ``sign(u_i) v_max_i`` and, while adapting,
+    ``w_i <- w_i - (u_i - sign(u_i) v_max_i) x_vec_i / |x_vec_i|^2`` (the projection onto the
+    half-space ``|w_i . x_vec_i| <= v_max_i``); ``n_sat[i]`` counts those samples.  Within
+    the range nothing changes, bit for bit.
     """
     n_s, n_a = c.h.shape[0], c.h.shape[1]
     n_h = c.h.shape[2]
@@ -274,10 +282,20 @@ def mfx_step(c, s, x, e_prev, u):
             s.r[j, i, pn] = acc
             s.r[j, i, pn + n_w] = acc
         if adapt:
-            u[i] = CK._update_dot(s.w[i], 1.0 - g * c.leak[0], 1.0, grad, 0, s.xbuf[i], px,
-                                  n_w)
+            ui = CK._update_dot(s.w[i], 1.0 - g * c.leak[0], 1.0, grad, 0, s.xbuf[i], px,
+                                n_w)
         else:
-            u[i] = CK._dot(s.w[i], 0, s.xbuf[i], px, n_w)
+            ui = CK._dot(s.w[i], 0, s.xbuf[i], px, n_w)
+        if abs(ui) > c.v_max[i]:  # False for NaN: the loop's monitor names it
+            u_sat = math.copysign(c.v_max[i], ui)
+            if adapt:
+                xv = s.xbuf[i]
+                gc = (ui - u_sat) / CK._dot(xv, px, xv, px, n_w)  # > 0: w . x_vec != 0
+                for lag in range(n_w):
+                    s.w[i, lag] -= gc * xv[px + lag]
+            ui = u_sat
+            s.n_sat[i] += 1.0
+        u[i] = ui
 
 
 def decentralised_pairs(stacks_xy: np.ndarray, sensors_xy: np.ndarray) -> np.ndarray:
@@ -707,10 +725,16 @@ class MultiFxLMS:
     front
         Optional :class:`StackBank`: generators whose outputs are the references (A2) or
         inverses between the filters and the stacks (INV).
+    v_max
+        Range of the filters' outputs, V (scalar or (N,); ``inf``: none): the stacks' voltage
+        range for A1, A2 and the decentralised loops, the inverses' ``u_limit`` for INV.  The
+        output is held in it by projection (docs §10.9), so a disturbance beyond the range
+        gives a range-limited run, not a stopped one.
     """
 
     def __init__(self, h, mu, *, n_taps: int = 128, leak: float = 0.0, name: str = "A1",
-                 fs: float = PAPER_FS, front: StackBank | None = None) -> None:
+                 fs: float = PAPER_FS, front: StackBank | None = None,
+                 v_max=math.inf) -> None:
         h = np.ascontiguousarray(np.asarray(h, dtype=float))
         require(h.ndim == 3 and h.shape[2] >= 1, "h", f"<shape {h.shape}>",
                 "shape (n_sensors, n_actuators, n_taps)")
@@ -727,8 +751,10 @@ class MultiFxLMS:
         self._no_bank = StackBank.none(self.n_actuators) if front is None else None
         self.n_taps = int(n_taps)
         active = np.any(h != 0.0, axis=2).astype(float)
+        v_max = np.array(np.broadcast_to(np.asarray(v_max, dtype=float), (h.shape[1],)))
+        require(bool(np.all(v_max > 0)), "v_max", v_max, "values > 0 V (inf: no range)")
         self.consts = MFXConsts(h, mu.copy(), np.array([float(leak)]), np.array([1.0]),
-                                active)
+                                active, v_max)
         self.reset()
 
     def reset(self) -> None:
@@ -739,7 +765,8 @@ class MultiFxLMS:
         self.state = MFXState(np.zeros((n_a, self.n_taps)),
                               np.zeros((n_a, 2 * max(self.n_taps, n_h))),
                               np.zeros((n_s, n_a, 2 * self.n_taps)),
-                              np.zeros(3, dtype=np.int64), np.zeros(self.n_taps))
+                              np.zeros(3, dtype=np.int64), np.zeros(self.n_taps),
+                              np.zeros(n_a))
 
     def freeze(self) -> None:
         """Stop adaptation."""
@@ -753,6 +780,11 @@ class MultiFxLMS:
     def w(self) -> np.ndarray:
         """Control filters (N, n_W) (a copy)."""
         return self.state.w.copy()
+
+    @property
+    def n_saturated(self) -> np.ndarray:
+        """Samples since :meth:`reset` whose output the range constrained, per actuator."""
+        return self.state.n_sat.astype(np.int64)
 
     def copy(self) -> MultiFxLMS:
         """An independent copy in the same state."""
@@ -786,16 +818,23 @@ class MultiFxLMS:
 
 
 def make_multichannel(path: MultiPath, x: np.ndarray, *, n_taps: int = 128,
-                      mu_bar=0.01, leak: float = 0.0) -> MultiFxLMS:
-    """A1 on the platform: the full M x N path model, one normalised step."""
+                      mu_bar=0.01, leak: float = 0.0, v_max=math.inf) -> MultiFxLMS:
+    """A1 on the platform: the full M x N path model, one normalised step.
+
+    The commands are held within ``v_max`` V (the stacks' range; :class:`MultiFxLMS`).
+    """
     mu = normalised_mu(path.h, x, n_taps=n_taps, mu_bar=mu_bar)
-    return MultiFxLMS(path.h, mu, n_taps=n_taps, leak=leak, name="A1", fs=path.fs)
+    return MultiFxLMS(path.h, mu, n_taps=n_taps, leak=leak, name="A1", fs=path.fs,
+                      v_max=v_max)
 
 
 def make_decentralised(path: MultiPath, x: np.ndarray, pairs: np.ndarray, *,
                        n_taps: int = 128, mu_bar=0.01,
-                       leak: float = 0.0) -> MultiFxLMS:
-    """N single-axis FxLMS: stack i adapts on sensor ``pairs[i]`` with its own path only."""
+                       leak: float = 0.0, v_max=math.inf) -> MultiFxLMS:
+    """N single-axis FxLMS: stack i adapts on sensor ``pairs[i]`` with its own path only.
+
+    The commands are held within ``v_max`` V (:class:`MultiFxLMS`).
+    """
     pairs = np.asarray(pairs, dtype=int)
     n_s, n_a = path.shape
     require(pairs.shape == (n_a,) and bool(np.all((pairs >= 0) & (pairs < n_s))), "pairs",
@@ -804,7 +843,8 @@ def make_decentralised(path: MultiPath, x: np.ndarray, pairs: np.ndarray, *,
     for i, j in enumerate(pairs):
         h[j, i] = path.h[j, i]
     mu = normalised_mu(path.h, x, n_taps=n_taps, mu_bar=mu_bar, pairs=pairs)
-    return MultiFxLMS(h, mu, n_taps=n_taps, leak=leak, name="decentralised", fs=path.fs)
+    return MultiFxLMS(h, mu, n_taps=n_taps, leak=leak, name="decentralised", fs=path.fs,
+                      v_max=v_max)
 
 
 def make_a2(path: MultiPath, plant, f0: float, x: np.ndarray, *, n_taps: int = 128,
@@ -815,12 +855,13 @@ def make_a2(path: MultiPath, plant, f0: float, x: np.ndarray, *, n_taps: int = 1
     Stack ``i``'s filter takes its own generator's output (:func:`harmonic_bank`) as the
     reference; ``r_ji = H_hat_ji * x_i``, the update and the step normalisation as A1's
     (:func:`normalised_mu` on the generators' outputs for the reference samples ``x``).
+    The commands are held within the stacks' range ``plant.u_max`` (docs §10.9).
     """
     bank = harmonic_bank(plant, path, f0, u_g=u_g, n_harmonics=n_harmonics)
     xr = bank.copy().run(np.asarray(x, dtype=float))
     mu = normalised_mu(path.h, xr, n_taps=n_taps, mu_bar=mu_bar)
     return MultiFxLMS(path.h, mu, n_taps=n_taps, leak=leak, name="A2", fs=path.fs,
-                      front=bank)
+                      front=bank, v_max=plant.u_max)
 
 
 def make_inv(path: MultiPath, bank: StackBank, x: np.ndarray, *, n_taps: int = 128,
@@ -828,12 +869,13 @@ def make_inv(path: MultiPath, bank: StackBank, x: np.ndarray, *, n_taps: int = 1
     """Multichannel INV: A1's FxLMS in front of each stack's Preisach inverse.
 
     ``path`` is the M x N path identified through the inverses (``identify_multipath`` on
-    :class:`Linearised`); ``bank`` the inverses (:func:`inverse_bank`).
+    :class:`Linearised`); ``bank`` the inverses (:func:`inverse_bank`).  The linearised
+    commands are held within the inverses' ``u_limit`` (docs §10.9).
     """
     require(bank.kind == BANK_INVERSE, "bank", bank, "an inverse bank")
     mu = normalised_mu(path.h, x, n_taps=n_taps, mu_bar=mu_bar)
     return MultiFxLMS(path.h, mu, n_taps=n_taps, leak=leak, name="INV", fs=path.fs,
-                      front=bank)
+                      front=bank, v_max=bank.consts.par[:, 1])
 
 
 # ----------------------------------------------------------------------- the closed loop
@@ -890,6 +932,8 @@ class LoopResult:
 
     ``diverged`` with ``sample`` (the first sample of the stop) and ``cause``; the commands
     are zero from ``sample`` on, the errors those of the plant without control.
+    ``saturated`` (N,): samples of the run whose command the range held, per actuator
+    (docs §10.9; a range-limited run is not a diverged one).
     """
 
     u: np.ndarray
@@ -897,14 +941,38 @@ class LoopResult:
     diverged: bool
     sample: int | None
     cause: str | None
+    saturated: np.ndarray | None = None
+
+
+@dataclass(eq=False)
+class LoopMonitor:
+    """The loop's state carried between compiled calls.
+
+    The last errors ``e_prev`` (M,) m/s^2 and the divergence monitor ``mon = [acc, count,
+    ref]`` (``ref``: the first window's energy).
+
+    One monitor passed to consecutive :func:`run_closed_loop` calls makes them one run: the
+    second call's first update uses the first call's last errors and its divergence
+    threshold stays the first window's (the uncontrolled start), not a converged level.
+    """
+
+    e_prev: np.ndarray
+    mon: np.ndarray
+
+    @classmethod
+    def fresh(cls, n_sensors: int) -> LoopMonitor:
+        """A monitor for the start of a run on ``n_sensors`` sensors."""
+        return cls(np.zeros(n_sensors), np.zeros(3))
 
 
 def run_closed_loop(plant, controller: MultiFxLMS, x: np.ndarray, *,
-                    divergence_db: float = 20.0, window_s: float = 0.1) -> LoopResult:
+                    divergence_db: float = 20.0, window_s: float = 0.1,
+                    monitor: LoopMonitor | None = None) -> LoopResult:
     """Run ``controller`` on the platform ``plant`` for the reference ``x`` (n,), compiled.
 
-    Both objects advance (their state continues in time).  ``plant`` is a
-    :class:`~piezoavc.actuator.platform.Platform`.
+    Both objects advance (their state continues in time); with ``monitor``
+    (:class:`LoopMonitor`) the loop's errors and divergence monitor continue too.  ``plant``
+    is a :class:`~piezoavc.actuator.platform.Platform`.
     """
     x = np.ascontiguousarray(np.asarray(x, dtype=float))
     require(x.ndim == 1, "x", f"<shape {x.shape}>", "a 1-D reference")
@@ -917,8 +985,10 @@ def run_closed_loop(plant, controller: MultiFxLMS, x: np.ndarray, *,
     noise = plant.noise(n)
     u = np.zeros((n, plant.n_actuators))
     e = np.zeros((n, plant.n_sensors))
-    e_prev = np.zeros(plant.n_sensors)
-    mon = np.zeros(3)
+    if monitor is None:
+        monitor = LoopMonitor.fresh(plant.n_sensors)
+    e_prev, mon = monitor.e_prev, monitor.mon
+    sat0 = controller.state.n_sat.copy()
     mp = np.array([plant.u_max, max(1.0, round(window_s * plant.fs)),
                    10.0 ** (divergence_db / 10.0)])
     xr = np.zeros(plant.n_actuators)
@@ -935,8 +1005,9 @@ def run_closed_loop(plant, controller: MultiFxLMS, x: np.ndarray, *,
                 controller.front.grow()
             continue
         break
+    saturated = (controller.state.n_sat - sat0).astype(np.int64)
     if status == CK.ST_DONE:
-        return LoopResult(u, e, False, None, None)
+        return LoopResult(u, e, False, None, None, saturated)
     u[k:] = 0.0
     rest = np.zeros((n - k, plant.n_actuators))
     j = 0
@@ -944,7 +1015,7 @@ def run_closed_loop(plant, controller: MultiFxLMS, x: np.ndarray, *,
         j = PK.platform_run(plant.arrays, plant.state, rest, noise[k:], e[k:], j)
         if j < rest.shape[0]:
             plant.grow()
-    return LoopResult(u, e, True, int(k), _CAUSES[int(status)])
+    return LoopResult(u, e, True, int(k), _CAUSES[int(status)], saturated)
 
 
 # ----------------------------------------------------------------------- multichannel H

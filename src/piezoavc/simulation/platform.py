@@ -45,6 +45,10 @@ class PlatformRun:
         The identified path's quality per (sensor, actuator) pair, dB.
     u_peak
         Largest command of the run, V.
+    saturated_fraction
+        Per stack, the fraction of the controlled run's samples whose command the range
+        held (docs §10.9: the FIR controllers' projection, H's scaled gains); a
+        range-limited run runs to its end and is not a diverged one.
     e_off, e_on
         The measured windows (n, M), m/s^2.
     f0, fs, seed, seconds
@@ -60,6 +64,7 @@ class PlatformRun:
     cause: str | None
     quality_db: np.ndarray
     u_peak: float
+    saturated_fraction: tuple[float, ...]
     e_off: np.ndarray
     e_on: np.ndarray
     f0: float
@@ -80,6 +85,7 @@ class PlatformRun:
                 "level_off_db": keyed(self.level_off_db), "level_db": keyed(self.level_on_db),
                 "attenuation_db": keyed(self.attenuation_db), "diverged": self.diverged,
                 "sample": self.sample, "cause": self.cause, "u_peak": self.u_peak,
+                "saturated_fraction": list(self.saturated_fraction),
                 "quality_db": self.quality_db.tolist()}
 
 
@@ -149,9 +155,9 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
         ``fail_at_s`` (s from the start of the controlled run, before the measured window;
         default: the middle of the run) on (:meth:`Platform.scale_stack`); the controller
         keeps its model of the healthy platform.  The FIR loops run in two compiled
-        calls around the failure (the second starts its divergence monitor afresh and
-        takes one sample with a zero previous error); H's block loop applies it at the
-        first block boundary at or after ``fail_at_s``.
+        calls around the failure that continue one run (errors and divergence monitor
+        carried over); H's block loop applies it at the first block boundary at or after
+        ``fail_at_s``.
     """
     require(controller in _CONTROLLERS, "controller", controller,
             " | ".join(repr(c) for c in _CONTROLLERS))
@@ -184,9 +190,11 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
     off = _levels(e_off, fs, f0, n_harmonics)
     on = _levels(e_on, fs, f0, n_harmonics)
     att = {j: {k: off[j][k] - on[j][k] for k in off[j]} for j in off}
+    sat = np.zeros(plant.n_actuators) if res.saturated is None else res.saturated
     return PlatformRun(controller, off, on, att, res.diverged, res.sample, res.cause,
-                       path.quality_db, float(np.max(np.abs(res.u))), e_off, e_on, float(f0),
-                       float(fs), int(seed), float(seconds))
+                       path.quality_db, float(np.max(np.abs(res.u))),
+                       tuple(float(v) / n for v in sat), e_off, e_on, float(f0), float(fs),
+                       int(seed), float(seconds))
 
 
 @dataclass(frozen=True)
@@ -236,25 +244,31 @@ def _window(r: _Run) -> np.ndarray:
 
 
 def _loop(r: _Run, ctrl) -> MC.LoopResult:
-    """The compiled FIR loop, in two calls around a stack failure (``r.fail``)."""
+    """The compiled FIR loop, in two calls around a stack failure (``r.fail``).
+
+    The calls share one :class:`~piezoavc.control.multichannel.LoopMonitor`: one run.
+    """
     if r.fail is None:
         return MC.run_closed_loop(r.plant, ctrl, r.x)
     k, stack, factor = r.fail
     plant, x = r.plant, r.x
-    a = MC.run_closed_loop(plant, ctrl, x[:k])
+    monitor = MC.LoopMonitor.fresh(plant.n_sensors)
+    a = MC.run_closed_loop(plant, ctrl, x[:k], monitor=monitor)
     plant.scale_stack(stack, factor)
     if a.diverged:  # the loop stopped before the failure: the rest without control
         e = plant.run(np.zeros((x.size - k, plant.n_actuators)))
         return MC.LoopResult(np.concatenate([a.u, np.zeros((x.size - k, a.u.shape[1]))]),
-                             np.concatenate([a.e, e]), True, a.sample, a.cause)
-    b = MC.run_closed_loop(plant, ctrl, x[k:])
+                             np.concatenate([a.e, e]), True, a.sample, a.cause, a.saturated)
+    b = MC.run_closed_loop(plant, ctrl, x[k:], monitor=monitor)
     return MC.LoopResult(np.concatenate([a.u, b.u]), np.concatenate([a.e, b.e]), b.diverged,
-                         None if b.sample is None else k + b.sample, b.cause)
+                         None if b.sample is None else k + b.sample, b.cause,
+                         a.saturated + b.saturated)
 
 
 def _run_a1(r: _Run):
     path = _path(r, r.plant, r.ks)
-    ctrl = MC.make_multichannel(path, _window(r), n_taps=r.n_taps, mu_bar=_mu_bar(r, path))
+    ctrl = MC.make_multichannel(path, _window(r), n_taps=r.n_taps, mu_bar=_mu_bar(r, path),
+                                v_max=r.plant.u_max)
     return _loop(r, ctrl), path
 
 
@@ -262,7 +276,7 @@ def _run_decentralised(r: _Run):
     path = _path(r, r.plant, r.ks)
     pairs = MC.decentralised_pairs(r.plant.stacks_xy, r.plant.sensors_xy)
     ctrl = MC.make_decentralised(path, _window(r), pairs, n_taps=r.n_taps,
-                                 mu_bar=_mu_bar(r, path, pairs))
+                                 mu_bar=_mu_bar(r, path, pairs), v_max=r.plant.u_max)
     return _loop(r, ctrl), path
 
 
@@ -300,6 +314,8 @@ def _run_h(r: _Run):
     done = 0
     eps0 = None
     limit = 0.95 * plant.u_max
+    n_sat = 0  # samples of the blocks played with range-scaled gains
+    scaled = False
     fail = r.fail
     while done + 2 * block <= n - n_meas:
         if fail is not None and done >= fail[0]:
@@ -318,21 +334,26 @@ def _run_h(r: _Run):
             rest = plant.run(np.zeros((n - done, n_a)))
             e_all[done:] = rest
             return MC.LoopResult(u_all, e_all, True, done,
-                                 "harmonic error grew 20 dB above the first block's"), path
+                                 "harmonic error grew 20 dB above the first block's",
+                                 np.full(n_a, n_sat)), path
         theta = MC.gauss_newton_step(theta, eps, phi, alpha=r.alpha)
         peak = MC.command_peak(theta, ks, n_a)
-        if peak > limit:  # the command range (docs §10.9): scale back into it
+        scaled = peak > limit
+        if scaled:  # the command range (docs §10.9): scale back into it
             theta *= limit / peak
+            n_sat += 2 * block
     if fail is not None:  # the failure falls in the held part (or at its start)
         cut = max(fail[0], done)
         u = MC.harmonic_command(theta, plant.n_samples, cut - done, f0, fs, ks, n_a)
         u_all[done:cut], e_all[done:cut] = u, plant.run(u)
         plant.scale_stack(fail[1], fail[2])
         done = cut
+    if scaled:  # the held command is the last range-scaled one
+        n_sat += n - done
     u = MC.harmonic_command(theta, plant.n_samples, n - done, f0, fs, ks, n_a)
     u_all[done:] = u
     e_all[done:] = plant.run(u)
-    return MC.LoopResult(u_all, e_all, False, None, None), path
+    return MC.LoopResult(u_all, e_all, False, None, None, np.full(n_a, n_sat)), path
 
 
 _CONTROLLERS: dict[str, Callable[[_Run], tuple[MC.LoopResult, MC.MultiPath]]] = {

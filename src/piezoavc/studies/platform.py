@@ -79,6 +79,7 @@ def _run_data(r: PlatformRun) -> dict[str, Any]:
     m = r.e_on.shape[1]
     return {"controller": r.controller, "diverged": r.diverged, "sample": r.sample,
             "cause": r.cause, "u_peak_v": r.u_peak,
+            "saturated_fraction": {i: f for i, f in enumerate(r.saturated_fraction)},
             "level_off_db": r.level_off_db, "level_db": r.level_on_db,
             "attenuation_db": {j: r.attenuation_db[j][1] for j in range(m)},
             "attenuation_harmonics_db": r.attenuation_db,
@@ -167,7 +168,18 @@ def _describe(plan: RunPlan, r: PlatformRun, params: PlatformParams) -> list[str
             f"Noise floor of one bin: 2 sigma / sqrt(n) = {floor:.1f} dB re 1 m/s^2 (sensor "
             f"noise sigma = {params.sensor_noise_m_s2:g} m/s^2, n = {r.e_on.shape[0]} "
             "samples): a level near it is noise-limited, and so is its attenuation (the "
-            "adapting filter notches part of the noise at f0, so a line can sit below it)."]
+            "adapting filter notches part of the noise at f0, so a line can sit below it).",
+            *_range_note(r)]
+
+
+def _range_note(r: PlatformRun) -> list[str]:
+    """Markdown: which stacks the command range held and how often (none: no lines)."""
+    held = [f"stack {i} {100 * f:.1f} %" for i, f in enumerate(r.saturated_fraction) if f > 0]
+    if not held:
+        return []
+    return ["", f"**Range-limited:** the command range held {', '.join(held)} of the "
+            "samples (docs §10.9): the controller ran to the end at the range, and the "
+            "attenuation above is the best it reaches there."]
 
 
 def run_platform_simulation(controller: str, *, out: str | Path, decentralised: bool = False,
@@ -407,12 +419,13 @@ def _study_summary(name: str, res: dict[str, Any], pts, runs, plan: RunPlan,
             "noise-limited, not a property of the controller.", "",
             "## Worst sensor at f0", "",
             f"| {res['x_label']} | controller | worst f0 (dB) | per sensor at f0 (dB) | "
-            "diverged |", "|---|---|---|---|---|"]
+            "range-limited (% of samples per stack) | diverged |", "|---|---|---|---|---|---|"]
     for p in pts:
         per = ", ".join(f"{a:+.1f}" for a in p["attenuation_db"].values())
+        sat = ", ".join(f"{100 * f:.1f}" for f in p["saturated_fraction"].values())
         div = f"yes, sample {p['sample']} ({p['cause']})" if p["diverged"] else "no"
         text.append(f"| {p['x']} | {p['controller']} | {p['worst_f0_db']:.1f} | {per} | "
-                    f"{div} |")
+                    f"{sat} | {div} |")
     text += ["", "## Every run: every sensor, every harmonic, the total", ""]
     for p, r in zip(pts, runs, strict=True):
         text += [f"### {res['x_label']} = {p['x']}, {r.controller}", "", *_table(r), ""]
