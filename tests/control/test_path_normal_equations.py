@@ -43,3 +43,18 @@ def test_ridge_fit_equals_the_dense_fit_off_the_paper_point():
     assert np.max(np.abs(h - h0)) <= 1e-9 * np.max(np.abs(h0))
     assert np.max(np.abs(P - P0)) <= 1e-9 * np.max(np.abs(P0))
     assert np.max(np.abs(h - h_true)) < 0.01 * np.max(np.abs(h_true))  # and it is the path
+
+
+@settings(max_examples=40, deadline=None)
+@given(N=st.integers(1, 3000), n=st.integers(1, 80), seed=st.integers(0, 2**32 - 1))
+def test_lag_products_equal_scipy_correlate(N, n, seed):
+    """The FFT lag products against scipy.signal.correlate's zero and positive lags."""
+    from scipy.signal import correlate
+
+    rng = np.random.default_rng(seed)
+    a, b = rng.standard_normal(N), 1.0 + rng.standard_normal(N)
+    n = min(n, N)
+    L = sp._fft_length(N)
+    got = sp._lag_products(np.fft.rfft(a, L), np.fft.rfft(b, L), n)
+    want = correlate(a, b, mode="full")[N - 1: N - 1 + n]
+    assert np.max(np.abs(got - want)) <= 1e-12 * np.linalg.norm(a) * np.linalg.norm(b)

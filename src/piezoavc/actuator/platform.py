@@ -25,8 +25,6 @@ from dataclasses import dataclass, field, fields
 from typing import Any, NamedTuple
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 from numba import njit
 
 from piezoavc._numba import NO_REFCOUNT
@@ -472,6 +470,8 @@ class Platform:
         """Butterworth low-pass ``(A, B, C)`` (unit DC gain, strictly proper), or None."""
         if order == 0:
             return None
+        import scipy.signal  # deferred: 1.3 s of start-up for a command without a platform
+
         # the unit-corner prototype, scaled in time by w_c (well conditioned): H_n(s / w_c)
         a, b, c, _ = scipy.signal.zpk2ss(*scipy.signal.butter(order, 1.0, analog=True,
                                                              output="zpk"))
@@ -529,6 +529,8 @@ class Platform:
         aug = np.zeros((ns + n, ns + n))
         aug[:ns, :ns] = a
         aug[:ns, ns:] = b
+        import scipy.linalg  # deferred with scipy.signal (start-up)
+
         e = scipy.linalg.expm(aug / self.fs)  # exact ZOH (Van Loan)
         return (np.ascontiguousarray(e[:ns, :ns]), np.ascontiguousarray(e[:ns, ns:]),
                 np.ascontiguousarray(c), np.ascontiguousarray(d))

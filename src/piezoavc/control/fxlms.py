@@ -38,6 +38,7 @@ import numpy as np
 from piezoavc.actuator import StackActuator
 from piezoavc.actuator import _kernels as AK
 from piezoavc.actuator.family_plant import stack_plant
+from piezoavc.analysis.filters import butter_lowpass_sos, sos_filter
 from piezoavc.analysis.harmonics import db, harmonic_amplitudes, whole_periods
 from piezoavc.control import _kernels as K
 from piezoavc.control.base import (
@@ -448,8 +449,6 @@ def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
     ``(K + 1/2) f0`` (at most 0.45 fs) removes the generator's broadband content.  The
     controller's own filter absorbs the sections' gain and phase at the harmonics.
     """
-    from scipy.signal import butter
-
     sos = []
     K = len(amps)
     if equalise and K > 1:
@@ -470,7 +469,7 @@ def reference_filter(amps, path, *, f0: float, fs: float, lowpass: bool = True,
             sos.append(np.r_[b / a[0], 1.0, a[1:] / a[0]])
     if lowpass:
         f_c = min((K + 0.5) * f0, 0.45 * fs)
-        sos.extend(butter(4, f_c, fs=fs, output="sos"))
+        sos.extend(butter_lowpass_sos(4, f_c, fs))
     return np.array(sos) if sos else None
 
 
@@ -484,15 +483,13 @@ def reference_share(gen, h: np.ndarray, sos: np.ndarray | None, *, f0: float, fs
     normalised step then gives f0 the time constant ``2 / (s mu_bar fs)``
     (:func:`~piezoavc.control.path.normalised_step`).
     """
-    from scipy.signal import sosfilt
-
     n = whole_periods(1.0, f0, fs)
     t = np.arange(2 * n) / fs
     g = gen.copy()
     g.reset()
     x = g.run(u_g * np.sin(2 * math.pi * f0 * t))
     if sos is not None:
-        x = sosfilt(sos, x)
+        x = sos_filter(sos, x)
     r = np.convolve(x, np.asarray(h, dtype=float))[: x.size][-n:]
     p = float(np.mean(r ** 2))
     a1 = float(harmonic_amplitudes(r, fs, f0, 1)[0])

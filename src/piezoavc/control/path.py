@@ -605,22 +605,34 @@ def identify_path(
     return path
 
 
+def _fft_length(n: int) -> int:
+    """A power of two >= ``2 n - 1``: a linear (not circular) correlation of two records."""
+    return 1 << max(1, 2 * n - 2).bit_length()
+
+
+def _lag_products(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
+    """``c_d = sum_m a_{m+d} b_m`` for ``d = 0..n-1`` from the records' real FFTs ``A``, ``B``
+    (of length :func:`_fft_length`): the zero and positive lags of ``scipy.signal.correlate(a,
+    b, "full")``, its test oracle.  numpy's FFT instead of scipy.signal's, whose import
+    alone is 1.3 s of a command's start-up (issue 24)."""
+    return np.fft.irfft(A * np.conj(B), 2 * (A.size - 1))[:n]
+
+
 def _normal_equations(v: np.ndarray, y: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """``(R^T R, R^T y)`` of the Toeplitz regressor ``R[k, i] = v[k - i]`` without forming ``R``.
 
     ``R^T R`` is Toeplitz but for the start of the record: ``(R^T R)_{i, i+d} = r_d -
     sum_{t<i} w_t w_{t+d}`` with ``r_d = sum_m v_{m+d} v_m`` the autocorrelation and ``w`` the
     record reversed (the rows the shifted column loses at the end).  The correlations come
-    from FFTs (``scipy.signal.correlate``), the corrections from one cumulative sum: O(N log
+    from FFTs (:func:`_lag_products`), the corrections from one cumulative sum: O(N log
     N + n^2) instead of the O(N n^2) of ``R.T @ R`` (the dense product is the oracle in the
     tests).  Needs ``N >= 2 n``.
     """
     from numpy.lib.stride_tricks import sliding_window_view
-    from scipy.signal import correlate
 
-    N = v.size
-    r = correlate(v, v, mode="full")[N - 1: N - 1 + n]
-    b = correlate(y, v, mode="full")[N - 1: N - 1 + n]
+    V = np.fft.rfft(v, _fft_length(v.size))
+    r = _lag_products(V, V, n)
+    b = _lag_products(np.fft.rfft(y, _fft_length(v.size)), V, n)
     w = v[::-1][: 2 * n]
     prod = sliding_window_view(w, n)[:n] * w[:n, None]  # prod[t, d] = w_t w_{t+d}
     C = np.vstack([np.zeros((1, n)), np.cumsum(prod, axis=0)[:-1]])  # C[i, d] = sum_{t<i}
@@ -746,10 +758,9 @@ def welch_pair(x: np.ndarray, y: np.ndarray, *, fs: float, nperseg: int
     of the same segments; the tests compare every spectrum with scipy's.
     """
     from numpy.lib.stride_tricks import sliding_window_view
-    from scipy.signal import get_window
 
     step = nperseg - nperseg // 2
-    win = get_window("hann", nperseg)
+    win = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(nperseg) / nperseg)  # periodic Hann
     segs = []
     for r in (x, y):
         seg = sliding_window_view(np.asarray(r, dtype=float), nperseg)[::step]
