@@ -100,7 +100,7 @@ def stack_sample(pf, nodes, table, X, S, M, N, E):
     return pf[PF_HEIGHT] * (-(n_E * E + n_0) / n_g), n_g, P
 
 
-@njit(cache=True, inline="always", **_NORC)
+@njit(cache=True, **_NORC)
 def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
     """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
 
