@@ -44,8 +44,8 @@ LAYERS: tuple[frozenset[str], ...] = (
     frozenset({"", "materials", "errors", "_numba", "_log", "_limits", "_progress",
                "interfaces", "paper"}),  # root
     frozenset({"hysteresis", "actuator", "lti", "analysis"}),  # pure numerics
-    frozenset({"identification", "control"}),
-    frozenset({"simulation"}),
+    frozenset({"identification", "control", "_warm"}),
+    frozenset({"simulation", "_warm_child"}),
     frozenset({"realtime"}),
     frozenset({"plotting", "config", "sweeps", "studies", "report", "export", "runs",
                "results"}),

@@ -609,6 +609,9 @@ def reproduce_table1_cmd(
     from piezoavc.studies.reproduce import reproduce_table1
 
     _compile_notice()
+    from piezoavc import _warm
+
+    _warm.start()  # cold cache: H's loop compiles on the other core while A1/A2 run
     try:
         with activity("reproduce table1"):
             data = reproduce_table1(out, json_path=json_file, seconds=seconds)

@@ -73,8 +73,10 @@ def _sos_run(sos, x, out):
 
 
 def sos_filter(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``x`` (n,) through the second-order sections ``sos`` (m, 6) from rest
-    (``scipy.signal.sosfilt``'s result with its default zero initial state)."""
+    """``x`` (n,) through the second-order sections ``sos`` (m, 6) from rest.
+
+    ``scipy.signal.sosfilt``'s result with its default zero initial state.
+    """
     sos = np.ascontiguousarray(np.asarray(sos, dtype=float))
     require(sos.ndim == 2 and sos.shape[1] == 6 and bool(np.all(sos[:, 3] == 1.0)), "sos",
             f"<shape {sos.shape}>", "rows [b0, b1, b2, 1, a1, a2]")

@@ -611,10 +611,12 @@ def _fft_length(n: int) -> int:
 
 
 def _lag_products(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
-    """``c_d = sum_m a_{m+d} b_m`` for ``d = 0..n-1`` from the records' real FFTs ``A``, ``B``
-    (of length :func:`_fft_length`): the zero and positive lags of ``scipy.signal.correlate(a,
-    b, "full")``, its test oracle.  numpy's FFT instead of scipy.signal's, whose import
-    alone is 1.3 s of a command's start-up (issue 24)."""
+    """``c_d = sum_m a_{m+d} b_m`` for ``d = 0..n-1`` from the records' real FFTs.
+
+    ``A``, ``B`` of length :func:`_fft_length`: the zero and positive lags of
+    ``scipy.signal.correlate(a, b, "full")``, its test oracle.  numpy's FFT instead of
+    scipy.signal's, whose import alone is 1.3 s of a command's start-up (issue 24).
+    """
     return np.fft.irfft(A * np.conj(B), 2 * (A.size - 1))[:n]
 
 

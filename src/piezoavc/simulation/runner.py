@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoavc import __version__
+from piezoavc import __version__, _warm
 from piezoavc.actuator import _kernels as AK
 from piezoavc.actuator.family_plant import stack_plant
 from piezoavc.analysis.harmonics import (
@@ -289,6 +289,7 @@ class ClosedLoop:
                 st, k = K.fx_loop(*p.kernel_args, *c.kernel_args, self.mon, self.mp, xb, ab, u,
                                   e, self.lstate, k)
             else:
+                _warm.wait()  # a cold cache's H loop compiled in the background (issue 24)
                 st, k = K.h_loop(*p.kernel_args, *c.kernel_args, self.mon, self.mp, xb, u, e,
                                  self.lstate, k)
             if int(st) != K.ST_ROOM:
