@@ -39,8 +39,11 @@ WAIT_S = 300.0
 
 
 def h_loop_cached() -> bool:
-    """True if numba's cache holds a compiled :func:`~piezoavc.control._kernels.h_loop` for
-    the current source (any signature); True as well when that cannot be read (no child)."""
+    """True if numba's cache holds a compiled :func:`~piezoavc.control._kernels.h_loop`.
+
+    For the current source, any signature; True as well when that cannot be read (then no
+    child is started).
+    """
     try:
         return bool(CK.h_loop._cache._cache_file._load_index())
     except Exception:  # numba's cache internals changed: do not second-guess them
