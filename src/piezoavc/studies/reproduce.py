@@ -18,6 +18,7 @@ from typing import Any
 
 from piezoavc import __version__
 from piezoavc.plotting.control import save_control_figures
+from piezoavc.plotting.parallel import draw_groups
 from piezoavc.runs import build_run
 from piezoavc.simulation.plant import Plant
 from piezoavc.studies._output import (
@@ -183,9 +184,10 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
                     lines.append(f"{plant},{name},{meas},{v[1]:.6g},{v[2]:.6g},{v[3]:.6g}")
         (tmp / "table1.csv").write_text("\n".join(lines) + "\n")
         figs: list[str] = []
-        if figures:
-            figs += save_control_figures(cont, tmp)
-            figs += save_control_figures(stair, tmp, prefix="staircase_")
+        if figures:  # the two plants' figures on two cores (plotting.parallel)
+            figs += draw_groups([lambda: save_control_figures(cont, tmp),
+                                 lambda: save_control_figures(stair, tmp,
+                                                              prefix="staircase_")])
         a1, a2, h = data["A1"], data["A2"], data["H"]
         summary = [
             "# Table 1 reproduction (piezoavc reproduce table1)", "",
