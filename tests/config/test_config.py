@@ -115,6 +115,8 @@ SPEC_VALUES = {
     "hardware.reference_channel": 1,
     "hardware.error_channel": 2,
     "hardware.command_channel": 1,
+    "hardware.error_channels": [],
+    "hardware.command_channels": [],
     "hardware.reference_v_per_fs": 2.0,
     "hardware.error_v_per_fs": 10.0,
     "hardware.command_v_per_fs": 10.0,

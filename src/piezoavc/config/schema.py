@@ -704,6 +704,10 @@ _DEFAULT_UNITS: dict[str, Any] = {"error_sensitivity": (9.80665, "m/s^2"),
 9.80665 m/s^2; tests/realtime check it with pint)."""
 
 
+_CHANNEL_LIST = ("[] (none: the single-axis layout) or a list of distinct {what} >= 1"
+                 "{other}, both lists given together")
+
+
 class HardwareSection(_Section):
     """A sound card or DAQ in the loop: device, channel map, calibration, safety limits.
 
@@ -743,6 +747,21 @@ class HardwareSection(_Section):
         1, unit="-", allowed="an integer >= 1", ge=1,
         description="Output channel of the command (to the amplifier).",
         default_source=("docs/hardware.md: wiring, output 1 = command", "ASSUMED"),
+    )
+    error_channels: list[int] = _field(
+        [], unit="-", allowed=_CHANNEL_LIST.format(what="inputs", other=" other than "
+                                                   "reference_channel"),
+        description="Input channels of the M errors of a multichannel backend (one sensor "
+        "each, in the order of the path's rows; --backend jack-multi, docs/platform.md); "
+        "empty: the single-axis layout (error_channel).",
+        default_source=("docs/platform.md: a single-axis rig has no channel lists", "ASSUMED"),
+    )
+    command_channels: list[int] = _field(
+        [], unit="-", allowed=_CHANNEL_LIST.format(what="outputs", other=""),
+        description="Output channels of the N commands of a multichannel backend (one "
+        "amplifier and stack each, in the order of the path's columns; command i is "
+        "calibrated on error i); empty: the single-axis layout (command_channel).",
+        default_source=("docs/platform.md: a single-axis rig has no channel lists", "ASSUMED"),
     )
     reference_v_per_fs: float = _field(
         2.0, unit="V", allowed=_POSITIVE, gt=0,
@@ -856,6 +875,15 @@ class HardwareSection(_Section):
 
     @model_validator(mode="after")
     def _distinct_inputs(self) -> HardwareSection:
+        for name in ("error_channels", "command_channels"):
+            chans = getattr(self, name)
+            if any(c < 1 for c in chans) or len(set(chans)) != len(chans) or (
+                    name == "error_channels" and self.reference_channel in chans):
+                raise _FieldError(name, chans, type(self).allowed(name).replace(
+                    "reference_channel", f"reference_channel = {self.reference_channel}"))
+        if bool(self.error_channels) != bool(self.command_channels):
+            name = "command_channels" if self.error_channels else "error_channels"
+            raise _FieldError(name, getattr(self, name), type(self).allowed(name))
         if self.reference_channel == self.error_channel:
             raise _FieldError("error_channel", self.error_channel,
                               f"an input other than reference_channel = "
@@ -1234,7 +1262,7 @@ def dump_config(cfg: PiezoavcConfig, *, sources: bool = True, header: str | None
                     note += f": eq. (14) gives {derived[name]:.6g} {cls.unit(name)}"
                 body.append((note, comment))
             else:
-                body.append((f"{name} = {toml_value(v)}", comment))
+                body.append((f"{name} = {_toml_list(v)}", comment))
         width = min(max((len(c) for c, _ in body if not c.startswith("#")), default=0), 34)
         for code, comment in body:
             lines.append(f"{code:<{width}}  {comment}" if sources else code)
