@@ -618,8 +618,10 @@ def reproduce_table1_cmd(
 
 
 _RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezoavc rig show`).")
-_BACKEND_HELP = ("I/O backend: virtual (the rig in this process) or sounddevice (a sound "
-                 "card through PortAudio: JACK, ALSA, CoreAudio, WASAPI; see docs/hardware.md).")
+_BACKEND_HELP = ("I/O backend: virtual (the rig in this process), sounddevice (a sound "
+                 "card through PortAudio: JACK, ALSA, CoreAudio, WASAPI; see docs/hardware.md) "
+                 "or jack-multi (N commands and M errors through a JACK client, the [hardware] "
+                 "lists command_channels and error_channels; docs/platform.md).")
 _CONFIG_HELP = ("Configuration TOML over the paper preset: [hardware] (device, channels, volts "
                 "per full scale, safety limits), [scenario] (f0, fs), [control.NAME], [rig].")
 _PLATFORM_HELP = ("TOML file with a [platform] table over the platform preset (see "
@@ -928,8 +930,12 @@ def _platform_serve(jack: bool, config, seconds, status, base, seed, peer) -> No
     check("--seconds", seconds, lo=0.0, unit="s")
     cfg = _load("paper", config)
     plan = build_run(None, plant="platform", config=cfg)
-    server = PlatformServer(cfg.hardware, plan.platform, f0=plan.scenario.f0, seed=seed,
-                            base=base, peer=peer or "piezoavc-multichannel")
+    hw = cfg.hardware  # the peer's ports: the [hardware] lists when given (jack-multi's)
+    server = PlatformServer(hw, plan.platform, f0=plan.scenario.f0, seed=seed, base=base,
+                            reference_channel=hw.reference_channel,
+                            sensor_channels=list(hw.error_channels) or None,
+                            command_channels=list(hw.command_channels) or None,
+                            peer=peer or "piezoavc-multichannel")
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: server.stop())
     signal.signal(signal.SIGUSR1, lambda *_: server.set_base(not server.base))
@@ -1199,6 +1205,11 @@ def run_cmd(
         baseline_seconds = max(0.5, min(3.0, seconds))
     setup, be = _hardware_setup(backend, config, rig_file, block, latency, realtime,
                                 seed, seconds)
+    if getattr(be, "multichannel", False):
+        _run_multi(be, setup, controller=controller, seconds=seconds,
+                   baseline_seconds=baseline_seconds, path_file=path_file, out=out,
+                   baseline=baseline, stack_file=stack_file, netcdf=fmt is _SignalFormat.netcdf)
+        return
     cfg = setup.config
     _compile_notice()
     from piezoavc.runs import build_run
@@ -1294,6 +1305,51 @@ def run_cmd(
         raise typer.Exit(EXIT_DIVERGED)
 
 
+def _run_multi(be, setup, *, controller: str, seconds: float, baseline_seconds: float,
+               path_file: Path | None, out: Path | None, baseline: Path | None,
+               stack_file: Path | None, netcdf: bool) -> None:
+    """``run`` through a multichannel backend (:func:`piezoavc.studies.hardware_multi.run_multi`):
+    every input checked before the backend starts, the folder staged (complete or absent)."""
+    from piezoavc.studies import hardware_multi as hwm
+    from piezoavc.studies._output import staged_output
+
+    key = controller.upper()
+    if key not in hwm.CONTROLLERS:
+        raise ValueError(f"--controller={controller!r} is invalid with --backend jack-multi: "
+                         f"allowed {' or '.join(hwm.CONTROLLERS)} (A2 and INV need a hysteresis "
+                         "model per stack, which a multichannel backend does not have; "
+                         "simulate --plant platform runs them)")
+    for opt, given in (("--baseline", baseline), ("--stack", stack_file)):
+        if given is not None:
+            raise ValueError(f"{opt}={str(given)!r} is invalid with --backend jack-multi: "
+                             "allowed without it (the baseline is measured first)")
+    if netcdf:
+        raise ValueError("--format=netcdf is invalid with --backend jack-multi: allowed json "
+                         "(the signals go into signals.npz)")
+    if path_file is None:
+        raise ValueError("--path=None is invalid with --backend jack-multi: allowed the "
+                         "path.json of `piezoavc identify path --backend jack-multi` "
+                         "(docs/platform.md)")
+    path, info = hwm.load_multipath(path_file)
+    sc = setup.scenario
+    hwm.check_multipath(path_file, path, info, be, f0=sc.f0)
+    if out is None:
+        out = Path(f"run-{key}-multichannel")
+    _compile_notice()
+    with staged_output(out, "run") as tmp:
+        typer.echo(f"run: control-off baseline ({baseline_seconds:g} s), then {key} for "
+                   f"{seconds:g} s through {be!r}", err=True)
+        res = hwm.run_multi(be, setup.config, tmp, path=path, info=info, controller=key,
+                            seconds=seconds, baseline_seconds=baseline_seconds, f0=sc.f0,
+                            n_harmonics=sc.n_harmonics, measure=sc.measure,
+                            path_file=str(path_file))
+    typer.echo(f"{res['line']}; {out}/summary.md")
+    if res["diverged"]:
+        typer.echo(f"error: {key} diverged at sample {res['sample']} ({res['cause']}); its "
+                   f"commands are zero from there; {out}", err=True)
+        raise typer.Exit(EXIT_DIVERGED)
+
+
 def _stack_model(stack_file: Path | None, cfg: Any, *, plant: str = "paper",
                  creep_file: Path | None = None) -> Any:
     """The stack model of ``--stack FILE`` and ``--creep-model FILE``
@@ -1364,6 +1420,11 @@ def _hardware_measure(kind: str, backend: str, config, rig_file, block, latency,
     from piezoavc.studies import hardware as hwst
 
     study = hwst.calibrate_study if kind == "calibrate" else hwst.identify_path_study
+    if getattr(be, "multichannel", False):  # N commands, M errors: per channel, M x N path
+        from piezoavc.studies import hardware_multi as hwm
+
+        study = (hwm.calibrate_multi_study if kind == "calibrate"
+                 else hwm.identify_multipath_study)
     with staged_output(out, kind) as tmp:
         res = study(be, cfg, tmp, f0=f0, n_harmonics=n_h, excitation=excitation,
                     n_samples=n, seed=seed, average=average, repeats=repeats,

@@ -23,7 +23,10 @@ use.
 
 from importlib import import_module
 
-from piezoavc.realtime import sounddevice_backend  # noqa: F401  (fills the backend registry)
+from piezoavc.realtime import (  # noqa: F401  (fill the backend registry)
+    multichannel_backend,
+    sounddevice_backend,
+)
 
 _NAMES = {
     "Backend": "backend", "BackendPlant": "backend", "BackendSettings": "backend",

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from piezoavc.errors import ParameterError, require
-from piezoavc.realtime.backend import BackendPlant, play_blocks
+from piezoavc.realtime.backend import BackendPlant, BackendSettings, play_blocks, register_backend
 from piezoavc.realtime.calibrate import calibrate
 from piezoavc.realtime.served_rig import _quiet_jack
 
@@ -66,8 +66,13 @@ def _channels(name: str, value, n_min: int = 1) -> list[int]:
     return chans
 
 
+@register_backend("jack-multi")
 class JackMultiBackend:
     """N commands out, M errors and a reference in, through a JACK client (module docstring).
+
+    Registered as ``jack-multi`` (``piezoavc calibrate / identify path / run --backend
+    jack-multi``): built from ``[hardware]`` ``error_channels``, ``command_channels`` and
+    ``reference_channel`` (:meth:`from_settings`).
 
     Parameters
     ----------
@@ -92,6 +97,8 @@ class JackMultiBackend:
     """
 
     paced = True
+    multichannel = True
+    """The commands take the multichannel path (N x M calibration, path and run)."""
 
     def __init__(self, hardware, *, fs: float, error_channels, command_channels,
                  reference_channel: int = 1, block: int = 10, latency: int | None = None,
@@ -134,6 +141,25 @@ class JackMultiBackend:
         self.xruns = 0
         self.last_lateness = math.nan
         self.period: int | None = None
+
+    @classmethod
+    def from_settings(cls, s: BackendSettings) -> JackMultiBackend:
+        """The layout of ``s.hardware``'s channel lists at ``s.fs`` (``[hardware]``
+        ``error_channels`` and ``command_channels``, refused when empty)."""
+        hw = s.hardware
+        require(hw is not None, "hardware", None, "the [hardware] section")
+        for name in ("error_channels", "command_channels"):
+            require(bool(getattr(hw, name)), f"hardware.{name}", getattr(hw, name),
+                    "a list of channels >= 1 for --backend jack-multi (e.g. error_channels = "
+                    "[2, 3, 4], command_channels = [1, 2, 3]; docs/platform.md)")
+        require(len(hw.error_channels) >= len(hw.command_channels), "hardware.error_channels",
+                list(hw.error_channels), f"at least as many sensors as the "
+                f"{len(hw.command_channels)} command_channels (command i is calibrated on "
+                "error i)")
+        return cls(hw, fs=s.fs, error_channels=list(hw.error_channels),
+                   command_channels=list(hw.command_channels),
+                   reference_channel=int(hw.reference_channel), block=s.block,
+                   latency=s.latency)
 
     # ---- the callback: moves samples only ----------------------------------------------------
     def _process(self, frames: int) -> None:

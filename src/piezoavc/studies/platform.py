@@ -47,7 +47,8 @@ from piezoavc.runs import RunPlan, build_run
 from piezoavc.simulation.platform import PlatformRun, simulate_platform
 from piezoavc.studies._output import check_output, staged_output, write_json
 
-__all__ = ["STUDIES", "run_platform_simulation", "run_platform_study"]
+__all__ = ["STUDIES", "run_data", "run_platform_simulation", "run_platform_study",
+           "write_platform_result"]
 
 def _plan(controller: str | None, *, config: Any = None, platform_file: Any = None,
           f0: float | None = None, fs: float | None = None, seconds: float | None = None,
@@ -73,8 +74,9 @@ def _rms_db(e: np.ndarray) -> np.ndarray:
     return 20 * np.log10(np.maximum(np.sqrt(np.mean(e**2, axis=0)), 1e-300))
 
 
-def _run_data(r: PlatformRun) -> dict[str, Any]:
-    """The JSON fields of one run (per-sensor, per-harmonic dicts keyed by integers)."""
+def run_data(r: PlatformRun) -> dict[str, Any]:
+    """The JSON fields of one platform run (per-sensor, per-harmonic dicts keyed by
+    integers), simulated or through a backend."""
     off, on = _rms_db(r.e_off), _rms_db(r.e_on)
     m = r.e_on.shape[1]
     return {"controller": r.controller, "diverged": r.diverged, "sample": r.sample,
@@ -170,6 +172,49 @@ def _describe(plan: RunPlan, r: PlatformRun, params: PlatformParams) -> list[str
             "adapting filter notches part of the noise at f0, so a line can sit below it)."]
 
 
+def write_platform_result(tmp: Path, r: PlatformRun, data: dict[str, Any], *, heading: str,
+                          describe: list[str], n_harmonics: int, title: str,
+                          figures: bool = True) -> list[str]:
+    """Write one platform run's folder: ``result.json`` (``data``), ``levels.csv``,
+    ``spectra.png`` and ``summary.md``; returns the figures' names.
+
+    The one writer of a platform run, simulated (``simulate --plant platform``) or through
+    a multichannel backend (``run --backend jack-multi``, :mod:`piezoavc.studies.hardware_multi`):
+    ``r`` holds the levels ``[sensor][harmonic]`` (dB re 1 m/s^2) and the measured windows
+    ``e_off``, ``e_on`` (m/s^2); ``heading`` and ``describe`` open the summary.
+    """
+    write_json(tmp / "result.json", data)
+    lines = ["sensor,harmonic,frequency_hz,off_db,level_db,attenuation_db"]
+    for j in sorted(r.level_off_db):
+        for k in sorted(r.level_off_db[j]):
+            lines.append(f"{j},{k},{k * r.f0:g},{r.level_off_db[j][k]:.6g},"
+                         f"{r.level_on_db[j][k]:.6g},{r.attenuation_db[j][k]:.6g}")
+    (tmp / "levels.csv").write_text("\n".join(lines) + "\n")
+    figs = []
+    if figures:
+        figs.append(save_platform_spectra(
+            r.e_off, r.e_on, fs=r.fs, f0=r.f0, n_harmonics=n_harmonics,
+            path=tmp / "spectra.png", attenuation_db=r.attenuation_db, title=title))
+    worse = _worse(r)
+    text = [heading, "", *describe, "", f"Worst sensor at f0: {r.worst(1):.1f} dB.", "",
+            *_table(r), ""]
+    if worse:
+        text += ["**Where the controller makes it worse** (below control off):", "",
+                 *[f"- {w}" for w in worse], ""]
+    else:
+        text += ["No harmonic and no sensor's total is worse than control off.", ""]
+    text += ["**Outside the measured harmonics** (lines on the higher harmonics of f0 "
+             "folded about fs, made by the stacks' hysteresis under the command, and the "
+             "noise):", "", *[f"- {w}" for w in _other_lines(r, n_harmonics)], ""]
+    if r.controller != "H":
+        text += [f"{r.controller} has a single-sine reference at f0: it does not drive 2f0 "
+                 "and higher; what it does there is the stacks' hysteresis under its command "
+                 "(docs/platform.md).", ""]
+    text += ["Figures: " + (", ".join(figs) if figs else "none"), ""]
+    (tmp / "summary.md").write_text("\n".join(text))
+    return figs
+
+
 def run_platform_simulation(controller: str, *, out: str | Path, decentralised: bool = False,
                             config: Any = None, platform_file: str | Path | None = None,
                             f0: float | None = None, fs: float | None = None,
@@ -219,44 +264,18 @@ def run_platform_simulation(controller: str, *, out: str | Path, decentralised: 
         raise DivergenceError(f"{name} on the platform diverged at sample {r.sample} "
                               f"({r.cause})", sample=int(r.sample or 0), cause=str(r.cause))
     sc = plan.scenario
-    data = {"kind": "platform", "plant": "platform", **_run_data(r),
+    data = {"kind": "platform", "plant": "platform", **run_data(r),
             "scenario": {"f0": sc.f0, "fs": sc.fs, "n_harmonics": sc.n_harmonics,
                          "seconds": sc.seconds, "measure": sc.measure},
             "seed": seed, "quality_db": r.quality_db.tolist(),
             "platform": dataclasses.asdict(plan.platform), "sources": dict(plan.sources)}
+    heading = (f"# piezoavc simulate --plant platform --controller {plan.controller}"
+               + (" --decentralised" if decentralised else ""))
     with staged_output(out, "simulate") as tmp:
-        write_json(tmp / "result.json", data)
-        lines = ["sensor,harmonic,frequency_hz,off_db,level_db,attenuation_db"]
-        for j in sorted(r.level_off_db):
-            for k in sorted(r.level_off_db[j]):
-                lines.append(f"{j},{k},{k * sc.f0:g},{r.level_off_db[j][k]:.6g},"
-                             f"{r.level_on_db[j][k]:.6g},{r.attenuation_db[j][k]:.6g}")
-        (tmp / "levels.csv").write_text("\n".join(lines) + "\n")
-        figs = []
-        if figures:
-            figs.append(save_platform_spectra(
-                r.e_off, r.e_on, fs=sc.fs, f0=sc.f0, n_harmonics=sc.n_harmonics,
-                path=tmp / "spectra.png", attenuation_db=r.attenuation_db,
-                title=f"{name} on the platform: every sensor, control off and on"))
-        worse = _worse(r)
-        text = [f"# piezoavc simulate --plant platform --controller {plan.controller}"
-                + (" --decentralised" if decentralised else ""), "",
-                *_describe(plan, r, plan.platform), "",
-                f"Worst sensor at f0: {r.worst(1):.1f} dB.", "", *_table(r), ""]
-        if worse:
-            text += ["**Where the controller makes it worse** (below control off):", "",
-                     *[f"- {w}" for w in worse], ""]
-        else:
-            text += ["No harmonic and no sensor's total is worse than control off.", ""]
-        text += ["**Outside the measured harmonics** (lines on the higher harmonics of f0 "
-                 "folded about fs, made by the stacks' hysteresis under the command, and the "
-                 "noise):", "", *[f"- {w}" for w in _other_lines(r, sc.n_harmonics)], ""]
-        if name != "H":
-            text += [f"{name} has a single-sine reference at f0: it does not drive 2f0 and "
-                     "higher; what it does there is the stacks' hysteresis under its command "
-                     "(docs/platform.md).", ""]
-        text += ["Figures: " + (", ".join(figs) if figs else "none"), ""]
-        (tmp / "summary.md").write_text("\n".join(text))
+        write_platform_result(tmp, r, data, heading=heading,
+                              describe=_describe(plan, r, plan.platform),
+                              n_harmonics=sc.n_harmonics, figures=figures,
+                              title=f"{name} on the platform: every sensor, control off and on")
     return data
 
 
@@ -264,7 +283,7 @@ def run_platform_simulation(controller: str, *, out: str | Path, decentralised: 
 def _point(name: str, x: Any, params: PlatformParams, plan: RunPlan, seed: int,
            **kw: Any) -> dict[str, Any]:
     r = _simulate(name, params, plan, seed=seed, **kw)
-    return {"x": x, **_run_data(r), "_run": r}
+    return {"x": x, **run_data(r), "_run": r}
 
 
 def _coupling(plan: RunPlan, seed: int) -> dict[str, Any]:
