@@ -124,7 +124,8 @@ def calibrate_multi_study(be, cfg, out: Path, *, f0: float, n_harmonics: int,
                               **checks)
     firs = [np.asarray(c.pop("_h"), float) for c in cals]
     u = hw.units()
-    for c in cals:
+    for c, h in zip(cals, firs, strict=True):
+        c["n_taps"] = int(h.size)
         c["command_channel"] = int(be.commands[c["actuator"]])
         c["error_channel"] = int(be.errors[c["sensor"]])
         c["magnitude_per_stack_v"] = [m * u["error_per_v"] / u["stack_v_per_v"]
