@@ -102,15 +102,15 @@ class _Pair:
     """Stack ``i`` -> sensor ``j`` of the in-process platform in the card's units (DAC V in,
     card V out): the oracle of one channel's calibration through the server."""
 
-    def __init__(self, platform, i, j):
+    def __init__(self, platform, i, j, std):
         self.p, self.i, self.j = platform, i, j
         self.fs = platform.fs
         self.u_max = platform.u_max / AMP
-        self.identification_std = platform.identification_std / AMP
+        self.identification_std = std  # DAC V: the CLI's --excitation
         self.identification_clip = min(3 * self.identification_std, self.u_max)
 
     def quiet(self, *, seed=0):
-        return _Pair(self.p.quiet(seed=seed), self.i, self.j)
+        return _Pair(self.p.quiet(seed=seed), self.i, self.j, self.identification_std)
 
     def run(self, u):
         U_ = np.zeros((np.size(u), self.p.n_actuators))
@@ -142,7 +142,7 @@ def test_calibrate_identify_path_and_run_a1_and_h_through_the_cli(rig):
     for c in chans:
         i = c["actuator"]
         assert c["late_blocks"] == 0
-        ref = identify_path(_Pair(plat, i, i), n_taps=c["n_taps"],
+        ref = identify_path(_Pair(plat, i, i, cal["excitation_std_v"]), n_taps=c["n_taps"],
                             n_samples=10_000 // 3, f0=F0, n_harmonics=3, seed=0)
         assert c["latency_samples"] == _delay(ref, F0, 3) + transport
         H_in = ref.response(f) * np.exp(-2j * np.pi * f * transport / FS)

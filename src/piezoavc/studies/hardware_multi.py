@@ -487,9 +487,9 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
         f"quality {path.quality_db.min():.1f} to {path.quality_db.max():.1f} dB per pair).",
         "",
         f"f0 = {f0:g} Hz, fs = {fs:g} Hz; {baseline_seconds:g} s control off (the baseline, "
-        f"measured first), then {seconds:g} s of {_describe_controller(ctrl)}; the last {n_meas / fs:g} s of "
-        f"each measured (whole periods); levels dB re 1 {eu} (peak) at the sensor, "
-        "attenuation = off - on (positive: a reduction). Largest command "
+        f"measured first), then {seconds:g} s of {_describe_controller(ctrl)}; the last "
+        f"{n_meas / fs:g} s of each measured (whole periods); levels dB re 1 {eu} (peak) at "
+        "the sensor, attenuation = off - on (positive: a reduction). Largest command "
         f"{u_peak:.3g} V at the card ({r.u_peak:.3g} V at the stack; the card's full scale "
         f"{cfg.hardware.command_v_per_fs:g} V). Late blocks {on['missed']}, xruns "
         f"{on['xruns']} (baseline: {base['missed']}, {base['xruns']})."]
