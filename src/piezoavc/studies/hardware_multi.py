@@ -30,6 +30,7 @@ card volts; levels and figures at the sensor (``error_sensitivity`` and
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -462,7 +463,12 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
     att = {j: {h: lv_off[j][h] - lv_on[j][h] for h in lv_off[j]} for j in lv_off}
     diverged = bool(getattr(ctrl, "diverged", False))
     u_peak = float(np.max(np.abs(on["u"]), initial=0.0))
-    r = PlatformRun(controller=controller, level_off_db=lv_off, level_on_db=lv_on,
+    # per stack, the share of the samples whose command reached command_limit
+    sat = tuple(float(np.mean(np.abs(on["u"][:, i]) >= lim)) for i in range(be.n_actuators))
+    # PlatformRun carries it from the range-held platform loops on (main after 46bba7d)
+    extra = ({"saturated_fraction": sat} if "saturated_fraction" in
+             {f.name for f in dataclasses.fields(PlatformRun)} else {})
+    r = PlatformRun(**extra,controller=controller, level_off_db=lv_off, level_on_db=lv_on,
                     attenuation_db=att, diverged=diverged,
                     sample=getattr(ctrl, "sample", None),
                     cause="harmonic error 20 dB above the first block" if diverged else None,
@@ -476,6 +482,7 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
             "command_peak_v": u_peak, "units": u,
             "late_blocks": {"baseline": base["missed"], "run": on["missed"]},
             "xruns": {"baseline": base["xruns"], "run": on["xruns"]},
+            "saturated_fraction": dict(enumerate(sat)),
             "controller_state": _describe_controller(ctrl), "hardware": cfg.hardware.model_dump()}
     np.savez(out / "signals.npz", fs=fs, baseline_x=base["x"], baseline_e=base["e"],
              x=on["x"], e=on["e"], u=on["u"])
