@@ -30,7 +30,6 @@ card volts; levels and figures at the sensor (``error_sensitivity`` and
 from __future__ import annotations
 
 import copy
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -398,7 +397,7 @@ def _controller(name: str, path, info: dict[str, Any], x_off: np.ndarray, *, f0:
                 fs: float, u_max: float):
     if name == "A1":
         return MC.make_multichannel(path, x_off, n_taps=A1_TAPS, mu_bar=MC.stable_mu_bar(
-            path, f0, time_constant=A1_TIME_CONSTANT))
+            path, f0, time_constant=A1_TIME_CONSTANT), v_max=u_max)
     ks = tuple(int(k) for k in range(1, int(info.get("n_harmonics", 1)) + 1))
     missing = [k for k in ks if k * f0 not in path.measured]
     if missing:
@@ -463,12 +462,9 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
     att = {j: {h: lv_off[j][h] - lv_on[j][h] for h in lv_off[j]} for j in lv_off}
     diverged = bool(getattr(ctrl, "diverged", False))
     u_peak = float(np.max(np.abs(on["u"]), initial=0.0))
-    # per stack, the share of the samples whose command reached command_limit
+    # per stack, the share of the samples whose command reached command_limit (docs §10.9)
     sat = tuple(float(np.mean(np.abs(on["u"][:, i]) >= lim)) for i in range(be.n_actuators))
-    # PlatformRun carries it from the range-held platform loops on (main after 46bba7d)
-    extra = ({"saturated_fraction": sat} if "saturated_fraction" in
-             {f.name for f in dataclasses.fields(PlatformRun)} else {})
-    r = PlatformRun(**extra,controller=controller, level_off_db=lv_off, level_on_db=lv_on,
+    r = PlatformRun(saturated_fraction=sat, controller=controller, level_off_db=lv_off, level_on_db=lv_on,
                     attenuation_db=att, diverged=diverged,
                     sample=getattr(ctrl, "sample", None),
                     cause="harmonic error 20 dB above the first block" if diverged else None,
