@@ -1,6 +1,6 @@
 """A small sweep (A1/A2 x 4 f0 x 4 X0 = 32 runs, 1.5 s each): serial vs 2 workers, one run.
 
-    PYTHONPATH=src python bench/bench_sweep.py [--seconds 1.5] [--repeat 1]
+    PYTHONPATH=src python bench/bench_sweep.py [--seconds 1.5] [--repeat 1] [--controllers H,INV]
 
 Both backends are timed end to end through the public ``run_sweep`` (the code of
 ``piezoavc sweep``; figures off: they cost the same in both): the 2-worker time includes
@@ -17,6 +17,7 @@ counts other containers' tasks), and bit-identity of the rows.  Benchmarks never
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import tempfile
@@ -30,9 +31,9 @@ seed = 2412
 [run]
 seconds = {seconds}
 [grid]
-run.controller = ["A1", "A2"]
+run.controller = {controllers}
 run.f0 = [60.0, 90.0, 150.0, 220.0]
-run.x0 = [0.5e-6, 1.0e-6, 1.5e-6, 2.0e-6]
+run.x0 = {x0}
 """
 
 
@@ -69,6 +70,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=1.5, help="adaptation time per run, s")
     ap.add_argument("--repeat", type=int, default=1, help="alternating repetitions")
+    ap.add_argument("--amplitudes", type=int, default=4,
+                    help="X0 values of the grid, 0.5 um apart from 0.5 um (4: 32 runs)")
+    ap.add_argument("--controllers", default="A1,A2",
+                    help="two controllers of the grid (A1,A2 default; H,INV: heavier runs)")
     args = ap.parse_args()
 
     import pandas  # noqa: F401 - the table writer's import, paid once by either backend
@@ -77,14 +82,16 @@ def main() -> None:
     from piezoavc.sweeps.scenario import execute_run
     from piezoavc.sweeps.spec import parse_text
 
-    text = SPEC.format(seconds=args.seconds)
+    ctrls = [c.strip() for c in args.controllers.split(",")]
+    x0 = [0.5e-6 * (k + 1) for k in range(args.amplitudes)]
+    text = SPEC.format(seconds=args.seconds, controllers=json.dumps(ctrls), x0=json.dumps(x0))
     spec = parse_text(text)
     n = len(spec.runs())
     t0 = time.perf_counter()
     ctx = {"preset": "paper", "config_file": None, "config": {}, "run": {"seconds": 0.5}}
-    for c in ("A1", "A2"):
+    for c in ctrls:
         execute_run(ctx, 0, 1, {"run.controller": c})
-    print(f"{n} runs (A1/A2 x 4 f0 x 4 X0, {args.seconds:g} s adaptation each), "
+    print(f"{n} runs ({'/'.join(ctrls)} x 4 f0 x {args.amplitudes} X0, {args.seconds:g} s adaptation each), "
           f"{os.cpu_count()} CPUs, load average (1/5/15 min) {_load()}; "
           f"process warm-up (imports + compiled kernels) {time.perf_counter() - t0:.1f} s; "
           f"free cores (2 busy loops, CPU s per s) {_free_cores():.2f}")
