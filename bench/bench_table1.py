@@ -50,12 +50,12 @@ import piezoavc.cli as cli
 t_cli = time.perf_counter()
 import piezoavc.simulation.runner as runner
 import piezoavc.control.path as sp
-import piezoavc.plotting.control as pc
+import piezoavc.plotting.parallel as pp
 import piezoavc.studies._output as outmod
 t_mods = time.perf_counter()
 wrap(runner, "simulate", "simulate (all of it)")
 wrap(sp, "identify_path", "path identification (in simulate)")
-wrap(pc, "save_control_figures", "figures")
+wrap(pp.FigureWorker, "finish", "figures left after the runs (both processes)")
 wrap(outmod, "write_json", "JSON")
 sys.argv = ["piezoavc", "reproduce", "table1", "-o", sys.argv[1]]
 try:

@@ -151,3 +151,24 @@ def test_import_cli_is_light() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, env=env)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_the_fast_exit_keeps_output_and_codes():
+    """cli._leave ends the process with os._exit: piped output complete, codes kept (the
+    same as Python's normal exit, PIEZOAVC_FAST_EXIT=0)."""
+    import os
+    import subprocess
+    import sys
+
+    def run(*args, fast):
+        env = dict(os.environ, PIEZOAVC_FAST_EXIT="1" if fast else "0")
+        return subprocess.run([sys.executable, "-m", "piezoavc", *args], env=env,
+                              capture_output=True, text=True, timeout=120)
+
+    for args in (("config", "show"), ("simulate", "--controller", "Q"),
+                 ("simulate", "--controller", "Q", "--out", "/nonexistent/x")):
+        fast, slow = run(*args, fast=True), run(*args, fast=False)
+        assert fast.returncode == slow.returncode
+        assert fast.stdout == slow.stdout
+        assert fast.stderr == slow.stderr
+    assert run("config", "show", fast=True).stdout.rstrip().endswith("}")

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import enum
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -567,13 +568,56 @@ def identify_creep(
 
 
 def main() -> None:
-    """Entry point of the ``piezoavc`` console script and ``python -m piezoavc``.
+    """The command line: parse ``sys.argv`` and run the command (``SystemExit`` at the end).
 
     The command writes figures to files and never shows them: it selects matplotlib's Agg
     backend for its own process (the library never selects one).
     """
     os.environ["MPLBACKEND"] = "Agg"
     app(prog_name="piezoavc")
+
+
+def run() -> None:
+    """The process entry (console script, ``python -m piezoavc``): :func:`main`, then :func:`_leave`.
+
+    A caller of :func:`main` from Python gets its ``SystemExit`` as before.
+    """
+    try:
+        main()
+    except SystemExit as exc:
+        _leave(exc.code)
+    _leave(0)
+
+
+def _leave(code: Any) -> None:
+    """End the process without tearing its modules down, when that is safe.
+
+    Python's own exit frees every object of every module one by one: 0.35-0.5 s after a
+    ``reproduce table1`` (numba, llvmlite, matplotlib and the runs' arrays; docs/measured.md
+    "Start-up"), an eighth of its warm time.  When this is the only thread left, the exit
+    handlers run (logging's flush, the background compile's stop, ``piezoavc._warm``), the
+    standard streams are flushed, and ``os._exit`` ends the process with the command's code.
+    The package's own files are closed by then (written inside ``with`` blocks; the
+    real-time log writer is a thread, so its runs take the normal exit).  Otherwise, or with
+    ``PIEZOAVC_FAST_EXIT=0``, the normal exit.
+    """
+    import atexit
+    import threading
+
+    if threading.active_count() > 1 or os.environ.get("PIEZOAVC_FAST_EXIT") == "0":
+        raise SystemExit(code)
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):  # SystemExit("message"): the message, then code 1
+        print(code, file=sys.stderr)
+        code = 1
+    try:
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except Exception:  # noqa: BLE001 - a stream that cannot flush: the normal exit reports it
+        raise SystemExit(code) from None
+    os._exit(code)
 
 
 # control ----------------------------------------------------------------------------

@@ -7,6 +7,7 @@ known ones) or an invalid value (naming the dotted field, its value and the allo
 
 from __future__ import annotations
 
+import functools
 import os
 import tomllib
 from collections.abc import Mapping
@@ -155,6 +156,8 @@ def load_config(
     """
     if path is None and preset is None:
         raise ConfigError("path=None and preset=None is invalid: allowed a file, a preset or both")
+    if path is None:  # a copy: the tables (control, rig, platform, sources) are dicts
+        return _preset_config(preset).model_copy(deep=True)
     data: dict[str, Any] = {}
     where = None
     if preset is not None:
@@ -169,6 +172,17 @@ def load_config(
         if provenance and isinstance(sources, Mapping):
             data["sources"] = {**sources, **provenance}
     return validate_config(data, where=where)
+
+
+@functools.lru_cache(maxsize=16)
+def _preset_config(preset: str) -> PiezoavcConfig:
+    """A built-in preset alone, parsed and validated once per process.
+
+    ``reproduce table1`` asked for the paper preset 8 times, 8 ms of TOML each; the caller
+    gets a deep copy (1 ms).
+    """
+    return validate_config(_parse(preset_text(preset), f"preset {preset!r}"),
+                           where=f"preset {preset!r}")
 
 
 def rig_preset(name: str = "paper") -> dict[str, Any]:

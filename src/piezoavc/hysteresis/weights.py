@@ -14,7 +14,6 @@ import math
 from typing import Literal
 
 import numpy as np
-from scipy.special import erf
 
 from piezoavc.errors import ParameterError, require, require_finite, require_positive
 
@@ -76,8 +75,12 @@ def lorentz_width(p_max: float, chi: float) -> float:
 
 
 def gaussian_integral(e0: float) -> float:
-    """``I_G = int_0^inf exp(-((E_c - E0)/E0)^2) dE_c = E0 sqrt(pi)/2 (1 + erf 1)``."""
-    return e0 * math.sqrt(math.pi) / 2.0 * (1.0 + erf(1.0))
+    """``I_G = int_0^inf exp(-((E_c - E0)/E0)^2) dE_c = E0 sqrt(pi)/2 (1 + erf 1)``.
+
+    ``math.erf``: correctly rounded here (2.5e-17 from erf(1); scipy.special's is 8.6e-17
+    off, one ulp), and importing scipy.special cost every command 0.15 s of start-up.
+    """
+    return e0 * math.sqrt(math.pi) / 2.0 * (1.0 + math.erf(1.0))
 
 
 def parametric_weights(

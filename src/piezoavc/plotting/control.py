@@ -24,7 +24,7 @@ from piezoavc.plotting.style import (
 )
 
 __all__ = ["plot_error_envelope", "plot_error_spectrum", "plot_phi", "plot_weights",
-           "save_control_figures", "spectrum_caption"]
+           "control_figure_jobs", "save_control_figures", "spectrum_caption"]
 
 
 def _spec_db(e: np.ndarray, fs: float, ref: float) -> tuple[np.ndarray, np.ndarray]:
@@ -169,25 +169,49 @@ def save_control_figures(results: Mapping[str, object], out: Path, *,
 
     Returns the file names (their suffix follows :func:`piezoavc.plotting.style.save`'s format).
     """
+    return [name for fn, args in control_figure_jobs(results, out, prefix=prefix)
+            for name in fn(*args)]
+
+
+def control_figure_jobs(results: Mapping[str, object], out: Path, *,
+                        prefix: str = "") -> list[tuple]:
+    """The figures of :func:`save_control_figures` as separate jobs ``(function, args)``.
+
+    For :class:`piezoavc.plotting.parallel.FigureWorker`: each job writes one figure and
+    returns its name.
+    """
+    results = dict(results)
     out = Path(out)
-    names: list[str] = []
-    fig, axes = new_figure(len(results), 1, figsize=(7, 2.8 * len(results)), squeeze=False)
-    for ax, res in zip(axes[:, 0], results.values(), strict=True):
-        plot_error_spectrum(res, ax=ax)
-    caption(fig, spectrum_caption(results))
-    names.append(save(fig, out / f"{prefix}fig14_error_spectra.png"))
-    fx = {k: r for k, r in results.items() if getattr(r, "weights", None) is not None}
-    if fx:
+    jobs: list[tuple] = [(_save_control_figure, ("spectra", results, out, prefix, None))]
+    if any(getattr(r, "weights", None) is not None for r in results.values()):
+        jobs.append((_save_control_figure, ("weights", results, out, prefix, None)))
+    jobs.append((_save_control_figure, ("envelope", results, out, prefix, None)))
+    for name, res in results.items():
+        if getattr(res, "phi", None) is not None:
+            jobs.append((_save_control_figure, ("phi", {name: res}, out, prefix, name)))
+    return jobs
+
+
+def _save_control_figure(kind: str, results: dict, out: Path, prefix: str,
+                         name: str | None) -> list[str]:
+    """One figure of :func:`control_figure_jobs`; returns ``[file name]``."""
+    if kind == "spectra":
+        fig, axes = new_figure(len(results), 1, figsize=(7, 2.8 * len(results)), squeeze=False)
+        for ax, res in zip(axes[:, 0], results.values(), strict=True):
+            plot_error_spectrum(res, ax=ax)
+        caption(fig, spectrum_caption(results))
+        return [save(fig, out / f"{prefix}fig14_error_spectra.png")]
+    if kind == "weights":
+        fx = {k: r for k, r in results.items() if getattr(r, "weights", None) is not None}
         fig, axes = new_figure(2, len(fx), figsize=(5 * len(fx), 5), squeeze=False)
         for j, res in enumerate(fx.values()):
             plot_weights(res, ax=axes[:, j])
-        names.append(save(fig, out / f"{prefix}fig15_weights.png"))
-    fig, ax = new_figure(figsize=(7, 3.5))
-    plot_error_envelope(results, ax=ax)
-    names.append(save(fig, out / f"{prefix}error_envelope.png"))
-    for res in results.values():
-        if getattr(res, "phi", None) is not None:
-            fig, ax = new_figure(figsize=(5, 3.5))
-            plot_phi(res, ax=ax)
-            names.append(save(fig, out / f"{prefix}phi_{res.controller}.png"))
-    return names
+        return [save(fig, out / f"{prefix}fig15_weights.png")]
+    if kind == "envelope":
+        fig, ax = new_figure(figsize=(7, 3.5))
+        plot_error_envelope(results, ax=ax)
+        return [save(fig, out / f"{prefix}error_envelope.png")]
+    res = results[name]
+    fig, ax = new_figure(figsize=(5, 3.5))
+    plot_phi(res, ax=ax)
+    return [save(fig, out / f"{prefix}phi_{res.controller}.png")]

@@ -12,13 +12,14 @@ since the paper's dB reference is unknown (docs §11.1).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 from typing import Any
 
 from piezoavc import __version__
-from piezoavc.plotting.control import save_control_figures
-from piezoavc.plotting.parallel import draw_groups
+from piezoavc.plotting.control import control_figure_jobs
+from piezoavc.plotting.parallel import FigureWorker
 from piezoavc.runs import build_run
 from piezoavc.simulation.plant import Plant
 from piezoavc.studies._output import (
@@ -155,7 +156,24 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
     check_output(out, "reproduce table1")
     if json_path is not None:
         check_owned_file(json_path, out, "reproduce table1")
+    with FigureWorker() if figures else contextlib.nullcontext() as worker, \
+            staged_output(out, "reproduce table1") as tmp:
+        data = _table1(tmp, worker, seconds=seconds, seed=seed, mu=mu)
+    if json_path is not None:
+        write_owned_file(json_path, json_text(data), out)
+    data["_markdown"] = table1_markdown(data)
+    return data
+
+
+def _table1(tmp: Path, worker, *, seconds, seed, mu) -> dict[str, Any]:
+    """:func:`reproduce_table1` into its staging folder ``tmp``.
+
+    ``worker``: the figure worker (``None``: no figures); the continuous plant's figures
+    start in it while the staircase plant runs.
+    """
     _, cont = _run_all("linear", seconds, seed, mu)
+    if worker is not None:
+        worker.submit(control_figure_jobs(cont, tmp))
     _, stair = _run_all("none", seconds, seed, mu)
     data: dict[str, Any] = {"kind": "table1", "reference": REFERENCE}  # piezoavc.results
     data.update(_block(cont))
@@ -172,49 +190,44 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
                         "staircase_H": STAIRCASE_H}
     data["notes"] = {"A2_after_6s": a2_short.summary(3)}
     md = table1_markdown(data)
-    with staged_output(out, "reproduce table1") as tmp:
-        write_json(tmp / "table1.json", data)
-        lines = ["plant,algorithm,measurement,h1_db,h2_db,h3_db"]
-        for plant, block in (("continuous", data), ("staircase", data["staircase"])):
-            o = block["off"]["level_db"]
-            lines.append(f"{plant},off,primary,{o[1]:.6g},{o[2]:.6g},{o[3]:.6g}")
-            for name in ("A1", "A2", "H"):
-                for meas, key in (("primary", "level_db"), ("secondary", "band_level_db")):
-                    v = block[name][key]
-                    lines.append(f"{plant},{name},{meas},{v[1]:.6g},{v[2]:.6g},{v[3]:.6g}")
-        (tmp / "table1.csv").write_text("\n".join(lines) + "\n")
-        figs: list[str] = []
-        if figures:  # the two plants' figures on two cores (plotting.parallel)
-            figs += draw_groups([lambda: save_control_figures(cont, tmp),
-                                 lambda: save_control_figures(stair, tmp,
-                                                              prefix="staircase_")])
-        a1, a2, h = data["A1"], data["A2"], data["H"]
-        summary = [
-            "# Table 1 reproduction (piezoavc reproduce table1)", "",
-            f"Reference: {REFERENCE}.", "",
-            f"Adaptation {seconds:g} s per algorithm, then frozen; 0.2 s settle, 1 s measured.",
-            "", md, "",
-            "## Findings", "",
-            f"* A1 attenuates f0 by {a1['attenuation_db']:.1f} dB; its 2f0/3f0 levels are "
-            f"{a1['level_db'][2]:.1f} / {a1['level_db'][3]:.1f} dB (paper "
-            f"{PAPER_TABLE1['A1'][2]:.1f} / {PAPER_TABLE1['A1'][3]:.1f}).",
-            f"* A2 (A2-d) attenuates f0 by {a2['attenuation_db']:.1f} dB; 2f0/3f0 lower than "
-            f"A1 by {a1['level_db'][2] - a2['level_db'][2]:.1f} / "
-            f"{a1['level_db'][3] - a2['level_db'][3]:.1f} dB (paper 14.4 / 32). After "
-            f"only 6 s: {a1['level_db'][2] - data['notes']['A2_after_6s']['level_db'][2]:.1f}"
-            f" / {a1['level_db'][3] - data['notes']['A2_after_6s']['level_db'][3]:.1f} dB "
-            "(the 2f0 mode of the reference is ~30 dB weaker and converges slowly).",
-            f"* H: f0/2f0/3f0 at {h['level_db'][1]:.1f} / {h['level_db'][2]:.1f} / "
-            f"{h['level_db'][3]:.1f} dB.",
-            "* Staircase plant: the output only moves when a grid node is crossed, so the "
-            "map from the command to the harmonics is a jump function; no controller gets "
-            "far below -25 ... -45 dB there (see the staircase rows).", "",
-            *_total_error_lines(cont, stair), "",
-            "Figures: " + ", ".join(figs), ""]
-        (tmp / "summary.md").write_text("\n".join(summary))
-    if json_path is not None:
-        write_owned_file(json_path, json_text(data), out)
-    data["_markdown"] = md
+    write_json(tmp / "table1.json", data)
+    lines = ["plant,algorithm,measurement,h1_db,h2_db,h3_db"]
+    for plant, block in (("continuous", data), ("staircase", data["staircase"])):
+        o = block["off"]["level_db"]
+        lines.append(f"{plant},off,primary,{o[1]:.6g},{o[2]:.6g},{o[3]:.6g}")
+        for name in ("A1", "A2", "H"):
+            for meas, key in (("primary", "level_db"), ("secondary", "band_level_db")):
+                v = block[name][key]
+                lines.append(f"{plant},{name},{meas},{v[1]:.6g},{v[2]:.6g},{v[3]:.6g}")
+    (tmp / "table1.csv").write_text("\n".join(lines) + "\n")
+    figs: list[str] = []
+    if worker is not None:  # the two plants' figures on two cores (plotting.parallel)
+        worker.submit(control_figure_jobs(stair, tmp, prefix="staircase_"))
+        figs += worker.finish()
+    a1, a2, h = data["A1"], data["A2"], data["H"]
+    summary = [
+        "# Table 1 reproduction (piezoavc reproduce table1)", "",
+        f"Reference: {REFERENCE}.", "",
+        f"Adaptation {seconds:g} s per algorithm, then frozen; 0.2 s settle, 1 s measured.",
+        "", md, "",
+        "## Findings", "",
+        f"* A1 attenuates f0 by {a1['attenuation_db']:.1f} dB; its 2f0/3f0 levels are "
+        f"{a1['level_db'][2]:.1f} / {a1['level_db'][3]:.1f} dB (paper "
+        f"{PAPER_TABLE1['A1'][2]:.1f} / {PAPER_TABLE1['A1'][3]:.1f}).",
+        f"* A2 (A2-d) attenuates f0 by {a2['attenuation_db']:.1f} dB; 2f0/3f0 lower than "
+        f"A1 by {a1['level_db'][2] - a2['level_db'][2]:.1f} / "
+        f"{a1['level_db'][3] - a2['level_db'][3]:.1f} dB (paper 14.4 / 32). After "
+        f"only 6 s: {a1['level_db'][2] - data['notes']['A2_after_6s']['level_db'][2]:.1f}"
+        f" / {a1['level_db'][3] - data['notes']['A2_after_6s']['level_db'][3]:.1f} dB "
+        "(the 2f0 mode of the reference is ~30 dB weaker and converges slowly).",
+        f"* H: f0/2f0/3f0 at {h['level_db'][1]:.1f} / {h['level_db'][2]:.1f} / "
+        f"{h['level_db'][3]:.1f} dB.",
+        "* Staircase plant: the output only moves when a grid node is crossed, so the "
+        "map from the command to the harmonics is a jump function; no controller gets "
+        "far below -25 ... -45 dB there (see the staircase rows).", "",
+        *_total_error_lines(cont, stair), "",
+        "Figures: " + ", ".join(figs), ""]
+    (tmp / "summary.md").write_text("\n".join(summary))
     return data
 
 
