@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from piezoavc.control import multichannel as MC
-from piezoavc.control.fxlms import FxLMS, FxLMSParams
+from piezoavc.control.fxlms import FxLMS, FxLMSParams, harmonic_generator, reference_filter
 from piezoavc.control.path import PathModel, normalised_step
 from piezoavc.simulation.plant import DisturbedPlant, Plant
 from piezoavc.simulation.runner import ClosedLoop
@@ -66,3 +66,48 @@ def test_one_by_one_multichannel_is_the_single_axis_a1(f0, fs, n_w, n_h, shrink,
     assert np.array_equal(single.weights, multi.w[0])
     assert single.n_saturated == int(multi.n_saturated[0])
     assert (single.n_saturated > 0) == np.isfinite(u_max)
+
+
+@pytest.mark.parametrize("f0, fs, n_w, n_h, u_g", [(150.0, 2500.0, 128, 100, 36.0),
+                                                   (97.0, 5000.0, 100, 120, 50.0)])
+def test_one_by_one_multichannel_a2_is_the_single_axis_a2(f0, fs, n_w, n_h, u_g, rng):
+    """A2 at N = M = 1: the multichannel FxLMS on an acceleration generator bank of the
+    single-axis A2's own generator (the free stack's acceleration, scaled and shaped by the
+    same sections) is the single-axis A2 (generator inside ``fx_step``), bit for bit."""
+    plant = Plant.paper(fs=fs)
+    h = plant.linear_fir(n_h)
+    h = h + 5e-4 * np.max(np.abs(h)) * rng.standard_normal(n_h)
+    gen, amps = harmonic_generator(plant.actuator, fs=fs, f0=f0, u_g=u_g, n_harmonics=3)
+    sos = reference_filter(amps, PathModel.from_fir(h, fs), f0=f0, fs=fs)
+    scale = 1.0 / amps[0]
+    n = 10_000
+    x = DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0).reference(n)
+    par = np.zeros((1, MC._PAR))
+    par[0, :3] = (u_g, scale, sos.shape[0])
+    for k, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+        par[0, 3 + 5 * k: 8 + 5 * k] = (b0, b1, b2, a1, a2)
+    bank = MC.StackBank.of_stack_plant(gen, MC.BANK_ACCEL, par)
+    xr = bank.copy().run(x[:2000])
+    mu = float(MC.normalised_mu(h[None, None], xr, n_taps=n_w, mu_bar=0.002)[0])
+    single = FxLMS(h, FxLMSParams(n_taps=n_w, mu=mu, normalised=False), name="A2",
+                   generator=gen.copy(), generator_gain=u_g, generator_scale=scale,
+                   generator_sos=sos)
+    u1, e1 = ClosedLoop(DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0), single).run(
+        n, compiled=True)
+    multi = MC.MultiFxLMS(h[None, None], np.array([mu]), n_taps=n_w, fs=fs, front=bank,
+                          name="A2")
+    dp = DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0)
+    xs = dp.reference(n)
+    u2 = np.zeros(n)
+    e2 = np.zeros(n)
+    e = 0.0
+    for k in range(n):
+        u2[k] = multi.step(xs[k], np.array([e]))[0]
+        e = e2[k] = dp.step(u2[k])
+    c = np.exp(-2j * np.pi * f0 * np.arange(2000) / fs)
+    down = 20 * np.log10(abs(e1[:2000] @ c) / abs(e1[-2000:] @ c))
+    print(f"A2 1x1: f0 line {down:.1f} dB down")
+    assert down > 6.0  # it controls (not two idle loops) ...
+    assert np.array_equal(u1, u2), float(np.max(np.abs(u1 - u2)))  # ... as the same loop
+    assert np.array_equal(e1, e2)
+    assert np.array_equal(single.weights, multi.w[0])

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -369,6 +369,7 @@ def normalised_mu(h: np.ndarray, x: np.ndarray, *, n_taps: int, mu_bar,
 BANK_NONE = 0
 BANK_GENERATOR = 1  # A2: par = [u_g V, scale, n_sec, (b0, b1, b2, a1, a2) * MAX_SECTIONS]
 BANK_INVERSE = 2  # INV: par = [slope m/V, u_lim V, tol V, n_iter, 0, ...]
+BANK_ACCEL = 3  # A2, the single-axis generator's output: par as BANK_GENERATOR (docs §10.4)
 MAX_SECTIONS = 8
 _PAR = 3 + 5 * MAX_SECTIONS
 
@@ -394,6 +395,7 @@ class BankState(NamedTuple):
     st: np.ndarray  # (N, cap)
     mt: np.ndarray  # (N, 8)
     z: np.ndarray  # (N, 2 MAX_SECTIONS) biquad states (transposed direct form II)
+    zg: np.ndarray  # (N, 2) strokes z(n-1), z(n-2) of an acceleration generator (BANK_ACCEL)
 
 
 @njit(cache=True, **_NORC)
@@ -413,19 +415,27 @@ def bank_reference(bc, bs, xs, x):
 
     A generator bank (A2, docs §10.4): stack ``i``'s own model at the voltage ``u_g xs``
     (the stack law of docs §4.5 on its Preisach operator), its free stroke times ``scale_i``
-    through its biquads; otherwise every actuator takes ``xs``.
+    through its biquads; an acceleration bank the same model's free-stroke acceleration
+    (:func:`~piezoavc.actuator._kernels.plant_step` with no base motion, the single-axis A2's
+    generator, ``fx_step``) times ``scale_i`` through its biquads; otherwise every actuator
+    takes ``xs``.
     """
     n_a = x.shape[0]
-    if bc.kind[0] != BANK_GENERATOR:
+    kind = bc.kind[0]
+    if kind != BANK_GENERATOR and kind != BANK_ACCEL:
         for i in range(n_a):
             x[i] = xs
         return
     for i in range(n_a):
         pf = bc.spf[i]
         p = bc.par[i]
-        d = AK.stack_sample(pf, bc.nodes[i], bc.table[i], bs.x[i], bs.s[i], bs.meta[i],
-                            bc.neutral[i], pf[AK.PF_FIELD] * p[0] * xs)[0]
-        xr = p[1] * d
+        if kind == BANK_ACCEL:
+            xr = p[1] * AK.plant_step(pf, bc.nodes[i], bc.table[i], bs.x[i], bs.s[i],
+                                      bs.meta[i], bc.neutral[i], bs.zg[i], p[0] * xs, 0.0)
+        else:
+            d = AK.stack_sample(pf, bc.nodes[i], bc.table[i], bs.x[i], bs.s[i], bs.meta[i],
+                                bc.neutral[i], pf[AK.PF_FIELD] * p[0] * xs)[0]
+            xr = p[1] * d
         for sec in range(int(p[2])):
             c0 = 3 + 5 * sec
             z0 = 2 * sec
@@ -553,14 +563,31 @@ class StackBank:
 
     def __init__(self, plant, kind: int, par: np.ndarray) -> None:
         pa = plant.arrays
-        n = int(plant.n_actuators)
+        st = plant.quiet().state  # demagnetised memories
+        self._build(kind, pa.spf, pa.nodes, pa.table, pa.neutral, st.x, st.s, st.meta, par)
+
+    @classmethod
+    def of_stack_plant(cls, plant, kind: int, par: np.ndarray) -> StackBank:
+        """A bank of one model: a single-axis stack plant, demagnetised (the 1 x 1 case).
+
+        ``plant``: a :class:`~piezoavc.actuator.plant.Plant`, e.g. A2's generator.
+        """
+        q = plant.copy()
+        q.reset()
+        new = cls.__new__(cls)
+        new._build(kind, q.pf[None], q.nodes[None], q.table[None], q.N[None], q.X[None],
+                   q.S[None], q.M[None], par)
+        return new
+
+    def _build(self, kind, spf, nodes, table, neutral, x0, s0, m0, par) -> None:
+        n = int(spf.shape[0])
+        par = np.asarray(par, dtype=float)
         require(par.shape == (n, _PAR), "par", f"<shape {par.shape}>", f"shape ({n}, {_PAR})")
         self.kind = int(kind)
         self.n = n
-        self.consts = BankConsts(np.array([kind], dtype=np.int64), pa.spf, pa.nodes,
-                                 pa.table, pa.neutral, np.ascontiguousarray(par, dtype=float))
-        st = plant.quiet().state  # demagnetised memories
-        self._x0, self._s0, self._m0 = st.x.copy(), st.s.copy(), st.meta.copy()
+        self.consts = BankConsts(np.array([kind], dtype=np.int64), *(
+            np.ascontiguousarray(a, dtype=float) for a in (spf, nodes, table, neutral, par)))
+        self._x0, self._s0, self._m0 = (np.array(a, dtype=float) for a in (x0, s0, m0))
         self.reset()
 
     @classmethod
@@ -571,13 +598,15 @@ class StackBank:
                            np.zeros((n, 2)), np.zeros((n, 2, 2)), np.zeros((n, 3, 0)),
                            np.zeros((n, _PAR))),
                 BankState(z, z.copy(), np.zeros((n, 8)), z.copy(), z.copy(),
-                          np.zeros((n, 8)), np.zeros((n, 2 * MAX_SECTIONS))))
+                          np.zeros((n, 8)), np.zeros((n, 2 * MAX_SECTIONS)),
+                          np.zeros((n, 2))))
 
     def reset(self) -> None:
         """Demagnetised models, zero filter states."""
         self.state = BankState(self._x0.copy(), self._s0.copy(), self._m0.copy(),
                                np.zeros_like(self._x0), np.zeros_like(self._s0),
-                               np.zeros_like(self._m0), np.zeros((self.n, 2 * MAX_SECTIONS)))
+                               np.zeros_like(self._m0), np.zeros((self.n, 2 * MAX_SECTIONS)),
+                               np.zeros((self.n, 2)))
 
     def grow(self) -> None:
         """Double every model's Preisach memory (and the inverse's scratch)."""
@@ -635,7 +664,8 @@ def inverse_bank(plant, *, tol: float = 1e-6, u_limit: float | None = None) -> S
 
 def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
                   n_harmonics: int = 3, pairs: np.ndarray | None = None,
-                  equalise: bool = True, lowpass: bool = True) -> StackBank:
+                  equalise: bool = True, lowpass: bool = True,
+                  output: Literal["stroke", "acceleration"] = "stroke") -> StackBank:
     """A2's front-end: one harmonic generator per stack from that stack's own model.
 
     Generator ``i`` is stack ``i``'s model driven by ``u_g`` V times the reference sine; its
@@ -645,8 +675,13 @@ def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
     (``pairs[i]``; default the sensor where its path is largest at f0), the single-axis
     shaping sections (:func:`piezoavc.control.fxlms.reference_filter`: peaking sections that
     bring every harmonic of the filtered reference to the fundamental's level, and a
-    low-pass above the last harmonic).
+    low-pass above the last harmonic).  ``output``: the generator's free stroke (default)
+    or its acceleration, as the single-axis A2's generator (:data:`BANK_ACCEL`; with one
+    stack the single-axis A2, bit for bit, ``tests/platform/test_one_by_one.py``).
     """
+    require(output in ("stroke", "acceleration"), "output", output,
+            "'stroke' or 'acceleration'")
+    kind = BANK_GENERATOR if output == "stroke" else BANK_ACCEL
     u_g = require_positive("u_g", u_g)
     require(isinstance(n_harmonics, int) and n_harmonics >= 1, "n_harmonics", n_harmonics,
             "an integer >= 1")
@@ -657,7 +692,7 @@ def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
     par = np.zeros((n_a, _PAR))
     par[:, 0] = u_g
     par[:, 1] = 1.0
-    probe = StackBank(plant, BANK_GENERATOR, par)
+    probe = StackBank(plant, kind, par)
     n = whole_periods(1.0, f0, fs)
     d = probe.run(np.sin(2 * math.pi * f0 * np.arange(2 * n) / fs))[-n:]
     for i in range(n_a):
@@ -674,7 +709,7 @@ def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
             par[i, 2] = sos.shape[0]
             for k, (b0, b1, b2, _, a1, a2) in enumerate(sos):
                 par[i, 3 + 5 * k: 8 + 5 * k] = (b0, b1, b2, a1, a2)
-    return StackBank(plant, BANK_GENERATOR, par)
+    return StackBank(plant, kind, par)
 
 
 class Linearised:
@@ -849,15 +884,17 @@ def make_decentralised(path: MultiPath, x: np.ndarray, pairs: np.ndarray, *,
 
 def make_a2(path: MultiPath, plant, f0: float, x: np.ndarray, *, n_taps: int = 128,
             mu_bar=0.01, leak: float = 0.0, u_g: float = 36.0,
-            n_harmonics: int = 3) -> MultiFxLMS:
+            n_harmonics: int = 3,
+            output: Literal["stroke", "acceleration"] = "stroke") -> MultiFxLMS:
     """Multichannel A2: the multiple-error FxLMS on a harmonic generator per stack.
 
     Stack ``i``'s filter takes its own generator's output (:func:`harmonic_bank`) as the
     reference; ``r_ji = H_hat_ji * x_i``, the update and the step normalisation as A1's
     (:func:`normalised_mu` on the generators' outputs for the reference samples ``x``).
     The commands are held within the stacks' range ``plant.u_max`` (docs §10.9).
+    ``output``: the generators' stroke or acceleration (:func:`harmonic_bank`).
     """
-    bank = harmonic_bank(plant, path, f0, u_g=u_g, n_harmonics=n_harmonics)
+    bank = harmonic_bank(plant, path, f0, u_g=u_g, n_harmonics=n_harmonics, output=output)
     xr = bank.copy().run(np.asarray(x, dtype=float))
     mu = normalised_mu(path.h, xr, n_taps=n_taps, mu_bar=mu_bar)
     return MultiFxLMS(path.h, mu, n_taps=n_taps, leak=leak, name="A2", fs=path.fs,
