@@ -34,6 +34,7 @@ Calibration through the backend (docs/hardware.md, as :mod:`piezoavc.realtime.ca
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import threading
@@ -462,8 +463,14 @@ def run_loop(backend: JackMultiBackend, controller=None, *, seconds: float
     backend (:class:`MultiBackendPlant`).  Returns the records ``x`` (n,), ``e`` (n, M),
     ``u`` (n, N) in V and the backend's ``missed`` and ``xruns``.  A command beyond the
     backend's full scale is clipped by it (``command_v_per_fs``).
+
+    The controller's compiled step is loaded (or, on a cold cache, compiled) on a copy
+    before the backend starts: a stall of seconds inside the loop plays zeros for every late
+    block, and the controller adapts on them (the A1 run that once gave 0 dB, docs/platform.md).
     """
     require(seconds > 0, "seconds", seconds, "> 0")
+    if controller is not None:
+        copy.deepcopy(controller).step(0.0, np.zeros(backend.n_sensors))
     B = backend.block
     n_blocks = int(math.ceil(seconds * backend.fs / B))
     n = n_blocks * B

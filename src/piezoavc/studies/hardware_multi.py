@@ -29,7 +29,6 @@ card volts; levels and figures at the sensor (``error_sensitivity`` and
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from pathlib import Path
@@ -450,9 +449,6 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
     require(x_amp > 1e-6 and math.isfinite(x_amp), "reference", x_amp,
             f"a reference at {f0:g} Hz on input {be.reference} (the shaker on)")
     ctrl = _controller(controller, path, info, base["x"][-n_meas:], f0=f0, fs=fs, u_max=lim)
-    # the compiled step is loaded (or compiled) here, not in the loop: a stall of seconds
-    # there would play zeros for every late block and the controller adapt on them
-    copy.deepcopy(ctrl).step(0.0, np.zeros(be.n_sensors))
     on = run_loop(be, ctrl, seconds=seconds)
     u = cfg.hardware.units()
     k = float(u["error_per_v"])
