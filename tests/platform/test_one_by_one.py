@@ -25,6 +25,20 @@ from piezoavc.simulation.runner import ClosedLoop
 X0 = 1e-6  # base displacement amplitude, m
 
 
+def _streamed(multi, f0, fs, n):
+    """The multichannel controller's streaming step on the single-axis paper plant, one
+    sample at a time: the reference, the commands and the errors."""
+    dp = DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0)
+    x = dp.reference(n)
+    u = np.zeros(n)
+    e = np.zeros(n)
+    err = 0.0
+    for k in range(n):
+        u[k] = multi.step(x[k], np.array([err]))[0]
+        err = e[k] = dp.step(u[k])
+    return x, u, e
+
+
 @pytest.mark.parametrize("f0, fs, n_w, n_h, shrink, u_max", [
     (150.0, 2500.0, 128, 100, 0.0, np.inf),
     (97.0, 5000.0, 100, 120, 1e-4, np.inf),
@@ -46,14 +60,7 @@ def test_one_by_one_multichannel_is_the_single_axis_a1(f0, fs, n_w, n_h, shrink,
         n, compiled=True)
     multi = MC.MultiFxLMS(h[None, None], np.array([mu]), n_taps=n_w, leak=leak, fs=fs,
                           v_max=u_max)
-    dp = DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0)
-    xr = dp.reference(n)
-    u2 = np.zeros(n)
-    e2 = np.zeros(n)
-    e = 0.0
-    for k in range(n):
-        u2[k] = multi.step(xr[k], np.array([e]))[0]
-        e = e2[k] = dp.step(u2[k])
+    xr, u2, e2 = _streamed(multi, f0, fs, n)
     # it controls (the comparison is not of two idle loops) ...
     c = np.exp(-2j * np.pi * f0 * np.arange(2000) / fs)
     print(f"f0 line: {20 * np.log10(abs(e1[:2000] @ c) / abs(e1[-2000:] @ c)):.1f} dB down")
@@ -96,14 +103,7 @@ def test_one_by_one_multichannel_a2_is_the_single_axis_a2(f0, fs, n_w, n_h, u_g,
         n, compiled=True)
     multi = MC.MultiFxLMS(h[None, None], np.array([mu]), n_taps=n_w, fs=fs, front=bank,
                           name="A2")
-    dp = DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0)
-    xs = dp.reference(n)
-    u2 = np.zeros(n)
-    e2 = np.zeros(n)
-    e = 0.0
-    for k in range(n):
-        u2[k] = multi.step(xs[k], np.array([e]))[0]
-        e = e2[k] = dp.step(u2[k])
+    _, u2, e2 = _streamed(multi, f0, fs, n)
     c = np.exp(-2j * np.pi * f0 * np.arange(2000) / fs)
     down = 20 * np.log10(abs(e1[:2000] @ c) / abs(e1[-2000:] @ c))
     print(f"A2 1x1: f0 line {down:.1f} dB down")

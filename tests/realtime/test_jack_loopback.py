@@ -17,7 +17,6 @@ from piezoavc.realtime.sounddevice_backend import SoundDeviceBackend
 
 from .conftest import Wiring
 
-
 LOOSE = {"max_disturbed": 50, "min_fit": 50.0}
 """Calibration bounds for a wire on a loaded machine (late blocks play zeros, never shift)."""
 

@@ -11,11 +11,7 @@ channel lists, A2, a path of other channel counts), each one line and no output 
 """
 
 import json
-import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +29,8 @@ from piezoavc.realtime.calibrate import _delay
 from piezoavc.results import load
 from piezoavc.studies.hardware_multi import _multipath_dict, load_multipath
 
-SRC = Path(__file__).resolve().parents[2] / "src"
+from ._served import serve, switch
+
 FS, F0 = 2500.0, 150.0
 HW = HardwareSection()
 AMP = U.gain(HW.amplifier_gain)  # stack V per DAC V
@@ -66,36 +63,14 @@ def rig(jack_server, tmp_path_factory):
     cfg = d / "hw.toml"
     cfg.write_text(CONFIG)
     status = d / "status.json"
-    env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    proc = subprocess.Popen([sys.executable, "-m", "piezoavc", "rig", "serve", "--jack",
-                             "--platform", "--no-shaker", "--seed", "1", "--config", str(cfg),
-                             "--status", str(status)], env=env, stderr=subprocess.PIPE,
-                            text=True)
-    t_end = time.monotonic() + 600  # a cold numba cache compiles the platform first
-    while not status.exists():
-        if proc.poll() is not None or time.monotonic() > t_end:
-            proc.kill()
-            pytest.fail(f"the served platform did not come up: {proc.stderr.read()}")
-        time.sleep(0.2)
-    try:
+    with serve(["--jack", "--platform", "--no-shaker", "--seed", "1", "--config", str(cfg)],
+               status, what="the served platform") as proc:
         yield proc, d, cfg
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 def _base(proc, d, on: bool):
     """Switch the served platform's base motion to ``on`` (SIGUSR1 toggles it)."""
-    status = d / "status.json"
-    if json.loads(status.read_text())["base"] != on:
-        proc.send_signal(signal.SIGUSR1)
-    t_end = time.monotonic() + 10
-    while json.loads(status.read_text())["base"] != on:
-        assert time.monotonic() < t_end, "the served platform did not switch its base motion"
-        time.sleep(0.1)
+    switch(proc, d / "status.json", "base", on, signal.SIGUSR1, what="the served platform")
 
 
 class _Pair:

@@ -13,12 +13,7 @@ channel maps' checks.
 """
 
 import json
-import os
 import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,15 +33,15 @@ from piezoavc.realtime.multichannel_backend import (
     run_loop,
 )
 
-SRC = Path(__file__).resolve().parents[2] / "src"
+from ._served import serve, switch
+
 FS, F0 = 2500.0, 150.0
 HW = HardwareSection()
 AMP = U.gain(HW.amplifier_gain)  # stack V per DAC V
 # card V per m/s^2: conditioner gain over the accelerometer's m/s^2 per sensor V
 CARD_V = U.gain(HW.error_conditioner_gain) / U.sensitivity(HW.error_sensitivity)[0]
 
-SERVE = ["-m", "piezoavc", "rig", "serve", "--jack", "--platform", "--no-shaker",
-         "--seed", "1", "--status"]
+SERVE = ["--jack", "--platform", "--no-shaker", "--seed", "1"]
 """The command that serves the platform (``rig serve --jack --platform``): the default
 platform over the paper preset's [hardware] (the schema's defaults, ``HW`` here), base motion
 off, SIGUSR1 switches it."""
@@ -61,23 +56,8 @@ def served(jack_server, tmp_path_factory):
                     "(jackd -d dummy -r 2500 -p 10)")
     d = tmp_path_factory.mktemp("served_platform")
     status = d / "status.json"
-    env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    proc = subprocess.Popen([sys.executable, *SERVE, str(status)], env=env,
-                            stderr=subprocess.PIPE, text=True)
-    t_end = time.monotonic() + 600  # a cold numba cache compiles the platform first
-    while not status.exists():
-        if proc.poll() is not None or time.monotonic() > t_end:
-            proc.kill()
-            pytest.fail(f"the served platform did not come up: {proc.stderr.read()}")
-        time.sleep(0.2)
-    try:
+    with serve(SERVE, status, what="the served platform") as proc:
         yield proc, json.loads(status.read_text()), d
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 class _Pair:
@@ -102,13 +82,7 @@ class _Pair:
 
 def _base(proc, d, on: bool):
     """Switch the served platform's base motion to ``on`` (SIGUSR1 toggles it)."""
-    status = d / "status.json"
-    if json.loads(status.read_text())["base"] != on:
-        proc.send_signal(signal.SIGUSR1)
-    t_end = time.monotonic() + 10
-    while json.loads(status.read_text())["base"] != on:  # written every second
-        assert time.monotonic() < t_end, "the served platform did not switch its base motion"
-        time.sleep(0.1)
+    switch(proc, d / "status.json", "base", on, signal.SIGUSR1, what="the served platform")
 
 
 def _response(h, f):

@@ -10,12 +10,9 @@ the 60 s figures of the issue are measured by hand (docs/hardware.md, §15.9).
 """
 
 import json
-import os
 import signal
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +21,7 @@ from typer.testing import CliRunner
 from piezoavc.analysis.harmonics import harmonic_amplitudes
 from piezoavc.cli import app
 
-SRC = Path(__file__).resolve().parents[2] / "src"
+from ._served import serve, switch
 
 
 @pytest.fixture(scope="module")
@@ -38,24 +35,9 @@ def served(jack_server, tmp_path_factory):
     # SIGUSR2 swaps it onto the error port for a measure backend
     cfg = d / "hw.toml"
     cfg.write_text("[hardware]\nmax_xruns = 1000\ndisplacement_channel = 2\n")
-    env = dict(os.environ, PYTHONPATH=f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    proc = subprocess.Popen([sys.executable, "-m", "piezoavc", "rig", "serve", "--jack",
-                             "--no-shaker", "--status", str(status), "--config", str(cfg)],
-                            env=env, stderr=subprocess.PIPE, text=True)
-    t_end = time.monotonic() + 600  # a cold numba cache compiles the rig first
-    while not status.exists():
-        if proc.poll() is not None or time.monotonic() > t_end:
-            proc.kill()
-            pytest.fail(f"rig serve did not come up: {proc.stderr.read()}")
-        time.sleep(0.2)
-    try:
+    with serve(["--jack", "--no-shaker", "--config", str(cfg)], status,
+               what="rig serve") as proc:
         yield proc, json.loads(status.read_text()), d, cfg
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 def _cli(*args, code=0):
@@ -66,26 +48,14 @@ def _cli(*args, code=0):
 
 def _shaker(proc, d, on: bool):
     """Switch the served rig's shaker to ``on`` (SIGUSR1 toggles it; its status file says)."""
-    status = d / "status.json"
-    if json.loads(status.read_text())["shaker"] != on:
-        proc.send_signal(signal.SIGUSR1)
-    t_end = time.monotonic() + 10
-    while json.loads(status.read_text())["shaker"] != on:  # written every second
-        assert time.monotonic() < t_end, "the served rig did not switch its shaker"
-        time.sleep(0.1)
-    time.sleep(0.3)
+    switch(proc, d / "status.json", "shaker", on, signal.SIGUSR1, what="the served rig",
+           settle_s=0.3)
 
 
 def _swap(proc, d, on: bool):
     """The served rig's displacement monitor onto its error port (SIGUSR2 toggles it)."""
-    status = d / "status.json"
-    if json.loads(status.read_text())["swapped"] != on:
-        proc.send_signal(signal.SIGUSR2)
-    t_end = time.monotonic() + 10
-    while json.loads(status.read_text())["swapped"] != on:
-        assert time.monotonic() < t_end, "the served rig did not swap its monitor"
-        time.sleep(0.1)
-    time.sleep(0.1)
+    switch(proc, d / "status.json", "swapped", on, signal.SIGUSR2, what="the served rig",
+           settle_s=0.1)
 
 
 def _rig_off_level():
