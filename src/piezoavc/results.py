@@ -3,22 +3,30 @@
 Every command that writes ``--out`` leaves a folder whose main JSON file names its ``kind``
 (folders of older versions, without the field, are recognised by their files):
 
-============== =================================== ==========================
-kind           written by                          loaded as
-============== =================================== ==========================
-``simulate``   ``piezoavc simulate``               ``SimulationResult``
-``table1``     ``piezoavc reproduce table1``       :class:`Table1Result`
-``experiment`` ``piezoavc reproduce experiment``   :class:`ExperimentResult`
-``sweep``      ``piezoavc sweep`` (and the studies ``SweepResult``
-               on it: envelope, drift, path change
-               ...)
-``identify``   ``piezoavc identify preisach|forc|  :class:`IdentifyResult`
-               stack``
-``actuator``   ``piezoavc actuator``               ``ActuatorStudy``
-``run``        ``piezoavc run`` (any backend)      ``RunLog``
-``calibrate``  ``piezoavc calibrate``              :class:`CalibrationResult`
-``path``       ``piezoavc identify path``          :class:`PathResult`
-============== =================================== ==========================
+=================== =================================== ===============================
+kind                written by                          loaded as
+=================== =================================== ===============================
+``simulate``        ``piezoavc simulate``               ``SimulationResult``
+``table1``          ``piezoavc reproduce table1``       :class:`Table1Result`
+``experiment``      ``piezoavc reproduce experiment``   :class:`ExperimentResult`
+``sweep``           ``piezoavc sweep`` (and the studies ``SweepResult``
+                    on it: envelope, drift, path change
+                    ...)
+``identify``        ``piezoavc identify preisach|forc|  :class:`IdentifyResult`
+                    stack``
+``actuator``        ``piezoavc actuator``               ``ActuatorStudy``
+``run``             ``piezoavc run`` (any backend)      ``RunLog``
+``calibrate``       ``piezoavc calibrate``              :class:`CalibrationResult`
+``path``            ``piezoavc identify path``          :class:`PathResult`
+``platform``        ``piezoavc simulate --plant         :class:`PlatformResult`
+                    platform``, ``run --backend
+                    jack-multi``
+``platform-study``  ``piezoavc study platform NAME``    :class:`PlatformStudyResult`
+``calibrate-multi`` ``piezoavc calibrate --backend      :class:`MultiCalibrationResult`
+                    jack-multi``
+``multipath``       ``piezoavc identify path --backend  :class:`MultiPathResult`
+                    jack-multi``
+=================== =================================== ===============================
 
 (:class:`~piezoavc.simulation.result.SimulationResult`,
 :class:`~piezoavc.sweeps.runner.SweepResult`, :class:`~piezoavc.studies.actuator.ActuatorStudy`,
@@ -40,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from piezoavc.control.multichannel import MultiPath
 from piezoavc.control.path import PathModel
 from piezoavc.errors import ParameterError
 from piezoavc.identification.modelfile import load_model
@@ -50,17 +59,18 @@ from piezoavc.studies.actuator import ActuatorStudy
 from piezoavc.sweeps.runner import SweepResult
 
 __all__ = ["KINDS", "CalibrationResult", "ExperimentLine", "ExperimentResult", "IdentifyResult",
-           "Levels", "PathResult", "PlatformResult", "PlatformStudyResult", "Table1Result",
+           "Levels", "MultiCalibrationResult", "MultiPathResult", "PathResult", "PlatformResult", "PlatformStudyResult", "Table1Result",
            "by_harmonic", "kind_of", "load"]
 
 KINDS = ("simulate", "table1", "experiment", "sweep", "identify", "actuator", "run",
-         "calibrate", "path", "platform", "platform-study")
+         "calibrate", "path", "platform", "platform-study", "calibrate-multi", "multipath")
 """The result kinds :func:`load` reads (the ``kind`` field of their main JSON file)."""
 
 _MAIN_FILE = {"sweep": "sweep.json", "experiment": "experiment.json", "table1": "table1.json",
               "simulate": "result.json", "identify": "model.json", "actuator": "summary.json",
               "run": "run.json", "calibrate": "calibration.json", "path": "path.json",
-              "platform": "result.json", "platform-study": "results.json"}
+              "platform": "result.json", "platform-study": "results.json",
+              "calibrate-multi": "calibration.json", "multipath": "path.json"}
 """Kind -> the file that holds its ``kind`` field (identify: the model file's own format)."""
 
 
@@ -453,6 +463,79 @@ class PathResult:
                        folder=folder)
 
 
+@dataclass(frozen=True)
+class MultiCalibrationResult:
+    """A ``piezoavc calibrate --backend jack-multi`` folder (``calibration.json``).
+
+    Attributes
+    ----------
+    latency_samples, gain
+        Per calibrated pair (command i on error i), round-trip latency (samples) and gain
+        (V/V).
+    channels
+        Per pair everything measured (channels, magnitude and phase at the harmonics, noise
+        floor, late blocks ...).
+    data
+        Everything the file holds.
+    folder
+        Where it was read from.
+    """
+
+    latency_samples: tuple[int, ...]
+    gain: tuple[float, ...]
+    channels: tuple[dict[str, Any], ...]
+    data: dict[str, Any]
+    folder: Path | None = None
+
+    def __repr__(self) -> str:
+        return (f"MultiCalibrationResult({len(self.channels)} pairs, latency "
+                f"{list(self.latency_samples)} samples, gain "
+                f"{[round(g, 4) for g in self.gain]} V/V)")
+
+    @classmethod
+    def load(cls, folder: str | Path) -> MultiCalibrationResult:
+        """Read ``folder/calibration.json``."""
+        folder = Path(folder)
+        with _reading(folder, "calibrate --backend jack-multi"):
+            d = _read_json(folder / "calibration.json")
+            ch = tuple(dict(c) for c in d["channels"])
+            return cls(tuple(int(c["latency_samples"]) for c in ch),
+                       tuple(float(c["gain"]) for c in ch), ch, d, folder)
+
+
+@dataclass(frozen=True)
+class MultiPathResult:
+    """A ``piezoavc identify path --backend jack-multi`` folder (``path.json``).
+
+    Attributes
+    ----------
+    path
+        The M x N :class:`~piezoavc.control.multichannel.MultiPath` (``run --path`` uses it).
+    info
+        How it was identified (channels, f0, harmonics, excitation ...).
+    folder
+        Where it was read from.
+    """
+
+    path: Any
+    info: dict[str, Any]
+    folder: Path | None = None
+
+    def __repr__(self) -> str:
+        m, n = self.path.shape
+        return (f"MultiPathResult({m} x {n}, {self.path.h.shape[2]} taps at fs="
+                f"{self.path.fs:g} Hz, quality {np.min(self.path.quality_db):.1f} to "
+                f"{np.max(self.path.quality_db):.1f} dB)")
+
+    @classmethod
+    def load(cls, folder: str | Path) -> MultiPathResult:
+        """Read ``folder/path.json``."""
+        folder = Path(folder)
+        with _reading(folder, "identify path --backend jack-multi"):
+            d = _read_json(folder / "path.json")
+            return cls(MultiPath.from_dict(d), dict(d["info"]), folder)
+
+
 # -- the platform on N stacks (docs/platform.md) ------------------------------------------------
 def _by_sensor(d: dict[Any, Any]) -> dict[int, Any]:
     """A per-sensor dict read from JSON (keys ``"0"`` ...), its harmonics keyed by int too."""
@@ -542,5 +625,6 @@ _LOADERS = {"simulate": SimulationResult.load, "table1": Table1Result.load,
             "experiment": ExperimentResult.load, "sweep": _sweep,
             "identify": IdentifyResult.load, "actuator": _actuator, "run": RunLog.load,
             "calibrate": CalibrationResult.load, "path": PathResult.load,
-            "platform": PlatformResult.load, "platform-study": PlatformStudyResult.load}
+            "platform": PlatformResult.load, "platform-study": PlatformStudyResult.load,
+            "calibrate-multi": MultiCalibrationResult.load, "multipath": MultiPathResult.load}
 assert set(_LOADERS) == set(KINDS)

@@ -24,8 +24,10 @@ from piezoavc.cli import app
 from piezoavc.config.schema import HardwareSection
 from piezoavc.control import multichannel as MC
 from piezoavc.control.path import identify_path
+from piezoavc.errors import ParameterError
 from piezoavc.realtime import units as U
 from piezoavc.realtime.calibrate import _delay
+from piezoavc.report import render_report
 from piezoavc.results import load
 from piezoavc.studies.hardware_multi import _multipath_dict, load_multipath
 
@@ -150,6 +152,13 @@ def test_calibrate_identify_path_and_run_a1_and_h_through_the_cli(rig):
         print(f"{k}f0: error re each stack's own response\n", np.round(err, 4))
         assert np.all(err < 0.05), err
     assert (d / "path" / "path.png").is_file() and (d / "path" / "summary.md").is_file()
+    # both folders load back as their own kinds (piezoavc.results) and report their figures
+    lc, lp = load(d / "cal"), load(d / "path")
+    assert type(lc).__name__ == "MultiCalibrationResult" and len(lc.channels) == 3
+    assert lc.latency_samples == tuple(c["latency_samples"] for c in cal["channels"])
+    assert type(lp).__name__ == "MultiPathResult" and np.array_equal(lp.path.h, path.h)
+    for f in (d / "cal", d / "path"):
+        assert "data:image/png;base64" in render_report(f)
 
     # 3. A1 and H with the base motion on: the baseline measured first, then control
     _base(proc, d, True)
@@ -255,3 +264,23 @@ def test_a_path_of_other_channels_or_not_a_multipath_is_refused(config, tmp_path
                      "--controller", "A1", "--out", tmp_path / "run")
     assert code == 2 and "not 'multipath'" in out and str(single) in out, out
     assert not (tmp_path / "run").exists()
+
+
+def test_a_multipath_folder_loads_back_without_a_server(tmp_path):
+    """MultiPath.to_dict / from_dict and results.load of its folder (kind "multipath"),
+    measured responses included; a malformed one is one line naming the folder."""
+    rng = np.random.default_rng(4)
+    h = rng.normal(size=(3, 3, 8))
+    path = MC.MultiPath(h, FS, rng.normal(size=(3, 3)), rng.normal(size=3),
+                        {150.0: rng.normal(size=(3, 3)) + 1j * rng.normal(size=(3, 3))})
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "path.json").write_text(json.dumps(_multipath_dict(path, {"f0": 150.0})))
+    got = load(tmp_path / "p")
+    assert np.array_equal(got.path.h, h) and got.info == {"f0": 150.0}
+    assert np.array_equal(got.path.measured[150.0], path.measured[150.0])
+    assert np.array_equal(got.path.quality_db, path.quality_db)
+    (tmp_path / "q").mkdir()
+    (tmp_path / "q" / "path.json").write_text(json.dumps({**path.to_dict(), "h": [[1.0]],
+                                                          "info": {}}))
+    with pytest.raises(ParameterError, match="q"):
+        load(tmp_path / "q")

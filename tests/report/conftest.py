@@ -169,5 +169,7 @@ def made(tmp_path_factory) -> dict[str, tuple[Path, object]]:
     out["platform-study"] = (base / "platform-study", None)
     from piezoavc.results import KINDS
 
-    assert set(out) == set(KINDS)
+    # the kinds only a multichannel backend writes (calibrate / identify path --backend
+    # jack-multi) are made, loaded and reported in tests/realtime/test_multichannel_cli.py
+    assert set(out) | {"calibrate-multi", "multipath"} == set(KINDS)
     return out

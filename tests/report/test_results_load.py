@@ -21,12 +21,16 @@ from piezoavc.results import KINDS, kind_of, load
 
 pytestmark = pytest.mark.slow
 
+MADE_KINDS = tuple(k for k in KINDS if k not in ("calibrate-multi", "multipath"))
+"""Every kind but the two of a multichannel backend (made against JACK in
+tests/realtime/test_multichannel_cli.py, which loads and reports them)."""
+
 
 def _json(folder: Path, name: str) -> dict:
     return json.loads((folder / name).read_text("utf-8"))
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", MADE_KINDS)
 def test_every_kind_loads_into_its_type_with_a_one_line_repr(made, kind):
     folder, _ = made[kind]
     assert kind_of(folder) == kind
@@ -163,7 +167,7 @@ def test_a_folder_of_no_kind_is_one_line(tmp_path):
         load(tmp_path)
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", MADE_KINDS)
 def test_report_draws_from_the_loaded_result(made, kind, monkeypatch):
     from piezoavc import results
     from piezoavc.report import detect_kind, render_report

@@ -85,6 +85,28 @@ class MultiPath:
         """``(n_sensors, n_actuators)``."""
         return int(self.h.shape[0]), int(self.h.shape[1])
 
+    def to_dict(self) -> dict:
+        """JSON-ready fields (``kind = "multipath"``; complex responses as re/im lists)."""
+        return {"kind": "multipath", "fs": float(self.fs), "h": self.h.tolist(),
+                "quality_db": self.quality_db.tolist(),
+                "residual_db": self.residual_db.tolist(),
+                "measured": {repr(float(f)): {"re": np.real(v).tolist(),
+                                              "im": np.imag(v).tolist()}
+                             for f, v in self.measured.items()}}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> MultiPath:
+        """The path of :meth:`to_dict`'s fields; ``ValueError`` naming what is wrong."""
+        if d.get("kind") != "multipath":
+            raise ValueError(f"its kind is {d.get('kind')!r}, not 'multipath'")
+        h = np.asarray(d["h"], float)
+        if h.ndim != 3 or not np.all(np.isfinite(h)):
+            raise ValueError(f"h has shape {h.shape}, not (M, N, taps) of finite numbers")
+        measured = {float(f): np.asarray(v["re"], float) + 1j * np.asarray(v["im"], float)
+                    for f, v in d.get("measured", {}).items()}
+        return cls(np.ascontiguousarray(h), float(d["fs"]), np.asarray(d["quality_db"], float),
+                   np.asarray(d["residual_db"], float), measured)
+
     def response(self, f) -> np.ndarray:
         """Frequency response at ``f`` (Hz), shape (len(f), M, N), complex."""
         f = np.atleast_1d(np.asarray(f, dtype=float))

@@ -304,11 +304,7 @@ def identify_multipath_study(be, cfg, out: Path, *, f0: float, n_harmonics: int,
 
 
 def _multipath_dict(path, info: dict[str, Any]) -> dict[str, Any]:
-    return {"kind": "multipath", "fs": float(path.fs), "h": path.h.tolist(),
-            "quality_db": path.quality_db.tolist(), "residual_db": path.residual_db.tolist(),
-            "measured": {repr(float(f)): {"re": np.real(v).tolist(), "im": np.imag(v).tolist()}
-                         for f, v in path.measured.items()},
-            "info": info}
+    return {**path.to_dict(), "info": info}
 
 
 def load_multipath(file: str | Path):
@@ -317,17 +313,7 @@ def load_multipath(file: str | Path):
     file = Path(file)
     try:
         d = json.loads(file.read_text("utf-8"))
-        if d.get("kind") != "multipath":
-            raise ValueError(f"its kind is {d.get('kind')!r}, not 'multipath'")
-        h = np.asarray(d["h"], float)
-        if h.ndim != 3 or not np.all(np.isfinite(h)):
-            raise ValueError(f"h has shape {h.shape}, not (M, N, taps)")
-        measured = {float(f): np.asarray(v["re"], float) + 1j * np.asarray(v["im"], float)
-                    for f, v in d.get("measured", {}).items()}
-        path = MC.MultiPath(np.ascontiguousarray(h), float(d["fs"]),
-                            np.asarray(d["quality_db"], float),
-                            np.asarray(d["residual_db"], float), measured)
-        return path, dict(d["info"])
+        return MC.MultiPath.from_dict(d), dict(d["info"])
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ParameterError(f"--path={str(file)!r} is invalid ({exc}): allowed a path.json "
                              "written by piezoavc identify path --backend jack-multi") from None
