@@ -80,7 +80,7 @@ def activity(desc: str, interval: float = 0.5) -> Iterator[None]:
         while not stop.wait(interval):
             bar.refresh()
 
-    th = threading.Thread(target=tick, daemon=True)
+    th = threading.Thread(target=tick, daemon=True, name="piezoavc-ticker")
     th.start()
     try:
         yield

@@ -75,3 +75,19 @@ def test_a_worker_without_jobs_ends_cleanly():
     if pid is not None:
         with pytest.raises(ChildProcessError):
             os.waitpid(pid, 0)  # already reaped
+
+
+def test_no_fork_beside_other_threads(tmp_path):
+    """A process with other threads (a notebook kernel) draws serially: no child."""
+    import threading
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        with FigureWorker() as w:
+            assert w.pid is None
+            assert w.draw([(_job, (tmp_path, "t", 3))]) == ["t.png"]
+    finally:
+        stop.set()
+        t.join()

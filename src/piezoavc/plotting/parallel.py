@@ -13,7 +13,8 @@ or the one-line error of its first failure, which the caller raises as its own (
 writes its own files, the same bytes as drawn in order (tested).
 
 Serial instead (the same jobs, in order, in the caller): on one CPU, without ``os.fork`` (not
-POSIX), or with ``PIEZOAVC_FIGURE_WORKERS=1``.
+POSIX), with threads running other than the package's own progress ticker (a fork copies
+only the calling one: a notebook's kernel, a GUI), or with ``PIEZOAVC_FIGURE_WORKERS=1``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import os
 import pickle
 import sys
 import tempfile
+import threading
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -41,6 +43,9 @@ MAX_JOBS = 255  # job numbers travel as single bytes
 def _parallel_ok() -> bool:
     if not hasattr(os, "fork") or os.environ.get("PIEZOAVC_FIGURE_WORKERS", "2") == "1":
         return False
+    others = [t for t in threading.enumerate() if t is not threading.current_thread()]
+    if any(not t.name.startswith("piezoavc-") for t in others):
+        return False  # a fork copies only this thread (a notebook's kernel, a GUI ...)
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:
