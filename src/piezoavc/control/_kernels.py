@@ -80,6 +80,24 @@ def _update_dot(w, c, g, r, ir, x, ix, n):
     return s
 
 
+@njit(cache=True, **_NORC)
+def hold_range(w, x, ix, n, u, u_max, adapt):
+    """The output-constrained FxLMS step of a command ``|u| > u_max`` (docs §10.9).
+
+    Returns ``sign(u) u_max``; while adapting (``adapt``) it first projects the weights
+    ``w`` onto the half-space ``|w . x_vec| <= u_max``, ``w <- w - (u - sign(u) u_max) x_vec /
+    |x_vec|^2`` with ``x_vec = x[ix:ix+n]`` (> 0: ``w . x_vec != 0``).  The single-axis
+    (:func:`fx_step`) and the multichannel (``multichannel.mfx_step``, per actuator) FxLMS
+    share it; the caller counts the sample.
+    """
+    u_sat = math.copysign(u_max, u)
+    if adapt:
+        gc = (u - u_sat) / _dot(x, ix, x, ix, n)
+        for k in range(n):
+            w[k] -= gc * x[ix + k]
+    return u_sat
+
+
 @njit(cache=True, inline="always", **_NORC)
 def monitor(mon, mp, u, e):
     """Divergence monitor, the last line of defence (docs §10.9); returns ``ST_*``.
@@ -207,15 +225,8 @@ def fx_step(fp, ip, w, h, xbuf, rbuf, st, gpf, gnodes, gtable, gX, gS, gM, gN, g
         u = _update_dot(w, c, g, rbuf, rpos, xbuf, pos, n_w)
     else:
         u = _dot(w, 0, xbuf, pos, n_w)
-    u_max = fp[FP_UMAX]
-    if abs(u) > u_max:  # False for NaN: the monitor names it
-        u_sat = math.copysign(u_max, u)
-        if adapt:
-            px = _dot(xbuf, pos, xbuf, pos, n_w)  # > 0, since w . x_vec != 0
-            gc = (u - u_sat) / px
-            for k in range(n_w):
-                w[k] -= gc * xbuf[pos + k]
-        u = u_sat
+    if abs(u) > fp[FP_UMAX]:  # False for NaN: the monitor names it
+        u = hold_range(w, xbuf, pos, n_w, u, fp[FP_UMAX], adapt)
         st[ST_NSAT] += 1.0
     rpos -= 1
     if rpos < 0:

@@ -309,13 +309,7 @@ def mfx_step(c, s, x, e_prev, u):
         else:
             ui = CK._dot(s.w[i], 0, s.xbuf[i], px, n_w)
         if abs(ui) > c.v_max[i]:  # False for NaN: the loop's monitor names it
-            u_sat = math.copysign(c.v_max[i], ui)
-            if adapt:
-                xv = s.xbuf[i]
-                gc = (ui - u_sat) / CK._dot(xv, px, xv, px, n_w)  # > 0: w . x_vec != 0
-                for lag in range(n_w):
-                    s.w[i, lag] -= gc * xv[px + lag]
-            ui = u_sat
+            ui = CK.hold_range(s.w[i], s.xbuf[i], px, n_w, ui, c.v_max[i], adapt)
             s.n_sat[i] += 1.0
         u[i] = ui
 
