@@ -101,6 +101,20 @@ def stack_sample(pf, nodes, table, X, S, M, N, E):
 
 
 @njit(cache=True, **_NORC)
+def stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u):
+    """Free stroke (m) at the stack voltage ``u`` (V) from the memory ``X, S, M``, untouched:
+    the step runs on the scratch copies ``Xt, St, Mt`` (a trial step of the inverses,
+    ``control.inverse``, ``control.multichannel``)."""
+    m = min(int(M[HK.M_L]) + 3, X.shape[0])
+    for i in range(m):
+        Xt[i] = X[i]
+        St[i] = S[i]
+    for i in range(M.shape[0]):
+        Mt[i] = M[i]
+    return stack_sample(pf, nodes, table, Xt, St, Mt, N, pf[PF_FIELD] * u)[0]
+
+
+@njit(cache=True, **_NORC)
 def plant_step(pf, nodes, table, X, S, M, N, Z, u, xb):
     """One plant sample: voltage ``u`` (V), base displacement ``xb`` (m) -> acceleration.
 

@@ -55,23 +55,9 @@ from piezoavc.control.base import (
 )
 from piezoavc.control.fxlms import FxLMS, FxLMSParams, _step, default_taps, with_latency
 from piezoavc.errors import require
-from piezoavc.hysteresis import _kernels as HK
 from piezoavc.interfaces import Capabilities
 
 __all__ = ["InversePreisach", "InversePreisachFxLMS"]
-
-
-@njit(cache=True)
-def _delta_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u):
-    """Free stroke (m) for the stack voltage ``u`` from the memory ``X, S, M`` (untouched)."""
-    L = int(M[HK.M_L])
-    m = min(L + 3, X.shape[0])
-    for i in range(m):
-        Xt[i] = X[i]
-        St[i] = S[i]
-    for i in range(M.shape[0]):
-        Mt[i] = M[i]
-    return AK.stack_sample(pf, nodes, table, Xt, St, Mt, N, pf[AK.PF_FIELD] * u)[0]
 
 
 @njit(cache=True)
@@ -84,8 +70,8 @@ def inverse_step(pf, nodes, table, X, S, M, N, Xt, St, Mt, target, sgn, u_lim, t
     """
     lo = -u_lim
     hi = u_lim
-    flo = sgn * (_delta_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, lo) - target)
-    fhi = sgn * (_delta_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, hi) - target)
+    flo = sgn * (AK.stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, lo) - target)
+    fhi = sgn * (AK.stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, hi) - target)
     if flo >= 0.0:
         u = lo
     elif fhi <= 0.0:
@@ -94,7 +80,7 @@ def inverse_step(pf, nodes, table, X, S, M, N, Xt, St, Mt, target, sgn, u_lim, t
         u = 0.0
         for _ in range(n_iter):
             u = 0.5 * (lo + hi)
-            f = sgn * (_delta_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u) - target)
+            f = sgn * (AK.stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u) - target)
             if f > 0.0:
                 hi = u
             else:

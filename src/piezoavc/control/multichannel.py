@@ -40,7 +40,6 @@ from piezoavc.control import _kernels as CK
 from piezoavc.control.fxlms import reference_filter
 from piezoavc.control.path import PathModel, normalised_step
 from piezoavc.errors import ParameterError, require, require_positive
-from piezoavc.hysteresis import _kernels as HK
 from piezoavc.paper import PAPER_FS
 
 __all__ = ["Linearised", "LoopResult", "MultiFxLMS", "MultiH", "MultiPath", "StackBank",
@@ -463,19 +462,6 @@ def bank_reference(bc, bs, xs, x):
 
 
 @njit(cache=True, **_NORC)
-def _stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u):
-    """Free stroke (m) at the stack voltage ``u`` from the memory ``X, S, M`` (untouched:
-    the step runs on the scratch copies ``Xt, St, Mt``)."""
-    m = min(int(M[HK.M_L]) + 3, X.shape[0])
-    for i in range(m):
-        Xt[i] = X[i]
-        St[i] = S[i]
-    for i in range(M.shape[0]):
-        Mt[i] = M[i]
-    return AK.stack_sample(pf, nodes, table, Xt, St, Mt, N, pf[AK.PF_FIELD] * u)[0]
-
-
-@njit(cache=True, **_NORC)
 def inverse_solve(pf, nodes, table, X, S, M, N, Xt, St, Mt, target, sgn, u_lim, tol, n_iter):
     """Stack voltage ``U`` (V) with ``delta(U) = target`` (m); commits the memory at ``U``.
 
@@ -490,8 +476,8 @@ def inverse_solve(pf, nodes, table, X, S, M, N, Xt, St, Mt, target, sgn, u_lim, 
     """
     lo = -u_lim
     hi = u_lim
-    flo = sgn * (_stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, lo) - target)
-    fhi = sgn * (_stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, hi) - target)
+    flo = sgn * (AK.stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, lo) - target)
+    fhi = sgn * (AK.stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, hi) - target)
     if flo >= 0.0:
         u = lo
     elif fhi <= 0.0:
@@ -507,7 +493,7 @@ def inverse_solve(pf, nodes, table, X, S, M, N, Xt, St, Mt, target, sgn, u_lim, 
                 u = lo + q
             elif u > hi - q:
                 u = hi - q
-            f = sgn * (_stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u) - target)
+            f = sgn * (AK.stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u) - target)
             if f > 0.0:
                 hi = u
                 fhi = f
@@ -527,7 +513,7 @@ def inverse_solve(pf, nodes, table, X, S, M, N, Xt, St, Mt, target, sgn, u_lim, 
             u = 0.5 * (lo + hi)
             if u <= lo or u >= hi:  # adjacent doubles: a tolerance below their spacing
                 break
-            if sgn * (_stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u) - target) > 0.0:
+            if sgn * (AK.stroke_at(pf, nodes, table, X, S, M, N, Xt, St, Mt, u) - target) > 0.0:
                 hi = u
             else:
                 lo = u
