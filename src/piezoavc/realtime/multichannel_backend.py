@@ -46,7 +46,7 @@ import numpy as np
 from piezoavc.errors import ParameterError, require
 from piezoavc.realtime.backend import BackendPlant, BackendSettings, play_blocks, register_backend
 from piezoavc.realtime.calibrate import calibrate
-from piezoavc.realtime.served_rig import _quiet_jack
+from piezoavc.realtime.served_rig import open_client
 
 __all__ = ["ChannelPair", "JackMultiBackend", "MultiBackendPlant", "calibrate_channels",
            "run_loop"]
@@ -203,23 +203,7 @@ class JackMultiBackend:
     def start(self) -> None:
         """Open the client and its ports, wait until they are wired; zeros for the first
         ``latency`` output samples."""
-        try:
-            jack = _quiet_jack()
-        except (ImportError, OSError) as exc:
-            raise ParameterError(f"the multichannel JACK backend is invalid here: {exc}; "
-                                 "allowed after 'pip install JACK-Client' and the JACK library "
-                                 "(Debian: jackd2)") from None
-        try:
-            client = jack.Client(self.name, no_start_server=True)
-        except jack.JackError:
-            raise ParameterError("the multichannel JACK backend is invalid here: no JACK "
-                                 "server is running; allowed with a server started (e.g. "
-                                 "jackd -d dummy -r 2500 -p 10)") from None
-        rate = float(client.samplerate)
-        if abs(rate - self.fs) > 1e-9 * self.fs:
-            client.close()
-            raise ParameterError(f"fs={self.fs:g} is invalid: the JACK server runs at {rate:g} "
-                                 f"Hz; allowed {rate:g}")
+        client = open_client(self.name, what="the multichannel JACK backend", fs=self.fs)
         self._cnt[:] = 0
         # zeros for every sample played until the wiring is up (re-based below)
         self._out[:] = 0.0

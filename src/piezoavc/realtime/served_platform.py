@@ -54,7 +54,7 @@ from piezoavc.errors import ParameterError, require
 from piezoavc.paper import PAPER_F0
 from piezoavc.realtime import units as U
 from piezoavc.realtime.calibrate import _delay
-from piezoavc.realtime.served_rig import _quiet_jack, serve_client, wire_peers
+from piezoavc.realtime.served_rig import open_client, serve_client, wire_peers
 
 __all__ = ["PlatformServer", "platform_delay_samples"]
 
@@ -99,23 +99,13 @@ class PlatformServer:
                  command_channels: list[int] | None = None,
                  peer: str = "piezoavc-multichannel", name: str = "piezoavc-platform") -> None:
         try:
-            jack = _quiet_jack()
-        except (ImportError, OSError) as exc:
-            raise ParameterError(f"--jack is invalid here: {exc}; allowed after 'pip install "
-                                 "JACK-Client' and the JACK library (Debian: jackd2)") from None
-        try:
             per_v, unit = U.sensitivity(hardware.error_sensitivity)
         except ValueError as exc:
             raise ParameterError(f"hardware.error_sensitivity={hardware.error_sensitivity!r} "
                                  f"is invalid: {exc}; allowed V per m/s^2") from None
         require(unit == "m/s^2", "hardware.error_sensitivity", hardware.error_sensitivity,
                 "an accelerometer's sensitivity (V per m/s^2, e.g. '1000 mV/g')")
-        try:
-            self.client = jack.Client(name, no_start_server=True)
-        except jack.JackError:
-            raise ParameterError("--jack is invalid here: no JACK server is running; allowed "
-                                 "with a server started (e.g. jackd -d dummy -r 2500 -p 10)"
-                                 ) from None
+        self.client = open_client(name)
         fs = float(self.client.samplerate)
         self.platform = Platform(params, fs=fs, f0=f0, seed=seed, base=True)
         n, m = self.platform.n_actuators, self.platform.n_sensors

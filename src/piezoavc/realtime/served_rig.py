@@ -67,7 +67,7 @@ from piezoavc.realtime import _os
 from piezoavc.simulation import _rig_kernels as RK
 from piezoavc.simulation.rig import Rig, _dc_group_delay
 
-__all__ = ["RigServer", "rig_delay_samples"]
+__all__ = ["RigServer", "open_client", "rig_delay_samples"]
 
 
 def _quiet_jack():
@@ -77,6 +77,34 @@ def _quiet_jack():
     jack.set_error_function(lambda msg: None)
     jack.set_info_function(lambda msg: None)
     return jack
+
+
+def open_client(name: str, *, what: str = "--jack", fs: float | None = None,
+                field: str = "fs"):
+    """A JACK client ``name`` on the running server (never one it starts), libjack quiet.
+
+    Each refusal is one line naming ``what`` (the option or backend): no JACK library, no
+    server; with ``fs`` (Hz), a server at another rate (``field`` names the setting).  The
+    served rig, the served platform and the multichannel backend open their clients here.
+    """
+    try:
+        jack = _quiet_jack()
+    except (ImportError, OSError) as exc:
+        raise ParameterError(f"{what} is invalid here: {exc}; allowed after 'pip install "
+                             "JACK-Client' and the JACK library (Debian: jackd2)") from None
+    try:
+        client = jack.Client(name, no_start_server=True)
+    except jack.JackError:
+        raise ParameterError(f"{what} is invalid here: no JACK server is running; allowed "
+                             "with a server started (e.g. jackd -d dummy -r 2500 -p 10)"
+                             ) from None
+    if fs is not None:
+        rate = float(client.samplerate)
+        if abs(rate - fs) > 1e-9 * fs:
+            client.close()
+            raise ParameterError(f"{field}={fs:g} is invalid: the JACK server runs at "
+                                 f"{rate:g} Hz; allowed {rate:g}")
+    return client
 
 
 def rig_delay_samples(params, *, f0: float, n_harmonics: int = 4, seed: int = 0) -> int:
@@ -106,23 +134,7 @@ class RigServer:
 
     def __init__(self, params, hardware, *, seed: int = 0, shaker: bool = True,
                  peer: str = "PortAudio", name: str = "piezoavc-rig") -> None:
-        try:
-            jack = _quiet_jack()
-        except (ImportError, OSError) as exc:
-            raise ParameterError(f"--jack is invalid here: {exc}; allowed after 'pip install "
-                                 "JACK-Client' and the JACK library (Debian: jackd2)") from None
-
-        try:
-            self.client = jack.Client(name, no_start_server=True)
-        except jack.JackError:
-            raise ParameterError("--jack is invalid here: no JACK server is running; allowed "
-                                 "with a server started (e.g. jackd -d dummy -r 2500 -p 10)"
-                                 ) from None
-        fs = float(self.client.samplerate)
-        if abs(fs - params.fs) > 1e-9 * params.fs:
-            self.client.close()
-            raise ParameterError(f"rig.fs={params.fs:g} is invalid: the JACK server runs at "
-                                 f"{fs:g} Hz; allowed {fs:g}")
+        self.client = open_client(name, fs=params.fs, field="rig.fs")
         self.params = params
         self.hw = hardware
         self.peer = re.compile(peer)
