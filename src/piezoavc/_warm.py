@@ -30,7 +30,7 @@ from pathlib import Path
 
 from piezoavc.control import _kernels as CK
 
-__all__ = ["h_loop_cached", "start", "wait"]
+__all__ = ["cached", "h_loop_cached", "start", "wait"]
 
 _child: subprocess.Popen | None = None
 _go: Path | None = None  # the file wait() creates: the child stops waiting for the plant step
@@ -38,16 +38,21 @@ WAIT_S = 300.0
 """Longest wait for the child, s (then the main process compiles the loop itself)."""
 
 
+def cached(dispatcher, *, unreadable: bool) -> bool:
+    """True if numba's cache holds ``dispatcher`` compiled for its current source (any
+    signature); ``unreadable`` when that cannot be read (numba's cache internals changed)."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # do not second-guess numba
+        return unreadable
+
+
 def h_loop_cached() -> bool:
     """True if numba's cache holds a compiled :func:`~piezoavc.control._kernels.h_loop`.
 
-    For the current source, any signature; True as well when that cannot be read (then no
-    child is started).
+    True as well when that cannot be read (then no child is started).
     """
-    try:
-        return bool(CK.h_loop._cache._cache_file._load_index())
-    except Exception:  # numba's cache internals changed: do not second-guess them
-        return True
+    return cached(CK.h_loop, unreadable=True)
 
 
 def _cpus() -> int:

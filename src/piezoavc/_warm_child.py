@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 
+from piezoavc._warm import cached
 from piezoavc.actuator import StackActuator
 from piezoavc.actuator import _kernels as AK
 from piezoavc.actuator.plant import Plant
@@ -30,13 +31,6 @@ PLANT_WAIT_S = 30.0
 """Longest wait for the main process's plant step in the cache, s."""
 
 
-def _cached(dispatcher) -> bool:
-    try:
-        return bool(dispatcher._cache._cache_file._load_index())
-    except Exception:
-        return False
-
-
 def compile_h_loop() -> None:
     """Run a few compiled samples of H on the paper plant's stack law (piezoavc._warm)."""
     hyst = PreisachModel(np.full((5, 5), 1e-3), -2.5e5, 2.5e5, initial_state="negative")
@@ -50,7 +44,7 @@ def compile_h_loop() -> None:
     ctrl.reset()
     go = os.environ.get("PIEZOAVC_WARM_GO", "")
     t_end = time.monotonic() + PLANT_WAIT_S
-    while not (_cached(AK.plant_step) or (go and os.path.exists(go))
+    while not (cached(AK.plant_step, unreadable=False) or (go and os.path.exists(go))
                or time.monotonic() > t_end):
         time.sleep(0.05)
     ClosedLoop(loop_plant, ctrl).run(64, compiled=True)

@@ -47,18 +47,12 @@ def test_default_platform_a1_attenuates_f0_on_every_sensor():
     assert set(d["level_db"]) == {"0", "1", "2"} and set(d["level_db"]["0"]) == {"1", "2", "3"}
 
 
-def test_default_platform_h_attenuates_f0_2f0_3f0_on_every_sensor():
-    # the Must-show for H: >= 40 dB at f0, >= 20 dB at 2 f0 and 3 f0, every sensor
-    r = simulate_platform("H", PlatformParams(), f0=150.0, fs=2500.0, seconds=4.0, seed=1)
-    _report(r)
-    assert not r.diverged
-    assert min(r.attenuation_db[j][1] for j in range(3)) >= 40.0
-    assert min(r.attenuation_db[j][k] for j in range(3) for k in (2, 3)) >= 20.0
-
-
-def test_default_platform_a2_attenuates_f0_2f0_3f0_on_every_sensor():
-    # the Must-show for A2: >= 40 dB at f0, >= 20 dB at 2 f0 and 3 f0, every sensor
-    r = simulate_platform("A2", PlatformParams(), f0=150.0, fs=2500.0, seconds=4.0, seed=1)
+@pytest.mark.parametrize("controller", ["H", "A2"])
+def test_default_platform_attenuates_f0_2f0_3f0_on_every_sensor(controller):
+    # the Must-show for H and A2: >= 40 dB at f0, >= 20 dB at 2 f0 and 3 f0, every
+    # sensor
+    r = simulate_platform(controller, PlatformParams(), f0=150.0, fs=2500.0, seconds=4.0,
+                          seed=1)
     _report(r)
     assert not r.diverged
     assert min(r.attenuation_db[j][1] for j in range(3)) >= 40.0

@@ -124,9 +124,7 @@ class FigureWorker:
                         fmt, batch = pickle.load(f)
                     os.unlink(path)
                     jobs.extend((fmt, job) for job in batch)
-                fmt, (fn, args) = jobs[i]
-                with figure_format(fmt):
-                    names[i] = fn(*args)
+                names[i] = _run(jobs[i])
             msg: dict[str, Any] = {"names": {str(k): v for k, v in names.items()}}
         except BaseException as exc:  # noqa: BLE001 - every failure goes to the caller
             msg = {"error": f"{type(exc).__name__}: {exc}",

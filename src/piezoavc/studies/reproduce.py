@@ -158,14 +158,14 @@ def reproduce_table1(out: str | Path, *, json_path: str | Path | None = None,
         check_owned_file(json_path, out, "reproduce table1")
     with FigureWorker() if figures else contextlib.nullcontext() as worker, \
             staged_output(out, "reproduce table1") as tmp:
-        data = _table1(tmp, worker, seconds=seconds, seed=seed, mu=mu)
+        data, md = _table1(tmp, worker, seconds=seconds, seed=seed, mu=mu)
     if json_path is not None:
         write_owned_file(json_path, json_text(data), out)
-    data["_markdown"] = table1_markdown(data)
+    data["_markdown"] = md
     return data
 
 
-def _table1(tmp: Path, worker, *, seconds, seed, mu) -> dict[str, Any]:
+def _table1(tmp: Path, worker, *, seconds, seed, mu) -> tuple[dict[str, Any], str]:
     """:func:`reproduce_table1` into its staging folder ``tmp``.
 
     ``worker``: the figure worker (``None``: no figures); the continuous plant's figures
@@ -228,7 +228,7 @@ def _table1(tmp: Path, worker, *, seconds, seed, mu) -> dict[str, Any]:
         *_total_error_lines(cont, stair), "",
         "Figures: " + ", ".join(figs), ""]
     (tmp / "summary.md").write_text("\n".join(summary))
-    return data
+    return data, md
 
 
 def _total_error_lines(cont, stair) -> list[str]:
