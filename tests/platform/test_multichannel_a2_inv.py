@@ -22,6 +22,7 @@ from piezoavc.actuator.platform import Platform, PlatformParams
 from piezoavc.control import multichannel as MC
 from piezoavc.errors import ParameterError
 from piezoavc.materials import PZT5H
+from piezoavc.simulation.plant import Plant
 
 FS = 2500.0
 F0 = 150.0
@@ -165,6 +166,10 @@ def test_bad_banks_are_refused(plat_path):
         MC.harmonic_bank(plat, path, F0, u_g=-1.0)
     with pytest.raises(ParameterError, match="u_limit"):
         MC.inverse_bank(plat, u_limit=10 * plat.u_max)
+    with pytest.raises(ParameterError, match="output.*'stroke' or 'acceleration'"):
+        MC.harmonic_bank(plat, path, F0, output="jerk")
+    with pytest.raises(ParameterError, match="par"):  # a bank of one model needs (1, _PAR)
+        MC.StackBank.of_stack_plant(Plant.paper(), MC.BANK_ACCEL, np.zeros((2, MC._PAR)))
     gen = MC.harmonic_bank(plat, path, F0)
     with pytest.raises(ParameterError, match="bank"):
         MC.make_inv(path, gen, np.sin(np.arange(100.0)))
