@@ -304,21 +304,21 @@ HP_FE_W0 = 10  # nominal w0 T, rad per sample
 HP_FE_DW = 11  # the correction: W0T = FE_W0 + FE_DW, rad per sample
 HP_FE_QR = 12  # acquisition: the averaged lag product Q (real, imaginary part)
 HP_FE_QI = 13
-HP_FE_ZR = 14  # the previous block's phasor (error during acquisition, gain Gamma_1 after)
-HP_FE_ZI = 15
-HP_FE_X = 16  # the oscillator's phase beyond nominal at that block's centre, rad
-HP_FE_PREV = 17  # -1: no previous block; else the identification count it belongs to
-HP_FE_STAGE = 18  # 0: acquisition (until the first accepted identification), 1: tracking
-HP_FE_NRST = 19  # identifications restarted by the acquisition
-HP_FE_ENG = 20  # 1: the correction is engaged (the tracking loop runs)
-HP_FE_GAIN = 21  # tracking gain g (-)
-HP_FE_RATE = 22  # largest change of the correction per update, rad per sample
-HP_FE_SPAN = 23  # largest |correction|, rad per sample
-HP_FE_LAM = 24  # forgetting factor of Q (-)
-HP_FE_RHO = 25  # largest accepted rotation-to-perturbation ratio of an identification (-)
-HP_FE_MAXRST = 26  # largest number of restarts
-HP_UMAX = 27  # command range u_max, V (inf: unconstrained), docs §10.9
-HP_SIZE = 28
+# (the previous block's phasors, per sensor during acquisition and the gains Gamma_1 per
+# actuator after it, are the kernel array ``fz``: re, im of channel c at 2 c, 2 c + 1)
+HP_FE_X = 14  # the oscillator's phase beyond nominal at that block's centre, rad
+HP_FE_PREV = 15  # -1: no previous block; else the identification count it belongs to
+HP_FE_STAGE = 16  # 0: acquisition (until the first accepted identification), 1: tracking
+HP_FE_NRST = 17  # identifications restarted by the acquisition
+HP_FE_ENG = 18  # 1: the correction is engaged (the tracking loop runs)
+HP_FE_GAIN = 19  # tracking gain g (-)
+HP_FE_RATE = 20  # largest change of the correction per update, rad per sample
+HP_FE_SPAN = 21  # largest |correction|, rad per sample
+HP_FE_LAM = 22  # forgetting factor of Q (-)
+HP_FE_RHO = 23  # largest accepted rotation-to-perturbation ratio of an identification (-)
+HP_FE_MAXRST = 24  # largest number of restarts
+HP_UMAX = 25  # command range u_max, V (inf: unconstrained), docs §10.9
+HP_SIZE = 26
 HI_K = 0
 HI_N = 1
 HI_B = 2
@@ -332,7 +332,9 @@ HI_NUPD = 9
 HI_LIM = 10  # 1 while the gains are a range-limited (scaled) Gauss-Newton iterate
 HI_NSAT = 11  # samples with range-limited gains or a clipped command
 HI_DISCARD = 12  # 1: the block pair in progress began under other gains (see h_step)
-HI_SIZE = 13
+HI_NA = 13  # actuators (commands) N: theta[2 K i + 2 k + (0, 1)] = (a, b) of actuator i
+HI_MS = 14  # sensors (errors) M: eps[(2 N_e + 1) j + r] = line r of sensor j
+HI_SIZE = 15
 H_GRID = 64  # phases per harmonic of the grid the command's peak is taken on
 
 
@@ -378,14 +380,17 @@ def _solve(A, b):
 
 @njit(cache=True)
 def _h_set_deltas(hp, ip, theta, delta):
+    """Perturbations ``max(rel_step |Gamma_k|, min_step)`` of every actuator's gains."""
     K = ip[HI_K]
-    for k in range(K):
-        mag = np.sqrt(theta[2 * k] ** 2 + theta[2 * k + 1] ** 2)
-        d = hp[HP_REL] * mag
-        if d < hp[HP_MIN]:
-            d = hp[HP_MIN]
-        delta[2 * k] = d
-        delta[2 * k + 1] = d
+    for i in range(ip[HI_NA]):
+        o = 2 * K * i
+        for k in range(K):
+            mag = np.sqrt(theta[o + 2 * k] ** 2 + theta[o + 2 * k + 1] ** 2)
+            d = hp[HP_REL] * mag
+            if d < hp[HP_MIN]:
+                d = hp[HP_MIN]
+            delta[o + 2 * k] = d
+            delta[o + 2 * k + 1] = d
 
 
 @njit(cache=True)
@@ -433,7 +438,7 @@ def _h_gn_update(hp, ip, theta, jac, werr, eps):
         # projected step (docs §10.9): scale the gains so the command's peak fits the range
         # less the identification's perturbation, so theta +- delta stays within it too
         lim = h_gain_limit(hp)
-        peak = h_peak(theta, ip[HI_K])
+        peak = h_peak(theta, ip[HI_K], ip[HI_NA])
         if peak > lim:
             s = lim / peak
             for i in range(n_p):
@@ -457,21 +462,25 @@ def h_gain_limit(hp):
 
 
 @njit(cache=True)
-def h_peak(theta, K):
-    """``max_phi |sum_k a_k cos(k phi) + b_k sin(k phi)|`` on ``H_GRID K`` phases, V.
+def h_peak(theta, K, n_a):
+    """``max_i max_phi |sum_k a_ik cos(k phi) + b_ik sin(k phi)|`` on ``H_GRID K`` phases, V.
 
-    The grid misses the continuous peak by at most ``1 - cos(pi / H_GRID)`` = 0.12 %
-    relative (the worst line, harmonic ``K``, half a grid step off its crest).
+    The largest command peak over the ``n_a`` actuators.  The grid misses the continuous peak
+    by at most ``1 - cos(pi / H_GRID)`` = 0.12 % relative (the worst line, harmonic ``K``,
+    half a grid step off its crest).
     """
     n = H_GRID * K
     peak = 0.0
-    for j in range(n):
-        ph = 2.0 * math.pi * j / n
-        v = 0.0
-        for k in range(K):
-            v += theta[2 * k] * math.cos((k + 1) * ph) + theta[2 * k + 1] * math.sin((k + 1) * ph)
-        if abs(v) > peak:
-            peak = abs(v)
+    for i in range(n_a):
+        o = 2 * K * i
+        for j in range(n):
+            ph = 2.0 * math.pi * j / n
+            v = 0.0
+            for k in range(K):
+                v += (theta[o + 2 * k] * math.cos((k + 1) * ph)
+                      + theta[o + 2 * k + 1] * math.sin((k + 1) * ph))
+            if abs(v) > peak:
+                peak = abs(v)
     return peak
 
 
@@ -479,7 +488,7 @@ def h_peak(theta, K):
 def _h_ls_lines(hp, ip, acc, c):
     """Least-squares lines of a measurement block that does not hold whole periods (§10.10).
 
-    ``acc`` holds the correlations ``s_r sum_j b_r(j) e_j`` of the block ending at sample
+    ``acc`` holds, per sensor, the correlations ``s_r sum_j b_r(j) e_j`` of the block ending at sample
     ``c - 1`` with the basis ``b = [1, cos(m phi_j), sin(m phi_j)]`` (``s_0 = 1/B``,
     ``s_r = 2/B``); returns in place the least-squares coefficients ``G^-1 B^T e`` with the
     Gram matrix ``G_rs = sum_j b_r(j) b_s(j)`` from the power sums
@@ -498,12 +507,8 @@ def _h_ls_lines(hp, ip, acc, c):
             er[p] += math.cos(p * ph)
             ei[p] += math.sin(p * ph)
     G = np.zeros((n_e, n_e))
-    y = np.zeros(n_e)
-    y[0] = acc[0] * B
     G[0, 0] = B
     for m in range(1, N + 1):
-        y[2 * m - 1] = acc[2 * m - 1] * B / 2.0
-        y[2 * m] = acc[2 * m] * B / 2.0
         G[0, 2 * m - 1] = G[2 * m - 1, 0] = er[m]
         G[0, 2 * m] = G[2 * m, 0] = ei[m]
         for q in range(1, N + 1):
@@ -513,9 +518,16 @@ def _h_ls_lines(hp, ip, acc, c):
             G[2 * m, 2 * q] = 0.5 * (er[d] - er[m + q])  # sin sin
             G[2 * m - 1, 2 * q] = 0.5 * (ei[m + q] - sg * ei[d])  # cos(m) sin(q)
             G[2 * q, 2 * m - 1] = G[2 * m - 1, 2 * q]
-    x = _solve(G, y)
-    for r in range(n_e):
-        acc[r] = x[r]
+    y = np.zeros(n_e)
+    for s in range(ip[HI_MS]):  # every sensor's lines, one Gram matrix
+        o = n_e * s
+        y[0] = acc[o] * B
+        for m in range(1, N + 1):
+            y[2 * m - 1] = acc[o + 2 * m - 1] * B / 2.0
+            y[2 * m] = acc[o + 2 * m] * B / 2.0
+        x = _solve(G, y)
+        for r in range(n_e):
+            acc[o + r] = x[r]
 
 
 @njit(cache=True)
@@ -533,7 +545,7 @@ def _h_set_frequency(hp, c, dw):
 
 
 @njit(cache=True)
-def _h_freq(hp, ip, theta_app, delta, jac, last_eps, c, njac_before, was_iter):
+def _h_freq(hp, ip, theta_app, delta, jac, last_eps, fz, c, njac_before, was_iter):
     """Frequency-error estimator of H at the end of a measurement block (docs §10.10).
 
     Acquisition (until the first accepted identification, the gains still zero): the lag
@@ -548,8 +560,19 @@ def _h_freq(hp, ip, theta_app, delta, jac, last_eps, c, njac_before, was_iter):
     engaged): the gains rotate with the disturbance at ``dpsi`` per iteration, and
     ``dw <- dw + clip(g dpsi / (2 B), rate)``, held within ``+-span``.  Returns 1 when the
     identification must start again.
+
+    With ``M`` sensors and ``N`` actuators (docs/platform.md, "Multichannel H") every
+    sensor's phasor rotates by the same angle, so ``q`` is the sum of the sensors' lag
+    products (each weighted by its own amplitude, as Kay's estimator weights its lags) and
+    the tracking's the sum of the actuators'; ``|Z|`` is the norm over the sensors,
+    ``|J_1|`` the RMS over the actuators of each one's response norm at f0, ``delta`` the
+    smallest actuator's perturbation.  At ``N = M = 1`` these are the single-axis terms.
     """
     B = ip[HI_B]
+    K = ip[HI_K]
+    n_e = 2 * ip[HI_N] + 1
+    n_a = ip[HI_NA]
+    n_s = ip[HI_MS]
     Tm = 2.0 * B  # samples between consecutive measurement blocks
     cm = (c - 1) - 0.5 * (B - 1)
     if hp[HP_CONT] != 0.0:
@@ -558,20 +581,31 @@ def _h_freq(hp, ip, theta_app, delta, jac, last_eps, c, njac_before, was_iter):
         x = 0.0
     span = hp[HP_FE_SPAN]
     if hp[HP_FE_STAGE] == 0.0:
-        zr = last_eps[1]
-        zi = -last_eps[2]
+        # q = sum_j Z_j conj(Z_j,prev) (times exp(j (x - x_prev)) below); |Z|^2 = sum |Z_j|^2
+        pr = 0.0
+        pi_ = 0.0
+        zz = 0.0
+        for j in range(n_s):
+            zr = last_eps[n_e * j + 1]
+            zi = -last_eps[n_e * j + 2]
+            tr = zr * fz[2 * j] + zi * fz[2 * j + 1]
+            ti = zi * fz[2 * j] - zr * fz[2 * j + 1]
+            tz = zr * zr + zi * zi
+            if j == 0:
+                pr, pi_, zz = tr, ti, tz
+            else:
+                pr += tr
+                pi_ += ti
+                zz += tz
+            fz[2 * j] = zr
+            fz[2 * j + 1] = zi
         if hp[HP_FE_PREV] >= 0.0:
-            # q = Z conj(Z_prev) exp(j (x - x_prev))
-            pr = zr * hp[HP_FE_ZR] + zi * hp[HP_FE_ZI]
-            pi_ = zi * hp[HP_FE_ZR] - zr * hp[HP_FE_ZI]
             dx = x - hp[HP_FE_X]
             cx = math.cos(dx)
             sx = math.sin(dx)
             lam = hp[HP_FE_LAM]
             hp[HP_FE_QR] = lam * hp[HP_FE_QR] + pr * cx - pi_ * sx
             hp[HP_FE_QI] = lam * hp[HP_FE_QI] + pr * sx + pi_ * cx
-        hp[HP_FE_ZR] = zr
-        hp[HP_FE_ZI] = zi
         hp[HP_FE_X] = x
         hp[HP_FE_PREV] = 0.0
         if ip[HI_NJAC] > njac_before:  # the identification is complete
@@ -579,10 +613,22 @@ def _h_freq(hp, ip, theta_app, delta, jac, last_eps, c, njac_before, was_iter):
             if hp[HP_FE_QR] != 0.0 or hp[HP_FE_QI] != 0.0:
                 est = math.atan2(hp[HP_FE_QI], hp[HP_FE_QR]) / Tm
             est = min(max(est, -span), span)
-            p1 = math.sqrt(0.5 * (jac[1, 0] ** 2 + jac[1, 1] ** 2 + jac[2, 0] ** 2
-                                  + jac[2, 1] ** 2))
-            rho = (math.sqrt(zr * zr + zi * zi) * abs(est - hp[HP_FE_DW]) * Tm
-                   / (2.0 * delta[0] * p1 + 1e-300))
+            j1 = 0.0  # sum over the pairs of |J_1|^2 of each (the 2 x 2 block at f0, x 2)
+            d1 = delta[0]
+            for i in range(n_a):
+                q = 2 * K * i
+                if delta[q] < d1:
+                    d1 = delta[q]
+                for j in range(n_s):
+                    r = n_e * j
+                    t = (jac[r + 1, q] ** 2 + jac[r + 1, q + 1] ** 2 + jac[r + 2, q] ** 2
+                         + jac[r + 2, q + 1] ** 2)
+                    if i == 0 and j == 0:
+                        j1 = t
+                    else:
+                        j1 += t
+            p1 = math.sqrt(0.5 * (j1 / n_a))
+            rho = math.sqrt(zz) * abs(est - hp[HP_FE_DW]) * Tm / (2.0 * d1 * p1 + 1e-300)
             if rho > hp[HP_FE_RHO] and hp[HP_FE_NRST] < hp[HP_FE_MAXRST]:
                 _h_set_frequency(hp, c, est)
                 hp[HP_FE_ENG] = 1.0
@@ -592,30 +638,43 @@ def _h_freq(hp, ip, theta_app, delta, jac, last_eps, c, njac_before, was_iter):
             hp[HP_FE_PREV] = -1.0
         return 0
     if was_iter:  # the gains of an iteration block (no perturbation)
-        gr = theta_app[0]
-        gi = -theta_app[1]
+        pr = 0.0
+        pi_ = 0.0
+        for i in range(n_a):
+            gr = theta_app[2 * K * i]
+            gi = -theta_app[2 * K * i + 1]
+            tr = gr * fz[2 * i] + gi * fz[2 * i + 1]
+            ti = gi * fz[2 * i] - gr * fz[2 * i + 1]
+            if i == 0:
+                pr, pi_ = tr, ti
+            else:
+                pr += tr
+                pi_ += ti
+            fz[2 * i] = gr
+            fz[2 * i + 1] = gi
         if hp[HP_FE_PREV] == float(njac_before) and hp[HP_FE_ENG] != 0.0:  # same J
-            pr = gr * hp[HP_FE_ZR] + gi * hp[HP_FE_ZI]
-            pi_ = gi * hp[HP_FE_ZR] - gr * hp[HP_FE_ZI]
             if pr != 0.0 or pi_ != 0.0:
                 d = hp[HP_FE_GAIN] * math.atan2(pi_, pr) / Tm
                 rate = hp[HP_FE_RATE]
                 d = min(max(d, -rate), rate)
                 _h_set_frequency(hp, c, min(max(hp[HP_FE_DW] + d, -span), span))
-        hp[HP_FE_ZR] = gr
-        hp[HP_FE_ZI] = gi
         hp[HP_FE_PREV] = float(njac_before)
     return 0
 
 
 @njit(cache=True, **_NORC)
 def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m, jac,
-           werr, last_eps, e_prev):
-    """One sample of the harmonic controller H; returns the command ``u`` (V).
+           werr, last_eps, fz, e_prev, u_out):
+    """One sample of the harmonic controller H: the commands ``u_out`` (N,) V.
 
-    Consumes the error ``e_prev`` of the previous command (demodulated during measurement
-    blocks), advances the schedule at block ends, then returns
-    ``u(n) = sum_k a_k cos(k w0 n T) + b_k sin(k w0 n T)`` with the applied parameters.
+    Consumes the errors ``e_prev`` (M,) of the previous commands (demodulated during
+    measurement blocks), advances the schedule at block ends, then writes
+    ``u_i(n) = sum_k a_ik cos(k w0 n T) + b_ik sin(k w0 n T)`` with the applied parameters.
+    The single-axis H is ``N = M = 1``; for ``N`` actuators and ``M`` sensors the parameters
+    are every actuator's gains and the errors every sensor's lines (``ip[HI_NA]``,
+    ``ip[HI_MS]``; docs/platform.md, "Multichannel H"): the identification perturbs each of
+    the ``2 K N`` gains in turn and measures the ``(2 N_e + 1) M`` lines, the Gauss-Newton
+    step is the same on the block Jacobian.
 
     The schedule runs in pairs of a settling and a measurement block (commands ``2 B m ..
     2 B m + 2 B - 1``; the pair's last error is consumed by the call of count ``2 B (m + 1)``).
@@ -629,6 +688,10 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
     K = ip[HI_K]
     N = ip[HI_N]
     B = ip[HI_B]
+    n_a = ip[HI_NA]
+    n_s = ip[HI_MS]
+    n_e = 2 * N + 1  # lines per sensor
+    n_et = last_eps.shape[0]  # n_e M
     c = ip[HI_COUNT]
     if c > 0:
         j = (c - 1) % B
@@ -640,20 +703,27 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
                 # through the same demodulation)
                 ph = hp[HP_PH0] + hp[HP_W0T] * ((c - 1) - hp[HP_N0])
                 g = 2.0 / B
-                acc[0] += e_prev / B
+                for s in range(n_s):
+                    acc[n_e * s] += e_prev[s] / B
                 for m in range(1, N + 1):
-                    acc[2 * m - 1] += e_prev * g * math.cos(m * ph)
-                    acc[2 * m] += e_prev * g * math.sin(m * ph)
+                    cm = math.cos(m * ph)
+                    sm = math.sin(m * ph)
+                    for s in range(n_s):
+                        acc[n_e * s + 2 * m - 1] += e_prev[s] * g * cm
+                        acc[n_e * s + 2 * m] += e_prev[s] * g * sm
             else:
-                acc[0] += e_prev * cosb[0, j]
-                for m in range(1, N + 1):
-                    acc[2 * m - 1] += e_prev * cosb[m, j]
-                    acc[2 * m] += e_prev * sinb[m, j]
+                for s in range(n_s):
+                    o = n_e * s
+                    ev = e_prev[s]
+                    acc[o] += ev * cosb[0, j]
+                    for m in range(1, N + 1):
+                        acc[o + 2 * m - 1] += ev * cosb[m, j]
+                        acc[o + 2 * m] += ev * sinb[m, j]
         if j == B - 1 and blk == 1 and ip[HI_DISCARD] != 0:
             # the schedule was restarted from outside in the middle of this block pair (an
             # unfreeze: a restore or a changed plant), so part of this block's error, or of
             # its settling, belongs to the gains before: discard it, start at the next pair
-            for r in range(2 * N + 1):
+            for r in range(n_et):
                 acc[r] = 0.0
             ip[HI_DISCARD] = 0
             hp[HP_FE_PREV] = -1.0  # the estimator's next block has no predecessor 2 B before
@@ -664,7 +734,7 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
                 per = hp[HP_W0T] * B / (2.0 * math.pi)
                 if abs(per - round(per)) > 1e-9:
                     _h_ls_lines(hp, ip, acc, c)
-            for r in range(2 * N + 1):
+            for r in range(n_et):
                 last_eps[r] = acc[r]
                 acc[r] = 0.0
             njac_before = ip[HI_NJAC]
@@ -674,14 +744,14 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
                     sub = ip[HI_SUB]
                     col = sub // 2
                     if sub % 2 == 0:
-                        for r in range(2 * N + 1):
+                        for r in range(n_et):
                             eps_p[col, r] = last_eps[r]
                     else:
-                        for r in range(2 * N + 1):
+                        for r in range(n_et):
                             eps_m[col, r] = last_eps[r]
                             jac[r, col] = (eps_p[col, r] - last_eps[r]) / (2.0 * delta[col])
                     sub += 1
-                    if sub >= 4 * K:
+                    if sub >= 2 * theta.shape[0]:  # 4 K N: every gain perturbed both ways
                         ip[HI_PHASE] = 1
                         ip[HI_SUB] = 0
                         ip[HI_ITER] = 0
@@ -696,43 +766,51 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
                         ip[HI_PHASE] = 0
                         ip[HI_SUB] = 0
                         _h_set_deltas(hp, ip, theta, delta)
-                if hp[HP_FE] != 0.0 and _h_freq(hp, ip, theta_app, delta, jac, last_eps, c,
+                if hp[HP_FE] != 0.0 and _h_freq(hp, ip, theta_app, delta, jac, last_eps, fz, c,
                                                  njac_before, was_iter) != 0:
                     ip[HI_PHASE] = 0  # identify again at the corrected frequency
                     ip[HI_SUB] = 0
                     _h_set_deltas(hp, ip, theta, delta)
             _h_apply(ip, theta, theta_app, delta)
-    u = 0.0
-    if hp[HP_CONT] != 0.0:
-        ph = hp[HP_PH0] + hp[HP_W0T] * (c - hp[HP_N0])
-        for k in range(K):
-            u += (theta_app[2 * k] * math.cos((k + 1) * ph)
-                  + theta_app[2 * k + 1] * math.sin((k + 1) * ph))
-    else:
-        j = c % B
-        for k in range(K):
-            u += theta_app[2 * k] * ucos[k, j] + theta_app[2 * k + 1] * usin[k, j]
     # command range (docs §10.9): the projected step keeps the gains within it; the clip
     # guards gains set from outside (a restored or averaged state)
-    if abs(u) > hp[HP_UMAX]:
-        u = math.copysign(hp[HP_UMAX], u)
-        ip[HI_NSAT] += 1
-    elif ip[HI_LIM] != 0:
+    clipped = False
+    for i in range(n_a):
+        o = 2 * K * i
+        u = 0.0
+        if hp[HP_CONT] != 0.0:
+            ph = hp[HP_PH0] + hp[HP_W0T] * (c - hp[HP_N0])
+            for k in range(K):
+                u += (theta_app[o + 2 * k] * math.cos((k + 1) * ph)
+                      + theta_app[o + 2 * k + 1] * math.sin((k + 1) * ph))
+        else:
+            jb = c % B
+            for k in range(K):
+                u += theta_app[o + 2 * k] * ucos[k, jb] + theta_app[o + 2 * k + 1] * usin[k, jb]
+        if abs(u) > hp[HP_UMAX]:
+            u = math.copysign(hp[HP_UMAX], u)
+            clipped = True
+        u_out[i] = u
+    if clipped or ip[HI_LIM] != 0:
         ip[HI_NSAT] += 1
     ip[HI_COUNT] = c + 1
-    return u
 
 
 @njit(cache=True, **_NORC)
 def h_loop(pf, nodes, table, X, S, M, N, Z,
            hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m, jac,
-           werr, last_eps, mon, mp, xb, u_out, e_out, lstate, start):
-    """Closed loop of H and the plant from sample ``start``; returns ``(status, k)``."""
+           werr, last_eps, fz, eb, ub, mon, mp, xb, u_out, e_out, lstate, start):
+    """Closed loop of H and the plant from sample ``start``; returns ``(status, k)``.
+
+    ``eb``, ``ub``: H's one-sensor error and one-actuator command buffers (its 1 x 1 case).
+    """
     for k in range(start, xb.shape[0]):
         if not AK.plant_room(X, M):
             return ST_ROOM, k
-        u = h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m,
-                   jac, werr, last_eps, lstate[0])
+        eb[0] = lstate[0]
+        h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m,
+               jac, werr, last_eps, fz, eb, ub)
+        u = ub[0]
         code, advance = _respond(pf, nodes, table, X, S, M, N, Z, mon, mp, u, xb[k], k, u_out,
                                  e_out, lstate)
         if code != ST_DONE:

@@ -228,7 +228,12 @@ class HarmonicController(ArrayStateMixin):
     """
 
     _state_names = ("theta", "theta_app", "delta", "acc", "eps_p", "eps_m", "jac",
-                    "last_eps", "ip", "hp")  # hp: the adapt flag and the (tapered) step
+                    "last_eps", "fz", "ip", "hp")  # hp: the adapt flag and the (tapered) step
+
+    n_actuators = 1
+    """Commands per sample (the platform's :class:`MultiHarmonic`: one per stack)."""
+    n_sensors = 1
+    """Errors per sample."""
 
     def __init__(self, params: HarmonicParams = HarmonicParams(), *, name: str = "H") -> None:
         self.params = params
@@ -246,7 +251,9 @@ class HarmonicController(ArrayStateMixin):
         k = np.arange(1, Kh + 1)[:, None]
         self.ucos = np.ascontiguousarray(np.cos(k * w0T * j))
         self.usin = np.ascontiguousarray(np.sin(k * w0T * j))
-        self.werr = np.concatenate([[1.0], np.full(2 * N, 0.5)])
+        self.werr = np.tile(np.concatenate([[1.0], np.full(2 * N, 0.5)]), self.n_sensors)
+        self.eb = np.zeros(self.n_sensors)  # the kernel's error and command buffers
+        self.ub = np.zeros(self.n_actuators)
         self.hp = np.zeros(K.HP_SIZE)
         self.hp[:K.HP_FE] = [p.alpha, p.rel_step, p.min_step, p.reg, 1.0, w0T,
                              1.0 if p.oscillator == "continuous" else 0.0, 0.0, 0.0]
@@ -256,7 +263,8 @@ class HarmonicController(ArrayStateMixin):
     def reset(self) -> None:
         """Zero gains, identification first."""
         p = self.params
-        n_p, n_e = 2 * p.n_harmonics, 2 * p.n_error + 1
+        n_p = 2 * p.n_harmonics * self.n_actuators
+        n_e = (2 * p.n_error + 1) * self.n_sensors
         self.theta = np.zeros(n_p)
         self.theta_app = np.zeros(n_p)
         self.delta = np.zeros(n_p)
@@ -265,9 +273,11 @@ class HarmonicController(ArrayStateMixin):
         self.eps_m = np.zeros((n_p, n_e))
         self.jac = np.zeros((n_e, n_p))
         self.last_eps = np.zeros(n_e)
+        self.fz = np.zeros(2 * max(self.n_actuators, self.n_sensors))
         self.ip = np.zeros(K.HI_SIZE, dtype=np.int64)
         self.ip[K.HI_K], self.ip[K.HI_N], self.ip[K.HI_B] = p.n_harmonics, p.n_error, self.B
         self.ip[K.HI_M] = p.reidentify_every
+        self.ip[K.HI_NA], self.ip[K.HI_MS] = self.n_actuators, self.n_sensors
         self.hp[K.HP_ADAPT] = 1.0
         self._reset_frequency()
         K._h_set_deltas(self.hp, self.ip, self.theta, self.delta)
@@ -302,14 +312,17 @@ class HarmonicController(ArrayStateMixin):
 
     @property
     def kernel_args(self) -> tuple:
-        """Arguments of :func:`~piezoavc.control._kernels.h_step` (without ``e_prev``)."""
+        """Arguments of :func:`~piezoavc.control._kernels.h_step` (its error and command
+        buffers ``eb``, ``ub`` last)."""
         return (self.hp, self.ip, self.theta, self.theta_app, self.delta, self.cosb, self.sinb,
                 self.ucos, self.usin, self.acc, self.eps_p, self.eps_m, self.jac, self.werr,
-                self.last_eps)
+                self.last_eps, self.fz, self.eb, self.ub)
 
     def step(self, x: float = 0.0, e_prev: float = 0.0) -> float:
         """Consume the previous error ``e_prev`` (m/s^2) and return the command (V)."""
-        return float(K.h_step(*self.kernel_args, float(e_prev)))
+        self.eb[0] = e_prev
+        K.h_step(*self.kernel_args)
+        return float(self.ub[0])
 
     def freeze(self) -> None:
         """Stop adapting: no more perturbations or updates; the gains are kept."""

@@ -144,13 +144,16 @@ def rig_fx_loop(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s
 @njit(cache=True, **NO_REFCOUNT)
 def rig_h_loop(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y, z, s,
                hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m,
-               jac, werr, last_eps, mon, mp, noise, u_out, e_out, lstate, start, work):
+               jac, werr, last_eps, fz, eb, ub, mon, mp, noise, u_out, e_out, lstate, start,
+               work):
     """The harmonic controller H on the rig from sample ``start``; returns ``(status, k)``."""
     for k in range(start, u_out.shape[0]):
         if not rig_room(rip, px, pmeta):
             return ST_ROOM, k
-        u = CK.h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p,
-                      eps_m, jac, werr, last_eps, lstate[0])
+        eb[0] = lstate[0]
+        CK.h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p,
+                  eps_m, jac, werr, last_eps, fz, eb, ub)
+        u = ub[0]
         code, advance = _respond(rp, rip, dr, aa, spf, snodes, stable, sN, px, pS, pmeta, y,
                                  z, s, mon, mp, u, noise, k, u_out, e_out, lstate, work)
         if code != ST_DONE:
