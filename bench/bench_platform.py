@@ -3,7 +3,7 @@
 3 stacks x 3 sensors, 128 control taps, a 64-tap path model, fs = 2.5 kHz, f0 = 150 Hz:
 
 * compiled closed loops (controller + platform, :func:`run_closed_loop`) of A1, A2, INV and
-  the decentralised baseline, and H's block loop (plant runs and Gauss-Newton steps), in
+  the decentralised baseline and H (MultiHarmonic: identification and Gauss-Newton steps), in
   samples/s and times real time;
 * a plain-numpy multiple-error FxLMS (per sample: the update, the filtered references and the
   commands vectorised over all pairs with ``einsum``) and the compiled A1 step, each on the
@@ -14,6 +14,7 @@
 Run as ``python bench/bench_platform.py`` (about 30 s; warm: the kernels compile once first).
 """
 
+import copy
 import math
 import os
 
@@ -23,6 +24,7 @@ from numba import njit
 
 from piezoavc.actuator.platform import Platform, PlatformParams
 from piezoavc.control import multichannel as MC
+from piezoavc.control.harmonic import make_multi_h
 
 FS, F0, N_TAPS = 2500.0, 150.0, 128
 
@@ -88,24 +90,12 @@ def main():
         rates[name] = n / t
         if name == "A1":
             last = res
-    # H: blocks of 0.1 s settling + 0.1 s measuring, a Gauss-Newton step per pair of blocks
-    ks = (1, 2, 3)
-    ref = MC.refine_at_harmonics(path, plat, F0, harmonics=ks, seed=1)
-    phi = MC.block_phi({k: ref.measured[k * F0] for k in ks}, ks)
-    block = 250
-
-    def h_run():
-        p = plat.copy()
-        theta = np.zeros(2 * 3 * len(ks))
-        for _ in range(n // (2 * block)):
-            start = p.n_samples
-            e = p.run(MC.harmonic_command(theta, start, 2 * block, F0, FS, ks, 3))
-            eps = MC.harmonic_error(e[block:], start + block, F0, FS, ks)
-            theta = MC.gauss_newton_step(theta, eps, phi)
-        return theta
-
-    h_run()
-    t, _ = best_of(h_run)
+    # H: the multichannel H (MultiHarmonic) in its compiled platform loop, identification
+    # and Gauss-Newton steps included (its default 50-sample blocks at this point)
+    h0 = make_multi_h(3, 3, f0=F0, fs=FS, u_max=plat.u_max)
+    MC.run_closed_loop(plat.copy(), copy.deepcopy(h0), x[:100])  # compile / load
+    t, res = best_of(lambda: MC.run_closed_loop(plat.copy(), copy.deepcopy(h0), x))
+    assert not res.diverged, "H"
     rates["H"] = n / t
     ctrl = builders["A1"]()
     n_np = 2000

@@ -154,12 +154,23 @@ class NumpyHarmonic:
     track_span, track_gain, rate, lam, rho_max, max_restarts
         Span (relative), gain (default ``alpha / 4``), rate (relative per update),
         forgetting factor, rotation ratio and restarts of the estimator.
+    n_actuators, n_sensors
+        ``N`` commands and ``M`` errors (the multichannel H of docs/platform.md): the
+        parameters are every actuator's gains, ``theta = [theta_1, ..., theta_N]``, the
+        error vector every sensor's lines, ``eps = [eps_1, ..., eps_M]``, the Jacobian the
+        block ``d eps / d theta``; the command range holds each actuator's own command (its
+        gains scaled alone); the estimator sums the sensors' lag products (acquisition) and
+        the actuators' (tracking), with ``|Z|`` the norm over the sensors, ``|J_1|`` the RMS
+        over the actuators of their response norms at f0 and the smallest perturbation.
+        ``step`` takes and returns arrays then (scalars at 1 x 1).
     """
 
     def __init__(self, *, f0, fs, block, n_harmonics, n_error, alpha=1.0, rel_step=0.01,
                  min_step=0.5, reg=1e-9, reidentify_every=10, oscillator="block",
                  track_frequency=True, track_span=0.02, track_gain=None, rate=0.002,
-                 lam=0.8, rho_max=0.05, max_restarts=3, u_max=math.inf):
+                 lam=0.8, rho_max=0.05, max_restarts=3, u_max=math.inf, n_actuators=1,
+                 n_sensors=1):
+        self.NA, self.MS = int(n_actuators), int(n_sensors)
         self.w_nom = 2.0 * math.pi * f0 / fs
         self.track = bool(track_frequency)
         self.span = track_span * self.w_nom
@@ -178,7 +189,7 @@ class NumpyHarmonic:
         self.M = int(reidentify_every)
         self.continuous = oscillator == "continuous"
         self.u_max = float(u_max)
-        self.W = np.diag(np.concatenate([[1.0], np.full(2 * self.N, 0.5)]))
+        self.W = np.diag(np.tile(np.concatenate([[1.0], np.full(2 * self.N, 0.5)]), self.MS))
         self.reset()
 
     # --------------------------------------------------------------- oscillator
@@ -201,15 +212,21 @@ class NumpyHarmonic:
         B = self.B
         cm = (n - 1) - (B - 1) / 2
         x = (self.ph0 + self.w0T * (cm - self.n0) - self.w_nom * cm) if self.continuous else 0.0
+        ne, K2 = 2 * self.N + 1, 2 * self.K
         if self.stage == 0:
-            z = eps[1] - 1j * eps[2]
+            z = eps[1::ne] - 1j * eps[2::ne]  # each sensor's phasor at f0
             if self.prev is not None:
-                self.Q = self.lam * self.Q + z * np.conj(self.prev[0]) * np.exp(1j * (x - self.prev[1]))
+                q = np.sum(z * np.conj(self.prev[0]))
+                self.Q = self.lam * self.Q + q * np.exp(1j * (x - self.prev[1]))
             self.prev = (z, x)
             if self.n_jac > njac_before:
                 est = float(np.clip(np.angle(self.Q) / (2 * B), -self.span, self.span))
-                j1 = math.sqrt(0.5 * np.sum(self.J[1:3, 0:2] ** 2))
-                rho = abs(z) * abs(est - self.dw) * 2 * B / (2 * self.delta[0] * j1 + 1e-300)
+                rows = np.concatenate([[r * ne + 1, r * ne + 2] for r in range(self.MS)])
+                cols = np.concatenate([[i * K2, i * K2 + 1] for i in range(self.NA)])
+                j1 = math.sqrt(0.5 * np.sum(self.J[np.ix_(rows, cols)] ** 2) / self.NA)
+                d1 = float(np.min(self.delta[0::K2]))
+                rho = (np.linalg.norm(z) * abs(est - self.dw) * 2 * B
+                       / (2 * d1 * j1 + 1e-300))
                 if rho > self.rho_max and self.restarts < self.max_restarts:
                     self._set_frequency(n, est)
                     self.engaged = True
@@ -220,9 +237,9 @@ class NumpyHarmonic:
                     self.prev = None
             return
         if was_iter:
-            g = theta_meas[0] - 1j * theta_meas[1]
+            g = theta_meas[0::K2] - 1j * theta_meas[1::K2]  # each actuator's Gamma_1
             if self.prev is not None and self.prev[1] == njac_before and self.engaged:
-                q = g * np.conj(self.prev[0])
+                q = np.sum(g * np.conj(self.prev[0]))
                 if q != 0:
                     d = float(np.clip(self.gain * np.angle(q) / (2 * B), -self.rate, self.rate))
                     self._set_frequency(n, float(np.clip(self.dw + d, -self.span, self.span)))
@@ -235,18 +252,19 @@ class NumpyHarmonic:
         self.w0T, self.ph0, self.n0, self.dw = self.w_nom, 0.0, 0, 0.0
         self.stage, self.Q, self.prev, self.engaged, self.restarts = 0, 0j, None, False, 0
         self.n_jac = 0
-        self.theta = np.zeros(2 * self.K)
-        self.J = np.zeros((2 * self.N + 1, 2 * self.K))
+        self.theta = np.zeros(2 * self.K * self.NA)
+        self.J = np.zeros(((2 * self.N + 1) * self.MS, 2 * self.K * self.NA))
         self.n = 0
         self.block_e = []
         self.adapting = True
         self.discard = False
-        self.limited = False
+        self.limited = np.zeros(self.NA, dtype=bool)
         self.n_saturated = 0
+        self.n_saturated_each = np.zeros(self.NA, dtype=int)
         self._start_identification()
 
     def _start_identification(self):
-        mags = np.hypot(self.theta[0::2], self.theta[1::2])
+        mags = np.hypot(self.theta[0::2], self.theta[1::2])  # every actuator's |Gamma_k|
         self.delta = np.repeat(np.maximum(self.rel_step * mags, self.min_step), 2)
         self.phase = "identify"
         self.sub = 0  # perturbation 2 i (+) and 2 i + 1 (-) of parameter i
@@ -259,7 +277,12 @@ class NumpyHarmonic:
             self.theta_app[i] += self.delta[i] if sign == 0 else -self.delta[i]
 
     def _eps(self, e, ph):
-        """Real harmonic vector of the measured block ``e`` at oscillator phases ``ph`` (rad)."""
+        """Real harmonic vector of the measured block ``e`` (B, M) at phases ``ph`` (rad):
+        the sensors' vectors one after the other."""
+        return np.concatenate([self._eps1(e[:, j], ph) for j in range(e.shape[1])])
+
+    def _eps1(self, e, ph):
+        """Real harmonic vector of one sensor's block ``e`` at oscillator phases ``ph``."""
         m = np.arange(1, self.N + 1)[:, None]
         c = np.cos(m * ph[None, :])
         s = np.sin(m * ph[None, :])
@@ -286,7 +309,7 @@ class NumpyHarmonic:
             else:
                 self.J[:, i] = (self.eps_plus - eps) / (2.0 * self.delta[i])
             self.sub += 1
-            if self.sub == 4 * self.K:
+            if self.sub == 2 * self.theta.size:
                 self.phase = "iterate"
                 self.iterations = 0
                 self.n_jac += 1
@@ -299,11 +322,14 @@ class NumpyHarmonic:
                 lim = self.u_max - max(self.rel_step * 4 / math.pi * self.u_max, self.min_step)
                 phi = 2 * math.pi * np.arange(64 * self.K) / (64 * self.K)
                 k = np.arange(1, self.K + 1)[:, None]
-                wave = self.theta[0::2] @ np.cos(k * phi) + self.theta[1::2] @ np.sin(k * phi)
-                peak = np.max(np.abs(wave))
-                self.limited = peak > lim
-                if self.limited:
-                    self.theta = self.theta * (lim / peak)
+                th = self.theta.reshape(self.NA, 2 * self.K).copy()  # a row per actuator
+                for i in range(self.NA):
+                    wave = th[i, 0::2] @ np.cos(k * phi) + th[i, 1::2] @ np.sin(k * phi)
+                    peak = np.max(np.abs(wave))
+                    self.limited[i] = peak > lim
+                    if self.limited[i]:
+                        th[i] = th[i] * (lim / peak)
+                self.theta = th.ravel()
             self.iterations += 1
             if self.M > 0 and self.iterations >= self.M:
                 self._start_identification()
@@ -329,7 +355,9 @@ class NumpyHarmonic:
         self._start_identification()
 
     def step(self, x, e_prev):
-        """Take the error ``e_prev`` (m/s^2) of the previous command, return ``u`` (V)."""
+        """Take the errors ``e_prev`` (m/s^2) of the previous commands, return ``u`` (V)."""
+        scalar = np.ndim(e_prev) == 0
+        e_prev = np.atleast_1d(np.asarray(e_prev, dtype=float)).copy()
         if self.n > 0:
             m = self.n - 1  # the sample e_prev belongs to
             blk, j = divmod(m, self.B)
@@ -352,13 +380,14 @@ class NumpyHarmonic:
                     self.block_e = []
         ph = self._phase(self.n)
         k = np.arange(1, self.K + 1)
-        u = float(np.dot(self.theta_app[0::2], np.cos(k * ph))
-                  + np.dot(self.theta_app[1::2], np.sin(k * ph)))
-        if abs(u) > self.u_max or self.limited:
-            self.n_saturated += 1
-            u = max(-self.u_max, min(self.u_max, u))
+        th = self.theta_app.reshape(self.NA, 2 * self.K)
+        u = th[:, 0::2] @ np.cos(k * ph) + th[:, 1::2] @ np.sin(k * ph)
+        held = (np.abs(u) > self.u_max) | self.limited
+        self.n_saturated_each += held
+        self.n_saturated += bool(np.any(held))
+        u = np.clip(u, -self.u_max, self.u_max)
         self.n += 1
-        return u
+        return float(u[0]) if scalar and self.NA == 1 else u
 
 
 def run_closed_loop(controller, plant, xb, ab, e_prev=0.0):

@@ -9,7 +9,6 @@ FxLMS loops for the decentralised baseline.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
@@ -256,37 +255,3 @@ def test_refinement_matches_the_measured_harmonic_responses(rng):
                      for f in (np.cos, np.sin)])
     proj = rows.T @ np.linalg.lstsq(rows.T, dh.reshape(9, 10).T, rcond=None)[0]
     np.testing.assert_allclose(proj.T.reshape(dh.shape), dh, atol=1e-12)
-
-
-def test_one_gauss_newton_step_cancels_a_linear_plant_exactly(rng):
-    # oracle: a linear FIR matrix plant with a periodic disturbance at harmonics 1..3; the
-    # harmonic responses from the FIR's definition; with alpha = 1 one Gauss-Newton step
-    # from zero puts every harmonic of every sensor to zero (the least-squares optimum of a
-    # square, well-posed block system)
-    h = rng.normal(size=(3, 3, 10)) * np.exp(-np.arange(10) / 3)
-    ks = (1, 2, 3)
-    resp = {k: np.sum(h * np.exp(-2j * np.pi * k * F0 * np.arange(10) / FS), axis=2)
-            for k in ks}
-    phi = MC.block_phi(resp, ks)
-    n = 500  # 30 periods; the first 250 settle the FIR
-    t = np.arange(n) * 2 * np.pi * F0 / FS
-    d = np.column_stack([sum(rng.normal() * np.cos(k * t) + rng.normal() * np.sin(k * t)
-                             for k in ks) for _ in range(3)])
-    eps0 = MC.harmonic_error(d[250:], 250, F0, FS, ks)
-    # the layout: eps of the disturbance, read back by a DFT written here
-    for j in range(3):
-        for m, k in enumerate(ks):
-            z = 2 / 250 * d[250:, j] @ np.exp(-1j * k * t[250:])
-            assert eps0[2 * (j * 3 + m)] == pytest.approx(z.real, abs=1e-12)
-            assert eps0[2 * (j * 3 + m) + 1] == pytest.approx(-z.imag, abs=1e-12)
-    theta = MC.gauss_newton_step(np.zeros(18), eps0, phi, alpha=1.0, reg=0.0)
-    u = MC.harmonic_command(theta, 0, n, F0, FS, ks, 3)
-    e = FIRPlant(h).run(u) + d
-    eps1 = MC.harmonic_error(e[250:], 250, F0, FS, ks)
-    print(f"H one-step residual: {np.linalg.norm(eps1) / np.linalg.norm(eps0):.1e}")
-    assert np.linalg.norm(eps1) < 1e-9 * np.linalg.norm(eps0)
-    # the peak of the command over a period, against the waveform sampled 1000 times per
-    # period (the 64 K-phase grid sits on it, so it can only be lower, and hardly)
-    fine = np.max(np.abs(MC.harmonic_command(theta, 0, 1000, F0, 1000 * F0, ks, 3)))
-    peak = MC.command_peak(theta, ks, 3)
-    assert fine * (1 - 2e-3) <= peak <= fine * (1 + 1e-12)

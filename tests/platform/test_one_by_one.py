@@ -1,4 +1,4 @@
-"""The multichannel FxLMS kernel at N = M = 1 is the single-axis A1 (issue 22, "1 x 1").
+"""The multichannel controllers at N = M = 1 are the single-axis A1, A2 and H (issue 22, "1 x 1").
 
 The platform needs at least three stacks (rigid-body kinematics), so the 1 x 1 check drives
 the multichannel controller (:class:`MultiFxLMS`, its compiled :func:`mfx_step`) with one
@@ -8,7 +8,10 @@ compares it with the single-axis compiled A1 loop (:class:`ClosedLoop` over
 errors are equal bit for bit.  The multichannel step size is fixed per actuator (a
 normalised ``mu_bar / (n_W mean r^2)`` set once, :func:`normalised_mu`); the single-axis A1's
 default normalises per sample by the running ``|r|^2``, so the comparison is against its
-``normalised=False`` form, the same update.
+``normalised=False`` form, the same update.  A2: the same FxLMS behind an acceleration
+generator bank of the single-axis generator.  H: :class:`MultiHarmonic` with one actuator
+and one sensor (the platform's H, :func:`~piezoavc.control._kernels.h_step` with its channel
+counts) against the single-axis :class:`HarmonicController` in its compiled loop.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import pytest
 
 from piezoavc.control import multichannel as MC
 from piezoavc.control.fxlms import FxLMS, FxLMSParams, harmonic_generator, reference_filter
+from piezoavc.control.harmonic import HarmonicController, HarmonicParams, MultiHarmonic
 from piezoavc.control.path import PathModel, normalised_step
 from piezoavc.simulation.plant import DisturbedPlant, Plant
 from piezoavc.simulation.runner import ClosedLoop
@@ -111,3 +115,33 @@ def test_one_by_one_multichannel_a2_is_the_single_axis_a2(f0, fs, n_w, n_h, u_g,
     assert np.array_equal(u1, u2), float(np.max(np.abs(u1 - u2)))  # ... as the same loop
     assert np.array_equal(e1, e2)
     assert np.array_equal(single.weights, multi.w[0])
+
+
+@pytest.mark.parametrize("f0, fs, opts", [
+    (150.0, 2500.0, dict(alpha=0.25, u_max=32.0)),  # the range binds (38 V free)
+    # continuous oscillator, a reference 0.3 % off: the frequency estimator restarts and tracks
+    (97.0, 5000.0, dict(f0=97.0 * 1.003, fs=5000.0, alpha=0.25, oscillator="continuous",
+                        block=155))])
+def test_one_by_one_multichannel_h_is_the_single_axis_h(f0, fs, opts):
+    params = HarmonicParams(**{"f0": f0, "fs": fs, **opts})
+    n = 20_000
+    single = HarmonicController(params)
+    u1, e1 = ClosedLoop(DisturbedPlant(Plant.paper(fs=fs), f0=f0, x0=X0), single).run(
+        n, compiled=True)
+    multi = MultiHarmonic(params, n_actuators=1, n_sensors=1)
+    _, u2, e2 = _streamed(multi, f0, fs, n)
+    c = np.exp(-2j * np.pi * f0 * np.arange(2000) / fs)
+    down = 20 * np.log10(abs(e1[:2000] @ c) / abs(e1[-2000:] @ c))
+    print(f"H 1x1: f0 line {down:.1f} dB down, {single.n_saturated} saturated, "
+          f"correction {single.frequency_correction:.3f} Hz")
+    # it controls (not two idle loops; at a binding range less: the command is held) ...
+    assert down > (6.0 if "u_max" in opts else 40.0) and single.n_updates > 5
+    assert np.array_equal(u1, u2), float(np.max(np.abs(u1 - u2)))  # ... as the same loop
+    assert np.array_equal(e1, e2)
+    assert np.array_equal(single.theta, multi.theta) and np.array_equal(single.jac, multi.jac)
+    assert single.n_saturated == multi.n_saturated == int(multi.n_saturated_each[0])
+    assert single.frequency_correction == multi.frequency_correction
+    if "u_max" in opts:
+        assert single.n_saturated > 0
+    else:
+        assert single.frequency_restarts >= 1 and single.frequency_correction != 0.0

@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 
 from piezoavc.actuator.platform import Platform
-from piezoavc.analysis.harmonics import harmonic_amplitudes, period_samples
+from piezoavc.analysis.harmonics import harmonic_amplitudes
 from piezoavc.config.schema import HardwareSection
 from piezoavc.control import multichannel as MC
+from piezoavc.control.harmonic import make_multi_h
 from piezoavc.control.path import identify_path
 from piezoavc.errors import ParameterError
 from piezoavc.realtime import units as U
@@ -254,16 +255,12 @@ def test_calibrate_per_channel_identify_3x3_and_run_a1_and_h_through_jack(served
     assert on["missed"] <= 0.01 * on["e"].shape[0] / be.block, on["missed"]
     assert float(np.max(np.abs(on["u"]))) < HW.command_v_per_fs  # never clipped by the card
 
-    # 4. multichannel H through the backend for 60 s (issue 22): its block sensitivity from
-    # sine responses at f0, 2f0, 3f0 measured through the backend, 0.1 s blocks of whole
-    # periods, the streaming MultiH in the backend's loop; f0 of every sensor over the last
-    # second against the baseline's last second
-    ks = (1, 2, 3)
-    ref = MC.refine_at_harmonics(through, mp, F0, harmonics=ks, amplitude=20.0 / AMP)
-    phi = MC.block_phi({k: ref.measured[k * F0] for k in ks}, ks)
-    per = period_samples(F0, FS)
-    h_ctrl = MC.MultiH(phi, f0=F0, fs=FS, harmonics=ks, n_actuators=3, n_sensors=3,
-                       block=per * max(1, round(0.1 * FS / per)), u_max=plat.u_max / AMP)
+    # 4. multichannel H through the backend for 60 s (issue 22): the single-axis H's schedule
+    # on every stack and sensor (MultiHarmonic: its block Jacobian identified in the loop,
+    # perturbations of 1/200 of the range), streaming in the backend's loop; f0 of every
+    # sensor over the last second against the baseline's last second
+    lim = plat.u_max / AMP
+    h_ctrl = make_multi_h(3, 3, f0=F0, fs=FS, n_harmonics=3, u_max=lim, min_step=lim / 200)
     _base(proc, d, True)
     try:
         h_on = run_loop(be, h_ctrl, seconds=60.0)
@@ -276,6 +273,7 @@ def test_calibrate_per_channel_identify_3x3_and_run_a1_and_h_through_jack(served
     h_att = 20 * np.log10(ref_lv / levels)
     print("H through JACK, 60 s: attenuation per sensor at f0, 2f0, 3f0, dB\n",
           np.round(h_att, 1), h_ctrl, "late blocks", h_on["missed"], "xruns", h_on["xruns"])
-    assert not h_ctrl.diverged, h_ctrl.sample
+    assert not h_on["diverged"], (h_on["sample"], h_on["cause"])
+    assert h_ctrl.n_identifications >= 1 and h_ctrl.n_updates >= 10
     assert np.all(h_att[:, 0] >= 30.0), h_att
     assert float(np.max(np.abs(h_on["u"]))) < HW.command_v_per_fs

@@ -334,7 +334,7 @@ HI_NSAT = 11  # samples with range-limited gains or a clipped command
 HI_DISCARD = 12  # 1: the block pair in progress began under other gains (see h_step)
 HI_NA = 13  # actuators (commands) N: theta[2 K i + 2 k + (0, 1)] = (a, b) of actuator i
 HI_MS = 14  # sensors (errors) M: eps[(2 N_e + 1) j + r] = line r of sensor j
-HI_SIZE = 15
+HI_SIZE = 15  # then per actuator i: ip[HI_SIZE + i] its HI_LIM, ip[HI_SIZE + N + i] its HI_NSAT
 H_GRID = 64  # phases per harmonic of the grid the command's peak is taken on
 
 
@@ -436,16 +436,23 @@ def _h_gn_update(hp, ip, theta, jac, werr, eps):
         theta[i] -= hp[HP_ALPHA] * dx[i]
     if math.isfinite(hp[HP_UMAX]):
         # projected step (docs §10.9): scale the gains so the command's peak fits the range
-        # less the identification's perturbation, so theta +- delta stays within it too
+        # less the identification's perturbation, so theta +- delta stays within it too;
+        # each actuator's own gains (a weak stack at its range leaves the others theirs)
         lim = h_gain_limit(hp)
-        peak = h_peak(theta, ip[HI_K], ip[HI_NA])
-        if peak > lim:
-            s = lim / peak
-            for i in range(n_p):
-                theta[i] *= s
-            ip[HI_LIM] = 1
-        else:
-            ip[HI_LIM] = 0
+        K = ip[HI_K]
+        n_a = ip[HI_NA]
+        ip[HI_LIM] = 0
+        for i in range(n_a):
+            o = 2 * K * i
+            peak = h_peak(theta, o, K)
+            if peak > lim:
+                s = lim / peak
+                for q in range(o, o + 2 * K):
+                    theta[q] *= s
+                ip[HI_LIM] = 1
+                ip[HI_SIZE + i] = 1
+            else:
+                ip[HI_SIZE + i] = 0
 
 
 @njit(cache=True, inline="always")
@@ -462,25 +469,23 @@ def h_gain_limit(hp):
 
 
 @njit(cache=True)
-def h_peak(theta, K, n_a):
-    """``max_i max_phi |sum_k a_ik cos(k phi) + b_ik sin(k phi)|`` on ``H_GRID K`` phases, V.
+def h_peak(theta, o, K):
+    """``max_phi |sum_k a_k cos(k phi) + b_k sin(k phi)|`` on ``H_GRID K`` phases, V.
 
-    The largest command peak over the ``n_a`` actuators.  The grid misses the continuous peak
-    by at most ``1 - cos(pi / H_GRID)`` = 0.12 % relative (the worst line, harmonic ``K``,
-    half a grid step off its crest).
+    The gains ``a_k, b_k = theta[o + 2 k], theta[o + 2 k + 1]`` (one actuator's, from offset
+    ``o``).  The grid misses the continuous peak by at most ``1 - cos(pi / H_GRID)`` = 0.12 %
+    relative (the worst line, harmonic ``K``, half a grid step off its crest).
     """
     n = H_GRID * K
     peak = 0.0
-    for i in range(n_a):
-        o = 2 * K * i
-        for j in range(n):
-            ph = 2.0 * math.pi * j / n
-            v = 0.0
-            for k in range(K):
-                v += (theta[o + 2 * k] * math.cos((k + 1) * ph)
-                      + theta[o + 2 * k + 1] * math.sin((k + 1) * ph))
-            if abs(v) > peak:
-                peak = abs(v)
+    for j in range(n):
+        ph = 2.0 * math.pi * j / n
+        v = 0.0
+        for k in range(K):
+            v += (theta[o + 2 * k] * math.cos((k + 1) * ph)
+                  + theta[o + 2 * k + 1] * math.sin((k + 1) * ph))
+        if abs(v) > peak:
+            peak = abs(v)
     return peak
 
 
@@ -488,8 +493,8 @@ def h_peak(theta, K, n_a):
 def _h_ls_lines(hp, ip, acc, c):
     """Least-squares lines of a measurement block that does not hold whole periods (§10.10).
 
-    ``acc`` holds, per sensor, the correlations ``s_r sum_j b_r(j) e_j`` of the block ending at sample
-    ``c - 1`` with the basis ``b = [1, cos(m phi_j), sin(m phi_j)]`` (``s_0 = 1/B``,
+    ``acc`` holds, per sensor, the correlations ``s_r sum_j b_r(j) e_j`` of the block ending
+    at sample ``c - 1`` with the basis ``b = [1, cos(m phi_j), sin(m phi_j)]`` (``s_0 = 1/B``,
     ``s_r = 2/B``); returns in place the least-squares coefficients ``G^-1 B^T e`` with the
     Gram matrix ``G_rs = sum_j b_r(j) b_s(j)`` from the power sums
     ``E_p = sum_j exp(i p phi_j)``, ``p = 0 .. 2N``.  For whole periods ``G = diag(B, B/2 ..)``
@@ -774,7 +779,7 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
             _h_apply(ip, theta, theta_app, delta)
     # command range (docs §10.9): the projected step keeps the gains within it; the clip
     # guards gains set from outside (a restored or averaged state)
-    clipped = False
+    held = False
     for i in range(n_a):
         o = 2 * K * i
         u = 0.0
@@ -787,11 +792,14 @@ def h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, 
             jb = c % B
             for k in range(K):
                 u += theta_app[o + 2 * k] * ucos[k, jb] + theta_app[o + 2 * k + 1] * usin[k, jb]
-        if abs(u) > hp[HP_UMAX]:
+        clip = abs(u) > hp[HP_UMAX]
+        if clip:
             u = math.copysign(hp[HP_UMAX], u)
-            clipped = True
+        if clip or ip[HI_SIZE + i] != 0:
+            ip[HI_SIZE + n_a + i] += 1
+            held = True
         u_out[i] = u
-    if clipped or ip[HI_LIM] != 0:
+    if held:
         ip[HI_NSAT] += 1
     ip[HI_COUNT] = c + 1
 

@@ -46,7 +46,8 @@ from piezoavc.errors import require, require_finite, require_positive
 from piezoavc.interfaces import Capabilities
 from piezoavc.paper import PAPER_F0, PAPER_FS
 
-__all__ = ["HarmonicController", "HarmonicParams", "folded_frequency", "line_count", "make_h"]
+__all__ = ["HarmonicController", "HarmonicParams", "MultiHarmonic", "folded_frequency",
+           "line_count", "make_h", "make_multi_h"]
 
 FE_RATE = 0.002
 """Largest change of the frequency correction per tracking update, relative to f0 (-)."""
@@ -274,7 +275,7 @@ class HarmonicController(ArrayStateMixin):
         self.jac = np.zeros((n_e, n_p))
         self.last_eps = np.zeros(n_e)
         self.fz = np.zeros(2 * max(self.n_actuators, self.n_sensors))
-        self.ip = np.zeros(K.HI_SIZE, dtype=np.int64)
+        self.ip = np.zeros(K.HI_SIZE + 2 * self.n_actuators, dtype=np.int64)
         self.ip[K.HI_K], self.ip[K.HI_N], self.ip[K.HI_B] = p.n_harmonics, p.n_error, self.B
         self.ip[K.HI_M] = p.reidentify_every
         self.ip[K.HI_NA], self.ip[K.HI_MS] = self.n_actuators, self.n_sensors
@@ -293,7 +294,9 @@ class HarmonicController(ArrayStateMixin):
         hp[K.HP_FE] = 1.0 if p.track_frequency else 0.0
         hp[K.HP_FE_W0] = w0T
         hp[K.HP_FE_PREV] = -1.0
-        hp[K.HP_FE_GAIN] = p.alpha / 4 if p.track_gain is None else p.track_gain
+        # alpha / (4 N): see MultiHarmonic (N = 1: the single-axis alpha / 4)
+        hp[K.HP_FE_GAIN] = (p.alpha / (4 * self.n_actuators) if p.track_gain is None
+                            else p.track_gain)
         hp[K.HP_FE_RATE] = FE_RATE * w0T
         hp[K.HP_FE_SPAN] = p.track_span * w0T
         hp[K.HP_FE_LAM] = FE_LAMBDA
@@ -348,8 +351,10 @@ class HarmonicController(ArrayStateMixin):
 
     @property
     def gains(self) -> np.ndarray:
-        """Complex gains ``Gamma_k = a_k - j b_k`` (V), shape (K,)."""
-        return self.theta[0::2] - 1j * self.theta[1::2]
+        """Complex gains ``Gamma_k = a_k - j b_k`` (V), shape (K,) (:class:`MultiHarmonic`:
+        (N, K), a row per actuator)."""
+        g = self.theta[0::2] - 1j * self.theta[1::2]
+        return g if self.n_actuators == 1 else g.reshape(self.n_actuators, -1)
 
     @property
     def jacobian(self) -> np.ndarray:
@@ -360,17 +365,21 @@ class HarmonicController(ArrayStateMixin):
         """``|Phi|[k, n]``: magnitude of the sensitivity of error harmonic n to Gamma_k.
 
         From the real Jacobian: the RMS of the 2x2 block (or 1x2 for n = 0), (K, N+1),
-        (m/s^2)/V.
+        (m/s^2)/V (:class:`MultiHarmonic`: (M, N_act, K, N+1), sensor by actuator).
         """
         p = self.params
-        out = np.zeros((p.n_harmonics, p.n_error + 1))
-        for k in range(p.n_harmonics):
-            cols = self.jac[:, 2 * k: 2 * k + 2]
-            out[k, 0] = float(np.sqrt(np.mean(cols[0] ** 2)))
-            for n in range(1, p.n_error + 1):
-                blk = cols[2 * n - 1: 2 * n + 1]
-                out[k, n] = float(np.sqrt(np.sum(blk**2) / 2.0))
-        return out
+        n_e = 2 * p.n_error + 1
+        out = np.zeros((self.n_sensors, self.n_actuators, p.n_harmonics, p.n_error + 1))
+        for j in range(self.n_sensors):
+            for i in range(self.n_actuators):
+                for k in range(p.n_harmonics):
+                    c0 = 2 * (i * p.n_harmonics + k)
+                    cols = self.jac[n_e * j: n_e * (j + 1), c0: c0 + 2]
+                    out[j, i, k, 0] = float(np.sqrt(np.mean(cols[0] ** 2)))
+                    for n in range(1, p.n_error + 1):
+                        blk = cols[2 * n - 1: 2 * n + 1]
+                        out[j, i, k, n] = float(np.sqrt(np.sum(blk**2) / 2.0))
+        return out[0, 0] if self.n_sensors == self.n_actuators == 1 else out
 
     @property
     def live_weights(self) -> np.ndarray:
@@ -390,10 +399,11 @@ class HarmonicController(ArrayStateMixin):
     def identification_time(self) -> float:
         """Time of one Jacobian identification and the first update, s.
 
-        Each of the ``2K`` parameters is perturbed both ways for a settling and a measurement
-        block (``8 K`` blocks), then an iteration takes two blocks.
+        Each of the ``2 K N`` parameters (``N`` actuators) is perturbed both ways for a
+        settling and a measurement block (``8 K N`` blocks), then an iteration takes two
+        blocks.
         """
-        return (8 * self.params.n_harmonics + 2) * self.B / self.fs
+        return (8 * self.params.n_harmonics * self.n_actuators + 2) * self.B / self.fs
 
     @property
     def n_identifications(self) -> int:
@@ -412,13 +422,64 @@ class HarmonicController(ArrayStateMixin):
 
     @property
     def n_saturated(self) -> int:
-        """Samples since :meth:`reset` with range-limited gains or a clipped command."""
+        """Samples since :meth:`reset` with range-limited gains or a clipped command (of any
+        actuator)."""
         return int(self.ip[K.HI_NSAT])
+
+    @property
+    def n_saturated_each(self) -> np.ndarray:
+        """:attr:`n_saturated` per actuator, (N,)."""
+        n = self.n_actuators
+        return self.ip[K.HI_SIZE + n: K.HI_SIZE + 2 * n].copy()
 
     def __repr__(self) -> str:
         p = self.params
         return (f"HarmonicController(K={p.n_harmonics}, N={p.n_error}, alpha={p.alpha:g}, "
                 f"block={self.B})")
+
+
+class MultiHarmonic(HarmonicController):
+    """Controller H for ``N`` actuators and ``M`` sensors (docs/platform.md, "Multichannel H").
+
+    The single-axis H's schedule and kernel (:func:`~piezoavc.control._kernels.h_step`) on the
+    gains of every actuator, ``theta[2 K i + 2 k + (0, 1)] = (a, b)`` of actuator ``i`` at
+    harmonic ``k + 1``, and the lines of every sensor: the identification perturbs each of
+    the ``2 K N`` gains both ways and measures the block Jacobian ``d eps / d theta``
+    (``(2 N_e + 1) M x 2 K N``, the real form of the block ``Phi`` over sensors x harmonics
+    and actuators x harmonics), the Gauss-Newton step and its safeguards (re-identification,
+    the projected step of the command range, the frequency estimator, the discarded block
+    after a restart) are the single-axis ones.  At ``N = M = 1`` it is the single-axis H bit
+    for bit.  :meth:`step` takes the errors (M,) m/s^2 and returns the commands (N,) V.
+
+    One difference of default: the frequency tracking's gain is ``alpha / (4 N)`` instead of
+    ``alpha / 4`` (``params.track_gain`` overrides it).  An identification takes ``8 K N``
+    blocks, during which a residual frequency error turns the disturbance by ``N`` times the
+    single-axis angle; the gains catch that turn up in the first iterations after it, which
+    the tracking reads as a frequency error ``N`` times too large.  Measured on the default
+    platform at f0 = 173 Hz, fs = 2.5 kHz (continuous oscillator, reference 0.3 % off):
+    with ``alpha / 4`` the correction oscillates away from the true -0.519 Hz and H stops
+    (divergence) after 10 s; with ``alpha / 12`` it settles on -0.518 Hz and f0 stays
+    36-42 dB down on every sensor for references 0.1 %, -0.3 % and 1 % off.
+    """
+
+    def __init__(self, params: HarmonicParams = HarmonicParams(), *, n_actuators: int,
+                 n_sensors: int, name: str = "H") -> None:
+        for field, v in (("n_actuators", n_actuators), ("n_sensors", n_sensors)):
+            require(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1,
+                    field, v, "an integer >= 1")
+        self.n_actuators, self.n_sensors = int(n_actuators), int(n_sensors)
+        super().__init__(params, name=name)
+
+    def step(self, x: float = 0.0, e_prev=0.0) -> np.ndarray:  # type: ignore[override]
+        """Consume the previous errors ``e_prev`` (M,) m/s^2; return the commands (N,) V."""
+        self.eb[:] = e_prev
+        K.h_step(*self.kernel_args)
+        return self.ub.copy()
+
+    def __repr__(self) -> str:
+        p = self.params
+        return (f"MultiHarmonic({self.n_actuators} x {self.n_sensors}, K={p.n_harmonics}, "
+                f"N={p.n_error}, alpha={p.alpha:g}, block={self.B})")
 
 
 def near_whole_block(minimum: int, f0: float, fs: float) -> int:
@@ -499,8 +560,7 @@ def make_h(design, *, mu: Positive | None = None, n_controlled: PositiveInt | No
         The frequency-error estimator (default on; docs §10.10, :class:`HarmonicParams`).
     """
     f0, fs = design.f0, design.fs
-    block = near_whole_block(max(int(round(require_positive("block_time", block_time) * fs)),
-                                 int(math.ceil(3.0 * fs / f0))), f0, fs)
+    block = _block(f0, fs, block_time)
     n_below = max(1, int(math.ceil(fs / 2 / f0)) - 1)  # harmonics below fs/2
     n_max = max(1, line_count(f0, fs, block))  # separable lines, folded ones included
     k = int(min(n_below, n_max, max(design.n_harmonics, 8)) if n_controlled is None
@@ -508,14 +568,46 @@ def make_h(design, *, mu: Positive | None = None, n_controlled: PositiveInt | No
     require(1 <= k <= n_max, "n_controlled", k, f"1 ... {n_max} (harmonics of f0 = {f0:g} Hz "
             f"that are separable lines at fs = {fs:g} Hz, folded ones included)")
     n = k if n_error is None else int(n_error)
-    if oscillator == "block":
-        block = None
-    elif abs(block * f0 / fs - round(block * f0 / fs)) < 1e-9:
-        # whole periods: the continuous oscillator's phases repeat every block, so its cos/sin
-        # are read from tables over one block (equal to rounding, tested; twice as fast)
-        oscillator = "block"
+    block, oscillator = _oscillator(block, oscillator, f0, fs)
     return HarmonicController(HarmonicParams(
         n_harmonics=k, n_error=n, alpha=0.25 if mu is None else mu, rel_step=rel_step,
         min_step=min_step, reg=reg, reidentify_every=reidentify_every, f0=f0, fs=fs,
         block=block, oscillator=oscillator, u_max=command_range(design, u_max),
         track_frequency=bool(track_frequency)))
+
+
+def _block(f0: float, fs: float, block_time: float) -> int:
+    """H's block: at least ``block_time`` and three periods, near whole periods, samples."""
+    return near_whole_block(max(int(round(require_positive("block_time", block_time) * fs)),
+                                int(math.ceil(3.0 * fs / f0))), f0, fs)
+
+
+def _oscillator(block: int, oscillator: str, f0: float, fs: float) -> tuple[int | None, str]:
+    """``(block, oscillator)`` of :class:`HarmonicParams` for a block of ``block`` samples."""
+    if oscillator == "block":
+        return None, "block"
+    if abs(block * f0 / fs - round(block * f0 / fs)) < 1e-9:
+        # whole periods: the continuous oscillator's phases repeat every block, so its cos/sin
+        # are read from tables over one block (equal to rounding, tested; twice as fast)
+        return block, "block"
+    return block, oscillator
+
+
+def make_multi_h(n_actuators: int, n_sensors: int, *, f0: float, fs: float,
+                 n_harmonics: int = 3, alpha: float = 0.5, block_time: float = 0.02,
+                 u_max: float = math.inf, min_step: float = 0.5, reidentify_every: int = 10,
+                 track_frequency: bool = True) -> MultiHarmonic:
+    """The multichannel H for ``n_actuators`` x ``n_sensors`` at ``f0``, ``fs`` (Hz).
+
+    Harmonics 1..``n_harmonics`` driven and observed, Gauss-Newton factor ``alpha``, blocks
+    of at least ``block_time`` s and three periods (the single-axis rule, :func:`make_h`),
+    the command range ``u_max`` V per actuator held by the projected step (docs §10.9), the
+    identification's smallest perturbation ``min_step`` V (:class:`HarmonicParams`).  One
+    identification takes ``8 K N`` blocks (:attr:`~HarmonicController.identification_time`).
+    """
+    block, oscillator = _oscillator(_block(f0, fs, block_time), "continuous", f0, fs)
+    return MultiHarmonic(HarmonicParams(
+        n_harmonics=n_harmonics, n_error=n_harmonics, alpha=alpha, f0=f0, fs=fs, block=block,
+        oscillator=oscillator, u_max=u_max, min_step=min_step,
+        reidentify_every=reidentify_every, track_frequency=bool(track_frequency)),
+        n_actuators=n_actuators, n_sensors=n_sensors)

@@ -16,7 +16,10 @@
     and the stack and adapts on the path identified through the inverses (docs §10.7).
 :func:`run_closed_loop`
     Controller and plant in one compiled loop, with divergence detected and reported (the
-    flag and the sample; the commands are zero from there on) instead of NaN.
+    flag and the sample; the commands are zero from there on) instead of NaN; the FIR
+    controllers above or the multichannel H
+    (:class:`~piezoavc.control.harmonic.MultiHarmonic`, the single-axis H's kernel with
+    channel counts).
 
 Conventions as the single-axis controllers (:mod:`piezoavc.control.base`): ``step(x,
 e_prev)`` adapts with the errors the previous command produced and the filtered references of
@@ -38,14 +41,13 @@ from piezoavc.actuator import platform as PK
 from piezoavc.analysis.harmonics import harmonic_amplitudes, period_samples, whole_periods
 from piezoavc.control import _kernels as CK
 from piezoavc.control.fxlms import reference_filter
+from piezoavc.control.harmonic import MultiHarmonic
 from piezoavc.control.path import PathModel, normalised_step
 from piezoavc.errors import ParameterError, require, require_positive
 from piezoavc.paper import PAPER_FS
 
-__all__ = ["Linearised", "LoopResult", "MultiFxLMS", "MultiH", "MultiPath", "StackBank",
-           "block_phi",
-           "command_peak", "decentralised_pairs", "gauss_newton_step", "harmonic_bank",
-           "harmonic_command", "harmonic_error", "identify_multipath", "inverse_bank",
+__all__ = ["Linearised", "LoopMonitor", "LoopResult", "MultiFxLMS", "MultiPath", "StackBank",
+           "decentralised_pairs", "harmonic_bank", "identify_multipath", "inverse_bank",
            "make_a2", "make_decentralised", "make_inv", "make_multichannel", "normalised_mu",
            "refine_at_harmonics", "run_closed_loop", "stable_mu_bar"]
 
@@ -918,6 +920,37 @@ def make_inv(path: MultiPath, bank: StackBank, x: np.ndarray, *, n_taps: int = 1
 
 
 # ----------------------------------------------------------------------- the closed loop
+@njit(cache=True, inline="always", **_NORC)
+def _checked(uk, mp):
+    """The command check before the plant takes the sample (:func:`loop_run`)."""
+    for i in range(uk.shape[0]):
+        if not np.isfinite(uk[i]):
+            return CK.ST_NONFINITE
+        if abs(uk[i]) > mp[0]:
+            return CK.ST_VOLTAGE
+    return CK.ST_DONE
+
+
+@njit(cache=True, inline="always", **_NORC)
+def _observed(ek, e_prev, mon, mp):
+    """The errors of a sample into ``e_prev`` and the divergence monitor (:func:`loop_run`)."""
+    for j in range(ek.shape[0]):
+        val = ek[j]
+        if not np.isfinite(val):
+            return CK.ST_NONFINITE
+        e_prev[j] = val
+        mon[0] += val * val
+    mon[1] += 1.0
+    if mon[1] >= mp[1]:
+        if mon[2] == 0.0:
+            mon[2] = max(mon[0], 1e-300)
+        elif mon[0] > mp[2] * mon[2]:
+            return CK.ST_ENERGY
+        mon[0] = 0.0
+        mon[1] = 0.0
+    return CK.ST_DONE
+
+
 @njit(cache=True, **_NORC)
 def loop_run(pa, ps, c, s, bc, bs, x, noise, u, e, e_prev, xr, v, mon, mp, start):
     """Controller and platform from sample ``start``; returns ``(k, status)``.
@@ -930,34 +963,43 @@ def loop_run(pa, ps, c, s, bc, bs, x, noise, u, e, e_prev, xr, v, mon, mp, start
     ``ST_*``; ``ST_ROOM``: grow the platform's (or the bank's) memory and call again from
     ``k``.  ``mon = [acc, count, ref]``; ``xr``, ``v`` (N,) scratch.
     """
-    n_s = e.shape[1]
     for k in range(start, x.shape[0]):
         if not PK.platform_room(ps) or not bank_room(bc, bs):
             return k, CK.ST_ROOM
         bank_reference(bc, bs, x[k], xr)
         mfx_step(c, s, xr, e_prev, v)
         bank_command(bc, bs, v, u[k])
-        for i in range(u.shape[1]):
-            if not np.isfinite(u[k, i]):
-                return k, CK.ST_NONFINITE
-            if abs(u[k, i]) > mp[0]:
-                return k, CK.ST_VOLTAGE
+        st = _checked(u[k], mp)
+        if st != CK.ST_DONE:
+            return k, st
         PK.platform_sample(pa, ps, u[k], noise[k], e[k])
-        for j in range(n_s):
-            val = e[k, j]
-            if not np.isfinite(val):
-                return k + 1, CK.ST_NONFINITE
-            e_prev[j] = val
-            mon[0] += val * val
-        mon[1] += 1.0
-        if mon[1] >= mp[1]:
-            if mon[2] == 0.0:
-                mon[2] = max(mon[0], 1e-300)
-            elif mon[0] > mp[2] * mon[2]:
-                return k + 1, CK.ST_ENERGY
-            mon[0] = 0.0
-            mon[1] = 0.0
+        st = _observed(e[k], e_prev, mon, mp)
+        if st != CK.ST_DONE:
+            return k + 1, st
     return x.shape[0], CK.ST_DONE
+
+
+@njit(cache=True, **_NORC)
+def h_loop_run(pa, ps, hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p,
+               eps_m, jac, werr, last_eps, fz, eb, ub, noise, u, e, mon, mp, start):
+    """The multichannel H (:class:`~piezoavc.control.harmonic.MultiHarmonic`, its
+    :func:`~piezoavc.control._kernels.h_step`) and the platform from sample ``start``;
+    returns ``(k, status)`` as :func:`loop_run` (``eb``: H's errors of the sample before)."""
+    for k in range(start, u.shape[0]):
+        if not PK.platform_room(ps):
+            return k, CK.ST_ROOM
+        CK.h_step(hp, ip, theta, theta_app, delta, cosb, sinb, ucos, usin, acc, eps_p, eps_m,
+                  jac, werr, last_eps, fz, eb, ub)
+        for i in range(ub.shape[0]):
+            u[k, i] = ub[i]
+        st = _checked(u[k], mp)
+        if st != CK.ST_DONE:
+            return k, st
+        PK.platform_sample(pa, ps, u[k], noise[k], e[k])
+        st = _observed(e[k], eb, mon, mp)
+        if st != CK.ST_DONE:
+            return k + 1, st
+    return u.shape[0], CK.ST_DONE
 
 
 _CAUSES = {CK.ST_VOLTAGE: "a command beyond the stacks' voltage range",
@@ -1004,14 +1046,16 @@ class LoopMonitor:
         return cls(np.zeros(n_sensors), np.zeros(3))
 
 
-def run_closed_loop(plant, controller: MultiFxLMS, x: np.ndarray, *,
+def run_closed_loop(plant, controller: MultiFxLMS | MultiHarmonic, x: np.ndarray, *,
                     divergence_db: float = 20.0, window_s: float = 0.1,
                     monitor: LoopMonitor | None = None) -> LoopResult:
     """Run ``controller`` on the platform ``plant`` for the reference ``x`` (n,), compiled.
 
     Both objects advance (their state continues in time); with ``monitor``
     (:class:`LoopMonitor`) the loop's errors and divergence monitor continue too.  ``plant``
-    is a :class:`~piezoavc.actuator.platform.Platform`.
+    is a :class:`~piezoavc.actuator.platform.Platform`.  A
+    :class:`~piezoavc.control.harmonic.MultiHarmonic` takes no reference (its time base is
+    the sample count): ``x`` gives the run's length.
     """
     x = np.ascontiguousarray(np.asarray(x, dtype=float))
     require(x.ndim == 1, "x", f"<shape {x.shape}>", "a 1-D reference")
@@ -1027,24 +1071,36 @@ def run_closed_loop(plant, controller: MultiFxLMS, x: np.ndarray, *,
     if monitor is None:
         monitor = LoopMonitor.fresh(plant.n_sensors)
     e_prev, mon = monitor.e_prev, monitor.mon
-    sat0 = controller.state.n_sat.copy()
+    harmonic = isinstance(controller, MultiHarmonic)
+    sat0 = controller.n_saturated_each if harmonic else controller.state.n_sat.copy()
     mp = np.array([plant.u_max, max(1.0, round(window_s * plant.fs)),
                    10.0 ** (divergence_db / 10.0)])
     xr = np.zeros(plant.n_actuators)
     v = np.zeros(plant.n_actuators)
     k = 0
+    if harmonic:
+        controller.eb[:] = e_prev
     while True:
-        bc, bs = controller.bank
-        k, status = loop_run(plant.arrays, plant.state, controller.consts, controller.state,
-                             bc, bs, x, noise, u, e, e_prev, xr, v, mon, mp, k)
+        if harmonic:
+            k, status = h_loop_run(plant.arrays, plant.state, *controller.kernel_args, noise,
+                                   u, e, mon, mp, k)
+        else:
+            bc, bs = controller.bank
+            k, status = loop_run(plant.arrays, plant.state, controller.consts,
+                                 controller.state, bc, bs, x, noise, u, e, e_prev, xr, v, mon,
+                                 mp, k)
         if status == CK.ST_ROOM:
             if not PK.platform_room(plant.state):
                 plant.grow()
-            if controller.front is not None and not bank_room(bc, bs):
+            if not harmonic and controller.front is not None and not bank_room(bc, bs):
                 controller.front.grow()
             continue
         break
-    saturated = (controller.state.n_sat - sat0).astype(np.int64)
+    if harmonic:
+        e_prev[:] = controller.eb
+        saturated = (controller.n_saturated_each - sat0).astype(np.int64)
+    else:
+        saturated = (controller.state.n_sat - sat0).astype(np.int64)
     if status == CK.ST_DONE:
         return LoopResult(u, e, False, None, None, saturated)
     u[k:] = 0.0
@@ -1055,162 +1111,3 @@ def run_closed_loop(plant, controller: MultiFxLMS, x: np.ndarray, *,
         if j < rest.shape[0]:
             plant.grow()
     return LoopResult(u, e, True, int(k), _CAUSES[int(status)], saturated)
-
-
-# ----------------------------------------------------------------------- multichannel H
-def block_phi(responses: dict, harmonics) -> np.ndarray:
-    """The real block sensitivity matrix ``Phi`` (2 M K, 2 N K) from harmonic responses.
-
-    ``responses[k]`` is the complex (M, N) response at harmonic ``k`` (its key the harmonic
-    number).  Parameters ``theta[(i K + m) 2 + (0, 1)] = (a, b)`` of stack ``i`` at the
-    ``m``-th harmonic, ``u_i = sum a cos + b sin`` (``Gamma = a - j b``, docs §10.1); errors
-    ``eps[(j K + m) 2 + (0, 1)] = (c, s)`` of sensor ``j``, ``e_j = sum c cos + s sin``.  For
-    one pair at one harmonic, ``Y = H Gamma`` gives ``[c, s] = [[Re H, Im H], [-Im H,
-    Re H]] [a, b]``; pairs at different harmonics do not couple (a linear plant).
-    """
-    ks = [int(k) for k in harmonics]
-    first = np.asarray(responses[ks[0]])
-    n_s, n_a = first.shape
-    n_k = len(ks)
-    phi = np.zeros((2 * n_s * n_k, 2 * n_a * n_k))
-    for m, k in enumerate(ks):
-        h = np.asarray(responses[k])
-        for j in range(n_s):
-            for i in range(n_a):
-                r, c = 2 * (j * n_k + m), 2 * (i * n_k + m)
-                hr, hi = h[j, i].real, h[j, i].imag
-                phi[r:r + 2, c:c + 2] = [[hr, hi], [-hi, hr]]
-    return phi
-
-
-def harmonic_error(e: np.ndarray, start: int, f0: float, fs: float, harmonics) -> np.ndarray:
-    """``eps`` (2 M K,) of the errors ``e`` (n, M) at samples ``start..start+n-1``.
-
-    ``c = (2/n) sum e cos(k w0 n T)``, ``s = (2/n) sum e sin(k w0 n T)``: exact on a block of
-    whole periods (:func:`block_phi` for the layout).
-    """
-    n = e.shape[0]
-    t = (start + np.arange(n)) * (2 * math.pi * f0 / fs)
-    out = []
-    for j in range(e.shape[1]):
-        for k in harmonics:
-            out += [2.0 / n * e[:, j] @ np.cos(k * t), 2.0 / n * e[:, j] @ np.sin(k * t)]
-    return np.array(out)
-
-
-def harmonic_command(theta: np.ndarray, start: int, n: int, f0: float, fs: float,
-                     harmonics, n_actuators: int) -> np.ndarray:
-    """Commands (n, N) V of ``theta`` at samples ``start..start+n-1`` (:func:`block_phi`)."""
-    t = (start + np.arange(n)) * (2 * math.pi * f0 / fs)
-    ks = [int(k) for k in harmonics]
-    u = np.zeros((n, n_actuators))
-    for i in range(n_actuators):
-        for m, k in enumerate(ks):
-            a, b = theta[2 * (i * len(ks) + m)], theta[2 * (i * len(ks) + m) + 1]
-            u[:, i] += a * np.cos(k * t) + b * np.sin(k * t)
-    return u
-
-
-def gauss_newton_step(theta: np.ndarray, eps: np.ndarray, phi: np.ndarray, *,
-                      alpha: float = 0.5, reg: float = 1e-6) -> np.ndarray:
-    """``theta - alpha (Phi^T Phi + reg tr/n I)^-1 Phi^T eps`` (the single-axis H's step)."""
-    g = phi.T @ phi
-    g = g + reg * np.trace(g) / g.shape[0] * np.eye(g.shape[0])
-    return theta - alpha * np.linalg.solve(g, phi.T @ eps)
-
-
-def command_peak(theta: np.ndarray, harmonics, n_actuators: int, n_grid: int = 0) -> float:
-    """Largest ``|u_i|`` of ``theta`` over a period (on ``64 K`` phases by default), V."""
-    ks = [int(k) for k in harmonics]
-    n_grid = n_grid or 64 * max(ks)
-    ph = 2 * math.pi * np.arange(n_grid) / n_grid
-    best = 0.0
-    for i in range(n_actuators):
-        u = np.zeros(n_grid)
-        for m, k in enumerate(ks):
-            a, b = theta[2 * (i * len(ks) + m)], theta[2 * (i * len(ks) + m) + 1]
-            u += a * np.cos(k * ph) + b * np.sin(k * ph)
-        best = max(best, float(np.max(np.abs(u))))
-    return best
-
-
-class MultiH:
-    """The multichannel H as a streaming controller: ``step(x, e) -> u`` (N,), V.
-
-    The block loop of :func:`piezoavc.simulation.platform.simulate_platform`'s H, one sample
-    at a time, for a loop that hands the controller each error sample as it arrives (a
-    backend, :func:`piezoavc.realtime.multichannel_backend.run_loop`): the command of
-    ``theta`` is held for two blocks of whole periods, the error harmonics of the second
-    block give ``eps``, then one Gauss-Newton step with the measured block sensitivity
-    ``phi`` (:func:`block_phi`, :func:`gauss_newton_step`; docs/platform.md) and the command
-    range held (:func:`command_peak`, docs §10.9).  The controller's own sample count is its
-    time base (the loop runs on one sample clock with the disturbance, as a JACK graph does).
-
-    Timing: the error handed in at sample ``n`` is the one the commands up to ``n - 1``
-    made, the convention of the loops here and of a backend's loop; ``phi`` is measured
-    with ``e[n]`` the error first changed by ``u[n]`` (:func:`refine_at_harmonics`), so the
-    error of sample ``n`` is that of command time ``n - 1``.
-
-    A harmonic error more than 20 dB above the first block's stops the adaptation: the
-    command is zero from there, and :attr:`diverged` / :attr:`sample` say so.
-    """
-
-    def __init__(self, phi: np.ndarray, *, f0: float, fs: float, harmonics, n_actuators: int,
-                 n_sensors: int, block: int, u_max: float, alpha: float = 0.5) -> None:
-        require(isinstance(block, int) and block >= 1, "block", block, "an integer >= 1")
-        self.phi = np.asarray(phi, dtype=float)
-        self.ks = tuple(int(k) for k in harmonics)
-        n_k = len(self.ks)
-        require(self.phi.shape == (2 * n_sensors * n_k, 2 * n_actuators * n_k), "phi",
-                f"<shape {self.phi.shape}>", f"({2 * n_sensors * n_k}, {2 * n_actuators * n_k})")
-        self.f0, self.fs = float(f0), float(fs)
-        self.n_actuators, self.n_sensors = int(n_actuators), int(n_sensors)
-        self.block = block
-        self.alpha = float(alpha)
-        self.limit = 0.95 * float(u_max)
-        self.theta = np.zeros(2 * n_actuators * n_k)
-        self.n = 0
-        self.start = 0
-        self.iterations = 0
-        self.diverged = False
-        self.sample: int | None = None
-        self._eps0: float | None = None
-        self._E = np.zeros((block, n_sensors))
-        self._U = harmonic_command(self.theta, 0, 2 * block, self.f0, self.fs, self.ks,
-                                   self.n_actuators)
-
-    def step(self, x: float, e) -> np.ndarray:
-        """The command (N,) V of this sample, from the error (M,) of the one before."""
-        n, B = self.n, self.block
-        i = (n - 1) - (self.start + B)  # command time of this error within the second block
-        if 0 <= i < B:
-            self._E[i] = e
-        if n == self.start + 2 * B and not self.diverged:
-            self._update(n)
-        self.n = n + 1
-        if self.diverged:
-            return np.zeros(self.n_actuators)
-        return self._U[n - self.start]
-
-    def _update(self, n: int) -> None:
-        B = self.block
-        eps = harmonic_error(self._E, self.start + B, self.f0, self.fs, self.ks)
-        size = float(np.linalg.norm(eps))
-        if self._eps0 is None:
-            self._eps0 = size
-        if not np.isfinite(size) or size > 10.0 * self._eps0:
-            self.diverged, self.sample = True, n
-            return
-        theta = gauss_newton_step(self.theta, eps, self.phi, alpha=self.alpha)
-        peak = command_peak(theta, self.ks, self.n_actuators)
-        if peak > self.limit:  # the command range (docs §10.9): scale back into it
-            theta *= self.limit / peak
-        self.theta = theta
-        self.iterations += 1
-        self.start = n
-        self._U = harmonic_command(theta, n, 2 * B, self.f0, self.fs, self.ks,
-                                   self.n_actuators)
-
-    def __repr__(self) -> str:
-        return (f"MultiH({self.n_actuators}x{self.n_sensors}, harmonics {list(self.ks)}, "
-                f"block {self.block}, {self.iterations} iterations)")

@@ -435,8 +435,8 @@ class MultiBackendPlant:
         return f"MultiBackendPlant({self.backend!r})"
 
 
-def run_loop(backend: JackMultiBackend, controller=None, *, seconds: float
-             ) -> dict[str, Any]:
+def run_loop(backend: JackMultiBackend, controller=None, *, seconds: float,
+             divergence_db: float = 20.0, window_s: float = 0.1) -> dict[str, Any]:
     """A multichannel loop through ``backend`` for ``seconds``: every sample ``n`` of a block
     ``u(n) = controller.step(x(n), e(n))`` (the errors of the commands before, the closed
     loop's convention of :mod:`piezoavc.control.multichannel`), or zeros without a controller
@@ -451,6 +451,12 @@ def run_loop(backend: JackMultiBackend, controller=None, *, seconds: float
     The controller's compiled step is loaded (or, on a cold cache, compiled) on a copy
     before the backend starts: a stall of seconds inside the loop plays zeros for every late
     block, and the controller adapts on them (the A1 run that once gave 0 dB, docs/platform.md).
+
+    Divergence is detected as in the simulated loop (:func:`~piezoavc.control.multichannel.
+    run_closed_loop`): the error energy of every sensor over a window of ``window_s`` (whole
+    blocks) above ``divergence_db`` over the first window's, or a non-finite command, stops
+    the controller (zero commands from the next block on) and is reported: ``diverged``,
+    ``sample`` (the first sample of the block after the window) and ``cause``.
     """
     require(seconds > 0, "seconds", seconds, "> 0")
     if controller is not None:
@@ -460,18 +466,36 @@ def run_loop(backend: JackMultiBackend, controller=None, *, seconds: float
     n = n_blocks * B
     xs, es = np.empty(n), np.empty((n, backend.n_sensors))
     us = np.zeros((n, backend.n_actuators))
+    per_window = max(1, int(round(window_s * backend.fs / B)))  # blocks
+    growth = 10.0 ** (divergence_db / 10.0)
+    acc, ref, stop = 0.0, 0.0, None
     backend.start()
     try:
         for j in range(n_blocks):
             x, e = backend.read()
             s = slice(j * B, (j + 1) * B)
             xs[s], es[s] = x, e
-            if controller is not None:
+            if controller is not None and stop is None:
                 u = us[s]
                 for k in range(B):
                     u[k] = controller.step(float(x[k]), e[k])
+                acc += float(np.sum(np.square(e)))
+                if not np.all(np.isfinite(u)):
+                    stop = ((j + 1) * B, "a non-finite command")
+                elif (j + 1) % per_window == 0:
+                    if ref == 0.0:
+                        ref = max(acc, 1e-300)
+                    elif acc > growth * ref:
+                        stop = ((j + 1) * B, "error energy grew beyond the divergence "
+                                f"threshold ({divergence_db:g} dB over the first "
+                                f"{per_window * B / backend.fs:g} s)")
+                    acc = 0.0
+                if stop is not None and not np.all(np.isfinite(u)):
+                    u[:] = 0.0  # never a non-finite sample to the card
             backend.write(us[s])
     finally:
         backend.stop()
     return {"x": xs, "e": es, "u": us, "missed": int(backend.missed),
-            "xruns": int(backend.xruns)}
+            "xruns": int(backend.xruns), "diverged": stop is not None,
+            "sample": None if stop is None else stop[0],
+            "cause": None if stop is None else stop[1]}

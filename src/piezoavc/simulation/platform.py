@@ -1,8 +1,8 @@
 """A controlled platform run: levels per sensor at the harmonics, before and after (issue 22).
 
 :func:`simulate_platform` identifies the M x N path on the quiet platform, records the
-control-off sensors, runs the multichannel A1 or the decentralised baseline
-(:mod:`piezoavc.control.multichannel`) on the platform (:mod:`piezoavc.actuator.platform`)
+control-off sensors, runs a multichannel controller (A1, A2, INV, H) or the decentralised
+baseline (:mod:`piezoavc.control.multichannel`) on the platform (:mod:`piezoavc.actuator.platform`)
 and reads the harmonic levels of the last ``measure_s`` of the run (docs/platform.md; the
 levels as docs §10.5: peak amplitudes on exact bins, dB re 1 m/s^2).
 """
@@ -17,8 +17,9 @@ from typing import Any, Literal
 import numpy as np
 
 from piezoavc.actuator.platform import Platform, PlatformParams
-from piezoavc.analysis.harmonics import harmonic_amplitudes, period_samples, whole_periods
+from piezoavc.analysis.harmonics import harmonic_amplitudes, whole_periods
 from piezoavc.control import multichannel as MC
+from piezoavc.control.harmonic import make_multi_h
 from piezoavc.errors import require, require_positive
 from piezoavc.paper import PAPER_F0, PAPER_FS
 
@@ -105,7 +106,7 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
                       refine_amplitude: float = 20.0,
                       reference_harmonics: tuple[int, ...] = (1,), n_harmonics: int = 3,
                       measure_s: float = 1.0, alpha: float = 0.5,
-                      h_block_s: float = 0.1, u_g: float = 36.0,
+                      h_block_s: float = 0.02, u_g: float = 36.0,
                       fail_stack: int | None = None, fail_factor: float = 0.1,
                       fail_at_s: float | None = None) -> PlatformRun:
     """Identify, control and measure the platform (module doc).
@@ -118,10 +119,10 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
         (A1's update on a harmonic generator per stack, harmonics 1..n_harmonics, drive
         ``u_g`` V; the path refined at those harmonics), ``"INV"`` (A1 on the path
         identified through each stack's Preisach inverse, the inverses in front of the
-        stacks) or ``"H"`` (multichannel harmonic control of harmonics 1..n_harmonics: block ``Phi``
-        from sine responses at ``refine_amplitude``, Gauss-Newton steps of ``alpha`` on
-        blocks of ``h_block_s`` settling + ``h_block_s`` measuring; the last ``measure_s``
-        hold the final command).
+        stacks) or ``"H"`` (the single-axis H on every stack and sensor, harmonics
+        1..n_harmonics: the block Jacobian identified in the loop by perturbing each gain,
+        Gauss-Newton steps of ``alpha`` on blocks of at least ``h_block_s`` settling +
+        measuring; the last ``measure_s`` hold the gains).
     params
         :class:`~piezoavc.actuator.platform.PlatformParams` (default: the default platform).
     f0, fs
@@ -147,17 +148,17 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
     measure_s
         Measurement window, s (rounded to whole periods of f0).
     alpha, h_block_s
-        H's Gauss-Newton step and block length, s.
+        H's Gauss-Newton step factor and shortest block, s (at least three periods; the
+        single-axis rule, :func:`~piezoavc.control.harmonic.make_multi_h`).
     u_g
         A2's generator drive, V.
     fail_stack, fail_factor, fail_at_s
         A stack failure mid-run: stack ``fail_stack``'s gain times ``fail_factor`` from
         ``fail_at_s`` (s from the start of the controlled run, before the measured window;
         default: the middle of the run) on (:meth:`Platform.scale_stack`); the controller
-        keeps its model of the healthy platform.  The FIR loops run in two compiled
-        calls around the failure that continue one run (errors and divergence monitor
-        carried over); H's block loop applies it at the first block boundary at or after
-        ``fail_at_s``.
+        keeps its model of the healthy platform (H re-identifies its Jacobian on its own
+        schedule).  The loop runs in compiled calls around the failure that continue one
+        run (errors and divergence monitor carried over).
     """
     require(controller in _CONTROLLERS, "controller", controller,
             " | ".join(repr(c) for c in _CONTROLLERS))
@@ -243,26 +244,41 @@ def _window(r: _Run) -> np.ndarray:
     return r.x[: max(r.n_meas, 1)]
 
 
-def _loop(r: _Run, ctrl) -> MC.LoopResult:
-    """The compiled FIR loop, in two calls around a stack failure (``r.fail``).
+def _loop(r: _Run, ctrl, *, hold_from: int | None = None) -> MC.LoopResult:
+    """The compiled loop of ``ctrl``, in calls around a stack failure (``r.fail``) and, with
+    ``hold_from``, a freeze of the controller from that sample (H's held command).
 
-    The calls share one :class:`~piezoavc.control.multichannel.LoopMonitor`: one run.
+    The calls share one :class:`~piezoavc.control.multichannel.LoopMonitor`: one run.  After
+    a stop (divergence) the rest runs without control.
     """
-    if r.fail is None:
-        return MC.run_closed_loop(r.plant, ctrl, r.x)
-    k, stack, factor = r.fail
     plant, x = r.plant, r.x
+    events = ([] if r.fail is None else [(r.fail[0], "fail")]) + (
+        [] if hold_from is None else [(hold_from, "hold")])
     monitor = MC.LoopMonitor.fresh(plant.n_sensors)
-    a = MC.run_closed_loop(plant, ctrl, x[:k], monitor=monitor)
-    plant.scale_stack(stack, factor)
-    if a.diverged:  # the loop stopped before the failure: the rest without control
-        e = plant.run(np.zeros((x.size - k, plant.n_actuators)))
-        return MC.LoopResult(np.concatenate([a.u, np.zeros((x.size - k, a.u.shape[1]))]),
-                             np.concatenate([a.e, e]), True, a.sample, a.cause, a.saturated)
-    b = MC.run_closed_loop(plant, ctrl, x[k:], monitor=monitor)
-    return MC.LoopResult(np.concatenate([a.u, b.u]), np.concatenate([a.e, b.e]), b.diverged,
-                         None if b.sample is None else k + b.sample, b.cause,
-                         a.saturated + b.saturated)
+    us, es = [], []
+    saturated = np.zeros(plant.n_actuators, dtype=np.int64)
+    stop: tuple[int, str | None] | None = None
+    k0 = 0
+    for k, what in sorted(events) + [(x.size, "end")]:
+        if k > k0 and stop is None:
+            res = MC.run_closed_loop(plant, ctrl, x[k0:k], monitor=monitor)
+            us.append(res.u)
+            es.append(res.e)
+            saturated += res.saturated
+            if res.diverged:
+                stop = (k0 + int(res.sample), res.cause)
+        elif k > k0:
+            us.append(np.zeros((k - k0, plant.n_actuators)))
+            es.append(plant.run(us[-1]))
+        if what == "fail":
+            plant.scale_stack(r.fail[1], r.fail[2])
+        elif what == "hold":
+            ctrl.freeze()
+        k0 = k
+    u, e = np.concatenate(us), np.concatenate(es)
+    if stop is None:
+        return MC.LoopResult(u, e, False, None, None, saturated)
+    return MC.LoopResult(u, e, True, stop[0], stop[1], saturated)
 
 
 def _run_a1(r: _Run):
@@ -296,64 +312,19 @@ def _run_inv(r: _Run):
 
 
 def _run_h(r: _Run):
-    """The block loop of the multichannel H (docs/platform.md): iterate, then hold."""
-    plant, f0, fs, n, n_meas = r.plant, r.f0, r.fs, r.n, r.n_meas
+    """The multichannel H (:class:`~piezoavc.control.harmonic.MultiHarmonic`).
+
+    Its block Jacobian identified in the loop, Gauss-Newton steps, the last ``measure_s`` on
+    the held gains (docs/platform.md).  The FIR path is identified for its quality per pair
+    only (H's model of the platform is its own Jacobian).
+    """
+    plant = r.plant
     path = MC.identify_multipath(plant, n_taps=r.path_taps, n_samples=r.path_samples,
                                  seed=r.seed)
-    ks = tuple(range(1, r.n_harmonics + 1))
-    ref = MC.refine_at_harmonics(path, plant, f0, harmonics=ks, amplitude=r.refine_amplitude,
-                                 seed=r.seed)
-    phi = MC.block_phi({k: ref.measured[k * f0] for k in ks}, ks)
-    period = period_samples(f0, fs)
-    require(period > 0, "f0", f0, "whole periods in at most 100000 samples at fs")
-    block = period * max(1, int(round(r.h_block_s * fs / period)))
-    n_a = plant.n_actuators
-    theta = np.zeros(2 * n_a * len(ks))
-    u_all = np.zeros((n, n_a))
-    e_all = np.zeros((n, plant.n_sensors))
-    done = 0
-    eps0 = None
-    limit = 0.95 * plant.u_max
-    n_sat = 0  # samples of the blocks played with range-scaled gains
-    scaled = False
-    fail = r.fail
-    while done + 2 * block <= n - n_meas:
-        if fail is not None and done >= fail[0]:
-            plant.scale_stack(fail[1], fail[2])
-            fail = None
-        start = plant.n_samples
-        u = MC.harmonic_command(theta, start, 2 * block, f0, fs, ks, n_a)
-        e = plant.run(u)
-        u_all[done:done + 2 * block], e_all[done:done + 2 * block] = u, e
-        eps = MC.harmonic_error(e[block:], start + block, f0, fs, ks)
-        done += 2 * block
-        size = float(np.linalg.norm(eps))
-        if eps0 is None:
-            eps0 = size
-        if not np.isfinite(size) or size > 10.0 * eps0:
-            rest = plant.run(np.zeros((n - done, n_a)))
-            e_all[done:] = rest
-            return MC.LoopResult(u_all, e_all, True, done,
-                                 "harmonic error grew 20 dB above the first block's",
-                                 np.full(n_a, n_sat)), path
-        theta = MC.gauss_newton_step(theta, eps, phi, alpha=r.alpha)
-        peak = MC.command_peak(theta, ks, n_a)
-        scaled = peak > limit
-        if scaled:  # the command range (docs §10.9): scale back into it
-            theta *= limit / peak
-            n_sat += 2 * block
-    if fail is not None:  # the failure falls in the held part (or at its start)
-        cut = max(fail[0], done)
-        u = MC.harmonic_command(theta, plant.n_samples, cut - done, f0, fs, ks, n_a)
-        u_all[done:cut], e_all[done:cut] = u, plant.run(u)
-        plant.scale_stack(fail[1], fail[2])
-        done = cut
-    if scaled:  # the held command is the last range-scaled one
-        n_sat += n - done
-    u = MC.harmonic_command(theta, plant.n_samples, n - done, f0, fs, ks, n_a)
-    u_all[done:] = u
-    e_all[done:] = plant.run(u)
-    return MC.LoopResult(u_all, e_all, False, None, None, np.full(n_a, n_sat)), path
+    ctrl = make_multi_h(plant.n_actuators, plant.n_sensors, f0=r.f0, fs=r.fs,
+                        n_harmonics=r.n_harmonics, alpha=r.alpha, block_time=r.h_block_s,
+                        u_max=plant.u_max)
+    return _loop(r, ctrl, hold_from=r.n - r.n_meas), path
 
 
 _CONTROLLERS: dict[str, Callable[[_Run], tuple[MC.LoopResult, MC.MultiPath]]] = {

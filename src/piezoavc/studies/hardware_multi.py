@@ -38,6 +38,7 @@ import numpy as np
 
 from piezoavc.analysis.harmonics import harmonic_amplitudes, period_samples
 from piezoavc.control import multichannel as MC
+from piezoavc.control.harmonic import make_multi_h
 from piezoavc.errors import ParameterError, require
 from piezoavc.plotting.style import new_figure, save
 from piezoavc.realtime.backend import BackendPlant
@@ -73,7 +74,6 @@ A1_TAPS = 128
 A1_TIME_CONSTANT = 0.1
 """A1's normalised step: the single-axis rule for this time constant, s (docs §10.3)."""
 
-H_BLOCK_S = 0.1
 """H's block (whole periods of f0), s."""
 
 
@@ -383,18 +383,11 @@ def _controller(name: str, path, info: dict[str, Any], x_off: np.ndarray, *, f0:
     if name == "A1":
         return MC.make_multichannel(path, x_off, n_taps=A1_TAPS, mu_bar=MC.stable_mu_bar(
             path, f0, time_constant=A1_TIME_CONSTANT), v_max=u_max)
-    ks = tuple(int(k) for k in range(1, int(info.get("n_harmonics", 1)) + 1))
-    missing = [k for k in ks if k * f0 not in path.measured]
-    if missing:
-        raise ParameterError(f"--controller=H is invalid with this path: no sine response at "
-                             f"harmonic(s) {missing} of f0 = {f0:g} Hz (it was measured at "
-                             f"{sorted(path.measured)} Hz); allowed a path of identify path "
-                             "at this f0")
-    phi = MC.block_phi({k: path.measured[k * f0] for k in ks}, ks)
-    per = period_samples(f0, fs)
+    # H identifies its own block Jacobian in the loop (perturbations of u_max / 200, the
+    # simulated platform's 0.5 V of 100 V); the path gives the channel counts
     n_s, n_a = path.shape
-    return MC.MultiH(phi, f0=f0, fs=fs, harmonics=ks, n_actuators=n_a, n_sensors=n_s,
-                     block=per * max(1, round(H_BLOCK_S * fs / per)), u_max=u_max)
+    return make_multi_h(n_a, n_s, f0=f0, fs=fs, n_harmonics=int(info.get("n_harmonics", 1)),
+                        u_max=u_max, min_step=u_max / 200)
 
 
 def _describe_controller(ctrl) -> str:
@@ -442,14 +435,13 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
     e_on = k * on["e"][-n_meas:]
     lv_off, lv_on = _levels(e_off, fs, f0, n_harmonics), _levels(e_on, fs, f0, n_harmonics)
     att = {j: {h: lv_off[j][h] - lv_on[j][h] for h in lv_off[j]} for j in lv_off}
-    diverged = bool(getattr(ctrl, "diverged", False))
+    diverged = bool(on["diverged"])
     u_peak = float(np.max(np.abs(on["u"]), initial=0.0))
     # per stack, the share of the samples whose command reached command_limit (docs §10.9)
     sat = tuple(float(np.mean(np.abs(on["u"][:, i]) >= lim)) for i in range(be.n_actuators))
     r = PlatformRun(saturated_fraction=sat, controller=controller, level_off_db=lv_off, level_on_db=lv_on,
                     attenuation_db=att, diverged=diverged,
-                    sample=getattr(ctrl, "sample", None),
-                    cause="harmonic error 20 dB above the first block" if diverged else None,
+                    sample=on["sample"], cause=on["cause"],
                     quality_db=path.quality_db, u_peak=u_peak * float(u["stack_v_per_v"]),
                     e_off=e_off, e_on=e_on, f0=f0, fs=fs, seed=0, seconds=seconds)
     data = {"kind": "platform", "plant": "backend", **run_data(r),
