@@ -125,7 +125,7 @@ def test_unknown_study_names_the_allowed_ones(tmp_path):
 
 def test_sensors_study_writes_its_files(tmp_path):
     out = tmp_path / "sensors"
-    r = CliRunner().invoke(app, ["study", "platform", "sensors", "--seconds", "2",
+    r = CliRunner().invoke(app, ["study", "platform", "sensors", "--seconds", "4",
                                  "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in out.iterdir()) == [
@@ -151,3 +151,16 @@ def test_sensors_study_writes_its_files(tmp_path):
         assert f"| {p['x']} | {p['controller']} | {p['worst_f0_db']:.1f} |" in summary
     print("\n".join(ln for ln in summary.splitlines() if ln.startswith("| 3 |")
                     or ln.startswith("| 6 |")))
+
+
+def test_a_run_too_short_for_h_is_refused_with_the_time_it_needs(tmp_path):
+    """H's identification of 2 K N gains takes 8 K N blocks: a run whose adapting part is
+    shorter than it and ten steps is refused in one line with the length it needs, instead
+    of a run in which H did nothing (0 dB, not diverged)."""
+    with pytest.raises(ParameterError, match=r"seconds=4 is invalid: allowed >= 4\.8 s for H"):
+        simulate_platform("H", f0=97.0, fs=4000.0, seed=2)
+    out = tmp_path / "h"
+    r = CliRunner().invoke(app, ["simulate", "--plant", "platform", "--controller", "H",
+                                 "--seconds", "2", "--out", str(out)])
+    assert r.exit_code == 2 and "seconds=2 is invalid" in r.output, r.output
+    assert "Traceback" not in r.output and not out.exists()

@@ -319,11 +319,22 @@ def _run_h(r: _Run):
     only (H's model of the platform is its own Jacobian).
     """
     plant = r.plant
-    path = MC.identify_multipath(plant, n_taps=r.path_taps, n_samples=r.path_samples,
-                                 seed=r.seed)
     ctrl = make_multi_h(plant.n_actuators, plant.n_sensors, f0=r.f0, fs=r.fs,
                         n_harmonics=r.n_harmonics, alpha=r.alpha, block_time=r.h_block_s,
                         u_max=plant.u_max)
+    # an identification and ten Gauss-Newton steps before the held part, or H would end
+    # the run having done nothing (its first identification applies no correction)
+    need = ctrl.identification_time + 9 * 2 * ctrl.B / r.fs
+    adapt = (r.n - r.n_meas) / r.fs
+    require(adapt >= need, "seconds", r.n / r.fs,
+            f">= {math.ceil((need + r.n_meas / r.fs) * 10) / 10:g} s for H on this platform "
+            f"at f0 = {r.f0:g} Hz, fs = {r.fs:g} Hz: its identification of the "
+            f"{2 * r.n_harmonics * plant.n_actuators} gains takes "
+            f"{ctrl.identification_time:.3g} s ({ctrl.B}-sample blocks) and ten steps "
+            f"{need - ctrl.identification_time:.3g} s before the last {r.n_meas / r.fs:g} s "
+            "measured")
+    path = MC.identify_multipath(plant, n_taps=r.path_taps, n_samples=r.path_samples,
+                                 seed=r.seed)
     return _loop(r, ctrl, hold_from=r.n - r.n_meas), path
 
 
