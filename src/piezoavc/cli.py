@@ -306,6 +306,13 @@ app.add_typer(measure_app, name="measure")
 app.add_typer(identify_app, name="identify")
 
 
+_PLATFORM_HELP = ("TOML file with a [platform] table over the platform preset (see "
+                  "`piezoavc platform show`); no operating point (that is [scenario]'s).")
+_CONFIG_RIG_HELP = ("User TOML (the one configuration schema); this command reads its "
+                    "[scenario] (the operating point) and its [rig] table (the device, over "
+                    "the rig preset and under --rig).")
+
+
 @measure_app.command("synth")
 def measure_synth(
     out: Path = typer.Option(..., "--out", "-o", help="Output file (.csv/.txt/.npz/.mat/"
@@ -348,6 +355,15 @@ def measure_synth(
     creep: float = typer.Option(0.025, "--creep", help="With --kind step: the logarithmic "
                                 "creep per decade of time, gamma (Jung and Gweon 2000; "
                                 "t0 = 0.1 s; docs/families.md §16.11)."),
+    platform_stack: int | None = typer.Option(None, "--platform-stack", help="Measure stack "
+                                              "I (0 ... N-1) of the platform instead of the "
+                                              "configured stack: its own Preisach surface "
+                                              "and stroke gain (the manufacturing spread; "
+                                              "--kind stack, vx or preisach; "
+                                              "docs/platform.md)."),
+    platform_file: Path | None = typer.Option(None, "--platform", help="With "
+                                              "--platform-stack: " + _PLATFORM_HELP,
+                                              dir_okay=False),
 ) -> None:
     """Simulate the configured stack on a bench and write the data (any supported layout)."""
     from piezoavc._limits import check
@@ -375,11 +391,25 @@ def measure_synth(
         check("--sample-rate", sample_rate, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
         check("--creep", creep, lo=0.0, hi=1.0)
         step = {"levels": lv, "dwell": dwell, "fs": sample_rate, "gamma": creep}
+    cfg = _load(preset, file)
+    stack = None
+    if platform_stack is not None or platform_file is not None:
+        from piezoavc.runs import build_run
+
+        if platform_stack is None:
+            raise ValueError("--platform is invalid without --platform-stack: allowed "
+                             "--platform-stack I with it (the stack to measure)")
+        plant = build_run(None, plant="platform", config=cfg,
+                          platform_file=platform_file).loop_plant()
+        check("--platform-stack", platform_stack, lo=0, hi=plant.n_actuators - 1,
+              integer=True, hint=f"the platform's {plant.n_actuators} stacks")
+        stack = plant.stack_actuator(platform_stack)
     _compile_notice()
-    paths = run_measure_synth(_load(preset, file), out=out, noise=noise, offset=offset,
+    paths = run_measure_synth(cfg, out=out, noise=noise, offset=offset,
                               adc_bits=adc_bits, amplitude=amplitude, frequency=frequency,
                               samples_per_cycle=samples_per_cycle, n_cycles=n_cycles, forc=forc,
-                              seed=seed, kind=kind, layout=layout, model=model, step=step)
+                              seed=seed, kind=kind, layout=layout, model=model, step=step,
+                              stack=stack)
     typer.echo("wrote " + ", ".join(str(p) for p in paths))
 
 
@@ -671,11 +701,6 @@ _BACKEND_HELP = ("I/O backend: virtual (the rig in this process), sounddevice (a
                  "lists command_channels and error_channels; docs/platform.md).")
 _CONFIG_HELP = ("Configuration TOML over the paper preset: [hardware] (device, channels, volts "
                 "per full scale, safety limits), [scenario] (f0, fs), [control.NAME], [rig].")
-_PLATFORM_HELP = ("TOML file with a [platform] table over the platform preset (see "
-                  "`piezoavc platform show`); no operating point (that is [scenario]'s).")
-_CONFIG_RIG_HELP = ("User TOML (the one configuration schema); this command reads its "
-                    "[scenario] (the operating point) and its [rig] table (the device, over "
-                    "the rig preset and under --rig).")
 
 
 @app.command("simulate")

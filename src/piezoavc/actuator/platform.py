@@ -585,6 +585,23 @@ class Platform:
         new._noise = self._noise.copy()
         return new
 
+    def stack_actuator(self, stack: int) -> tuple[StackActuator, float]:
+        """Stack ``stack`` as a bench sees it: its actuator and its stroke gain.
+
+        The :class:`~piezoavc.actuator.StackActuator` of the paper's geometry and law with
+        this stack's Preisach model (its surface spread), demagnetised, and ``g_i`` (its gain
+        spread, -): the free stroke the platform drives is ``g_i`` times the actuator's
+        (:func:`platform_sample`).  A stack failure (:meth:`scale_stack`) is in the gain.
+        The single-stack identification programmes (``piezoavc measure synth
+        --platform-stack``, ``identify stack``) measure and fit it (docs/platform.md).
+        """
+        require(isinstance(stack, (int, np.integer)) and not isinstance(stack, bool)
+                and 0 <= stack < self.n_actuators, "stack", stack,
+                f"an integer 0 ... {self.n_actuators - 1} (the platform's stacks)")
+        act = StackActuator(PAPER_GEOMETRY, PZT5H, PAPER_COEFFICIENTS,
+                            self.models[int(stack)].copy())
+        return act, float(self.arrays.gain[int(stack)])
+
     def quiet(self, *, seed: int = 0) -> Platform:
         """A reset copy with the base motion off and noise seed ``seed`` (identification)."""
         return Platform(self.params, fs=self.fs, f0=self.f0, seed=seed, base=False)

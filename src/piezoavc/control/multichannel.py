@@ -38,6 +38,7 @@ from numba import njit
 from piezoavc._numba import NO_REFCOUNT
 from piezoavc.actuator import _kernels as AK
 from piezoavc.actuator import platform as PK
+from piezoavc.actuator.plant import stack_params as AK_stack_params
 from piezoavc.analysis.harmonics import harmonic_amplitudes, period_samples, whole_periods
 from piezoavc.control import _kernels as CK
 from piezoavc.control.fxlms import reference_filter
@@ -583,6 +584,31 @@ class StackBank:
                    q.S[None], q.M[None], par)
         return new
 
+    @classmethod
+    def of_actuators(cls, actuators, kind: int, par: np.ndarray, *, fs: float) -> StackBank:
+        """A bank of given stack models, one per stack, demagnetised: e.g. the stacks
+        identified through the single-stack programmes (``measure synth --platform-stack``,
+        ``identify stack``; docs/platform.md) instead of the platform's own.
+
+        ``actuators``: :class:`~piezoavc.actuator.StackActuator` with a Preisach model each,
+        all on one Preisach grid (the same ``n``); ``fs``: the loop's rate, Hz.
+        """
+        acts = list(actuators)
+        require(len(acts) >= 1 and all(getattr(a, "hysteresis", None) is not None
+                                       and hasattr(a.hysteresis, "kernel_state")
+                                       for a in acts), "actuators", f"<{len(acts)} models>",
+                "StackActuator models with a Preisach operator each (identify stack)")
+        grids = sorted({int(a.hysteresis.n) for a in acts})
+        require(len(grids) == 1, "actuators", f"<Preisach grids n = {grids}>",
+                "models on one Preisach grid (fit them with the same grid)")
+        sp = [AK_stack_params(a, a.hysteresis, fs=fs) for a in acts]
+        cap = 4 * grids[0] + 64
+        st = [a.hysteresis.copy().kernel_state(cap) for a in acts]
+        new = cls.__new__(cls)
+        new._build(kind, *(np.stack([q[c] for q in sp]) for c in range(4)),
+                   *(np.stack([q[c] for q in st]) for c in range(3)), par)
+        return new
+
     def _build(self, kind, spf, nodes, table, neutral, x0, s0, m0, par) -> None:
         n = int(spf.shape[0])
         par = np.asarray(par, dtype=float)
@@ -646,30 +672,46 @@ class StackBank:
         return out
 
 
-def _linear_slopes(plant) -> np.ndarray:
-    """``d delta / d u`` of each stack's linear law (eq. 11), m/V (as the single-axis plant)."""
-    pf = plant.arrays.spf
-    return -pf[:, AK.PF_CSE] / pf[:, AK.PF_CSG] * pf[:, AK.PF_HEIGHT] * pf[:, AK.PF_FIELD]
+def _linear_slopes(spf: np.ndarray) -> np.ndarray:
+    """``d delta / d u`` of each stack's linear law (eq. 11), m/V (as the single-axis plant),
+    from the stacks' kernel parameters ``spf`` (N, PF_SIZE)."""
+    return -spf[:, AK.PF_CSE] / spf[:, AK.PF_CSG] * spf[:, AK.PF_HEIGHT] * spf[:, AK.PF_FIELD]
 
 
-def inverse_bank(plant, *, tol: float = 1e-6, u_limit: float | None = None) -> StackBank:
+def _bank(plant, kind: int, par: np.ndarray, models) -> StackBank:
+    """The platform's own stack models, or ``models`` (one per stack) when given."""
+    if models is None:
+        return StackBank(plant, kind, par)
+    models = list(models)
+    require(len(models) == plant.n_actuators, "stack_models", f"<{len(models)} models>",
+            f"one model per stack: {plant.n_actuators}")
+    return StackBank.of_actuators(models, kind, par, fs=plant.fs)
+
+
+def inverse_bank(plant, *, tol: float = 1e-6, u_limit: float | None = None,
+                 models=None) -> StackBank:
     """INV's front-end: each stack's Preisach inverse (bisection to ``tol`` V within
-    ``u_limit``, default the platform's voltage range; docs §10.7)."""
+    ``u_limit``, default the platform's voltage range; docs §10.7).  ``models``: a
+    :class:`~piezoavc.actuator.StackActuator` per stack instead of the platform's own (e.g.
+    identified, :meth:`StackBank.of_actuators`)."""
     tol = require_positive("tol", tol)
     u_lim = require_positive("u_limit", plant.u_max if u_limit is None else u_limit)
     require(u_lim <= plant.u_max, "u_limit", u_lim, f"<= the stacks' range {plant.u_max:g} V")
     par = np.zeros((plant.n_actuators, _PAR))
-    par[:, 0] = _linear_slopes(plant)
     par[:, 1] = u_lim
     par[:, 2] = tol
     par[:, 3] = int(math.ceil(math.log2(2 * u_lim / tol))) + 2
-    return StackBank(plant, BANK_INVERSE, par)
+    bank = _bank(plant, BANK_INVERSE, par, models)
+    par[:, 0] = _linear_slopes(bank.consts.spf)
+    bank.consts.par[:, 0] = par[:, 0]
+    return bank
 
 
 def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
                   n_harmonics: int = 3, pairs: np.ndarray | None = None,
                   equalise: bool = True, lowpass: bool = True,
-                  output: Literal["stroke", "acceleration"] = "stroke") -> StackBank:
+                  output: Literal["stroke", "acceleration"] = "stroke",
+                  models=None) -> StackBank:
     """A2's front-end: one harmonic generator per stack from that stack's own model.
 
     Generator ``i`` is stack ``i``'s model driven by ``u_g`` V times the reference sine; its
@@ -682,6 +724,8 @@ def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
     low-pass above the last harmonic).  ``output``: the generator's free stroke (default)
     or its acceleration, as the single-axis A2's generator (:data:`BANK_ACCEL`; with one
     stack the single-axis A2, bit for bit, ``tests/platform/test_one_by_one.py``).
+    ``models``: a :class:`~piezoavc.actuator.StackActuator` per stack instead of the
+    platform's own (e.g. identified, :meth:`StackBank.of_actuators`).
     """
     require(output in ("stroke", "acceleration"), "output", output,
             "'stroke' or 'acceleration'")
@@ -696,7 +740,7 @@ def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
     par = np.zeros((n_a, _PAR))
     par[:, 0] = u_g
     par[:, 1] = 1.0
-    probe = StackBank(plant, kind, par)
+    probe = _bank(plant, kind, par, models)
     n = whole_periods(1.0, f0, fs)
     d = probe.run(np.sin(2 * math.pi * f0 * np.arange(2 * n) / fs))[-n:]
     for i in range(n_a):
@@ -713,7 +757,7 @@ def harmonic_bank(plant, path: MultiPath, f0: float, *, u_g: float = 36.0,
             par[i, 2] = sos.shape[0]
             for k, (b0, b1, b2, _, a1, a2) in enumerate(sos):
                 par[i, 3 + 5 * k: 8 + 5 * k] = (b0, b1, b2, a1, a2)
-    return StackBank(plant, kind, par)
+    return _bank(plant, kind, par, models)
 
 
 class Linearised:
@@ -889,16 +933,18 @@ def make_decentralised(path: MultiPath, x: np.ndarray, pairs: np.ndarray, *,
 def make_a2(path: MultiPath, plant, f0: float, x: np.ndarray, *, n_taps: int = 128,
             mu_bar=0.01, leak: float = 0.0, u_g: float = 36.0,
             n_harmonics: int = 3,
-            output: Literal["stroke", "acceleration"] = "stroke") -> MultiFxLMS:
+            output: Literal["stroke", "acceleration"] = "stroke", models=None) -> MultiFxLMS:
     """Multichannel A2: the multiple-error FxLMS on a harmonic generator per stack.
 
     Stack ``i``'s filter takes its own generator's output (:func:`harmonic_bank`) as the
     reference; ``r_ji = H_hat_ji * x_i``, the update and the step normalisation as A1's
     (:func:`normalised_mu` on the generators' outputs for the reference samples ``x``).
     The commands are held within the stacks' range ``plant.u_max`` (docs §10.9).
-    ``output``: the generators' stroke or acceleration (:func:`harmonic_bank`).
+    ``output``: the generators' stroke or acceleration, ``models`` the generators' stack
+    models instead of the platform's own (:func:`harmonic_bank`).
     """
-    bank = harmonic_bank(plant, path, f0, u_g=u_g, n_harmonics=n_harmonics, output=output)
+    bank = harmonic_bank(plant, path, f0, u_g=u_g, n_harmonics=n_harmonics, output=output,
+                         models=models)
     xr = bank.copy().run(np.asarray(x, dtype=float))
     mu = normalised_mu(path.h, xr, n_taps=n_taps, mu_bar=mu_bar)
     return MultiFxLMS(path.h, mu, n_taps=n_taps, leak=leak, name="A2", fs=path.fs,

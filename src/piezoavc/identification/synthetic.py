@@ -173,6 +173,7 @@ def synthesize(
     motion_sensor: Literal["velocity", "displacement", "none"] = "velocity",
     series_capacitance: float = 10e-6,
     seed: int | None = 0,
+    gain: float = 1.0,
 ) -> SyntheticMeasurement:
     """Simulate a bench run of ``model`` and measure it through sensor models.
 
@@ -199,7 +200,13 @@ def synthesize(
         Sawyer-Tower capacitor ``c0`` in F.
     seed
         Seed of the sensor noise (``numpy.random.default_rng``).
+    gain
+        Stroke gain (-): the displacement (and velocity) is ``gain`` times the actuator's, as
+        a platform's stack with a spread in its stroke moves
+        (:meth:`~piezoavc.actuator.platform.Platform.stack_actuator`); the charge is the
+        actuator's.
     """
+    gain = require_positive("gain", gain)
     rng = np.random.default_rng(seed)
     is_stack = isinstance(model, StackActuator)
     if not is_stack and not isinstance(model, PreisachModel):
@@ -224,7 +231,7 @@ def synthesize(
     if is_stack:
         act = StackActuator(g, model.material, model.coefficients, hyst)
         res = act.simulate(g.voltage(E_f))
-        P_f, d_f = np.asarray(res.polarization), np.asarray(res.displacement)
+        P_f, d_f = np.asarray(res.polarization), gain * np.asarray(res.displacement)
     else:
         h = model.copy()
         h.reset()
@@ -265,6 +272,6 @@ def synthesize(
     settings = {"model": type(model).__name__, "amplitude_V": amplitude,
                 "frequency_Hz": frequency, "samples_per_cycle": samples_per_cycle,
                 "n_cycles": n_cycles, "n_transient": n_transient, "noise": noise,
-                "offset": offset, "adc_bits": adc_bits, "seed": seed}
+                "offset": offset, "adc_bits": adc_bits, "seed": seed, "gain": gain}
     return SyntheticMeasurement(columns=cols, metadata=meta, truth=truth, geometry=g, seed=seed,
                                 settings=settings)

@@ -108,7 +108,7 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
                       measure_s: float = 1.0, alpha: float = 0.5,
                       h_block_s: float = 0.02, u_g: float = 36.0,
                       fail_stack: int | None = None, fail_factor: float = 0.1,
-                      fail_at_s: float | None = None) -> PlatformRun:
+                      fail_at_s: float | None = None, stack_models=None) -> PlatformRun:
     """Identify, control and measure the platform (module doc).
 
     Parameters
@@ -159,6 +159,11 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
         keeps its model of the healthy platform (H re-identifies its Jacobian on its own
         schedule).  The loop runs in compiled calls around the failure that continue one
         run (errors and divergence monitor carried over).
+    stack_models
+        A2's generators and INV's inverses from these models, one
+        :class:`~piezoavc.actuator.StackActuator` per stack (e.g. identified through the
+        single-stack programmes: ``measure synth --platform-stack``, ``identify stack``),
+        instead of the platform's own stacks; refused for the other controllers.
     """
     require(controller in _CONTROLLERS, "controller", controller,
             " | ".join(repr(c) for c in _CONTROLLERS))
@@ -170,6 +175,9 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
     ks = tuple(int(k) for k in reference_harmonics)
     require(len(ks) >= 1 and all(k >= 1 and k * f0 < fs / 2 for k in ks),
             "reference_harmonics", reference_harmonics, "harmonics >= 1 below fs/2")
+    require(stack_models is None or controller in ("A2", "INV"), "stack_models",
+            "<models>", "with controller 'A2' or 'INV' (the controllers with a model per "
+            "stack)")
     n = int(round(seconds * fs))
     fail = None
     if fail_stack is not None:
@@ -185,7 +193,8 @@ def simulate_platform(controller: Controller = "A1", params: PlatformParams | No
     t = np.arange(n, dtype=float) * (2 * math.pi * f0 / fs)
     run = _Run(plant, f0, fs, n, n_meas, sum(np.sin(k * t) for k in ks), ks, seed, n_taps,
                path_taps, path_samples, mu_bar, time_constant, refine, refine_amplitude,
-               n_harmonics, alpha, h_block_s, u_g, fail)
+               n_harmonics, alpha, h_block_s, u_g, fail,
+               None if stack_models is None else tuple(stack_models))
     res, path = _CONTROLLERS[controller](run)
     e_on = res.e[-n_meas:]
     off = _levels(e_off, fs, f0, n_harmonics)
@@ -223,6 +232,8 @@ class _Run:
     u_g: float
     fail: tuple[int, int, float] | None = None
     """``(sample, stack, factor)`` of a stack failure, or None."""
+    models: tuple | None = None
+    """A2's and INV's stack models (one per stack), or None: the platform's own."""
 
 
 def _path(r: _Run, plant, harmonics) -> MC.MultiPath:
@@ -300,12 +311,13 @@ def _run_a2(r: _Run):
     ks = tuple(range(1, r.n_harmonics + 1))  # the generators' reference carries them all
     path = _path(r, r.plant, ks)
     ctrl = MC.make_a2(path, r.plant, r.f0, _window(r), n_taps=r.n_taps,
-                      mu_bar=_mu_bar(r, path), u_g=r.u_g, n_harmonics=r.n_harmonics)
+                      mu_bar=_mu_bar(r, path), u_g=r.u_g, n_harmonics=r.n_harmonics,
+                      models=r.models)
     return _loop(r, ctrl), path
 
 
 def _run_inv(r: _Run):
-    bank = MC.inverse_bank(r.plant)
+    bank = MC.inverse_bank(r.plant, models=r.models)
     path = _path(r, MC.Linearised(r.plant, bank), r.ks)
     ctrl = MC.make_inv(path, bank, _window(r), n_taps=r.n_taps, mu_bar=_mu_bar(r, path))
     return _loop(r, ctrl), path

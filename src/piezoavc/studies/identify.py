@@ -129,8 +129,14 @@ def run_measure_synth(
     layout: str | None = None,
     model: str | None = None,
     step: dict[str, Any] | None = None,
+    stack: tuple[Any, float] | None = None,
 ) -> list[Path]:
     """Write a synthetic measurement of the configured actuator; returns the files written.
+
+    ``stack``: ``(actuator, gain)`` of a platform's stack instead of the configured actuator
+    (:meth:`~piezoavc.actuator.platform.Platform.stack_actuator`: its own Preisach surface and
+    stroke gain) with ``kind`` ``"stack"``, ``"vx"`` or ``"preisach"`` (the same programme
+    as for the single stack, so ``identify stack`` / ``identify preisach`` fit it).
 
     ``kind="stack"``: the full actuator (Sawyer-Tower + vibrometer columns); ``"vx"``: a
     voltage-displacement record (no charge channel); ``"preisach"``: the Preisach model
@@ -187,7 +193,16 @@ def run_measure_synth(
         if offset or adc_bits is not None:
             raise ParameterError("--offset/--adc-bits are invalid with --model: allowed "
                                  "--noise (on the voltage and the displacement)")
-    act = config.build_actuator()
+    gain = 1.0
+    if stack is not None:
+        if kind not in ("stack", "vx", "preisach") or forc or model is not None:
+            raise ParameterError(f"--platform-stack is invalid with --kind {kind}"
+                                 f"{' --forc' if forc else ''}"
+                                 f"{' --model ' + model if model else ''}: allowed --kind "
+                                 "stack, vx or preisach (the sine programme of one stack)")
+        act, gain = stack
+    else:
+        act = config.build_actuator()
     out = Path(out)
     if layout is None:
         by_suffix = {".csv": "csv", ".txt": "txt", ".npz": "npz", ".mat": "mat",
@@ -228,7 +243,7 @@ def run_measure_synth(
                        offset=offset, adc_bits=adc_bits, seed=seed,
                        polarization_sensor="direct" if kind == "vx" else "sawyer_tower",
                        motion_sensor={"stack": "velocity", "vx": "displacement",
-                                      "preisach": "none"}[kind])
+                                      "preisach": "none"}[kind], gain=gain)
         cols, meta = dict(s.columns), dict(s.metadata)
         if kind == "vx":
             cols.pop("polarization")
