@@ -118,6 +118,19 @@ def _drive_platform() -> None:
     for name in ("A1", "decentralised", "A2", "INV"):
         simulate_platform(name, f0=130.0, fs=4000.0, seconds=0.3, path_samples=4000,
                           measure_s=0.1, refine=False, seed=3)
+    try:  # the multichannel H's loop: an identification and Gauss-Newton steps
+        import numpy as np
+
+        from piezoavc.actuator.platform import Platform
+        from piezoavc.control.harmonic import make_multi_h
+        from piezoavc.control.multichannel import run_closed_loop
+    except ImportError:
+        return
+    plant = Platform(fs=4000.0, f0=130.0, seed=3)
+    h = make_multi_h(3, 3, f0=130.0, fs=4000.0, n_harmonics=1, u_max=plant.u_max,
+                     reidentify_every=2)
+    run_closed_loop(plant, h, np.zeros(8000))
+    assert h.n_updates >= 2
 
 
 def _drive_families(u) -> None:

@@ -739,11 +739,13 @@ def simulate_cmd(
                                        "KEY=VALUE (repeatable; TOML values), e.g. "
                                        "drift=sine, drift_amplitude=0.02, snr=60, "
                                        "path_gain=0.6, reference=none, online=true."),
-    stack_file: Path | None = typer.Option(
+    stack_files: list[Path] | None = typer.Option(
         None, "--stack", dir_okay=False, help="A model file (`piezoavc identify stack`, "
         "`identify preisach`, or any family's file of `identify compare`: PI, modified PI, "
         "Bouc-Wen, Duhem, with rate or creep): the stack of the paper plant and of A2's "
-        "generator and INV's inverse (docs/families.md)."),
+        "generator and INV's inverse (docs/families.md). On the platform (A2, INV): "
+        "repeated, one `identify stack` model per stack, for the generators or inverses "
+        "(docs/platform.md)."),
     creep_file: Path | None = typer.Option(
         None, "--creep-model", dir_okay=False, help="A model file with creep operators "
         "(creep_lags or hysteresis_with_creep, e.g. fitted to a `measure synth --kind step` "
@@ -759,12 +761,18 @@ def simulate_cmd(
     cfg = _load("paper", config) if config is not None else None
     if scenario:
         cfg = _scenario_overrides(cfg, scenario)
+    stack_files = list(stack_files or [])
     if plant == "platform" or platform_file is not None or decentralised:
         _simulate_platform(controller, out=out, cfg=cfg, plant=plant, platform_file=platform_file,
                            decentralised=decentralised, mu=mu, seconds=seconds, f0=f0, fs=fs,
-                           seed=seed, rig_file=rig_file, stack_file=stack_file,
+                           seed=seed, rig_file=rig_file, stack_files=stack_files,
                            creep_file=creep_file)
         return
+    if len(stack_files) > 1:
+        raise ValueError(f"--stack given {len(stack_files)} times is invalid with --plant "
+                         f"{plant}: allowed once (one stack; repeated only on the platform, "
+                         "one per stack)")
+    stack_file = stack_files[0] if stack_files else None
     def src(key: str) -> Any:  # where a [scenario] value came from: --scenario, the file
         given = any(i.partition("=")[0].strip() == key for i in scenario)
         return "--scenario" if given else config
@@ -799,7 +807,7 @@ def simulate_cmd(
 def _simulate_platform(controller: str, *, out: Path, cfg: Any, plant: str,
                        platform_file: Path | None, decentralised: bool, mu: float | None,
                        seconds: float | None, f0: float | None, fs: float | None, seed: int,
-                       rig_file: Path | None, stack_file: Path | None,
+                       rig_file: Path | None, stack_files: list[Path],
                        creep_file: Path | None) -> None:
     """``simulate --plant platform`` (:func:`piezoavc.studies.platform.run_platform_simulation`)."""
     from piezoavc.errors import DivergenceError
@@ -808,8 +816,7 @@ def _simulate_platform(controller: str, *, out: Path, cfg: Any, plant: str,
     if plant != "platform":
         opt = "--platform" if platform_file is not None else "--decentralised"
         raise ValueError(f"{opt} is invalid with --plant {plant}: allowed with --plant platform")
-    for opt, given in (("--rig", rig_file), ("--stack", stack_file),
-                       ("--creep-model", creep_file)):
+    for opt, given in (("--rig", rig_file), ("--creep-model", creep_file)):
         if given is not None:
             raise ValueError(f"{opt}={str(given)!r} is invalid with --plant platform: allowed "
                              "--platform FILE (the platform's stacks are its preset's)")
@@ -817,7 +824,8 @@ def _simulate_platform(controller: str, *, out: Path, cfg: Any, plant: str,
     try:
         data = run_platform_simulation(controller, out=out, decentralised=decentralised,
                                        config=cfg, platform_file=platform_file, f0=f0, fs=fs,
-                                       seconds=seconds, mu=mu, seed=seed)
+                                       seconds=seconds, mu=mu, seed=seed,
+                                       stack_models=stack_files or None)
     except DivergenceError as exc:
         _diverged(exc)
     f0_hz = data["scenario"]["f0"]

@@ -102,3 +102,28 @@ def test_bad_stack_models_and_stacks_are_refused_in_one_line(identified, tmp_pat
                                  "--out", str(tmp_path / "y.csv")])
     assert r.exit_code == 2 and "--platform-stack is invalid with --kind step" in r.output
     assert not (tmp_path / "x.csv").exists() and not (tmp_path / "y.csv").exists()
+
+
+def test_simulate_takes_one_identified_stack_per_stack(identified, tmp_path):
+    """``simulate --plant platform --controller A2 --stack F0 --stack F1 --stack F2``: the
+    generators from the identified files, recorded in ``result.json``."""
+    files = []
+    for i, m in enumerate(identified):
+        from piezoavc.identification.modelfile import save_model
+
+        f = tmp_path / f"m{i}.json"
+        save_model(f, m, kind="stack")
+        files += ["--stack", str(f)]
+    out = tmp_path / "run"
+    r = CliRunner().invoke(app, ["simulate", "--plant", "platform", "--controller", "A2",
+                                 "--scenario", "n_harmonics=3", *files, "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    import json
+
+    d = json.loads((out / "result.json").read_text())
+    assert d["stack_models"] == files[1::2]
+    assert min(d["attenuation_db"].values()) >= 40.0, d["attenuation_db"]
+    r = CliRunner().invoke(app, ["simulate", "--plant", "platform", "--controller", "H",
+                                 *files, "--out", str(tmp_path / "h")])
+    assert r.exit_code == 2 and "with --controller A2 or INV" in r.output, r.output
+    assert not (tmp_path / "h").exists()

@@ -165,7 +165,7 @@ def made(tmp_path_factory) -> dict[str, tuple[Path, object]]:
     _cli("simulate", "--plant", "platform", "--controller", "A1", "--seconds", 1.5, "--out",
          base / "platform")
     out["platform"] = (base / "platform", None)
-    _cli("study", "platform", "sensors", "--seconds", 1.5, "--out", base / "platform-study")
+    _cli("study", "platform", "sensors", "--seconds", 4, "--out", base / "platform-study")
     out["platform-study"] = (base / "platform-study", None)
     from piezoavc.results import KINDS
 

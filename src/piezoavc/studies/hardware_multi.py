@@ -439,7 +439,8 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
     u_peak = float(np.max(np.abs(on["u"]), initial=0.0))
     # per stack, the share of the samples whose command reached command_limit (docs §10.9)
     sat = tuple(float(np.mean(np.abs(on["u"][:, i]) >= lim)) for i in range(be.n_actuators))
-    r = PlatformRun(saturated_fraction=sat, controller=controller, level_off_db=lv_off, level_on_db=lv_on,
+    r = PlatformRun(saturated_fraction=sat, controller=controller, level_off_db=lv_off,
+                    level_on_db=lv_on,
                     attenuation_db=att, diverged=diverged,
                     sample=on["sample"], cause=on["cause"],
                     quality_db=path.quality_db, u_peak=u_peak * float(u["stack_v_per_v"]),

@@ -36,7 +36,9 @@ from typing import Any
 import numpy as np
 
 from piezoavc.actuator.platform import PlatformParams
+from piezoavc.actuator.stack import StackActuator
 from piezoavc.errors import DivergenceError, ParameterError, require
+from piezoavc.identification.modelfile import load_model
 from piezoavc.plotting.platform import (
     peak_spectrum_db,
     save_platform_spectra,
@@ -227,18 +229,36 @@ def write_platform_result(tmp: Path, r: PlatformRun, data: dict[str, Any], *, he
     return figs
 
 
+def _stack_models(name: str, files: list[str | Path], plan: RunPlan) -> list[Any]:
+    """The ``--stack`` files of a platform run, loaded and checked (one per stack)."""
+    require(name in ("A2", "INV"), "--stack", str(files[0]), "with --controller A2 or INV "
+            "(a generator or an inverse per stack)")
+    n = len(plan.platform.stacks_xy())
+    require(len(files) == n, "--stack", f"<given {len(files)} times>",
+            f"once per stack: {n} files, stack 0 first")
+    models = []
+    for f in files:
+        m = load_model(f)
+        require(isinstance(m, StackActuator) and m.hysteresis is not None
+                and hasattr(m.hysteresis, "kernel_state"), "--stack", str(f),
+                "a model.json of `piezoavc identify stack` (a stack with a Preisach model)")
+        models.append(m)
+    return models
+
+
 def run_platform_simulation(controller: str, *, out: str | Path, decentralised: bool = False,
                             config: Any = None, platform_file: str | Path | None = None,
                             f0: float | None = None, fs: float | None = None,
                             seconds: float | None = None, mu: float | None = None,
-                            seed: int = 0, figures: bool = True) -> dict[str, Any]:
+                            seed: int = 0, figures: bool = True,
+                            stack_models: list[str | Path] | None = None) -> dict[str, Any]:
     """``piezoavc simulate --plant platform``: one controlled platform run into ``out``.
 
     Parameters
     ----------
     controller
-        ``"A1"`` (multiple-error FxLMS) or ``"H"`` (multichannel harmonic control); the
-        platform has no A2 or INV yet (refused, naming the allowed ones).
+        ``"A1"`` (multiple-error FxLMS), ``"A2"`` (a harmonic generator per stack), ``"H"``
+        (multichannel harmonic control) or ``"INV"`` (an inverse per stack).
     out
         Output folder: ``result.json`` (``level_db[sensor][harmonic]``, the control-off
         ``level_off_db``, per-sensor ``attenuation_db`` at f0 and
@@ -257,6 +277,9 @@ def run_platform_simulation(controller: str, *, out: str | Path, decentralised: 
         Seed of the sensor noise and the identification.
     figures
         Write ``spectra.png``.
+    stack_models
+        With A2 or INV: one ``identify stack`` model file per stack, for the generators or
+        the inverses instead of the platform's own stacks (docs/platform.md).
 
     Raises
     ------
@@ -271,7 +294,10 @@ def run_platform_simulation(controller: str, *, out: str | Path, decentralised: 
     plan = _plan(controller, config=config, platform_file=platform_file, f0=f0, fs=fs,
                  seconds=seconds, mu=mu)
     name = "decentralised" if decentralised else plan.controller
-    r = _simulate(name, plan.platform, plan, seed=seed, mu=mu)
+    kw: dict[str, Any] = {}
+    if stack_models:
+        kw["stack_models"] = _stack_models(name, stack_models, plan)
+    r = _simulate(name, plan.platform, plan, seed=seed, mu=mu, **kw)
     if r.diverged:
         raise DivergenceError(f"{name} on the platform diverged at sample {r.sample} "
                               f"({r.cause})", sample=int(r.sample or 0), cause=str(r.cause))
@@ -280,7 +306,8 @@ def run_platform_simulation(controller: str, *, out: str | Path, decentralised: 
             "scenario": {"f0": sc.f0, "fs": sc.fs, "n_harmonics": sc.n_harmonics,
                          "seconds": sc.seconds, "measure": sc.measure},
             "seed": seed, "quality_db": r.quality_db.tolist(),
-            "platform": dataclasses.asdict(plan.platform), "sources": dict(plan.sources)}
+            "platform": dataclasses.asdict(plan.platform), "sources": dict(plan.sources),
+            "stack_models": [str(p) for p in stack_models or []]}
     heading = (f"# piezoavc simulate --plant platform --controller {plan.controller}"
                + (" --decentralised" if decentralised else ""))
     with staged_output(out, "simulate") as tmp:
