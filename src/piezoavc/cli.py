@@ -697,8 +697,9 @@ def reproduce_table1_cmd(
 _RIG_HELP = ("TOML file with a [rig] table overriding the rig preset (see `piezoavc rig show`).")
 _BACKEND_HELP = ("I/O backend: virtual (the rig in this process), sounddevice (a sound "
                  "card through PortAudio: JACK, ALSA, CoreAudio, WASAPI; see docs/hardware.md) "
-                 "or jack-multi (N commands and M errors through a JACK client, the [hardware] "
-                 "lists command_channels and error_channels; docs/platform.md).")
+                 "or jack-multi / sounddevice-multi (N commands and M errors through a JACK "
+                 "client or a PortAudio card, the [hardware] lists command_channels and "
+                 "error_channels; docs/platform.md).")
 _CONFIG_HELP = ("Configuration TOML over the paper preset: [hardware] (device, channels, volts "
                 "per full scale, safety limits), [scenario] (f0, fs), [control.NAME], [rig].")
 
@@ -1394,21 +1395,22 @@ def _run_multi(be, setup, *, controller: str, seconds: float, baseline_seconds: 
     from piezoavc.studies._output import staged_output
 
     key = controller.upper()
+    bname = getattr(be, "backend_name", "jack-multi")
     if key not in hwm.CONTROLLERS:
-        raise ValueError(f"--controller={controller!r} is invalid with --backend jack-multi: "
+        raise ValueError(f"--controller={controller!r} is invalid with --backend {bname}: "
                          f"allowed {' or '.join(hwm.CONTROLLERS)} (A2 and INV need a hysteresis "
                          "model per stack, which a multichannel backend does not have; "
                          "simulate --plant platform runs them)")
     for opt, given in (("--baseline", baseline), ("--stack", stack_file)):
         if given is not None:
-            raise ValueError(f"{opt}={str(given)!r} is invalid with --backend jack-multi: "
+            raise ValueError(f"{opt}={str(given)!r} is invalid with --backend {bname}: "
                              "allowed without it (the baseline is measured first)")
     if netcdf:
-        raise ValueError("--format=netcdf is invalid with --backend jack-multi: allowed json "
+        raise ValueError(f"--format=netcdf is invalid with --backend {bname}: allowed json "
                          "(the signals go into signals.npz)")
     if path_file is None:
-        raise ValueError("--path=None is invalid with --backend jack-multi: allowed the "
-                         "path.json of `piezoavc identify path --backend jack-multi` "
+        raise ValueError(f"--path=None is invalid with --backend {bname}: allowed the "
+                         f"path.json of `piezoavc identify path --backend {bname}` "
                          "(docs/platform.md)")
     path, info = hwm.load_multipath(path_file)
     sc = setup.scenario

@@ -117,6 +117,7 @@ def register_backend(name: str):
 
     def deco(cls):
         BACKENDS[name] = cls
+        cls.backend_name = name  # the name a message gives it (--backend NAME)
         return cls
 
     return deco

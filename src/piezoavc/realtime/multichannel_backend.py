@@ -1,23 +1,25 @@
-"""An N-output, M-input backend as a JACK client, with per-channel calibration (issue 22).
+"""N-output, M-input backends, a JACK client and a PortAudio card, with per-channel calibration.
 
-Why a JACK client and not PortAudio: PortAudio's JACK host API offers one device whose
-channel counts are the server's *physical* ports, two in and two out on the dummy driver
-CI runs (``jackd -d dummy``), so a 3 x 3 platform (4 inputs: the reference and 3 sensors;
-3 outputs) cannot be opened through it there.  A JACK client (the ``jack`` package) has as
-many ports as it registers, on any server; a card's converters are its ``system:`` ports,
-wired to this client's like any other (``jack_connect``, or a served peer that wires itself,
-:class:`~piezoavc.realtime.served_platform.PlatformServer`).
+Two devices behind one set of rings (:class:`_MultiRings`): :class:`JackMultiBackend`, a JACK
+client (the ``jack`` package) with as many ports as it registers, on any server, wired to
+a card's ``system:`` ports or to a served peer
+(:class:`~piezoavc.realtime.served_platform.PlatformServer` wires itself); and
+:class:`SoundDeviceMultiBackend`, one full-duplex PortAudio stream (``sounddevice``) of
+``max(reference, errors)`` inputs and ``max(commands)`` outputs, for any card PortAudio
+reaches (ALSA, CoreAudio, WASAPI, JACK).  On JACK, PortAudio's device has the server's
+*physical* ports (two in, two out on the dummy driver's default), so a 3 x 3 platform needs a
+server with four of each (CI's: ``jackd -d dummy -C 4 -P 4``).
 
-:class:`JackMultiBackend` is :class:`~piezoavc.realtime.sounddevice_backend.SoundDeviceBackend`
-with channel maps as lists: input ports ``in_1 .. in_K``, output ports ``out_1 .. out_L``;
-``reference_channel`` and ``error_channels`` (M of them) pick inputs, ``command_channels``
-(N) outputs.  The process callback only moves samples between the ports and preallocated
-rings indexed by the absolute sample number; :meth:`~JackMultiBackend.read` returns
-``(reference (B,), errors (B, M))`` in volts, :meth:`~JackMultiBackend.write` takes the
+Both are :class:`~piezoavc.realtime.sounddevice_backend.SoundDeviceBackend` with channel
+maps as lists: inputs ``1 .. K`` (the JACK client's ports ``in_1 .. in_K``), outputs ``1 ..
+L``; ``reference_channel`` and ``error_channels`` (M of them) pick inputs,
+``command_channels`` (N) outputs.  The device's callback only moves samples between it and
+preallocated rings indexed by the absolute sample number; :meth:`~_MultiRings.read` returns
+``(reference (B,), errors (B, M))`` in volts, :meth:`~_MultiRings.write` takes the
 commands ``U (B, N)`` in DAC volts for output samples ``jB + latency ...`` (a sample not
 written in time plays zero and is counted: the latency never drifts), as the sound-card
 backend's module docstring says.  No resampling and no DC blocker here (the controllers'
-rate is the server's).
+rate is the device's).
 
 Calibration through the backend (docs/hardware.md, as :mod:`piezoavc.realtime.calibrate`):
 
@@ -47,12 +49,15 @@ from piezoavc.errors import ParameterError, require
 from piezoavc.realtime.backend import BackendPlant, BackendSettings, play_blocks, register_backend
 from piezoavc.realtime.calibrate import calibrate
 from piezoavc.realtime.served_rig import open_client
+from piezoavc.realtime.sounddevice_backend import RING as _CARD_RING
+from piezoavc.realtime.sounddevice_backend import _find_device, _sd, move_samples
 
-__all__ = ["ChannelPair", "JackMultiBackend", "MultiBackendPlant", "calibrate_channels",
-           "run_loop"]
+__all__ = ["ChannelPair", "JackMultiBackend", "MultiBackendPlant", "SoundDeviceMultiBackend",
+           "calibrate_channels", "run_loop"]
 
-RING = 1 << 16
-"""Ring-buffer length, samples (26 s at 2.5 kHz)."""
+RING = _CARD_RING
+"""Ring-buffer length, samples (26 s at 2.5 kHz; the sound-card backend's, whose
+:func:`~piezoavc.realtime.sounddevice_backend.move_samples` fills the PortAudio rings)."""
 
 
 def _channels(name: str, value, n_min: int = 1) -> list[int]:
@@ -67,13 +72,10 @@ def _channels(name: str, value, n_min: int = 1) -> list[int]:
     return chans
 
 
-@register_backend("jack-multi")
-class JackMultiBackend:
-    """N commands out, M errors and a reference in, through a JACK client (module docstring).
-
-    Registered as ``jack-multi`` (``piezoavc calibrate / identify path / run --backend
-    jack-multi``): built from ``[hardware]`` ``error_channels``, ``command_channels`` and
-    ``reference_channel`` (:meth:`from_settings`).
+class _MultiRings:
+    """The rings, counters, :meth:`read` and :meth:`write` of an N x M backend (module
+    docstring); :class:`JackMultiBackend` and :class:`SoundDeviceMultiBackend` add the
+    device: a callback that moves samples between it and the rings, ``start`` and ``stop``.
 
     Parameters
     ----------
@@ -93,8 +95,6 @@ class JackMultiBackend:
     timeout
         :meth:`read` gives up after this many seconds without a complete block, and
         :meth:`start` after this many without its ports wired, s.
-    name
-        The JACK client's name.
     """
 
     paced = True
@@ -103,7 +103,7 @@ class JackMultiBackend:
 
     def __init__(self, hardware, *, fs: float, error_channels, command_channels,
                  reference_channel: int = 1, block: int = 10, latency: int | None = None,
-                 timeout: float = 2.0, name: str = "piezoavc-multichannel") -> None:
+                 timeout: float = 2.0) -> None:
         require(isinstance(block, int) and block >= 1, "block", block, "an integer >= 1")
         lat = 3 * block if latency is None else latency
         require(isinstance(lat, int) and lat >= block - 1, "latency", lat,
@@ -121,7 +121,6 @@ class JackMultiBackend:
         self.block = block
         self.latency = lat
         self.timeout = float(timeout)
-        self.name = name
         self.reference = int(reference_channel)
         self.n_actuators = len(self.commands)
         self.n_sensors = len(self.errors)
@@ -137,21 +136,20 @@ class JackMultiBackend:
         self._ix = np.arange(RING, dtype=np.int64)
         self._cnt = np.zeros(4, dtype=np.int64)  # n_in, n_out played, late samples, xruns
         self._ready = threading.Event()
-        self._client = None
         self.missed = 0
         self.xruns = 0
         self.last_lateness = math.nan
-        self.period: int | None = None
 
     @classmethod
-    def from_settings(cls, s: BackendSettings) -> JackMultiBackend:
+    def from_settings(cls, s: BackendSettings):
         """The layout of ``s.hardware``'s channel lists at ``s.fs`` (``[hardware]``
         ``error_channels`` and ``command_channels``, refused when empty)."""
         hw = s.hardware
         require(hw is not None, "hardware", None, "the [hardware] section")
         for name in ("error_channels", "command_channels"):
             require(bool(getattr(hw, name)), f"hardware.{name}", getattr(hw, name),
-                    "a list of channels >= 1 for --backend jack-multi (e.g. error_channels = "
+                    f"a list of channels >= 1 for --backend {cls.backend_name} (e.g. "
+                    "error_channels = "
                     "[2, 3, 4], command_channels = [1, 2, 3]; docs/platform.md)")
         require(len(hw.error_channels) >= len(hw.command_channels), "hardware.error_channels",
                 list(hw.error_channels), f"at least as many sensors as the "
@@ -162,50 +160,10 @@ class JackMultiBackend:
                    reference_channel=int(hw.reference_channel), block=s.block,
                    latency=s.latency)
 
-    # ---- the callback: moves samples only ----------------------------------------------------
-    def _process(self, frames: int) -> None:
-        c = self._cnt
-        n_in = int(c[0])
-        i0 = n_in % RING
-        k = min(frames, RING - i0)
-        for ch, port in enumerate(self._inports):
-            a = port.get_array()
-            self._in[i0:i0 + k, ch] = a[:k]
-            if k < frames:
-                self._in[:frames - k, ch] = a[k:]
-        c[0] = n_in + frames
-        m0 = int(c[1])
-        j0 = m0 % RING
-        k = min(frames, RING - j0)
-        w = self._written
-        whole = w[j0] == m0 and w[(j0 + frames - 1) % RING] == m0 + frames - 1
-        for ch, port in enumerate(self._outports):
-            out = port.get_array()
-            if whole:
-                out[:k] = self._out[j0:j0 + k, ch]
-                if k < frames:
-                    out[k:] = self._out[:frames - k, ch]
-            else:  # some samples not written in time: play zeros there, never shift
-                for i in range(frames):
-                    j = (j0 + i) % RING
-                    out[i] = self._out[j, ch] if w[j] == m0 + i else 0.0
-        if not whole:
-            for i in range(frames):
-                if w[(j0 + i) % RING] != m0 + i:
-                    c[2] += 1
-        c[1] = m0 + frames
-        self._ready.set()
-
-    def _xrun(self, delay_usecs: float) -> None:
-        self._cnt[3] += 1
-
-    # ---- Backend ------------------------------------------------------------------------------
-    def start(self) -> None:
-        """Open the client and its ports, wait until they are wired; zeros for the first
-        ``latency`` output samples."""
-        client = open_client(self.name, what="the multichannel JACK backend", fs=self.fs)
+    # ---- shared by the devices' start -----------------------------------------------------
+    def _arm(self) -> None:
+        """Counters zero, zeros for every sample played until the record starts."""
         self._cnt[:] = 0
-        # zeros for every sample played until the wiring is up (re-based below)
         self._out[:] = 0.0
         self._written[:RING // 4] = self._ix[:RING // 4]
         self._written[RING // 4:] = -1
@@ -214,31 +172,21 @@ class JackMultiBackend:
         self.xruns = 0
         self.last_lateness = math.nan
         self._ready.clear()
-        self._inports = [client.inports.register(f"in_{k + 1}") for k in range(self.n_in_ch)]
-        self._outports = [client.outports.register(f"out_{k + 1}")
-                          for k in range(self.n_out_ch)]
-        client.set_process_callback(self._process)
-        client.set_xrun_callback(self._xrun)
-        self.period = int(client.blocksize)
-        self._client = client
-        self._old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(1e-4)  # the JACK thread never waits 5 ms for the GIL
-        client.activate()
-        used = [self._inports[i] for i in [self._ri] + self._ei] + \
-            [self._outports[i] for i in self._ci]
-        t_end = time.monotonic() + self.timeout
-        while True:
-            loose = [p.name for p in used if not client.get_all_connections(p)]
-            if not loose:
-                break
-            if time.monotonic() > t_end:
-                self.stop()
-                raise OSError(f"JACK ports not wired after {self.timeout:g} s: "
-                              f"{', '.join(loose)} (start the served platform, or connect "
-                              "them to the card's system ports)")
-            time.sleep(0.005)
-        # the record starts with the wiring: input sample n0 and output sample m0 are the
-        # first of block 0; zeros stay marked written up to m0 + latency, not beyond
+
+    def _silenced(self, close) -> None:
+        """Zeros out for a few blocks, then ``close()`` the device (the switch interval
+        restored whatever happens)."""
+        self._out[:] = 0.0
+        self._written[:] = -2
+        try:
+            time.sleep(min(0.1, 4 * (self.latency + self.block) / self.fs))
+            close()
+        finally:
+            sys.setswitchinterval(self._old_switch)
+
+    def _rebase(self) -> None:
+        """The record starts now: input sample n0 and output sample m0 are the first of
+        block 0; zeros stay marked written up to m0 + latency, not beyond."""
         self._n0 = int(self._cnt[0])
         self._m0 = int(self._cnt[1])
         self._written[self._m0 + self.latency:RING // 4] = -1
@@ -284,23 +232,183 @@ class JackMultiBackend:
         self.xruns = max(self.xruns, int(self._cnt[3]))
         self._j += 1
 
+@register_backend("jack-multi")
+class JackMultiBackend(_MultiRings):
+    """N commands out, M errors and a reference in, through a JACK client (module docstring).
+
+    Registered as ``jack-multi`` (``piezoavc calibrate / identify path / run --backend
+    jack-multi``): built from ``[hardware]`` ``error_channels``, ``command_channels`` and
+    ``reference_channel`` (:meth:`from_settings`).  Parameters as :class:`_MultiRings`, and
+    ``name``: the JACK client's name.
+    """
+
+    def __init__(self, hardware, *, name: str = "piezoavc-multichannel", **kw: Any) -> None:
+        super().__init__(hardware, **kw)
+        self.name = name
+        self._client = None
+        self.period: int | None = None
+
+    # ---- the callback: moves samples only ----------------------------------------------------
+    def _process(self, frames: int) -> None:
+        c = self._cnt
+        n_in = int(c[0])
+        i0 = n_in % RING
+        k = min(frames, RING - i0)
+        for ch, port in enumerate(self._inports):
+            a = port.get_array()
+            self._in[i0:i0 + k, ch] = a[:k]
+            if k < frames:
+                self._in[:frames - k, ch] = a[k:]
+        c[0] = n_in + frames
+        m0 = int(c[1])
+        j0 = m0 % RING
+        k = min(frames, RING - j0)
+        w = self._written
+        whole = w[j0] == m0 and w[(j0 + frames - 1) % RING] == m0 + frames - 1
+        for ch, port in enumerate(self._outports):
+            out = port.get_array()
+            if whole:
+                out[:k] = self._out[j0:j0 + k, ch]
+                if k < frames:
+                    out[k:] = self._out[:frames - k, ch]
+            else:  # some samples not written in time: play zeros there, never shift
+                for i in range(frames):
+                    j = (j0 + i) % RING
+                    out[i] = self._out[j, ch] if w[j] == m0 + i else 0.0
+        if not whole:
+            for i in range(frames):
+                if w[(j0 + i) % RING] != m0 + i:
+                    c[2] += 1
+        c[1] = m0 + frames
+        self._ready.set()
+
+    def _xrun(self, delay_usecs: float) -> None:
+        self._cnt[3] += 1
+
+    # ---- Backend ------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Open the client and its ports, wait until they are wired; zeros for the first
+        ``latency`` output samples."""
+        client = open_client(self.name, what="the multichannel JACK backend", fs=self.fs)
+        self._arm()  # zeros for every sample played until the wiring is up
+        self._inports = [client.inports.register(f"in_{k + 1}") for k in range(self.n_in_ch)]
+        self._outports = [client.outports.register(f"out_{k + 1}")
+                          for k in range(self.n_out_ch)]
+        client.set_process_callback(self._process)
+        client.set_xrun_callback(self._xrun)
+        self.period = int(client.blocksize)
+        self._client = client
+        self._old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(1e-4)  # the JACK thread never waits 5 ms for the GIL
+        client.activate()
+        used = [self._inports[i] for i in [self._ri] + self._ei] + \
+            [self._outports[i] for i in self._ci]
+        t_end = time.monotonic() + self.timeout
+        while True:
+            loose = [p.name for p in used if not client.get_all_connections(p)]
+            if not loose:
+                break
+            if time.monotonic() > t_end:
+                self.stop()
+                raise OSError(f"JACK ports not wired after {self.timeout:g} s: "
+                              f"{', '.join(loose)} (start the served platform, or connect "
+                              "them to the card's system ports)")
+            time.sleep(0.005)
+        self._rebase()  # the record starts with the wiring
+
     def stop(self) -> None:
         """Zeros out, close the client (its outputs are then silent)."""
         if self._client is not None:
-            self._out[:] = 0.0
-            self._written[:] = -2
-            try:
-                time.sleep(min(0.1, 4 * (self.latency + self.block) / self.fs))
-                self._client.deactivate()
-                self._client.close()
-            finally:
-                self._client = None
-                sys.setswitchinterval(self._old_switch)
+            def close():
+                try:
+                    self._client.deactivate()
+                    self._client.close()
+                finally:
+                    self._client = None
+
+            self._silenced(close)
 
     def __repr__(self) -> str:
         return (f"JackMultiBackend(fs={self.fs:g}, reference={self.reference}, errors="
                 f"{self.errors}, commands={self.commands}, block={self.block}, "
                 f"latency={self.latency})")
+
+
+@register_backend("sounddevice-multi")
+class SoundDeviceMultiBackend(_MultiRings):
+    """N commands out, M errors and a reference in, through a PortAudio sound card.
+
+    Registered as ``sounddevice-multi`` (``piezoavc calibrate / identify path / run
+    --backend sounddevice-multi``), built from ``[hardware]`` as :class:`JackMultiBackend`
+    and its ``device`` (:func:`~piezoavc.realtime.sounddevice_backend.list_devices`): one
+    full-duplex stream of ``max(reference, errors)`` inputs and ``max(commands)`` outputs at
+    ``fs``, the rings, :meth:`read` and :meth:`write` of :class:`JackMultiBackend`.  The
+    record starts ``settle_s`` after the stream (a JACK peer of PortAudio wires itself
+    meanwhile, a card's converters settle).  No resampling (the card runs at ``fs``) and no
+    DC blocker.  On JACK the device has the server's physical ports: ``jackd -d dummy -C 4
+    -P 3`` (CI's server) gives the 4 inputs and 3 outputs of a 3 x 3 platform.
+    """
+
+    def __init__(self, hardware, *, settle_s: float = 0.1, **kw: Any) -> None:
+        super().__init__(hardware, **kw)
+        require(0 <= settle_s < self.timeout, "settle_s", settle_s,
+                f"0 <= settle_s < timeout = {self.timeout:g} s")
+        self.settle_s = float(settle_s)
+        self._stream = None
+        self.device_latency_s: tuple[float, float] | None = None
+
+    def _callback(self, indata, outdata, frames, time_info, status) -> None:
+        """PortAudio's callback: moves samples only (the single-axis card's
+        :func:`~piezoavc.realtime.sounddevice_backend.move_samples`, every column)."""
+        move_samples(self._cnt, self._in, self._out, self._written, indata, outdata, frames,
+                     status)
+        self._ready.set()
+
+    def start(self) -> None:
+        """Open the stream; the record starts ``settle_s`` later (zeros played until then and
+        for the first ``latency`` samples after)."""
+        sd = _sd()
+        dev = _find_device(self.hw.device)
+        self._arm()
+        try:
+            self._stream = sd.Stream(samplerate=self.fs, blocksize=0, device=(dev, dev),
+                                     channels=(self.n_in_ch, self.n_out_ch), dtype="float32",
+                                     callback=self._callback, latency="low",
+                                     prime_output_buffers_using_stream_callback=False)
+        except sd.PortAudioError as exc:
+            raise ParameterError(f"hardware.device={self.hw.device!r} at {self.fs:g} Hz with "
+                                 f"{self.n_in_ch} in / {self.n_out_ch} out is invalid: {exc}; "
+                                 "allowed a device with that many channels at that rate "
+                                 "(piezoavc devices; on JACK its physical ports)") from None
+        self.device_latency_s = tuple(float(v) for v in self._stream.latency)
+        self._old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(1e-4)  # the audio thread never waits 5 ms for the GIL
+        self._stream.start()
+        t_end = time.monotonic() + self.timeout
+        while self._cnt[0] < self.settle_s * self.fs:
+            if time.monotonic() > t_end:
+                self.stop()
+                raise OSError(f"sound card: no input for {self.timeout:g} s after the stream "
+                              "started (device stopped or disconnected)")
+            time.sleep(0.005)
+        self._rebase()
+
+    def stop(self) -> None:
+        """Zeros out, close the stream (the card's output is then silent)."""
+        if self._stream is not None:
+            def close():
+                try:
+                    self._stream.stop()
+                    self._stream.close()
+                finally:
+                    self._stream = None
+
+            self._silenced(close)
+
+    def __repr__(self) -> str:
+        return (f"SoundDeviceMultiBackend(device={self.hw.device!r}, fs={self.fs:g}, "
+                f"reference={self.reference}, errors={self.errors}, commands={self.commands}, "
+                f"block={self.block}, latency={self.latency})")
 
 
 class ChannelPair:

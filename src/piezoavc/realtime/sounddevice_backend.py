@@ -67,6 +67,42 @@ def _sd():
     return sounddevice
 
 
+def move_samples(cnt, in_ring, out_ring, written, indata, out, frames: int, status) -> None:
+    """A PortAudio callback's work: the input frames into ``in_ring``, the output from
+    ``out_ring`` (module docstring; the multichannel card's too).
+
+    ``cnt = [n_in, n_out played, late samples, xruns]`` (advanced here); ``written[i]``: the
+    sample index ``out_ring[i]`` holds; ``out``: the device's output columns the ring feeds
+    (one column and a 1-D ring, or all columns and a 2-D ring).  A sample not written in time
+    plays zero and is counted (the latency never shifts).  Nothing here allocates or blocks.
+    """
+    if status:
+        cnt[3] += 1
+    n_in = int(cnt[0])
+    i0 = n_in % RING
+    k = min(frames, RING - i0)
+    in_ring[i0:i0 + k] = indata[:k]
+    if k < frames:
+        in_ring[:frames - k] = indata[k:]
+    cnt[0] = n_in + frames
+    m0 = int(cnt[1])
+    j0 = m0 % RING
+    k = min(frames, RING - j0)
+    if written[j0] == m0 and written[(j0 + frames - 1) % RING] == m0 + frames - 1:
+        out[:k] = out_ring[j0:j0 + k]
+        if k < frames:
+            out[k:] = out_ring[:frames - k]
+    else:  # some samples not written in time: play zeros there, never shift
+        for i in range(frames):
+            j = (j0 + i) % RING
+            if written[j] == m0 + i:
+                out[i] = out_ring[j]
+            else:
+                out[i] = 0.0
+                cnt[2] += 1
+    cnt[1] = m0 + frames
+
+
 def list_devices() -> list[dict]:
     """The PortAudio devices: index, name, host API, input/output channels, default rate."""
     sd = _sd()
@@ -175,34 +211,8 @@ class SoundDeviceBackend:
 
     # ---- the callback: moves samples only ----------------------------------------------------
     def _callback(self, indata, outdata, frames, time_info, status) -> None:
-        c = self._cnt
-        if status:
-            c[3] += 1
-        n_in = int(c[0])
-        i0 = n_in % RING
-        k = min(frames, RING - i0)
-        self._in[i0:i0 + k] = indata[:k]
-        if k < frames:
-            self._in[:frames - k] = indata[k:]
-        c[0] = n_in + frames
-        m0 = int(c[1])
-        j0 = m0 % RING
-        k = min(frames, RING - j0)
-        out = outdata[:, self._ci]
-        w = self._written
-        if w[j0] == m0 and w[(j0 + frames - 1) % RING] == m0 + frames - 1:
-            out[:k] = self._out[j0:j0 + k]
-            if k < frames:
-                out[k:] = self._out[:frames - k]
-        else:  # some samples not written in time: play zeros there, never shift
-            for i in range(frames):
-                j = (j0 + i) % RING
-                if w[j] == m0 + i:
-                    out[i] = self._out[j]
-                else:
-                    out[i] = 0.0
-                    c[2] += 1
-        c[1] = m0 + frames
+        move_samples(self._cnt, self._in, self._out, self._written, indata,
+                     outdata[:, self._ci], frames, status)
         self._ready.set()
 
     # ---- Backend ------------------------------------------------------------------------------

@@ -172,7 +172,7 @@ def calibrate_multi_study(be, cfg, out: Path, *, f0: float, n_harmonics: int,
             f"{be.latency} samples (blocks of {be.block}). Gains in card volts per DAC volt "
             f"(times {u['error_per_v'] / u['stack_v_per_v']:.4g} for {u['error_unit']} per "
             "volt at the stack).", "", *head]
-    _summary(out, "calibrate --backend jack-multi", text,
+    _summary(out, f"calibrate --backend {_name(be)}", text,
              ["calibration.json", "channels.csv", fig])
     return {"line": line, "channels": cals}
 
@@ -297,8 +297,8 @@ def identify_multipath_study(be, cfg, out: Path, *, f0: float, n_harmonics: int,
             "Quality per pair: the residual of the error re the part of it the pair explains, "
             "dB (lower is better; docs/platform.md, Multichannel identification). The path "
             "in `path.json` is the FIR corrected to the sine responses at the harmonics "
-            "(`measured`), which `piezoavc run --backend jack-multi --path` reads.", "", *tab]
-    _summary(out, "identify path --backend jack-multi", text,
+            f"(`measured`), which `piezoavc run --backend {_name(be)} --path` reads.", "", *tab]
+    _summary(out, f"identify path --backend {_name(be)}", text,
              ["path.json", "quality.csv", fig])
     return {"path": path, "line": line}
 
@@ -378,6 +378,11 @@ def _plot_multipath(raw, path, be, f0: float, ks, out: Path) -> str:
 
 
 # -- 3. the run -------------------------------------------------------------------------------
+def _name(be) -> str:
+    """The backend's registered name (``--backend NAME``)."""
+    return getattr(be, "backend_name", "jack-multi")
+
+
 def _controller(name: str, path, info: dict[str, Any], x_off: np.ndarray, *, f0: float,
                 fs: float, u_max: float):
     if name == "A1":
@@ -475,7 +480,7 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
         describe += ["", f"**The command left the range:** {u_peak:.3g} V beyond command_limit "
                      f"= {lim:g} V (clipped by the card at {cfg.hardware.command_v_per_fs:g} V); "
                      "the loop did not converge (late blocks play zeros: see their count)."]
-    figs = write_platform_result(out, r, data, heading=f"# piezoavc run --backend jack-multi "
+    figs = write_platform_result(out, r, data, heading=f"# piezoavc run --backend {_name(be)} "
                                  f"--controller {controller}", describe=describe,
                                  n_harmonics=n_harmonics,
                                  title=f"{controller} through the backend: every sensor, "
