@@ -476,6 +476,13 @@ def run_multi(be, cfg, out: Path, *, path, info: dict[str, Any], controller: str
         f"{u_peak:.3g} V at the card ({r.u_peak:.3g} V at the stack; the card's full scale "
         f"{cfg.hardware.command_v_per_fs:g} V). Late blocks {on['missed']}, xruns "
         f"{on['xruns']} (baseline: {base['missed']}, {base['xruns']})."]
+    if controller == "H":
+        describe += ["", f"H adapts through the whole run, the measured windows included: "
+                     f"every {ctrl.params.reidentify_every} steps it identifies its Jacobian "
+                     f"again, perturbing one gain at a time by at least "
+                     f"{ctrl.params.min_step:.3g} V for two {ctrl.B}-sample blocks; the steps "
+                     "between blocks raise the broadband floor of the error (see the total "
+                     "rms), not its lines."]
     if u_peak > lim:
         describe += ["", f"**The command left the range:** {u_peak:.3g} V beyond command_limit "
                      f"= {lim:g} V (clipped by the card at {cfg.hardware.command_v_per_fs:g} V); "
