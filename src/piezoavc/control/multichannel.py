@@ -38,7 +38,7 @@ from numba import njit
 from piezoavc._numba import NO_REFCOUNT
 from piezoavc.actuator import _kernels as AK
 from piezoavc.actuator import platform as PK
-from piezoavc.actuator.plant import stack_params as AK_stack_params
+from piezoavc.actuator.plant import stack_params
 from piezoavc.analysis.harmonics import harmonic_amplitudes, period_samples, whole_periods
 from piezoavc.control import _kernels as CK
 from piezoavc.control.fxlms import reference_filter
@@ -601,7 +601,7 @@ class StackBank:
         grids = sorted({int(a.hysteresis.n) for a in acts})
         require(len(grids) == 1, "actuators", f"<Preisach grids n = {grids}>",
                 "models on one Preisach grid (fit them with the same grid)")
-        sp = [AK_stack_params(a, a.hysteresis, fs=fs) for a in acts]
+        sp = [stack_params(a, a.hysteresis, fs=fs) for a in acts]
         cap = 4 * grids[0] + 64
         st = [a.hysteresis.copy().kernel_state(cap) for a in acts]
         new = cls.__new__(cls)
@@ -702,8 +702,7 @@ def inverse_bank(plant, *, tol: float = 1e-6, u_limit: float | None = None,
     par[:, 2] = tol
     par[:, 3] = int(math.ceil(math.log2(2 * u_lim / tol))) + 2
     bank = _bank(plant, BANK_INVERSE, par, models)
-    par[:, 0] = _linear_slopes(bank.consts.spf)
-    bank.consts.par[:, 0] = par[:, 0]
+    bank.consts.par[:, 0] = _linear_slopes(bank.consts.spf)  # the bank's own stacks' slopes
     return bank
 
 

@@ -50,7 +50,7 @@ from piezoavc.realtime.backend import BackendPlant, BackendSettings, play_blocks
 from piezoavc.realtime.calibrate import calibrate
 from piezoavc.realtime.served_rig import open_client
 from piezoavc.realtime.sounddevice_backend import RING as _CARD_RING
-from piezoavc.realtime.sounddevice_backend import _find_device, _sd, move_samples
+from piezoavc.realtime.sounddevice_backend import move_samples, open_duplex
 
 __all__ = ["ChannelPair", "JackMultiBackend", "MultiBackendPlant", "SoundDeviceMultiBackend",
            "calibrate_channels", "run_loop"]
@@ -367,23 +367,12 @@ class SoundDeviceMultiBackend(_MultiRings):
     def start(self) -> None:
         """Open the stream; the record starts ``settle_s`` later (zeros played until then and
         for the first ``latency`` samples after)."""
-        sd = _sd()
-        dev = _find_device(self.hw.device)
         self._arm()
-        try:
-            self._stream = sd.Stream(samplerate=self.fs, blocksize=0, device=(dev, dev),
-                                     channels=(self.n_in_ch, self.n_out_ch), dtype="float32",
-                                     callback=self._callback, latency="low",
-                                     prime_output_buffers_using_stream_callback=False)
-        except sd.PortAudioError as exc:
-            raise ParameterError(f"hardware.device={self.hw.device!r} at {self.fs:g} Hz with "
-                                 f"{self.n_in_ch} in / {self.n_out_ch} out is invalid: {exc}; "
-                                 "allowed a device with that many channels at that rate "
-                                 "(piezoavc devices; on JACK its physical ports)") from None
+        self._stream, self._old_switch = open_duplex(
+            self.hw.device, self.fs, self.n_in_ch, self.n_out_ch, self._callback,
+            allowed="a device with that many channels at that rate (piezoavc devices; on "
+            "JACK its physical ports)")
         self.device_latency_s = tuple(float(v) for v in self._stream.latency)
-        self._old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(1e-4)  # the audio thread never waits 5 ms for the GIL
-        self._stream.start()
         t_end = time.monotonic() + self.timeout
         while self._cnt[0] < self.settle_s * self.fs:
             if time.monotonic() > t_end:

@@ -103,6 +103,27 @@ def move_samples(cnt, in_ring, out_ring, written, indata, out, frames: int, stat
     cnt[1] = m0 + frames
 
 
+def open_duplex(device: str, rate: float, n_in: int, n_out: int, callback, *, allowed: str):
+    """A started full-duplex float32 PortAudio stream on ``device`` (``[hardware] device``)
+    at ``rate`` Hz with ``n_in`` / ``n_out`` channels; returns ``(stream, switch interval
+    before)``.  The interpreter's switch interval is set to 0.1 ms, so the audio thread never
+    waits 5 ms for the GIL (the caller restores it on stop).  A stream PortAudio refuses is a
+    one-line error naming ``hardware.device`` and ``allowed``."""
+    sd = _sd()
+    dev = _find_device(device)
+    try:
+        stream = sd.Stream(samplerate=rate, blocksize=0, device=(dev, dev),
+                           channels=(n_in, n_out), dtype="float32", callback=callback,
+                           latency="low", prime_output_buffers_using_stream_callback=False)
+    except sd.PortAudioError as exc:
+        raise ParameterError(f"hardware.device={device!r} at {rate:g} Hz with {n_in} in / "
+                             f"{n_out} out is invalid: {exc}; allowed {allowed}") from None
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-4)
+    stream.start()
+    return stream, old
+
+
 def list_devices() -> list[dict]:
     """The PortAudio devices: index, name, host API, input/output channels, default rate."""
     sd = _sd()
@@ -218,8 +239,6 @@ class SoundDeviceBackend:
     # ---- Backend ------------------------------------------------------------------------------
     def start(self) -> None:
         """Open the full-duplex stream; zeros for the first ``latency`` output samples."""
-        sd = _sd()
-        dev = _find_device(self.hw.device)
         self._cnt[:] = 0
         self._written[:] = -1
         self._out[:self._Lc] = 0.0
@@ -236,20 +255,10 @@ class SoundDeviceBackend:
         self.xruns = 0
         self.last_lateness = math.nan
         self._ready.clear()
-        try:
-            self._stream = sd.Stream(samplerate=self.card_rate, blocksize=0, device=(dev, dev),
-                                     channels=(self.n_in_ch, self.n_out_ch), dtype="float32",
-                                     callback=self._callback, latency="low",
-                                     prime_output_buffers_using_stream_callback=False)
-        except sd.PortAudioError as exc:
-            raise ParameterError(f"hardware.device={self.hw.device!r} at {self.card_rate:g} Hz "
-                                 f"with {self.n_in_ch} in / {self.n_out_ch} out is invalid: "
-                                 f"{exc}; allowed a device and rate it supports (piezoavc "
-                                 "devices)") from None
+        self._stream, self._old_switch = open_duplex(
+            self.hw.device, self.card_rate, self.n_in_ch, self.n_out_ch, self._callback,
+            allowed="a device and rate it supports (piezoavc devices)")
         self.device_latency_s = tuple(float(v) for v in self._stream.latency)
-        self._old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(1e-4)  # the audio thread never waits 5 ms for the GIL
-        self._stream.start()
         self._t0 = time.perf_counter()
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
